@@ -1,0 +1,45 @@
+"""The float64 policy of isp_jax.
+
+Calibration terms are arcseconds (about 5e-6 rad): float32's 1.2e-7
+relative precision leaves barely two significant digits of such a term
+after a few rotations, so every computation here runs in float64.
+
+Policy, in two layers:
+
+1. ``import isp_jax`` turns on ``jax_enable_x64`` once, at import, unless the
+   environment variable ``ISP_JAX_NO_GLOBAL_X64=1`` is set. This makes the
+   algebra types and kernels float64 by default, as a metrology user expects.
+   It is the one global setting the package touches; it is documented in the
+   README and tested.
+2. The high-level entry points (fit, sample, simulate, sweep, forward) run
+   inside :func:`float64`, a ``jax.enable_x64(True)`` context, and cast their
+   inputs, so that they return float64 results even when the user has turned
+   the global flag off (or set the variable above). The user's global flag is
+   left as it was.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import jax
+
+__all__ = ["float64", "enable_global_x64"]
+
+
+def enable_global_x64() -> None:
+    """Turn on JAX's float64 globally (layer 1), unless opted out by env."""
+    if os.environ.get("ISP_JAX_NO_GLOBAL_X64", "") not in ("1", "true", "yes"):
+        jax.config.update("jax_enable_x64", True)
+
+
+def float64(fn):
+    """Decorator: run ``fn`` with float64 enabled (layer 2), flag restored after."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with jax.enable_x64(True):
+            return fn(*args, **kwargs)
+
+    return wrapper

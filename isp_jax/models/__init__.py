@@ -1,0 +1,1 @@
+"""Error models: η (eq. 34), the exact kinematic chain, the term catalog."""

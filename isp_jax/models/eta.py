@@ -1,0 +1,37 @@
+"""The calibration error model η (paper eq. 34).
+
+Setup (paper, "Calibration error analysis"; READING_NOTES.md point 5): the
+platform sits on a turntable; from the lab outward the chain is turntable
+azimuth (about z), turntable elevation (about x), platform azimuth, platform
+elevation, mirror. With the turntable at ``(Ω, α)`` and the platform
+commanded to ``(-Ω, -α)``, the platform's azimuth axis is tilted by ``α``, so
+its counter-rotation ``-Ω`` turns the mirror about the vertical by only
+``2 asin(sin(Ω/2) cos α)`` (eq. 33) and leaves an azimuth error
+
+    η = Ω - 2 asin(sin(Ω/2) cos α)                                   (eq. 34)
+
+With the turntable's elevation axis outermost the counter-rotation cancels
+exactly and there is no η.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax import Array
+from jax.typing import ArrayLike
+
+__all__ = ["eta", "eta_deg"]
+
+
+def eta(omega: ArrayLike, alpha: ArrayLike) -> Array:
+    """η of eq. 34 in radians, for turntable azimuth ``omega`` and elevation ``alpha`` (rad).
+
+    Elementwise and broadcasting; jittable and differentiable.
+    """
+    omega, alpha = jnp.asarray(omega), jnp.asarray(alpha)
+    return omega - 2.0 * jnp.arcsin(jnp.sin(0.5 * omega) * jnp.cos(alpha))
+
+
+def eta_deg(omega_deg: ArrayLike, alpha_deg: ArrayLike) -> Array:
+    """η of eq. 34 in degrees, for angles in degrees (a convenience at the edges)."""
+    return jnp.rad2deg(eta(jnp.deg2rad(omega_deg), jnp.deg2rad(alpha_deg)))

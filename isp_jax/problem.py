@@ -1,0 +1,100 @@
+"""The least-squares problem that fit, sample and the sweeps share.
+
+A :class:`Problem` is what every model (the paper's η model, the exact
+kinematic chain, TPOINT's linear terms) is turned into before inference:
+
+- the free parameters ``theta`` are a flat float64 vector **in display units**
+  (arcseconds for calibration terms), so that optimiser tolerances and
+  priors act on numbers of order one to a thousand;
+- ``residual_fn(theta, data)`` returns the raw residuals (observed minus
+  model) in ``residual_unit`` (arcseconds), one per (channel, pose), shape
+  ``(n_residuals,)``; entries that were not measured are returned as 0 and
+  have ``mask == 0``;
+- ``data`` is a dict pytree of arrays (never Python scalars that change per
+  grid) that always holds ``data["sigma"]``, the per-residual standard
+  deviation in the residual unit, and ``data["mask"]``, 1.0 where a residual
+  was measured and 0.0 where not; both of shape ``(n_residuals,)``;
+- ``whitened(theta) = mask * residual / sigma`` is what least squares
+  minimises and what the Gaussian likelihood uses.
+
+Because sigma and mask live in ``data``, the same functions can be
+``jax.vmap``-ed over a stack of grids (``data`` with a leading batch axis).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from jax import Array
+
+__all__ = ["Problem"]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A weighted least-squares problem over named parameters.
+
+    Attributes:
+        names: free parameter names (catalog names), in ``theta`` order.
+        units: display unit of each free parameter (``"arcsec"``).
+        residual_fn: ``(theta, data) -> residuals`` as described above;
+            pure and jittable.
+        data: dict pytree passed to ``residual_fn``, with ``"sigma"`` and
+            ``"mask"`` (see the module docstring).
+        channels: the channel name of each residual (``"az"``, ``"el"``, ...),
+            a numpy array of str used by reports.
+        theta0: starting point (display units).
+        fixed: values of the terms that are held fixed, by name (display units).
+        model: the model's name (``"kinematic"``, ``"paper"``, ``"tpoint"``).
+        meta: free-form description used by reports (setup, source file, ...).
+    """
+
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+    residual_fn: Callable[[Array, Any], Array]
+    data: dict[str, Any]
+    channels: np.ndarray
+    theta0: Array
+    model: str
+    fixed: dict[str, float] = field(default_factory=dict)
+    residual_unit: str = "arcsec"
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_params(self) -> int:
+        return len(self.names)
+
+    @property
+    def sigma(self) -> Array:
+        return self.data["sigma"]
+
+    @property
+    def mask(self) -> Array:
+        return self.data["mask"]
+
+    @property
+    def n_used(self) -> int:
+        """Number of measured residuals (mask == 1)."""
+        return int(np.sum(np.asarray(self.mask)))
+
+    def residuals(self, theta: Array, data: dict[str, Any] | None = None) -> Array:
+        """Raw residuals (observed minus model), masked entries 0. Pure; vmappable."""
+        data = self.data if data is None else data
+        return data["mask"] * self.residual_fn(theta, data)
+
+    def whitened(self, theta: Array, data: dict[str, Any] | None = None) -> Array:
+        """``mask * residual / sigma``: what least squares minimises. Pure; vmappable."""
+        data = self.data if data is None else data
+        return self.residuals(theta, data) / data["sigma"]
+
+    def with_data(self, data: dict[str, Any]) -> Problem:
+        """The same problem on other data of the same structure (e.g. a simulated grid)."""
+        missing = {"sigma", "mask"} - set(data)
+        if missing:
+            raise ValueError(
+                f"Problem data must hold 'sigma' and 'mask'; missing {sorted(missing)}"
+            )
+        return replace(self, data=data)
