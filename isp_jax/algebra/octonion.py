@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
-from isp_jax.algebra.quaternion import Quaternion, pure, qconj, qmul
+from isp_jax.algebra.quaternion import Quaternion, _float, pure, qconj, qmul
 
 __all__ = [
     "Octonion",
@@ -39,13 +39,13 @@ BASIS_NAMES = ("1", "i", "j", "k", "l", "il", "jl", "kl")
 
 def from_quaternions(a: ArrayLike, b: ArrayLike) -> Array:
     """The octonion ``a + b l`` from two quaternion arrays ``(..., 4)``."""
-    a, b = jnp.broadcast_arrays(jnp.asarray(a), jnp.asarray(b))
+    a, b = jnp.broadcast_arrays(_float(a), _float(b))
     return jnp.concatenate([a, b], axis=-1)
 
 
 def as_quaternions(o: ArrayLike) -> tuple[Array, Array]:
     """Split ``a + b l`` into ``(a, b)``."""
-    o = jnp.asarray(o)
+    o = _float(o)
     return o[..., :4], o[..., 4:]
 
 
@@ -60,14 +60,14 @@ def omul(x: ArrayLike, y: ArrayLike) -> Array:
 
 def oconj(o: ArrayLike) -> Array:
     """Conjugate ``(a + b l)* = a* - b l``: the scalar part kept, the rest negated."""
-    o = jnp.asarray(o)
+    o = _float(o)
     sign = jnp.array([1.0] + [-1.0] * 7, dtype=o.dtype)
     return o * sign
 
 
 def onorm(o: ArrayLike) -> Array:
     """Norm ``sqrt(o o*)``: the Euclidean norm of the eight coefficients."""
-    o = jnp.asarray(o)
+    o = _float(o)
     sq = jnp.sum(o * o, axis=-1)
     small = sq == 0
     return jnp.where(small, 0.0, jnp.sqrt(jnp.where(small, 1.0, sq)))
@@ -75,7 +75,7 @@ def onorm(o: ArrayLike) -> Array:
 
 def oinv(o: ArrayLike) -> Array:
     """Inverse ``o* / |o|^2`` (octonions form a division algebra)."""
-    o = jnp.asarray(o)
+    o = _float(o)
     return oconj(o) / jnp.sum(o * o, axis=-1, keepdims=True)
 
 

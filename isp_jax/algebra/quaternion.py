@@ -37,6 +37,18 @@ __all__ = [
 ]
 
 
+def _float(x: ArrayLike) -> Array:
+    """``x`` as a JAX array of a floating dtype (integers become the default float).
+
+    Float inputs keep their dtype; integer or boolean inputs (``[1, 0, 0, 0]``)
+    are promoted so that ``finfo`` and the trigonometric kernels accept them.
+    """
+    x = jnp.asarray(x)
+    if not jnp.issubdtype(x.dtype, jnp.inexact):
+        x = x.astype(jnp.result_type(float))
+    return x
+
+
 def _eps(x: Array) -> float:
     # Below this squared size a vector is treated as zero: far under any
     # arcsecond-scale angle (~5e-6 rad -> 2.5e-11 squared) in float64.
@@ -56,13 +68,13 @@ def _safe_norm(v: Array) -> tuple[Array, Array]:
 
 def pure(v: ArrayLike) -> Array:
     """The pure quaternion ``0 + v`` of a vector ``v`` of shape ``(..., 3)`` (eq. 4)."""
-    v = jnp.asarray(v)
+    v = _float(v)
     return jnp.concatenate([jnp.zeros_like(v[..., :1]), v], axis=-1)
 
 
 def qmul(p: ArrayLike, q: ArrayLike) -> Array:
     """Hamilton product ``p q`` (eq. 3): ``p0 q0 - p.q + p0 q + q0 p + p x q``."""
-    p, q = jnp.asarray(p), jnp.asarray(q)
+    p, q = _float(p), _float(q)
     p0, pv = p[..., :1], p[..., 1:]
     q0, qv = q[..., :1], q[..., 1:]
     w = p0 * q0 - jnp.sum(pv * qv, axis=-1, keepdims=True)
@@ -72,25 +84,31 @@ def qmul(p: ArrayLike, q: ArrayLike) -> Array:
 
 def qconj(q: ArrayLike) -> Array:
     """Conjugate ``q* = q0 - q`` (eq. 6)."""
-    q = jnp.asarray(q)
+    q = _float(q)
     return q * jnp.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
 
 
 def qnorm(q: ArrayLike) -> Array:
-    """Norm ``sqrt(q0^2 + |q|^2)`` (eq. 5), gradient-safe at zero."""
-    n, small = _safe_norm(jnp.asarray(q))
-    return jnp.where(small, 0.0, n)
+    """Norm ``sqrt(q0^2 + |q|^2)`` (eq. 5), exact down to the smallest float.
+
+    Only an exactly zero ``q`` takes the safe branch (value 0, gradient 0):
+    unlike a direction, the norm itself must never be rounded to zero.
+    """
+    q = _float(q)
+    sq = jnp.sum(q * q, axis=-1)
+    zero = sq == 0
+    return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, sq)))
 
 
 def qinv(q: ArrayLike) -> Array:
     """Inverse ``q* / |q|^2`` (from eq. 6)."""
-    q = jnp.asarray(q)
+    q = _float(q)
     return qconj(q) / jnp.sum(q * q, axis=-1, keepdims=True)
 
 
 def qnormalize(q: ArrayLike) -> Array:
     """``q / |q|``."""
-    q = jnp.asarray(q)
+    q = _float(q)
     return q / jnp.sqrt(jnp.sum(q * q, axis=-1, keepdims=True))
 
 
@@ -100,7 +118,7 @@ def qrotate(q: ArrayLike, v: ArrayLike) -> Array:
     Evaluated in the expanded form ``v + 2w (u x v) + 2 u x (u x v)``
     (u the vector part), which equals the sandwich for unit ``q``.
     """
-    q, v = jnp.asarray(q), jnp.asarray(v)
+    q, v = _float(q), _float(v)
     w, u = q[..., :1], q[..., 1:]
     t = 2.0 * jnp.cross(u, v)
     return v + w * t + jnp.cross(u, t)
@@ -108,7 +126,7 @@ def qrotate(q: ArrayLike, v: ArrayLike) -> Array:
 
 def from_axis_angle(axis: ArrayLike, angle: ArrayLike) -> Array:
     """``cos(angle/2) + n sin(angle/2)`` for a unit ``axis`` (eq. 10, 2θ = angle)."""
-    axis, angle = jnp.asarray(axis), jnp.asarray(angle)
+    axis, angle = _float(axis), _float(angle)
     half = 0.5 * angle[..., None]
     w = jnp.cos(half)
     return jnp.concatenate([w, jnp.sin(half) * axis], axis=-1)
@@ -120,7 +138,7 @@ def as_axis_angle(q: ArrayLike) -> tuple[Array, Array]:
     At the identity the axis is undefined; ``(1, 0, 0)`` is returned there.
     The double cover is resolved by taking ``w >= 0``.
     """
-    q = jnp.asarray(q)
+    q = _float(q)
     q = jnp.where(q[..., :1] < 0, -q, q)
     s, small = _safe_norm(q[..., 1:])
     angle = 2.0 * jnp.arctan2(jnp.where(small, 0.0, s), q[..., 0])
@@ -131,7 +149,7 @@ def as_axis_angle(q: ArrayLike) -> tuple[Array, Array]:
 
 def from_rotvec(rotvec: ArrayLike) -> Array:
     """Exponential map: rotation vector (axis times angle, rad) to quaternion."""
-    rotvec = jnp.asarray(rotvec)
+    rotvec = _float(rotvec)
     angle, small = _safe_norm(rotvec)
     half = 0.5 * angle
     # sin(half)/angle -> 1/2 - angle^2/48 near zero (Taylor, no 0/0).
@@ -142,19 +160,21 @@ def from_rotvec(rotvec: ArrayLike) -> Array:
 
 def as_rotvec(q: ArrayLike) -> Array:
     """Logarithm map: unit quaternion to rotation vector with angle in ``[0, pi]``."""
-    q = jnp.asarray(q)
+    q = _float(q)
     q = jnp.where(q[..., :1] < 0, -q, q)
     s, small = _safe_norm(q[..., 1:])
     w = q[..., 0]
     angle = 2.0 * jnp.arctan2(jnp.where(small, 1.0, s), w)
-    # angle / s -> 2/w (1 + ...) near the identity (Taylor in s).
-    ratio = jnp.where(small, 2.0 / w, angle / s)
+    # angle / s -> 2/w (1 + ...) near the identity (Taylor in s). The inner
+    # ``where`` keeps 2/w finite at w = 0 (angle pi), where that branch is
+    # not taken: otherwise reverse mode multiplies its inf by 0 and gets NaN.
+    ratio = jnp.where(small, 2.0 / jnp.where(small, w, 1.0), angle / s)
     return ratio[..., None] * q[..., 1:]
 
 
 def qexp(q: ArrayLike) -> Array:
     """Quaternion exponential ``e^w (cos|v| + v/|v| sin|v|)``, safe at ``v = 0``."""
-    q = jnp.asarray(q)
+    q = _float(q)
     v = q[..., 1:]
     n, small = _safe_norm(v)
     sinc = jnp.where(small, 1.0 - jnp.sum(v * v, -1) / 6.0, jnp.sin(n) / n)
@@ -165,19 +185,25 @@ def qexp(q: ArrayLike) -> Array:
 
 
 def qlog(q: ArrayLike) -> Array:
-    """Quaternion logarithm ``ln|q| + v/|v| acos(w/|q|)``, safe at ``v = 0``."""
-    q = jnp.asarray(q)
+    """Quaternion logarithm ``ln|q| + n theta`` of the polar form (eq. 9), safe at ``v = 0``.
+
+    ``theta = atan2(|v|, w)`` lies in ``[0, pi]``. On the negative real axis
+    (``v = 0``, ``w < 0``: a rotation by 2 pi) the direction ``n`` is undefined;
+    the vector part returned there is ``v / w``, i.e. zero for ``v = 0``.
+    """
+    q = _float(q)
     v = q[..., 1:]
     n, small = _safe_norm(v)
     r = jnp.sqrt(jnp.sum(q * q, axis=-1))
     theta = jnp.arctan2(jnp.where(small, 0.0, n), q[..., 0])
-    ratio = jnp.where(small, 1.0 / q[..., 0], theta / n)
+    w_safe = jnp.where(small, q[..., 0], 1.0)  # 1/w unused (and inf) at w = 0: angle pi
+    ratio = jnp.where(small, 1.0 / w_safe, theta / n)
     return jnp.concatenate([jnp.log(r)[..., None], ratio[..., None] * v], axis=-1)
 
 
 def as_matrix(q: ArrayLike) -> Array:
     """Rotation matrix ``R`` with ``R v == q v q*`` for unit ``q``, shape ``(..., 3, 3)``."""
-    q = jnp.asarray(q)
+    q = _float(q)
     w, x, y, z = (q[..., i] for i in range(4))
     rows = [
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -193,7 +219,7 @@ def from_matrix(m: ArrayLike) -> Array:
     All four candidate solutions are formed and the numerically largest one
     is selected, so no branch divides by a small number.
     """
-    m = jnp.asarray(m)
+    m = _float(m)
     m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
     tr = m00 + m11 + m22
     cands = jnp.stack(
