@@ -12,6 +12,12 @@ its counter-rotation ``-Ω`` turns the mirror about the vertical by only
 
 With the turntable's elevation axis outermost the counter-rotation cancels
 exactly and there is no η.
+
+Sign and accuracy (measured against the exact chain, ``isp_jax.models.chain``):
+the ideal paper chain's azimuth readout is ``-η - Ω³ α² / 8 + ...``: with the
+readout convention ``atan2(n_x, n_y)`` it reads minus η, to relative order
+``Ω² / 4``; for small angles ``η ≈ Ω α² / 2``. The same chain also reads an elevation
+``asin(sin α cos α (cos Ω - 1)) ≈ -α Ω² / 2`` that eq. 34 leaves out.
 """
 
 from __future__ import annotations

@@ -1,0 +1,148 @@
+"""``isp-jax sweep``: a surface over the turntable pose (Ω, α), written as npz + PNG.
+
+A thin shell over :func:`isp_jax.sweep.pose_surface`; both files are written
+atomically (nothing is left behind if the run fails or is interrupted).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from isp_jax.errors import InputError
+from isp_jax.outputs import staged_output_dir
+
+__all__ = ["add_parser", "run", "parse_range", "plot_surface"]
+
+DESCRIPTION = """\
+Evaluate a quantity over a grid of turntable poses (Ω azimuth, α elevation) and
+write DIR/sweep.npz (arrays: surface [rows α, columns Ω], omega_deg, alpha_deg;
+strings: quantity, unit, setup, description) and DIR/sweep.png.
+
+The pose is the paper's calibration: turntable at (Ω, α), platform commanded to
+(-Ω, -α); for the 'altaz' setup Ω and α are the commanded azimuth and elevation.
+The evaluation is vmapped, chunked and sharded over all local JAX devices.
+Write a range that starts with a minus sign with '=': --omega=-30:30:61.
+
+quantities (unit):
+  eta         η of eq. 34 (deg)
+  readout_az  exact azimuth readout of the ideal chain (deg)
+  readout_el  exact elevation readout of the ideal chain (deg)
+  gap_az      exact azimuth readout minus eq. 34's prediction -η (arcsec)
+  gap_el      exact elevation readout, which eq. 34 takes as 0 (arcsec)
+  twist_gap   exact twist minus eq. 33's spin of the platform's -Ω turn (arcsec)"""
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    from isp_jax.sweep import DEFAULT_CHUNK, QUANTITIES
+
+    parser = subparsers.add_parser(
+        "sweep",
+        help="evaluate η, exact readouts or their gaps over a grid of poses (npz + PNG)",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--quantity", default="eta", choices=sorted(QUANTITIES),
+        help="what to evaluate (see the list above for units; default eta)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--omega", default="-40:40:161", metavar="DEG0:DEG1:N",
+        help="turntable azimuth Ω axis: N points from DEG0 to DEG1 inclusive, degrees "
+        "(default -40:40:161, Figure 7's range)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--alpha", default="-20:20:81", metavar="DEG0:DEG1:N",
+        help="turntable elevation α axis: N points from DEG0 to DEG1 inclusive, degrees "
+        "(default -20:20:81)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--setup", default="paper", metavar="NAME",
+        help="kinematic chain for the readout quantities: paper, elevation_outer or altaz "
+        "(default paper)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--chunk", type=int, default=DEFAULT_CHUNK, metavar="N",
+        help=f"points per compiled chunk, bounds memory (integer >= 1; default {DEFAULT_CHUNK})",
+    )  # fmt: skip
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def parse_range(text: str, option: str) -> np.ndarray:
+    """``"DEG0:DEG1:N"`` -> ``N`` points from DEG0 to DEG1 inclusive (degrees)."""
+    parts = text.split(":")
+    try:
+        start, stop, n = float(parts[0]), float(parts[1]), int(parts[2])
+    except (IndexError, ValueError):
+        raise InputError(
+            f"{option}: expected DEG0:DEG1:N (e.g. -40:40:161), got {text!r}"
+        ) from None
+    if len(parts) != 3 or n < 1 or not np.isfinite([start, stop]).all():
+        raise InputError(
+            f"{option}: expected DEG0:DEG1:N with finite ends and N >= 1, got {text!r}"
+        )
+    if max(abs(start), abs(stop)) > 360.0:
+        raise InputError(f"{option}: angles are degrees within [-360, 360], got {text!r}")
+    return np.linspace(start, stop, n)
+
+
+def plot_surface(
+    path, omega_deg, alpha_deg, surface, *, label: str, title: str, marks=None
+) -> Path:
+    """A labelled colour map of ``surface[α, Ω]`` with a colour bar; returns the PNG path.
+
+    ``marks``: optional ``(omega_deg, alpha_deg)`` of poses to overlay (e.g. a measured grid).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), layout="constrained")
+    low, high = float(np.min(surface)), float(np.max(surface))
+    if low < 0.0 < high:  # signed: a diverging scale centred on zero
+        limit = max(-low, high)
+        style = {"cmap": "RdBu_r", "vmin": -limit, "vmax": limit}
+    else:
+        style = {"cmap": "viridis"}
+    mesh = ax.pcolormesh(omega_deg, alpha_deg, surface, shading="nearest", **style)
+    fig.colorbar(mesh, ax=ax, label=label)
+    if marks is not None:
+        ax.plot(*marks, "k.", ms=3, label="paper's 63 poses")
+        ax.legend(loc="lower right", fontsize=7)
+    ax.set_xlabel("turntable azimuth Ω (°)")
+    ax.set_ylabel("turntable elevation α (°)")
+    ax.set_title(title, fontsize=10)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return Path(path)
+
+
+def run(args) -> int:
+    from isp_jax.models.chain import SETUPS
+    from isp_jax.sweep import QUANTITIES, pose_surface
+
+    omega, alpha = parse_range(args.omega, "--omega"), parse_range(args.alpha, "--alpha")
+    if args.setup not in SETUPS:
+        raise InputError(f"--setup: unknown {args.setup!r}; expected one of {sorted(SETUPS)}")
+    if args.chunk < 1:
+        raise InputError(f"--chunk: must be an integer >= 1, got {args.chunk}")
+    q = QUANTITIES[args.quantity]
+    surface = pose_surface(q.name, omega, alpha, setup=args.setup, chunk_size=args.chunk)
+    with staged_output_dir(args.out) as stage:
+        np.savez(
+            stage / "sweep.npz", surface=surface, omega_deg=omega, alpha_deg=alpha,
+            quantity=q.name, unit=q.unit, setup=args.setup, description=q.description,
+            axes=np.array(["alpha_deg", "omega_deg"]),
+        )  # fmt: skip
+        title = f"{q.description} ({args.setup} setup)"
+        plot_surface(
+            stage / "sweep.png", omega, alpha, surface, label=f"{q.name} ({q.unit})", title=title
+        )
+    print(f"wrote {Path(args.out) / 'sweep.npz'} and sweep.png: {q.name} max |.| = "
+          f"{np.max(np.abs(surface)):.6g} {q.unit} over {surface.size} poses")  # fmt: skip
+    return 0

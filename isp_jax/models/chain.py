@@ -1,0 +1,402 @@
+"""The exact kinematic forward model: a chain of revolute joints read as (azimuth, elevation).
+
+Frames and conventions (ARCHITECTURE.md): lab frame with y horizontal from the
+mirror toward the autocollimator (North for a telescope), z up, x completing a
+right-handed frame (East). Every joint rotation is active and right-handed; the
+mirror normal (or line of sight) is nominally +y. Readouts of the unit vector n::
+
+    azimuth   A = atan2(n_x, n_y) (+ ac_zero_az)     in (-pi, pi]
+    elevation E = asin(n_z)       (+ ac_zero_el)     (evaluated as atan2(n_z, |n_xy|))
+
+Construction, from the lab outward (every rotation a unit quaternion)::
+
+    q_lab_target = J_1 J_2 ... [M] ... J_n,        n = q_lab_target C y
+    J_k = T_k R(a_k, s_k c_k + z_k) T_k*,          T_k = exp(t_ka e_a + t_kb e_b)
+    M   = exp(m_x x + m_y y + m_z z),              C = exp(c_x x + c_z z)
+
+``R(a, angle)`` is the rotation about the nominal axis ``a``, ``s_k`` the joint's
+sign, ``c_k`` its commanded angle and ``z_k`` its zero offset (``J_zero``). The
+axis tilt ``T_k`` turns the joint axis about the two other axes of the previous
+body (the lab axes at zero pose); the conjugation makes it a pure axis tilt
+(no effect at a zero joint angle), so it is not the same as a mounting rotation.
+``M`` (``mount_*``) sits between the turntable and the platform, ``C``
+(``mirror_collim_*`` or ``los_collim_*``) is the fixed small rotation of the
+normal in the last body.
+
+First-order effects (derived once, used for every term): a small lab-frame
+rotation vector ``w`` moves n by ``w x n``, so, at the ideal readout (A, E)::
+
+    δA = -w_z + tan E (w_x sin A + w_y cos A),      δE = w_x cos A - w_y sin A     (G)
+
+A small rotation ``p e`` inserted after the partial chain ``P`` (in that body's
+frame) is the lab rotation ``w = p P e``. Hence, with ``P_k`` the nominal chain
+inside joint k and ``R_k`` joint k's own nominal rotation: ``J_zero`` ->
+``w = p P_k a_k``; ``J_tilt_b`` -> ``w = p P_k (e_b - R_k e_b)``; ``mount_m`` ->
+``w = p P_mount e_m``; ``*_collim_m`` -> ``w = p Q e_m`` (Q the whole chain);
+``ac_zero_az`` -> ``δA = p``, ``ac_zero_el`` -> ``δE = p``. :func:`error_terms`
+writes each out for a given setup.
+
+Degeneracies a fit must know about: ``mount_z`` and ``platform_az_zero`` have the
+same first-order effect at every pose (identical when the platform azimuth axis
+is not tilted), and so do the zero offset of a first joint about z
+(``turntable_az_zero``) and ``-ac_zero_az`` (identical when that axis is not
+tilted). The counter-rotated poses add more; see
+``isp_jax.identifiability``.
+
+Ideal ``paper`` chain at (Ω, α, -Ω, -α) (tests/test_chain.py):
+``A = -η - Ω³ α² / 8 + ...`` (η of eq. 34, itself ``Ω α² / 2 + ...``) and
+``E = asin(sin α cos α (cos Ω - 1)) ≈ -α Ω² / 2``, an elevation coupling of the same
+order as η. With the turntable elevation axis outermost both are exactly zero.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Mapping
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+from jax.typing import ArrayLike
+
+from isp_jax._float64 import float64
+from isp_jax.algebra.quaternion import from_axis_angle, from_rotvec, qmul, qrotate
+from isp_jax.errors import InputError
+
+__all__ = [
+    "Joint",
+    "Setup",
+    "SETUPS",
+    "TARGETS",
+    "error_names",
+    "error_terms",
+    "ERROR_DOCS",
+    "readout",
+    "simulate_readout",
+    "counter_rotated_commands",
+    "wrap_angle",
+]
+
+AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+TARGETS = ("mirror", "line_of_sight")
+
+
+@dataclasses.dataclass(frozen=True)
+class Joint:
+    """One revolute joint: nominal lab ``axis`` at zero pose, its ``command`` key and ``sign``.
+
+    The joint turns by ``sign * commands[command] + <name>_zero`` about its (tilted) axis.
+    """
+
+    name: str
+    axis: str
+    command: str
+    sign: int = 1
+
+    def __post_init__(self):
+        if self.axis not in AXES:
+            raise ValueError(f"Joint {self.name!r}: axis must be one of 'x', 'y', 'z'")
+        if self.sign not in (1, -1):
+            raise ValueError(f"Joint {self.name!r}: sign must be +1 or -1, got {self.sign!r}")
+
+    @property
+    def tilt_axes(self) -> tuple[str, str]:
+        """The two lab axes the joint axis may tilt about (all but its own)."""
+        return tuple(a for a in "xyz" if a != self.axis)
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """A measurement setup: ``joints`` from the lab outward, read at ``target``.
+
+    ``target`` is ``"mirror"`` (a mirror normal read by an autocollimator, with
+    readout zero offsets) or ``"line_of_sight"`` (a telescope's pointing).
+    ``mount_after`` is the number of joints (from the lab) below the platform's
+    mounting rotation, or ``None`` when there is no platform on a turntable.
+    """
+
+    name: str
+    joints: tuple[Joint, ...]
+    target: str = "mirror"
+    mount_after: int | None = None
+
+    def __post_init__(self):
+        if self.target not in TARGETS:
+            raise ValueError(f"Setup {self.name!r}: target must be one of {TARGETS}")
+        if not self.joints:
+            raise ValueError(f"Setup {self.name!r}: needs at least one joint")
+        for field in ("name", "command"):
+            values = [getattr(j, field) for j in self.joints]
+            if len(set(values)) != len(values):
+                raise ValueError(f"Setup {self.name!r}: joint {field}s must be unique: {values}")
+        if self.mount_after is not None and not 0 < self.mount_after < len(self.joints):
+            raise ValueError(f"Setup {self.name!r}: mount_after must lie in 1..{len(self.joints)}")
+
+    @property
+    def commands(self) -> tuple[str, ...]:
+        """The keys ``readout`` needs in its ``commands`` dict, in chain order."""
+        return tuple(j.command for j in self.joints)
+
+    @property
+    def collim_prefix(self) -> str:
+        return "mirror" if self.target == "mirror" else "los"
+
+
+def _paper_joints(turntable_el_outermost: bool) -> tuple[Joint, ...]:
+    tt_az = Joint("turntable_az", "z", "turntable_az")
+    tt_el = Joint("turntable_el", "x", "turntable_el")
+    platform = (Joint("platform_az", "z", "platform_az"), Joint("platform_el", "x", "platform_el"))
+    turntable = (tt_el, tt_az) if turntable_el_outermost else (tt_az, tt_el)
+    return (*turntable, *platform)
+
+
+SETUPS: dict[str, Setup] = {
+    # READING_NOTES point 5: the chain whose exact readout eq. 34 approximates.
+    "paper": Setup("paper", _paper_joints(False), "mirror", mount_after=2),
+    # The turntable elevation axis outermost: counter-rotation cancels exactly.
+    "elevation_outer": Setup("elevation_outer", _paper_joints(True), "mirror", mount_after=2),
+    # A telescope: azimuth N=0 E=90 needs sign -1 (a positive turn about +z moves +y to -x).
+    "altaz": Setup(
+        "altaz", (Joint("az", "z", "az", sign=-1), Joint("el", "x", "el")), "line_of_sight"
+    ),
+}
+
+
+def _as_setup(setup: Setup | str) -> Setup:
+    if isinstance(setup, Setup):
+        return setup
+    if setup not in SETUPS:
+        raise InputError(f"unknown setup {setup!r}; expected one of {sorted(SETUPS)}")
+    return SETUPS[setup]
+
+
+def error_names(setup: Setup | str) -> tuple[str, ...]:
+    """All error-term names of ``setup``: joints (zero, tilts), mount, collimation, readout."""
+    setup = _as_setup(setup)
+    names = []
+    for j in setup.joints:
+        names += [f"{j.name}_zero"] + [f"{j.name}_tilt_{a}" for a in j.tilt_axes]
+    if setup.mount_after is not None:
+        names += ["mount_x", "mount_y", "mount_z"]
+    names += [f"{setup.collim_prefix}_collim_x", f"{setup.collim_prefix}_collim_z"]
+    if setup.target == "mirror":
+        names += ["ac_zero_az", "ac_zero_el"]
+    return tuple(names)
+
+
+# ---------------------------------------------------------------- the forward model
+
+
+def _vector(components: Mapping[str, Array]) -> Array:
+    """A lab vector ``(..., 3)`` from named components (missing ones zero)."""
+    zero = jnp.zeros(())
+    parts = jnp.broadcast_arrays(*(components.get(a, zero) for a in "xyz"))
+    return jnp.stack(parts, axis=-1)
+
+
+def _small_rotation(errors: Mapping[str, Array], prefix: str, axes: str) -> Array | None:
+    """``exp(sum_a errors[prefix_a] e_a)`` over the present terms, or None if none is."""
+    present = {a: errors[f"{prefix}_{a}"] for a in axes if f"{prefix}_{a}" in errors}
+    return from_rotvec(_vector(present)) if present else None
+
+
+def _joint_rotation(joint: Joint, errors: Mapping[str, Array], command: Array) -> Array:
+    """``T R(a, s c + z) T*``: the joint's rotation about its tilted axis ``T a``."""
+    angle = joint.sign * command + errors.get(f"{joint.name}_zero", 0.0)
+    axis = jnp.asarray(AXES[joint.axis])
+    tilt = _small_rotation(errors, f"{joint.name}_tilt", "".join(joint.tilt_axes))
+    # T R(a, angle) T* == R(T a, angle): rotate the axis, not the whole rotation.
+    return from_axis_angle(axis if tilt is None else qrotate(tilt, axis), angle)
+
+
+def _chain(setup: Setup, errors: Mapping[str, Array], commands: Mapping[str, Array]) -> Array:
+    """``q_lab_target``: the product of the joints (and the mount) from the lab outward."""
+    q = None
+    for k, joint in enumerate(setup.joints):
+        if k == setup.mount_after:
+            mount = _small_rotation(errors, "mount", "xyz")
+            q = q if mount is None else qmul(q, mount)
+        r = _joint_rotation(joint, errors, commands[joint.command])
+        q = r if q is None else qmul(q, r)
+    return q
+
+
+def _boresight(setup: Setup, errors: Mapping[str, Array]) -> Array:
+    """The target direction in the last body, ``C y`` (collimation applied)."""
+    y = jnp.asarray(AXES["y"])
+    collim = _small_rotation(errors, f"{setup.collim_prefix}_collim", "xz")
+    return y if collim is None else qrotate(collim, y)
+
+
+def _az_el(n: Array) -> tuple[Array, Array]:
+    """Azimuth ``atan2(n_x, n_y)`` and elevation ``asin(n_z)`` of unit vectors ``n``.
+
+    The elevation is evaluated as ``atan2(n_z, |n_xy|)`` (accurate near ±90°,
+    no asin clipping); ``|n_xy|`` uses a safe square root so gradients stay
+    finite. At the zenith the azimuth itself is undefined.
+    """
+    sq = n[..., 0] ** 2 + n[..., 1] ** 2
+    small = sq < jnp.finfo(n.dtype).tiny
+    horizontal = jnp.where(small, 0.0, jnp.sqrt(jnp.where(small, 1.0, sq)))
+    return jnp.arctan2(n[..., 0], n[..., 1]), jnp.arctan2(n[..., 2], horizontal)
+
+
+def _checked(
+    setup: Setup, errors: Mapping[str, ArrayLike] | None, commands: Mapping[str, ArrayLike]
+) -> tuple[dict[str, Array], dict[str, Array]]:
+    errors = dict(errors or {})
+    valid = error_names(setup)
+    unknown = sorted(set(errors) - set(valid))
+    if unknown:
+        raise InputError(
+            f"errors: unknown names {unknown} for setup {setup.name!r}; valid: {valid}"
+        )
+    missing = [c for c in setup.commands if c not in commands]
+    extra = sorted(set(commands) - set(setup.commands))
+    if missing or extra:
+        raise InputError(
+            f"commands: setup {setup.name!r} needs exactly {setup.commands}; "
+            f"missing {missing}, unknown {extra}"
+        )
+    return (
+        {k: _as_float(v) for k, v in errors.items()},
+        {k: _as_float(commands[k]) for k in setup.commands},
+    )
+
+
+def _as_float(x: ArrayLike) -> Array:
+    """A JAX array of a floating dtype (integers such as ``0`` become the default float)."""
+    x = jnp.asarray(x)
+    return x if jnp.issubdtype(x.dtype, jnp.inexact) else x.astype(jnp.result_type(float))
+
+
+def readout(
+    setup: Setup | str,
+    errors: Mapping[str, ArrayLike] | None,
+    commands: Mapping[str, ArrayLike],
+) -> tuple[Array, Array]:
+    """Exact readout ``(A, E)`` in radians of ``setup`` at ``commands`` with ``errors``.
+
+    ``errors``: name -> radians (see :func:`error_names`; missing names are zero,
+    unknown names raise). ``commands``: command key -> radians, broadcast with each
+    other and with the errors. Pure and jittable with ``setup`` static, vmappable
+    over poses and parameter sets, differentiable in the errors. Azimuth in
+    ``(-pi, pi]`` before ``ac_zero_az`` is added: wrap residuals with :func:`wrap_angle`.
+    """
+    setup = _as_setup(setup)
+    errors, commands = _checked(setup, errors, commands)
+    return _readout(setup, errors, commands)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _readout(setup: Setup, errors: dict[str, Array], commands: dict[str, Array]):
+    # Jitted so that eager calls compile once per (setup, error names, shapes)
+    # instead of dispatching each small op; inside a caller's jit it is inlined.
+    n = qrotate(_chain(setup, errors, commands), _boresight(setup, errors))
+    az, el = _az_el(n)
+    return az + errors.get("ac_zero_az", 0.0), el + errors.get("ac_zero_el", 0.0)
+
+
+@float64
+def simulate_readout(
+    setup: Setup | str,
+    errors: Mapping[str, ArrayLike] | None,
+    commands: Mapping[str, ArrayLike],
+) -> tuple[Array, Array]:
+    """:func:`readout` for direct use: float64 inputs and outputs whatever the global flag."""
+    errors = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in (errors or {}).items()}
+    commands = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in commands.items()}
+    return readout(setup, errors, commands)
+
+
+def counter_rotated_commands(omega: ArrayLike, alpha: ArrayLike) -> dict[str, Array]:
+    """Commands of the paper's calibration: turntable ``(Ω, α)``, platform ``(-Ω, -α)`` (rad)."""
+    omega, alpha = jnp.broadcast_arrays(jnp.asarray(omega), jnp.asarray(alpha))
+    return {
+        "turntable_az": omega,
+        "turntable_el": alpha,
+        "platform_az": -omega,
+        "platform_el": -alpha,
+    }
+
+
+def wrap_angle(x: ArrayLike) -> Array:
+    """Wrap angles (rad) into ``[-pi, pi)``; use it on azimuth residuals."""
+    return jnp.mod(jnp.asarray(x) + jnp.pi, 2.0 * jnp.pi) - jnp.pi
+
+
+# ------------------------------------------------- documentation of every error term
+
+_G_RULE = (
+    "(δA, δE) = G(A, E) w: δA = -w_z + tan E (w_x sin A + w_y cos A), δE = w_x cos A - w_y sin A"
+)
+
+
+def _rot_text(joint: Joint) -> str:
+    arg = joint.command if joint.sign == 1 else f"-{joint.command}"
+    return f"R{joint.axis}({arg})"
+
+
+def _prefix_text(setup: Setup, k: int) -> str:
+    return " ".join(_rot_text(j) for j in setup.joints[:k]) or "I"
+
+
+def _joint_terms(setup: Setup, k: int) -> dict[str, tuple[str, str]]:
+    j, p = setup.joints[k], _prefix_text(setup, k)
+    terms = {
+        f"{j.name}_zero": (
+            f"encoder zero offset of {j.name}, added to its angle (rad)",
+            f"w = p {p} {j.axis}^; {_G_RULE}",
+        )
+    }
+    for a in j.tilt_axes:
+        terms[f"{j.name}_tilt_{a}"] = (
+            f"tilt of the {j.name} axis about the previous body's {a} axis (rad)",
+            f"w = p {p} ({a}^ - {_rot_text(j)} {a}^); {_G_RULE}",
+        )
+    return terms
+
+
+def _fixed_terms(setup: Setup) -> dict[str, tuple[str, str]]:
+    terms = {}
+    if setup.mount_after is not None:
+        p = _prefix_text(setup, setup.mount_after)
+        for a in "xyz":
+            terms[f"mount_{a}"] = (
+                f"mounting rotation of the platform on the turntable about {a} (rad)",
+                f"w = p {p} {a}^; {_G_RULE}",
+            )
+    q, what = _prefix_text(setup, len(setup.joints)), setup.collim_prefix
+    for a in "xz":
+        terms[f"{what}_collim_{a}"] = (
+            f"collimation: fixed rotation of the {what} normal about the last body's {a} (rad)",
+            f"w = p {q} {a}^; {_G_RULE}",
+        )
+    if setup.target == "mirror":
+        terms["ac_zero_az"] = ("autocollimator azimuth zero offset (rad)", "δA = p, δE = 0")
+        terms["ac_zero_el"] = ("autocollimator elevation zero offset (rad)", "δA = 0, δE = p")
+    return terms
+
+
+def error_terms(setup: Setup | str) -> dict[str, tuple[str, str]]:
+    """Per error name of ``setup``: (one-line meaning, first-order effect on (δA, δE)).
+
+    ``p`` is the term's value, ``x^ y^ z^`` the lab unit vectors, ``Ra(c)`` the
+    nominal joint rotations, (A, E) the ideal readout; see the module docstring.
+    """
+    setup = _as_setup(setup)
+    terms = {}
+    for k in range(len(setup.joints)):
+        terms |= _joint_terms(setup, k)
+    terms |= _fixed_terms(setup)
+    return terms
+
+
+# Every name of every built-in setup. Names shared by setups (mount, mirror, readout,
+# and the joints of paper / elevation_outer) carry the text of the first setup in
+# SETUPS that has them; error_terms(setup) gives a setup's own formulas.
+ERROR_DOCS: dict[str, tuple[str, str]] = {}
+for _setup in SETUPS.values():
+    ERROR_DOCS |= {k: v for k, v in error_terms(_setup).items() if k not in ERROR_DOCS}
+del _setup

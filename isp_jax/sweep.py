@@ -1,0 +1,267 @@
+"""Chunked, vmapped and sharded evaluation of a function over grids of poses or parameters.
+
+:func:`sweep_points` maps a per-point function over the leading axis of a
+pytree of arrays; :func:`sweep_grid` over the Cartesian product of 1-D axes
+(the product is never materialised: each chunk's points are computed from their
+flat indices). Both:
+
+- compile ``jax.vmap(fn)`` **once**, for one fixed chunk size, and loop over
+  chunks in Python; the last chunk is padded with copies of the last point, so
+  memory is bounded by the chunk, not by the grid (a 4096 x 4096 surface is
+  256 chunks of 65,536 points);
+- shard each chunk over a 1-D mesh of all devices (``NamedSharding(mesh,
+  P("d"))``), the chunk size rounded up to a multiple of the device count;
+- build each chunk with ``jax.make_array_from_callback``, so every process only
+  materialises the rows of its own devices. Under ``jax.distributed`` the same
+  code runs unchanged: ``jax.devices()`` is then the global device list, every
+  process computes the same chunk boundaries from the same axes, feeds its local
+  shards, and the result is gathered with ``process_allgather`` (tested with two
+  CPU processes; CPU collectives need ``jax_cpu_collectives_implementation="gloo"``);
+- keep one chunk in flight while the previous one is copied back (JAX's
+  asynchronous dispatch overlaps the two).
+
+:data:`QUANTITIES` are the surfaces over the turntable pose ``(Ω, α)`` that
+``isp-jax sweep`` and the experiments draw.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from isp_jax._float64 import float64
+from isp_jax.algebra.quaternion import from_axis_angle
+from isp_jax.errors import InputError
+from isp_jax.models import chain
+from isp_jax.models.eta import eta
+from isp_jax.rotation import paper_decomposition, twist_angle
+
+__all__ = [
+    "DEFAULT_CHUNK",
+    "Quantity",
+    "QUANTITIES",
+    "device_mesh",
+    "sweep_grid",
+    "sweep_points",
+    "pose_surface",
+]
+
+DEFAULT_CHUNK = 65_536
+ARCSEC_PER_RAD = 180.0 * 3600.0 / math.pi
+DEG_PER_RAD = 180.0 / math.pi
+
+
+def device_mesh(devices: Sequence[jax.Device] | None = None) -> Mesh:
+    """A 1-D mesh ``("d",)`` over ``devices`` (default all; global under jax.distributed)."""
+    return Mesh(np.array(devices if devices is not None else jax.devices()), ("d",))
+
+
+def _chunk_size(requested: int, n_devices: int) -> int:
+    if not isinstance(requested, int | np.integer) or requested < 1:
+        raise InputError(f"chunk_size must be a positive integer, got {requested!r}")
+    return int(math.ceil(requested / n_devices) * n_devices)
+
+
+def _to_host(x: jax.Array) -> np.ndarray:
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+    return np.asarray(x)
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(fn: Callable, sharding: NamedSharding):
+    # Keyed on the function object: the same fn (and chunk shape) reuses its compile.
+    return jax.jit(jax.vmap(fn), in_shardings=sharding, out_shardings=sharding)
+
+
+@functools.lru_cache(maxsize=64)
+def _star(fn: Callable) -> Callable:
+    """``p -> fn(*p)``, one wrapper per ``fn`` so :func:`_compiled` can cache it."""
+    return lambda p: fn(*p)
+
+
+def _run(fn, n_points: int, rows, *, chunk_size: int, mesh: Mesh | None):
+    """Evaluate ``vmap(fn)`` chunk by chunk; ``rows(flat_indices)`` gives a chunk's inputs."""
+    mesh = mesh if mesh is not None else device_mesh()
+    sharding = NamedSharding(mesh, P("d"))
+    # small grids run as one chunk of their own size (rounded to the device count)
+    chunk = min(_chunk_size(chunk_size, mesh.size), _chunk_size(n_points, mesh.size))
+    compiled = _compiled(fn, sharding)
+
+    def dispatch(start: int):
+        flat = np.minimum(np.arange(start, start + chunk), n_points - 1)  # pad with the last
+        host = rows(flat)
+        leaves, tree = jax.tree.flatten(host)
+        arrays = [
+            jax.make_array_from_callback(leaf.shape, sharding, lambda idx, leaf=leaf: leaf[idx])
+            for leaf in leaves
+        ]
+        return compiled(jax.tree.unflatten(tree, arrays))
+
+    result, pending = None, None
+    for start in range(0, n_points, chunk):
+        current = (start, dispatch(start))  # dispatched before the previous one is copied back
+        if pending is not None:
+            result = _store(result, *pending, n_points)
+        pending = current
+    return _store(result, *pending, n_points)
+
+
+def _store(result, start: int, out, n_points: int):
+    """Copy a chunk's valid rows into the preallocated host result (allocated on first use)."""
+    host = jax.tree.map(_to_host, out)
+    if result is None:
+        result = jax.tree.map(lambda x: np.empty((n_points, *x.shape[1:]), x.dtype), host)
+    stop = min(n_points, start + jax.tree.leaves(host)[0].shape[0])
+
+    def put(dst, src):
+        dst[start:stop] = src[: stop - start]
+        return dst
+
+    return jax.tree.map(put, result, host)
+
+
+@float64
+def sweep_points(
+    fn: Callable, points, *, chunk_size: int = DEFAULT_CHUNK, mesh: Mesh | None = None
+):
+    """``fn`` over the leading axis of the pytree ``points``, as numpy arrays ``(n, ...)``.
+
+    ``fn`` takes one point (the pytree with the leading axis removed) and
+    returns a pytree of arrays. One compiled program serves every chunk.
+    """
+    leaves = [np.asarray(x) for x in jax.tree.leaves(points)]
+    if not leaves or any(x.ndim == 0 for x in leaves):
+        raise InputError("points: need arrays with a leading point axis")
+    n = leaves[0].shape[0]
+    if n == 0 or any(x.shape[0] != n for x in leaves):
+        raise InputError(
+            f"points: leading axes must agree and be > 0, got {[x.shape for x in leaves]}"
+        )
+    host = jax.tree.map(np.asarray, points)
+    return _run(
+        fn, n, lambda flat: jax.tree.map(lambda x: x[flat], host), chunk_size=chunk_size, mesh=mesh
+    )
+
+
+@float64
+def sweep_grid(
+    fn: Callable, axes: Sequence, *, chunk_size: int = DEFAULT_CHUNK, mesh: Mesh | None = None
+):
+    """``fn(*values)`` over the Cartesian product of the 1-D ``axes`` (``ij`` order).
+
+    Returns numpy arrays of shape ``(len(axes[0]), len(axes[1]), ..., *out_shape)``.
+    """
+    axes = [np.asarray(a, dtype=np.float64) for a in axes]
+    if not axes or any(a.ndim != 1 or a.size == 0 for a in axes):
+        raise InputError("axes: need one or more non-empty 1-D arrays")
+    shape = tuple(a.size for a in axes)
+
+    def rows(flat):
+        return tuple(a[i] for a, i in zip(axes, np.unravel_index(flat, shape), strict=True))
+
+    out = _run(_star(fn), math.prod(shape), rows, chunk_size=chunk_size, mesh=mesh)
+    return jax.tree.map(lambda x: x.reshape(*shape, *x.shape[1:]), out)
+
+
+# ------------------------------------------------- surfaces over the turntable pose
+
+
+@dataclasses.dataclass(frozen=True)
+class Quantity:
+    """A surface over the pose ``(Ω, α)``: ``fn(setup, omega_rad, alpha_rad)`` in ``unit``."""
+
+    name: str
+    unit: str
+    description: str
+    fn: Callable
+
+
+def _commands(setup: chain.Setup, omega, alpha) -> dict:
+    """The paper's counter-rotation for a platform on a turntable; (az, el) for a mount."""
+    if set(setup.commands) == set(chain.counter_rotated_commands(0.0, 0.0)):
+        return chain.counter_rotated_commands(omega, alpha)
+    if len(setup.commands) == 2:
+        return dict(zip(setup.commands, (omega, alpha), strict=True))
+    raise InputError(f"setup {setup.name!r}: no (Ω, α) pose convention for {setup.commands}")
+
+
+def _readout(setup, omega, alpha, channel: int):
+    return chain.readout(setup, {}, _commands(setup, omega, alpha))[channel]
+
+
+def _twist_gap(setup, omega, alpha):
+    """Exact twist minus eq. 33's spin of the platform's -Ω turn about its axis tilted by α."""
+    axis = jnp.stack([0.0 * alpha, -jnp.sin(alpha), jnp.cos(alpha)], axis=-1)  # Rx(α) z
+    q = from_axis_angle(axis, -omega)
+    z = jnp.array([0.0, 0.0, 1.0])
+    return twist_angle(q, z) - paper_decomposition(q, z)[1]
+
+
+QUANTITIES: dict[str, Quantity] = {
+    q.name: q
+    for q in (
+        Quantity("eta", "deg", "η of eq. 34", lambda s, o, a: DEG_PER_RAD * eta(o, a)),
+        Quantity(
+            "readout_az", "deg", "exact azimuth readout, ideal chain",
+            lambda s, o, a: DEG_PER_RAD * _readout(s, o, a, 0),
+        ),
+        Quantity(
+            "readout_el", "deg", "exact elevation readout, ideal chain",
+            lambda s, o, a: DEG_PER_RAD * _readout(s, o, a, 1),
+        ),
+        Quantity(
+            "gap_az", "arcsec", "exact azimuth readout minus the eq. 34 prediction -η",
+            lambda s, o, a: ARCSEC_PER_RAD * (_readout(s, o, a, 0) + eta(o, a)),
+        ),
+        Quantity(
+            "gap_el", "arcsec", "exact elevation readout (eq. 34 predicts 0): the coupling",
+            lambda s, o, a: ARCSEC_PER_RAD * _readout(s, o, a, 1),
+        ),
+        Quantity(
+            "twist_gap", "arcsec", "exact twist minus eq. 33's spin of the platform turn",
+            lambda s, o, a: ARCSEC_PER_RAD * _twist_gap(s, o, a),
+        ),
+    )
+}  # fmt: skip
+
+
+def pose_surface(
+    quantity: str,
+    omega_deg: Sequence[float],
+    alpha_deg: Sequence[float],
+    *,
+    setup: chain.Setup | str = "paper",
+    chunk_size: int = DEFAULT_CHUNK,
+    mesh: Mesh | None = None,
+) -> np.ndarray:
+    """``QUANTITIES[quantity]`` over the grid, shape ``(len(alpha_deg), len(omega_deg))``.
+
+    Rows are elevations α, columns azimuths Ω (so ``imshow`` puts Ω on x).
+    """
+    if quantity not in QUANTITIES:
+        raise InputError(f"quantity: unknown {quantity!r}; expected one of {sorted(QUANTITIES)}")
+    setup = chain.SETUPS.get(setup, setup) if isinstance(setup, str) else setup
+    if not isinstance(setup, chain.Setup):
+        raise InputError(f"setup: unknown {setup!r}; expected one of {sorted(chain.SETUPS)}")
+    alpha = np.deg2rad(np.asarray(alpha_deg, dtype=np.float64))
+    omega = np.deg2rad(np.asarray(omega_deg, dtype=np.float64))
+    fn = _pose_fn(quantity, setup)
+    return sweep_grid(fn, [alpha, omega], chunk_size=chunk_size, mesh=mesh)
+
+
+@functools.lru_cache(maxsize=64)
+def _pose_fn(quantity: str, setup: chain.Setup) -> Callable:
+    """``(α, Ω) -> value``, one function object per (quantity, setup) so compiles are reused."""
+    q = QUANTITIES[quantity]
+    return lambda alpha, omega: q.fn(setup, omega, alpha)
