@@ -1,0 +1,166 @@
+"""The exact kinematic model of an alt-az mount, and how its terms map to TPOINT's.
+
+The mount is :mod:`isp_jax.models.chain`'s setup ``"altaz"``: the azimuth
+joint about the lab vertical (commanded with sign -1, so that azimuth runs
+North = 0 -> East = 90), the elevation joint about the East axis, and the line
+of sight along +y (North) in the last body. Given the raw (encoder) angles of
+an observation, the chain gives the exact direction the telescope points at,
+with the error terms as small rotations (radians inside, arcsec in ``theta``).
+
+First-order mapping (the linearised chain projected on TPOINT's terms; the
+coefficients are exact to 1e-15, checked in the tests)::
+
+    IA   = az_zero + el_tilt_z
+    IE   = el_zero + los_collim_x - az_tilt_x
+    CA   = los_collim_z - el_tilt_z
+    NPAE = az_tilt_y - el_tilt_y
+    AN   = az_tilt_x
+    AW   = az_tilt_y
+
+Why the mixed rows: a chain tilt ``T R T*`` is a pure tilt of the axis that
+leaves the pose at zero joint angle unchanged, whereas TPOINT's AN and AW are
+rigid tilts of the whole mount, which also move the zero pose (by IE and NPAE
+respectively). ``el_zero`` and ``los_collim_x`` are the same rotation (both
+about the elevation axis), and ``el_tilt_z`` is a combination of ``az_zero``
+and ``los_collim_z``: the default free set (:data:`DEFAULT_FREE`) leaves them
+out and is then equivalent, term for term, to IA, IE, CA, NPAE, AN, AW.
+
+TF and TX (tube flexure, ``dE = -TF cos E - TX cot E``) bend the tube and are
+no rigid rotation of any axis: the chain has no counterpart. They can be
+freed by name beside the chain terms and are then added to the elevation, as
+TPOINT does. The exact and the linear models differ at second order in the
+terms: on the MMT run by about (IA in rad) x (other terms), i.e. of order
+0.01 arcsec in the fitted values (measured in the tests).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+import jax.numpy as jnp
+import numpy as np
+
+from isp_jax.data import require_enough
+from isp_jax.errors import InputError
+from isp_jax.models.chain import error_names, readout, wrap_angle
+from isp_jax.pointing.tpoint_file import PointingRun
+from isp_jax.pointing.tpoint_terms import ARCSEC, TPOINT_TERMS, check_tx_elevation, run_data
+from isp_jax.problem import Problem
+
+__all__ = [
+    "SETUP",
+    "DEFAULT_FREE",
+    "FLEXURE_TERMS",
+    "TPOINT_FROM_CHAIN",
+    "to_tpoint",
+    "from_tpoint",
+    "altaz_kinematic_problem",
+]
+
+SETUP = "altaz"
+DEFAULT_FREE = ("az_zero", "el_zero", "los_collim_z", "el_tilt_y", "az_tilt_x", "az_tilt_y")
+FLEXURE_TERMS = ("TF", "TX")
+#: TPOINT term -> {chain term: coefficient}: the first-order mapping (module docstring)
+TPOINT_FROM_CHAIN: dict[str, dict[str, float]] = {
+    "IA": {"az_zero": 1.0, "el_tilt_z": 1.0},
+    "IE": {"el_zero": 1.0, "los_collim_x": 1.0, "az_tilt_x": -1.0},
+    "CA": {"los_collim_z": 1.0, "el_tilt_z": -1.0},
+    "NPAE": {"az_tilt_y": 1.0, "el_tilt_y": -1.0},
+    "AN": {"az_tilt_x": 1.0},
+    "AW": {"az_tilt_y": 1.0},
+}
+
+
+def to_tpoint(values_arcsec: dict[str, float]) -> dict[str, float]:
+    """Chain term values (arcsec, by name) -> the TPOINT terms they amount to, first order.
+
+    TF and TX, when present, are passed through unchanged.
+    """
+    out = {
+        name: sum(c * float(values_arcsec.get(k, 0.0)) for k, c in row.items())
+        for name, row in TPOINT_FROM_CHAIN.items()
+    }
+    return out | {k: float(values_arcsec[k]) for k in FLEXURE_TERMS if k in values_arcsec}
+
+
+def from_tpoint(values_arcsec: dict[str, float]) -> dict[str, float]:
+    """TPOINT term values (arcsec) -> the :data:`DEFAULT_FREE` chain terms equivalent to them.
+
+    The inverse of :func:`to_tpoint` on the default free set (first order);
+    TF and TX are passed through unchanged.
+    """
+    v = {k: float(values_arcsec.get(k, 0.0)) for k in TPOINT_FROM_CHAIN}
+    out = {
+        "az_zero": v["IA"],
+        "el_zero": v["IE"] + v["AN"],
+        "los_collim_z": v["CA"],
+        "el_tilt_y": v["AW"] - v["NPAE"],
+        "az_tilt_x": v["AN"],
+        "az_tilt_y": v["AW"],
+    }
+    return out | {k: float(values_arcsec[k]) for k in FLEXURE_TERMS if k in values_arcsec}
+
+
+def _check_free(free: Sequence[str] | None) -> tuple[str, ...]:
+    names = DEFAULT_FREE if free is None else tuple(free)
+    valid = error_names(SETUP) + FLEXURE_TERMS
+    unknown = [n for n in names if n not in valid]
+    if unknown:
+        raise InputError(f"free: unknown terms {unknown} for setup 'altaz'; valid: {valid}")
+    if len(set(names)) != len(names) or not names:
+        raise InputError(f"free: terms must be distinct and at least one; got {names}")
+    return names
+
+
+@functools.lru_cache(maxsize=64)
+def _residual_fn(names: tuple[str, ...]):
+    """Residuals of the exact chain at the raw angles, arcsec; cached per free set."""
+    chain = [k for k, n in enumerate(names) if n not in FLEXURE_TERMS]
+    flexure = [k for k, n in enumerate(names) if n in FLEXURE_TERMS]
+
+    def residual_fn(theta, data):
+        """``[wrap(A_obs - A) cos E_obs ..., E_obs - E ...]`` with (A, E) the chain's pointing."""
+        errors = {names[k]: theta[k] * ARCSEC for k in chain}
+        commands = {"az": data["raw_az"], "el": data["raw_el"]}
+        az, el = readout(SETUP, errors, commands)
+        for k in flexure:
+            el = el + theta[k] * ARCSEC * TPOINT_TERMS[names[k]].basis(0.0, data["obs_el"])[1]
+        r_az = wrap_angle(data["obs_az"] - az) / ARCSEC * jnp.cos(data["obs_el"])
+        return jnp.concatenate([r_az, (data["obs_el"] - el) / ARCSEC], axis=-1)
+
+    return residual_fn
+
+
+def altaz_kinematic_problem(
+    run: PointingRun, free: Sequence[str] | None = None, *, sigma_arcsec: float = 1.0
+) -> Problem:
+    """The ``kinematic`` :class:`Problem` (setup ``"altaz"``) of a pointing run.
+
+    ``free``: chain error names (:func:`isp_jax.models.chain.error_names`
+    of ``"altaz"``) and optionally ``"TF"``, ``"TX"``; default
+    :data:`DEFAULT_FREE`. Residuals and masks are laid out as in
+    :func:`isp_jax.pointing.tpoint_terms.tpoint_problem` (on sky, arcsec).
+    """
+    names = _check_free(free)
+    check_tx_elevation(run, names)
+    require_enough(2 * run.n_used, len(names), run.source)
+    return Problem(
+        names=names,
+        units=("arcsec",) * len(names),
+        residual_fn=_residual_fn(names),
+        data=run_data(run, sigma_arcsec),
+        channels=np.array(["az"] * run.n_obs + ["el"] * run.n_obs),
+        theta0=jnp.zeros(len(names)),
+        model="kinematic",
+        meta={
+            "source": run.source,
+            "caption": run.caption,
+            "setup": SETUP,
+            "azimuth_convention": "North=0, East=90 (converted from TPOINT's South=0)",
+            "n_obs": run.n_obs,
+            "n_masked": int(np.sum(run.masked)),
+            "residuals": "on sky: dA cos E, dE",
+            "tpoint_mapping": "isp_jax.pointing.altaz_kinematic.TPOINT_FROM_CHAIN",
+        },
+    )

@@ -1,0 +1,147 @@
+"""Reading TPOINT ALTAZ runs (issue 7, "Reading runs")."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from isp_jax.data import load_input
+from isp_jax.errors import InputError
+from isp_jax.pointing import PointingRun, read_tpoint, south_to_north_azimuth
+
+MMT = Path("/work/shared/data/pointing/mmt_k_and_e_20210821.dat")
+
+SMALL = """\
+! a small run written for the tests
+! second comment
+Test run, two good stars and one masked
+: ALTAZ
+: NODA
+-33 30 00.0 2024 3 1 10.0 800 1200.0 0.5
+180.0 45.0 180.1 45.05 12.5 rot
+ 90.0 30.0  90.1 30.05   ; a trailing comment
+; 270.0 60.0 270.1 60.05
+  0.0 70.0   0.1 70.05
+END
+1 2 3
+"""
+
+
+def _write(tmp_path, text, name="run.dat"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _err(tmp_path, text) -> InputError:
+    with pytest.raises(InputError) as info:
+        read_tpoint(_write(tmp_path, text))
+    return info.value
+
+
+def test_mmt_run_reads_all_80_stars_without_end():
+    run = read_tpoint(MMT)
+    assert isinstance(run, PointingRun)
+    assert run.n_obs == 80 and run.n_used == 80
+    assert run.caption == "MMT Pointing Data from 08/21/2021"
+    assert run.options == ("ALTAZ",)
+    assert run.has_end is False
+    assert run.site["date"] == "2021-08-21"
+    np.testing.assert_allclose(run.site["latitude_deg"], 31 + 41 / 60 + 19.6 / 3600)
+    assert run.site["temperature_C"] == 13.0 and run.site["pressure_mbar"] == 741.0
+    assert run.site["height_m"] == 2608.0 and run.site["relative_humidity"] == 0.75
+    assert run.lines[0] == 21 and run.lines[-1] == 100
+    assert 'This data set has a -5.9" offset in EL applied to correct for offset in' in (
+        run.comments
+    )
+
+
+def test_mmt_azimuth_is_converted_from_south_to_north_once():
+    run = read_tpoint(MMT)
+    # first star: observed A_S = 192.3860283 deg -> A_N = 12.3860283; raw -167.2778909 -> 12.72
+    np.testing.assert_allclose(np.degrees(run.obs_az[0]), 12.3860283, atol=1e-9)
+    np.testing.assert_allclose(np.degrees(run.raw_az[0]), 12.7221091, atol=1e-9)
+    np.testing.assert_allclose(np.degrees(run.obs_el[0]), 77.3468410111111, atol=1e-12)
+    assert np.all((run.obs_az >= 0) & (run.obs_az < 2 * np.pi))
+
+
+def test_south_to_north_azimuth_keeps_east_at_90():
+    deg = np.array([0.0, 90.0, 180.0, 270.0, -90.0, 359.0])
+    north = np.degrees(south_to_north_azimuth(np.deg2rad(deg)))
+    np.testing.assert_allclose(north, [180.0, 270.0, 0.0, 90.0, 90.0, 179.0], atol=1e-12)
+
+
+def test_small_run_masks_comments_extras_and_end(tmp_path):
+    run = read_tpoint(_write(tmp_path, SMALL))
+    assert run.n_obs == 4 and run.n_used == 3
+    np.testing.assert_array_equal(run.masked, [False, False, True, False])
+    assert run.extra == (("12.5", "rot"), (), (), ())
+    assert run.options == ("ALTAZ", "NODA")
+    assert run.has_end is True
+    np.testing.assert_array_equal(run.lines, [7, 8, 9, 10])
+    assert "a trailing comment" in run.comments
+    assert run.comments[:2] == ("a small run written for the tests", "second comment")
+    np.testing.assert_allclose(run.site["latitude_deg"], -33.5)
+    np.testing.assert_allclose(np.degrees(run.obs_az), [0.0, 270.0, 90.0, 180.0], atol=1e-12)
+    np.testing.assert_allclose(np.degrees(run.raw_el), [45.05, 30.05, 60.05, 70.05])
+
+
+@pytest.mark.parametrize(
+    ("text", "match", "line"),
+    [
+        (
+            SMALL.replace("180.0 45.0 180.1 45.05 12.5 rot", "180.0 45.0 180.1"),
+            "needs 4 columns",
+            7,
+        ),
+        (SMALL.replace("90.0 30.0  90.1", "90.0 3O.0  90.1"), "'3O.0' is not a number", 8),
+        (SMALL.replace("90.0 30.0  90.1", "90.0 nan  90.1"), "not a finite number", 8),
+        (SMALL.replace("0.0 70.0   0.1 70.05", "0.0 70.0 0.1 97.0"), "outside", 10),
+        (SMALL.replace("; 270.0 60.0 270.1 60.05", "; 270.0 60.0 270.1"), "needs 4 columns", 9),
+        (SMALL.replace("-33 30 00.0 2024", "-33 xx 00.0 2024"), "site record", 6),
+        (SMALL.replace("-33 30 00.0 2024 3 1 10.0 800 1200.0 0.5", "-33 30"), "latitude", 6),
+        (SMALL.replace("-33 30 00.0", "-33 75 00.0"), "not a latitude", 6),
+    ],
+)
+def test_malformed_runs_get_one_message_with_the_line(tmp_path, text, match, line):
+    err = _err(tmp_path, text)
+    assert err.line == line
+    assert match in str(err)
+    assert f"line {line}" in str(err)
+
+
+@pytest.mark.parametrize("mount", ["EQUAT", "GERMAN", "GIMBAL"])
+def test_non_altaz_runs_are_not_supported(tmp_path, mount):
+    err = _err(tmp_path, SMALL.replace(": ALTAZ", f": {mount}"))
+    assert "not supported" in str(err) and mount in str(err)
+
+
+def test_a_run_without_mount_option_is_refused_as_equatorial(tmp_path):
+    err = _err(tmp_path, SMALL.replace(": ALTAZ\n", ""))
+    assert "no ': ALTAZ' option line" in str(err) and "not supported" in str(err)
+
+
+def test_empty_incomplete_and_wrong_files(tmp_path):
+    assert "empty file" in str(_err(tmp_path, "! only comments\n"))
+    assert "no site record" in str(_err(tmp_path, "caption\n: ALTAZ\n"))
+    assert "no observations" in str(_err(tmp_path, "caption\n: ALTAZ\n+31 41 19.6\nEND\n"))
+    grid = "turntable_az_deg,turntable_el_deg,readout_az_arcsec\n0,0,1\n"
+    assert "use --format grid" in str(_err(tmp_path, grid))
+    binary = tmp_path / "run.bin"
+    binary.write_bytes(b"\x00\x01\x02")
+    with pytest.raises(InputError, match="binary"):
+        read_tpoint(binary)
+    with pytest.raises(InputError, match="no such file"):
+        read_tpoint(tmp_path / "absent.dat")
+
+
+def test_a_missing_caption_is_tolerated(tmp_path):
+    run = read_tpoint(_write(tmp_path, ": ALTAZ\n+31 41 19.6\n10 20 10.1 20.1\n"))
+    assert run.caption == "" and run.n_obs == 1 and run.has_end is False
+
+
+def test_load_input_detects_tpoint_runs(tmp_path):
+    assert isinstance(load_input(MMT), PointingRun)
+    assert isinstance(load_input(_write(tmp_path, SMALL), format="tpoint"), PointingRun)
+    with pytest.raises(InputError, match="use --format tpoint"):
+        load_input(MMT, format="grid")
