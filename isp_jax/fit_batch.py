@@ -1,0 +1,282 @@
+"""The same fit over a stack of grids: one jitted, vmapped call per chunk.
+
+``fit_batch(problem, data_stack)`` fits ``problem``'s model to every grid of
+``data_stack`` (a dict pytree of ``problem.data``'s structure, in which a leaf
+with one more leading axis than ``problem.data``'s is per grid and a leaf of
+the same shape is shared by all grids: e.g. stacked readouts, shared poses).
+
+Each chunk of ``chunk_size`` grids is one compiled call: the solve
+(:func:`isp_jax.fit.solve_one`, ``throw=False``), the Jacobian at the
+solution, its column-scaled SVD and the covariance ``s²(JᵀJ)⁻¹`` (as in
+:func:`isp_jax.fit.fit`, scaled by the residual variance ``s² = χ²/dof``). The
+last chunk is padded by repeating its last grid, so every call reuses one
+compiled program. A vmapped optimistix loop runs until the slowest member of
+its chunk stops, which is why chunks are kept to about a thousand.
+
+Per grid: ``value``, ``stderr``, ``converged``, ``iterations``, ``cost``,
+``residual_variance``, ``condition_number``, ``identifiable`` and a message.
+Where a grid's free set is not identifiable (relative singular value below
+``isp_jax.identifiability.DEFAULT_RTOL``) its ``stderr`` row is NaN and
+``identifiable`` is False: a batch has no room for ``None`` per grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from isp_jax._float64 import float64
+from isp_jax.errors import InputError
+from isp_jax.fit import (
+    DEFAULT_ATOL,
+    DEFAULT_MAX_STEPS,
+    DEFAULT_RTOL,
+    check_solver,
+    result_message,
+    solve_one,
+)
+from isp_jax.identifiability import DEFAULT_RTOL as RANK_RTOL
+from isp_jax.identifiability import weighted_whitened
+from isp_jax.problem import Problem
+
+__all__ = ["BatchFitResult", "fit_batch", "gauss_newton_fixed", "DEFAULT_CHUNK", "FIXED_GN"]
+
+DEFAULT_CHUNK = 1000
+#: the batch-only solver: exactly ``fixed_steps`` Gauss-Newton steps, no while loop
+FIXED_GN = "gauss_newton_fixed"
+DEFAULT_FIXED_STEPS = 6
+_BATCHED: dict[tuple, object] = {}
+
+
+@dataclass(frozen=True)
+class BatchFitResult:
+    """Per-grid results of :func:`fit_batch` (leading axis: the grid).
+
+    Attributes:
+        names, units: the free terms.
+        value, stderr: ``(n_grids, n_free)``, display units; ``stderr`` is NaN
+            on grids whose free set is not identifiable or whose ``dof`` is 0.
+        converged: ``(n_grids,)`` bool: solver success and a finite cost.
+        iterations, cost, residual_variance, condition_number, identifiable:
+            ``(n_grids,)``, as in :class:`isp_jax.fit.FitResult`.
+        codes: optimistix result code per grid (0 = success).
+        solver: the solver used.
+    """
+
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+    value: np.ndarray
+    stderr: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    cost: np.ndarray
+    residual_variance: np.ndarray
+    condition_number: np.ndarray
+    identifiable: np.ndarray
+    codes: np.ndarray
+    solver: str
+
+    def __len__(self) -> int:
+        return int(self.value.shape[0])
+
+    @property
+    def messages(self) -> tuple[str, ...]:
+        """Per grid: ``"converged"`` or the solver's reason."""
+        return tuple(result_message(c) for c in self.codes)
+
+    def normalised_errors(self, truth) -> np.ndarray:
+        """``(value - truth) / stderr`` per grid and term (``truth``: ``(n_free,)`` or per grid)."""
+        return (self.value - np.asarray(truth, dtype=np.float64)) / self.stderr
+
+
+def _uncertainty(jac, raw, data, weights, n_params):
+    """Covariance-derived numbers of one grid, inside the trace (see the module docstring)."""
+    white = jnp.sqrt(weights) * raw / data["sigma"]
+    chi2 = jnp.sum(white**2)
+    dof = jnp.sum((data["mask"] > 0) & (weights > 0)) - n_params
+    s2 = jnp.where(dof > 0, chi2 / jnp.maximum(dof, 1), jnp.nan)
+    norms = jnp.linalg.norm(jac, axis=0)
+    safe = jnp.where(norms > 0, norms, 1.0)
+    _, s, vt = jnp.linalg.svd(jac / safe, full_matrices=False)
+    ok = (s[-1] > RANK_RTOL * s[0]) & jnp.all(norms > 0) & (dof > 0)
+    s_safe = jnp.where(s > 0, s, 1.0)
+    var = jnp.sum((vt / s_safe[:, None]) ** 2, axis=0) / safe**2
+    stderr = jnp.where(ok, jnp.sqrt(s2 * var), jnp.nan)
+    cond = jnp.where(s[-1] > 0, s[0] / jnp.where(s[-1] > 0, s[-1], 1.0), jnp.inf)
+    return {"stderr": stderr, "cost": chi2, "s2": s2, "cond": cond, "ok": ok}
+
+
+def gauss_newton_fixed(residual_fn, n_steps: int, rtol: float, atol: float):
+    """``solve_one``-like ``(theta0, data, weights) -> dict`` with exactly ``n_steps`` GN steps.
+
+    No while loop: under ``vmap`` every grid does the same work, so a chunk is
+    not held up by its slowest member. Each step solves ``J δ = -r`` by least
+    squares (SVD, so a rank-deficient grid does not produce NaN). Converged
+    (code 0) when the last step moved no term by more than
+    ``atol + rtol·max(1, max|θ|)``; otherwise the code of "maximum number of
+    steps reached".
+    """
+    fn = weighted_whitened(residual_fn)
+    max_steps_code = optx.RESULTS.nonlinear_max_steps_reached._value
+
+    def step(theta, args):
+        jac = jax.jacfwd(fn)(theta, args)
+        delta = jnp.linalg.lstsq(jac, -fn(theta, args))[0]
+        return theta + delta, delta
+
+    def run(theta0, data, weights):
+        args = (data, weights)
+        theta, deltas = jax.lax.scan(lambda t, _: step(t, args), theta0, length=n_steps)
+        # max-norm test: float noise in a step scales with the largest term, not each one
+        small = jnp.max(jnp.abs(deltas[-1])) <= atol + rtol * jnp.maximum(
+            1.0, jnp.max(jnp.abs(theta))
+        )
+        raw = jnp.where(data["mask"] > 0, residual_fn(theta, data), 0.0)
+        code = jnp.where(small, 0, max_steps_code)
+        return {
+            "theta": theta,
+            "code": code,
+            "steps": jnp.asarray(n_steps),
+            "raw": raw,
+        }
+
+    return run
+
+
+def _batched(problem: Problem, in_axes, solver, rtol, atol, max_steps):
+    key = (problem.residual_fn, str(in_axes), solver, rtol, atol, max_steps, problem.n_params)
+    if key not in _BATCHED:
+        if solver == FIXED_GN:
+            run = gauss_newton_fixed(problem.residual_fn, max_steps, rtol, atol)
+        else:
+            run = solve_one(problem.residual_fn, solver, rtol, atol, max_steps)
+        fn = weighted_whitened(problem.residual_fn)
+
+        def one(theta0, data, weights):
+            out = run(theta0, data, weights)
+            jac = jax.jacfwd(fn)(out["theta"], (data, weights))
+            return out | _uncertainty(jac, out["raw"], data, weights, problem.n_params)
+
+        _BATCHED[key] = jax.jit(jax.vmap(one, in_axes=(0, in_axes, 0)))
+    return _BATCHED[key]
+
+
+def _batch_axes(reference, stack):
+    """``(treedef, leaves, axes, n_grids)``: axis 0 for per-grid leaves, None for shared ones."""
+    ref_leaves, treedef = jax.tree.flatten(reference)
+    try:
+        leaves = treedef.flatten_up_to(stack)
+    except (ValueError, TypeError) as err:
+        raise InputError(f"data_stack must have the structure of problem.data: {err}") from None
+    axes, sizes = [], set()
+    for ref, leaf in zip(ref_leaves, leaves, strict=True):
+        ref_shape, shape = np.shape(ref), np.shape(leaf)
+        if shape == ref_shape:
+            axes.append(None)
+        elif shape[1:] == ref_shape:
+            axes.append(0)
+            sizes.add(shape[0])
+        else:
+            raise InputError(f"data_stack leaf of shape {shape} does not match {ref_shape}")
+    if len(sizes) != 1:
+        raise InputError(f"data_stack needs one common leading (grid) axis; found {sorted(sizes)}")
+    return treedef, leaves, axes, sizes.pop()
+
+
+def _rows(leaf, start: int, stop: int, size: int):
+    """Rows ``start:stop`` of ``leaf``, padded to ``size`` by repeating the last row."""
+    rows = np.asarray(leaf)[start:stop]
+    pad = [(0, size - rows.shape[0])] + [(0, 0)] * (rows.ndim - 1)
+    return jnp.asarray(np.pad(rows, pad, mode="edge"))
+
+
+def _chunk(treedef, leaves, axes, start, stop, size):
+    chunk = [
+        jnp.asarray(leaf) if axis is None else _rows(leaf, start, stop, size)
+        for leaf, axis in zip(leaves, axes, strict=True)
+    ]
+    return treedef.unflatten(chunk)
+
+
+def _theta0_stack(problem: Problem, theta0, n: int) -> np.ndarray:
+    theta0 = np.asarray(problem.theta0 if theta0 is None else theta0, dtype=np.float64)
+    if theta0.shape == (problem.n_params,):
+        return np.broadcast_to(theta0, (n, problem.n_params))
+    if theta0.shape == (n, problem.n_params):
+        return theta0
+    raise InputError(f"theta0 has shape {theta0.shape}; expected ({problem.n_params},) or "
+                     f"({n}, {problem.n_params})")  # fmt: skip
+
+
+def _collect(parts, n, problem, solver) -> BatchFitResult:
+    cat = {k: np.concatenate([p[k] for p in parts])[:n] for k in parts[0]}
+    converged = (cat["code"] == 0) & np.isfinite(cat["cost"])
+    converged &= np.all(np.isfinite(cat["theta"]), axis=1)
+    return BatchFitResult(
+        names=problem.names,
+        units=problem.units,
+        value=cat["theta"],
+        stderr=cat["stderr"],
+        converged=converged,
+        iterations=cat["steps"].astype(np.int64),
+        cost=cat["cost"],
+        residual_variance=cat["s2"],
+        condition_number=cat["cond"],
+        identifiable=cat["ok"].astype(bool),
+        codes=cat["code"].astype(np.int64),
+        solver=solver,
+    )
+
+
+@float64
+def fit_batch(
+    problem: Problem,
+    data_stack,
+    *,
+    solver: str = "lm",
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    max_steps: int = DEFAULT_MAX_STEPS,
+    chunk_size: int = DEFAULT_CHUNK,
+    theta0=None,
+    fixed_steps: int = DEFAULT_FIXED_STEPS,
+) -> BatchFitResult:
+    """Fit ``problem``'s model to each grid of ``data_stack``; see the module docstring.
+
+    Args:
+        problem: the model (its ``residual_fn``, names and structure of ``data``).
+        data_stack: ``problem.data``'s pytree with a leading grid axis on the
+            per-grid leaves (shared leaves keep ``problem.data``'s shape).
+        solver, rtol, atol, max_steps: as in :func:`isp_jax.fit.fit`, plus
+            ``"gauss_newton_fixed"``: exactly ``fixed_steps`` Gauss-Newton steps
+            per grid without a while loop (see :func:`gauss_newton_fixed`), several
+            times faster on the nearly linear calibration problems.
+        chunk_size: grids per compiled call.
+        theta0: start, ``(n_free,)`` for all grids or ``(n_grids, n_free)``.
+        fixed_steps: steps of ``"gauss_newton_fixed"``.
+    """
+    if solver == FIXED_GN:
+        max_steps = int(fixed_steps)
+        if max_steps < 1:
+            raise InputError(f"fixed_steps={fixed_steps!r} must be a positive integer")
+    else:
+        check_solver(solver)
+    if int(chunk_size) < 1:
+        raise InputError(f"chunk_size={chunk_size!r} must be a positive integer")
+    treedef, leaves, axes, n = _batch_axes(problem.data, data_stack)
+    starts = _theta0_stack(problem, theta0, n)
+    size = min(int(chunk_size), n)
+    in_axes = treedef.unflatten(axes)
+    call = _batched(problem, in_axes, solver, float(rtol), float(atol), int(max_steps))
+    parts = []
+    for start in range(0, n, size):
+        stop = min(start + size, n)
+        data = _chunk(treedef, leaves, axes, start, stop, size)
+        theta = _rows(starts, start, stop, size)
+        weights = jnp.ones((size, np.shape(problem.mask)[0]))
+        parts.append(jax.tree.map(np.asarray, call(theta, data, weights)))
+    return _collect(parts, n, problem, solver)

@@ -1,0 +1,282 @@
+"""Which free terms a grid can separate: SVD of the whitened Jacobian.
+
+Method. ``J`` is the Jacobian of the whitened residuals (``mask·r/σ``) with
+respect to the free terms at the solution. Each column is divided by its
+norm (a term's overall sensitivity says nothing about whether it can be
+told apart from the others, and arcsec-scaled terms differ by orders of
+magnitude in sensitivity), giving ``J_s``. Its singular values, relative to
+the largest, decide the rank:
+
+    rank = #{ i : s_i / s_max > rtol },   rtol = 1e-6 by default.
+
+A relative singular value of 1e-6 means that some combination of terms is
+determined 10^6 times worse than the best-determined one: for calibration
+purposes such a combination is not separable, whatever a numerical-rank
+rule would say. Zero columns (terms the data do not see at all) count as
+rank-deficient too.
+
+Named combinations. The terms are taken in their given order and a term is
+kept when the scaled columns of the terms kept so far plus its own still
+have a smallest relative singular value above ``rtol``. Each term left out
+is then written as a combination of the kept ones, ``J_j = Σ_k c_k J_k``,
+which is the null-space direction ``e_j - Σ_k c_k e_k`` in physical units:
+moving the terms along it leaves every residual unchanged (to first order).
+The report names these directions, says which combination the data do fix,
+and suggests fixing the terms left out (or freeing fewer terms).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "Combination",
+    "Identifiability",
+    "analyse",
+    "select_independent",
+    "weighted_whitened",
+    "jacobian_fn",
+    "DEFAULT_RTOL",
+]
+
+DEFAULT_RTOL = 1e-6
+# Coefficients below this fraction of the largest are dropped from a combination.
+_COEF_DROP = 1e-6
+
+
+def weighted_whitened(residual_fn):
+    """``(theta, (data, weights)) -> sqrt(w)·mask·r/σ``: what every solve minimises.
+
+    Unmeasured entries are 0 through a ``where`` (not a product), so a
+    non-finite model value there cannot leak in.
+    """
+
+    def fn(theta, args):
+        data, weights = args
+        raw = jnp.where(data["mask"] > 0, residual_fn(theta, data), 0.0)
+        return jnp.sqrt(weights) * raw / data["sigma"]
+
+    return fn
+
+
+@functools.cache
+def jacobian_fn(residual_fn):
+    """Jitted ``(theta, data, weights) -> d(weighted whitened)/d theta`` (cached per function).
+
+    Shared by ``build_problem`` (default free sets) and ``fit`` (uncertainty),
+    so a problem's Jacobian is compiled once per process.
+    """
+    fn = weighted_whitened(residual_fn)
+    return jax.jit(lambda theta, data, w: jax.jacfwd(fn)(theta, (data, w)))
+
+
+@dataclass(frozen=True)
+class Combination:
+    """A direction in term space the data cannot see.
+
+    ``equivalent[k] = c_k``: changing the term ``dependent`` by ``x`` changes the
+    residuals exactly as changing each ``k`` by ``c_k·x`` does (to first order),
+    so only the combinations ``k + c_k·dependent`` are determined and the null
+    direction is ``e_dependent - Σ c_k e_k`` (physical units). ``dependent`` is
+    the term suggested for fixing. An empty ``equivalent`` means the term has
+    no effect on the readouts at all.
+    """
+
+    dependent: str
+    equivalent: dict[str, float]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return (self.dependent, *self.equivalent)
+
+    @property
+    def direction(self) -> dict[str, float]:
+        """The null-space direction, by name (largest magnitude 1)."""
+        raw = {self.dependent: 1.0} | {k: -c for k, c in self.equivalent.items()}
+        big = max(abs(v) for v in raw.values())
+        return {k: v / big for k, v in raw.items()}
+
+    def text(self) -> str:
+        """E.g. ``"ac_zero_az + turntable_az_zero cannot be separated: ac_zero_az acts on
+        the readouts like -turntable_az_zero"``."""
+        if not self.equivalent:
+            return f"{self.dependent} has no effect on the readouts of this grid"
+        like = " ".join(
+            f"{'-' if c < 0 else '+'} {_coef(abs(c))}{k}" for k, c in self.equivalent.items()
+        )
+        like = like[2:] if like.startswith("+ ") else "-" + like[2:]
+        return (
+            f"{' + '.join(self.names)} cannot be separated: {self.dependent} acts on the "
+            f"readouts like {like}"
+        )
+
+    def to_json(self) -> dict:
+        return {
+            "dependent": self.dependent,
+            "equivalent": dict(self.equivalent),
+            "direction": self.direction,
+            "text": self.text(),
+        }
+
+
+def _coef(c: float) -> str:
+    """A positive coefficient for text: '' for 1, else 4 significant digits and '·'."""
+    return "" if np.isclose(c, 1.0, rtol=1e-4) else f"{c:.4g}·"
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """Verdict on whether the free terms are separable from the grid.
+
+    Attributes:
+        identifiable: True when the column-scaled Jacobian has full rank.
+        rank: its rank at tolerance ``rtol`` (relative to the largest singular value).
+        names: the free terms, in order.
+        singular_values: of the column-scaled whitened Jacobian, descending.
+        condition_number: ``s_max / s_min`` of those (inf when ``s_min == 0``).
+        rtol: the rank tolerance used.
+        combinations: the non-separable directions, one per missing rank.
+        verdict: one sentence for reports.
+        suggestion: what to fix or free instead (empty when identifiable).
+    """
+
+    identifiable: bool
+    rank: int
+    names: tuple[str, ...]
+    singular_values: np.ndarray
+    condition_number: float
+    rtol: float
+    combinations: tuple[Combination, ...] = field(default_factory=tuple)
+    verdict: str = ""
+    suggestion: str = ""
+
+    def to_json(self) -> dict:
+        return {
+            "identifiable": self.identifiable,
+            "rank": self.rank,
+            "n_params": len(self.names),
+            "singular_values": [float(s) for s in self.singular_values],
+            "condition_number": _finite_or_none(self.condition_number),
+            "rtol": self.rtol,
+            "combinations": [c.to_json() for c in self.combinations],
+            "verdict": self.verdict,
+            "suggestion": self.suggestion,
+        }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def _scale_columns(jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    norms = np.linalg.norm(jac, axis=0)
+    safe = np.where(norms > 0, norms, 1.0)
+    return jac / safe, norms
+
+
+def _relative_smallest(cols: np.ndarray) -> float:
+    s = np.linalg.svd(cols, compute_uv=False)
+    return float(s[-1] / s[0]) if s[0] > 0 else 0.0
+
+
+def _greedy_keep(jac_s: np.ndarray, norms: np.ndarray, rtol: float) -> list[int]:
+    """Columns kept in order: each one only if the kept set stays above ``rtol``."""
+    kept: list[int] = []
+    for j in range(jac_s.shape[1]):
+        if norms[j] > 0 and _relative_smallest(jac_s[:, [*kept, j]]) > rtol:
+            kept.append(j)
+    return kept
+
+
+def _greedy_split(jac_s: np.ndarray, norms: np.ndarray, rtol: float):
+    """Left-out columns ``(j, kept, coefficients of column j on the kept columns)``."""
+    kept = _greedy_keep(jac_s, norms, rtol)
+    left_out = []
+    for j in range(jac_s.shape[1]):
+        if j in kept:
+            continue
+        if norms[j] == 0 or not kept:
+            left_out.append((j, (), np.zeros(0)))
+            continue
+        c, *_ = np.linalg.lstsq(jac_s[:, kept], jac_s[:, j], rcond=None)
+        left_out.append((j, tuple(kept), c))
+    return left_out
+
+
+def select_independent(jacobian, names, *, rtol: float = DEFAULT_RTOL) -> tuple[str, ...]:
+    """The terms of ``names``, in order, kept by the greedy rule of the module docstring.
+
+    A term is kept when the column-scaled Jacobian of the kept terms plus it
+    has smallest/largest singular value above ``rtol``.
+    """
+    jac_s, norms = _scale_columns(np.asarray(jacobian, dtype=np.float64))
+    return tuple(names[j] for j in _greedy_keep(jac_s, norms, rtol))
+
+
+def _combination(j, c_scaled, kept, names, norms) -> Combination:
+    # J_j = Σ c_k J_k in scaled columns is, in physical columns,
+    # J_j = Σ (norm_j c_k / norm_k) J_k.
+    if norms[j] == 0:
+        return Combination(dependent=names[j], equivalent={})
+    phys = {names[k]: norms[j] * ck / norms[k] for k, ck in zip(kept, c_scaled, strict=True)}
+    big = max(abs(v) for v in phys.values())
+    equivalent = {n: float(v) for n, v in phys.items() if abs(v) > _COEF_DROP * big}
+    return Combination(dependent=names[j], equivalent=equivalent)
+
+
+def analyse(jacobian, names, *, rtol: float = DEFAULT_RTOL) -> Identifiability:
+    """Identifiability of ``names`` from the whitened Jacobian ``(n_residuals, n_params)``."""
+    jac = np.asarray(jacobian, dtype=np.float64)
+    names = tuple(names)
+    if jac.ndim != 2 or jac.shape[1] != len(names):
+        raise ValueError(f"jacobian shape {jac.shape} does not match {len(names)} names")
+    jac_s, norms = _scale_columns(jac)
+    s = np.linalg.svd(jac_s, compute_uv=False) if jac.size else np.zeros(0)
+    s_max = s[0] if s.size else 0.0
+    rank = int(np.sum(s > rtol * s_max)) if s_max > 0 else 0
+    cond = float(s_max / s[-1]) if s.size and s[-1] > 0 else float("inf")
+    if rank == len(names):
+        return Identifiability(True, rank, names, s, cond, rtol, (), _verdict_ok(names, cond))
+    left_out = _greedy_split(jac_s, norms, rtol)
+    combos = tuple(_combination(j, c, kept, names, norms) for j, kept, c in left_out)
+    return Identifiability(
+        False,
+        rank,
+        names,
+        s,
+        cond,
+        rtol,
+        combos,
+        _verdict_bad(names, rank, combos),
+        _suggestion(combos, len(names) - rank),
+    )
+
+
+def _verdict_ok(names, cond: float) -> str:
+    return (
+        f"all {len(names)} free terms are identifiable from this grid "
+        f"(condition number of the column-scaled Jacobian {cond:.3g})"
+    )
+
+
+def _verdict_bad(names, rank: int, combos) -> str:
+    lines = "; ".join(c.text() for c in combos)
+    return (
+        f"NOT identifiable: the grid determines only {rank} of {len(names)} free terms; "
+        f"{lines}. Standard errors and correlations are not reported."
+    )
+
+
+def _suggestion(combos, missing: int) -> str:
+    if len(combos) < missing:
+        return (
+            f"{missing} combination(s) of the free terms are not separable; free fewer terms "
+            "or add poses that move them differently"
+        )
+    to_fix = ", ".join(c.dependent for c in combos)
+    return f"fix {to_fix} (e.g. at 0 arcsec) or leave it out of the free set"

@@ -1,0 +1,124 @@
+"""fit_batch: the same fit vmapped over a stack of grids, per-grid results and status."""
+
+import numpy as np
+import pytest
+
+from isp_jax.build import ARCSEC, build_problem
+from isp_jax.data import Grid, paper_poses
+from isp_jax.errors import InputError
+from isp_jax.fit import fit
+from isp_jax.fit_batch import fit_batch
+from isp_jax.models.paper_model import predict_az
+
+TRUTH = {"az_zero": 40.0, "az_nonorth": -25.0, "az_collim": 10.0}
+N_GRIDS, CHUNK, NOISE = 1000, 250, 3.0
+
+
+def paper_stack(rng, n):
+    omega, alpha = paper_poses()
+    clean = np.asarray(predict_az({k: v * ARCSEC for k, v in TRUTH.items()}, omega, alpha, -alpha))
+    grid = Grid(omega, alpha, -omega, -alpha, clean, None, source="stack")
+    problem = build_problem(grid, model="paper", sigma_arcsec=NOISE)
+    stack = dict(problem.data)
+    stack["readout_az"] = clean + rng.normal(0.0, NOISE * ARCSEC, (n, 63))
+    stack["mask"] = np.ones((n, 63))  # per grid, so the tests below share one compiled call
+    return problem, stack
+
+
+@pytest.fixture(scope="module")
+def batch():
+    problem, stack = paper_stack(np.random.default_rng(7), N_GRIDS)
+    return problem, stack, fit_batch(problem, stack, chunk_size=CHUNK)
+
+
+def test_recovery_of_simulated_truth_within_the_stated_standard_errors(batch):
+    """Over 1,000 seeds the normalised errors (value - truth)/stderr have mean 0 and spread 1."""
+    _, _, result = batch
+    assert len(result) == N_GRIDS and result.converged.all() and result.identifiable.all()
+    z = result.normalised_errors([TRUTH[n] for n in result.names])
+    assert np.all(np.abs(z.mean(axis=0)) < 0.12)
+    assert np.all(np.abs(z.std(axis=0) - 1.0) < 0.08)
+    assert np.mean(np.abs(z) < 1.96) == pytest.approx(0.95, abs=0.025)
+    assert result.messages[0] == "converged"
+
+
+def test_batch_members_equal_single_fits(batch):
+    problem, stack, result = batch
+    for i in (0, 1, N_GRIDS - 1):
+        data = dict(stack, readout_az=stack["readout_az"][i], mask=stack["mask"][i])
+        one = fit(problem.with_data(data))
+        np.testing.assert_allclose(result.value[i], one.value, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(result.stderr[i], one.stderr, rtol=1e-6)
+        assert abs(int(result.iterations[i]) - one.iterations) <= 2  # batched float rounding
+        assert result.cost[i] == pytest.approx(one.cost, rel=1e-9)
+
+
+def test_padded_last_chunk_and_fixed_gauss_newton(batch):
+    problem, stack, result = batch
+    n = CHUNK + 10  # the second chunk is padded to CHUNK by repeating its last grid
+    part = dict(stack, readout_az=stack["readout_az"][:n], mask=stack["mask"][:n])
+    again = fit_batch(problem, part, chunk_size=CHUNK)
+    np.testing.assert_array_equal(again.value, result.value[:n])
+    fast = fit_batch(problem, part, solver="gauss_newton_fixed", fixed_steps=4, chunk_size=CHUNK)
+    assert fast.converged.all() and (fast.iterations == 4).all()
+    np.testing.assert_allclose(fast.value, result.value[:n], rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(fast.stderr, result.stderr[:n], rtol=1e-6)
+
+
+def test_per_grid_status_and_identifiability(batch):
+    problem, stack, _ = batch
+    level = np.isclose(paper_poses()[1], 0.0)  # E = 0: tan E = 0, sec E = 1
+    readouts, masks = stack["readout_az"][:CHUNK].copy(), stack["mask"][:CHUNK].copy()
+    masks[3] = level  # grid 3 measured only at E = 0: not identifiable
+    readouts[5, 10] = np.nan  # grid 5 has a NaN readout marked as measured: no finite cost
+    result = fit_batch(problem, dict(stack, readout_az=readouts, mask=masks), chunk_size=CHUNK)
+    others = ~np.isin(np.arange(CHUNK), [3, 5])
+    assert not result.identifiable[3] and np.isnan(result.stderr[3]).all()
+    assert not result.converged[5]
+    assert result.identifiable[others].all() and result.converged[others].all()
+    assert np.isfinite(result.stderr[others]).all()
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (lambda s: s | {"readout_az": s["readout_az"][:, :10]}, "does not match"),
+        (lambda s: s | {"sigma": np.ones((3, 63))}, "common leading"),
+        (lambda s: s | {"sigma": np.ones((3, 7))}, "does not match"),
+        (lambda s: {"readout_az": s["readout_az"]}, "structure"),
+    ],
+)
+def test_bad_stacks_raise_input_error(batch, change, match):
+    problem, stack, _ = batch
+    with pytest.raises(InputError, match=match):
+        fit_batch(problem, change(dict(stack)))
+
+
+def test_bad_options_raise_input_error(batch):
+    problem, stack, _ = batch
+    with pytest.raises(InputError, match="solver"):
+        fit_batch(problem, stack, solver="newton")
+    with pytest.raises(InputError, match="chunk_size"):
+        fit_batch(problem, stack, chunk_size=0)
+    with pytest.raises(InputError, match="theta0"):
+        fit_batch(problem, stack, theta0=np.zeros(2))
+
+
+@pytest.mark.slow
+def test_kinematic_recovery_over_many_seeds():
+    """The default kinematic free set, 300 noisy simulated grids: normalised errors ~ N(0, 1)."""
+    from test_build import TRUTH as KIN_TRUTH
+    from test_build import simulated_grid
+
+    rng = np.random.default_rng(11)
+    grid = simulated_grid(KIN_TRUTH)
+    problem = build_problem(grid)
+    stack = dict(problem.data)
+    for c in ("az", "el"):
+        clean = getattr(grid, f"readout_{c}")
+        stack[f"readout_{c}"] = clean + rng.normal(0.0, ARCSEC, (300, 63))
+    result = fit_batch(problem, stack, solver="gauss_newton_fixed", chunk_size=300)
+    assert result.converged.all()
+    z = result.normalised_errors([KIN_TRUTH[n] for n in result.names])
+    assert np.all(np.abs(z.mean(axis=0)) < 0.2)
+    assert np.all(np.abs(z.std(axis=0) - 1.0) < 0.12)
