@@ -13,6 +13,7 @@ import argparse
 import importlib
 import sys
 
+from isp_jax._cache import enable_compilation_cache
 from isp_jax.errors import InputError, NotConvergedError
 
 __all__ = ["main", "SUBCOMMANDS"]
@@ -44,6 +45,7 @@ def _build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
+    enable_compilation_cache()
     try:
         return int(args.func(args) or EXIT_OK)
     except InputError as exc:

@@ -1,0 +1,175 @@
+"""``isp-jax fit``: fit an error model to a measured grid or a TPOINT run and write a report.
+
+A thin shell: :func:`isp_jax.data.load_input` -> :func:`isp_jax.build.build_problem`
+-> :func:`isp_jax.fit.fit` -> :func:`isp_jax.report.write_fit_outputs`, all
+outputs staged by :func:`isp_jax.outputs.staged_output_dir` (nothing partial is
+left behind). Exit 0 on success, 2 on bad input, 3 when the fit did not
+converge (the results are written, with ``"converged": false``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from isp_jax.errors import InputError, NotConvergedError
+
+__all__ = ["add_parser", "run", "parse_names", "parse_fixed"]
+
+DESCRIPTION = """\
+Fit an error model to a measured grid (CSV) or a TPOINT alt-az run and write
+DIR/fit.json, DIR/report.md, DIR/report.html and the figures. Without an input
+file it fits the embedded example grid (the paper's 63 poses, SIMULATED).
+Error terms are in arcseconds everywhere; grid angles in degrees.
+Exit codes: 0 success, 2 bad input, 3 the fit did not converge (results written
+with "converged": false). Compiled code is kept in JAX's persistent cache, folder
+$ISP_JAX_CACHE_DIR (default ~/.cache/isp_jax/jax; set it to "off" to disable)."""
+
+
+def _add_model_options(parser) -> None:
+    parser.add_argument(
+        "--model", choices=("kinematic", "paper", "tpoint"), default=None,
+        help="kinematic: the exact forward model and its error terms (default for grids); "
+        "paper: eq. 34's η plus additive zero / tan / sec terms; tpoint: TPOINT's linear "
+        "alt-az terms (default for TPOINT runs)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--setup", default="paper", metavar="paper|elevation_outer",
+        help="the kinematic chain of a grid (default paper: turntable azimuth outermost, "
+        "platform on the turntable); TPOINT runs use the alt-az mount",
+    )  # fmt: skip
+    parser.add_argument(
+        "--free", metavar="a,b,...",
+        help="comma-separated error terms to fit (catalog names, e.g. "
+        "platform_el_tilt_y,ac_zero_az); default: the model's documented default free set",
+    )  # fmt: skip
+    parser.add_argument(
+        "--fix", metavar="name=arcsec,...",
+        help="hold terms fixed at values in arcsec, e.g. mount_x=30,ac_zero_el=0",
+    )  # fmt: skip
+    parser.add_argument(
+        "--terms", metavar="IA,IE,...",
+        help="TPOINT terms to fit (of IA, IE, CA, NPAE, AN, AW, TF, TX; default all eight)",
+    )  # fmt: skip
+
+
+def _add_fit_options(parser) -> None:
+    parser.add_argument(
+        "--robust", choices=("huber", "cauchy"), default=None,
+        help="robust loss against outlier poses (iteratively reweighted); the report lists "
+        "the down-weighted readouts (default: none, plain least squares)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--sigma-arcsec", type=float, default=None, metavar="S",
+        help="readout standard deviation in arcsec used to weight the residuals (default 1); "
+        "standard errors are scaled by the residual variance, so S sets only the weights",
+    )  # fmt: skip
+    parser.add_argument(
+        "--solver", choices=("lm", "gauss_newton", "dogleg"), default="lm",
+        help="optimistix least-squares solver (default lm: Levenberg-Marquardt)",
+    )  # fmt: skip
+    # Hidden: a step limit, used by tests to force a non-converged fit (exit 3).
+    parser.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "fit",
+        help="fit an error model to a grid or a TPOINT run and write a report",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "input", nargs="?", metavar="GRID.csv|RUN.dat",
+        help="measured grid CSV or TPOINT run (default: the embedded simulated example)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--format", choices=("grid", "tpoint"), default=None,
+        help="input format (default: detected from the file)",
+    )  # fmt: skip
+    _add_model_options(parser)
+    _add_fit_options(parser)
+    parser.add_argument(
+        "--out", required=True, metavar="DIR",
+        help="output folder for fit.json, report.md, report.html and the figures (PNG)",
+    )  # fmt: skip
+    parser.set_defaults(func=run)
+    return parser
+
+
+def parse_names(text: str | None, option: str) -> list[str] | None:
+    """``"a,b"`` -> ``["a", "b"]`` (None stays None); InputError on empty names."""
+    if text is None:
+        return None
+    names = [w.strip() for w in text.split(",")]
+    if not names or any(not n for n in names):
+        raise InputError(f"{option}: expected comma-separated names, got {text!r}")
+    return names
+
+
+def parse_fixed(text: str | None) -> dict[str, float] | None:
+    """``"a=1.5,b=-3"`` -> ``{"a": 1.5, "b": -3.0}`` (arcsec); InputError when malformed."""
+    if text is None:
+        return None
+    fixed = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = float("nan")
+        if not sep or not name.strip() or number != number or abs(number) == float("inf"):
+            raise InputError(f"--fix: expected name=arcsec (a finite number), got {item!r}")
+        fixed[name.strip()] = number
+    return fixed
+
+
+def _problem_options(args, source) -> dict:
+    """The ``build_problem`` keywords for ``source`` (a Grid or a PointingRun)."""
+    from isp_jax.data import Grid
+
+    is_grid = isinstance(source, Grid)
+    model = args.model or ("kinematic" if is_grid else "tpoint")
+    if is_grid and model == "tpoint":
+        raise InputError("--model tpoint needs a TPOINT run (RUN.dat), not a grid CSV")
+    if is_grid and args.terms:
+        raise InputError("--terms selects TPOINT terms; for a grid use --free")
+    if not is_grid and model == "paper":
+        raise InputError("--model paper is for grids; for a TPOINT run use tpoint or kinematic")
+    free = parse_names(args.terms, "--terms") if model == "tpoint" and args.terms else None
+    options = {
+        "model": model,
+        "setup": args.setup if is_grid else "altaz",
+        "free": free or parse_names(args.free, "--free"),
+        "fixed": parse_fixed(args.fix),
+    }
+    if args.sigma_arcsec is not None:
+        options["sigma_arcsec"] = args.sigma_arcsec
+    return options
+
+
+def run(args) -> int:
+    from isp_jax.build import build_problem
+    from isp_jax.data import example_grid_path, load_input
+    from isp_jax.fit import fit
+    from isp_jax.report import write_fit_outputs
+
+    if args.max_steps is not None and args.max_steps < 1:
+        raise InputError(f"--max-steps must be at least 1, got {args.max_steps}")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InputError("--out must be a folder; this is a file", path=args.out)
+    embedded = args.input is None
+    path = example_grid_path() if embedded else args.input
+    if embedded:
+        print(f"no input file given: fitting the embedded SIMULATED example grid {path}")
+    source = load_input(path, args.format)
+    problem = build_problem(source, **_problem_options(args, source))
+    steps = {} if args.max_steps is None else {"max_steps": args.max_steps}
+    result = fit(problem, solver=args.solver, robust=args.robust, **steps)
+    report = write_fit_outputs(args.out, result, source, embedded_example=embedded)
+    status = "converged" if result.converged else "did NOT converge"
+    print(f"fit {status}: {problem.model} model, {result.iterations} iterations")
+    print(f"report: {report}")
+    if not result.converged:
+        raise NotConvergedError(f"{result.message}; results written to {args.out}", result)
+    return 0

@@ -1,0 +1,103 @@
+"""``isp-jax simulate``: write a simulated grid from the exact forward model.
+
+A thin shell over :func:`isp_jax.simulate.simulate_grid` and
+:func:`isp_jax.data.write_grid`; the file's ``#`` comments say it is
+simulated, with the setup, truth, noise and seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from isp_jax.errors import InputError
+
+__all__ = ["add_parser", "run", "read_truth"]
+
+DESCRIPTION = """\
+Simulate a measured grid: the paper's calibration (turntable at (Ω, α), platform
+commanded to (-Ω, -α)) read exactly through the kinematic chain of SETUP with the
+error terms of TRUTH, plus Gaussian readout noise. Without --truth every error term
+is zero (an ideal platform: only the geometric η effect of eq. 34 remains).
+The CSV's comment lines record that it is simulated and with which values."""
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "simulate",
+        help="write a simulated grid CSV from the exact forward model",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--out", required=True, metavar="FILE", help="the grid CSV to write")
+    parser.add_argument(
+        "--truth", metavar="TRUTH.json",
+        help="JSON object of error-term values in arcsec by name, e.g. "
+        '{"platform_el_tilt_y": 120, "ac_zero_az": -30}; a {"truth_arcsec": {...}} '
+        "wrapper is accepted too (default: all terms zero)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--noise-arcsec", type=float, default=0.0, metavar="S",
+        help="standard deviation of the Gaussian noise added to each readout, arcsec "
+        "(default 0)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--seed", type=int, default=0, metavar="N",
+        help="seed of the noise (integer >= 0; the same seed gives the same file; default 0)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--grid", default="paper", metavar="paper|AZ0:AZ1:STEP,EL0:EL1:STEP",
+        help="the turntable poses: 'paper' (the paper's 63 poses, azimuth -20..20 step 5 deg, "
+        "elevation -20..10 step 5 deg) or ranges in degrees, inclusive (default paper)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--setup", default="paper", metavar="paper|elevation_outer",
+        help="the kinematic chain: 'paper' (turntable azimuth outermost, the chain eq. 34 "
+        "describes) or 'elevation_outer' (default paper)",
+    )  # fmt: skip
+    parser.set_defaults(func=run)
+    return parser
+
+
+def read_truth(path) -> dict[str, float]:
+    """Error-term values (arcsec) by name from a JSON file; InputError on a bad file."""
+    path = Path(path)
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("no such file", path=path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the truth file: {exc}", path=path) from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON ({exc.msg})", path=path, line=exc.lineno) from None
+    if isinstance(obj, dict) and isinstance(obj.get("truth_arcsec"), dict):
+        obj = obj["truth_arcsec"]
+    if not isinstance(obj, dict):
+        raise InputError("expected a JSON object of term name -> arcsec", path=path)
+    for name, value in obj.items():
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        if not (number and math.isfinite(value)):
+            raise InputError(f"{name}: expected a finite number (arcsec), not {value!r}", path=path)
+    return {str(k): float(v) for k, v in obj.items()}
+
+
+def run(args) -> int:
+    from isp_jax.data import parse_grid_spec, write_grid
+    from isp_jax.simulate import simulate_grid
+
+    if Path(args.out).is_dir():
+        raise InputError("--out must be a file name; this is a folder", path=args.out)
+    truth = read_truth(args.truth) if args.truth else None
+    poses = parse_grid_spec(args.grid)
+    grid = simulate_grid(
+        setup=args.setup,
+        truth_arcsec=truth,
+        noise_arcsec=args.noise_arcsec,
+        seed=args.seed,
+        poses=poses,
+    )
+    path = write_grid(args.out, grid, comments=(f"simulated: grid={args.grid}",))
+    print(f"wrote {grid.n_poses} simulated poses to {path}")
+    return 0

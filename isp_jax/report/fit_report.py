@@ -1,0 +1,603 @@
+"""The fit report: ``fit.json``, ``report.md``, ``report.html`` and the figures of a fit.
+
+:func:`write_fit_report` writes, into one folder (the CLI passes the staging
+folder of :func:`isp_jax.outputs.staged_output_dir`, so nothing partial is left
+if anything fails):
+
+- ``fit.json``: :meth:`isp_jax.fit.FitResult.to_json` plus ``input`` (the
+  provenance) and, for TPOINT runs, ``sky_rms_arcsec`` and ``popn_sd_arcsec``;
+- ``report.md``: the input and its provenance, the model and setup, the
+  convergence status, the Table 2 comparison (before / η-only / full fit), the
+  fitted terms with units and standard errors, the identifiability verdict and
+  the figures;
+- ``report.html``: the same Markdown through :func:`markdown_to_html`, a small
+  converter for exactly the subset written here (headings, paragraphs, lists,
+  tables, images, code), which escapes all text;
+- the figures (:mod:`isp_jax.report.figures`; :mod:`isp_jax.report.pointing`
+  for TPOINT runs).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from isp_jax.outputs import atomic_write_json, atomic_write_text, staged_output_dir
+from isp_jax.report import figures
+
+__all__ = [
+    "PAPER_TABLE2_DEG",
+    "write_fit_report",
+    "render_markdown",
+    "markdown_to_html",
+    "grid_figures",
+]
+
+ARCSEC_PER_DEG = 3600.0
+
+#: The paper's Table 2 (azimuth, degrees; variance in (°)²): before and after η-only.
+PAPER_TABLE2_DEG = {
+    "before": {"mean": -0.1703, "variance": 0.1379, "max": 0.6935, "min": -1.5610},
+    "eta_only": {"mean": -0.1674, "variance": 0.0492, "max": 0.2496, "min": -0.5880},
+}
+
+STAGE_TITLES = {"before": "before", "eta_only": "η-only (eq. 34)", "after": "full fit"}
+CHANNEL_TITLES = {"az": "Azimuth", "el": "Elevation"}
+STATISTICS = ("mean", "variance", "max", "min", "rms")
+
+
+# ---------------------------------------------------------------- number text
+
+
+def fmt(x, digits: int = 4) -> str:
+    """``x`` to ``digits`` decimals, or an em dash when missing / not finite."""
+    if x is None or not math.isfinite(float(x)):
+        return "—"
+    return f"{float(x):.{digits}f}"
+
+
+def fmt_sig(x, sig: int = 4) -> str:
+    """``x`` to ``sig`` significant digits (plain notation for ordinary magnitudes)."""
+    if x is None or not math.isfinite(float(x)):
+        return "—"
+    return f"{float(x):.{sig}g}"
+
+
+def stat_in_deg(name: str, value: float) -> float:
+    """A Table 2 statistic in arcsec (variance arcsec²) converted to degrees ((°)²)."""
+    power = 2 if name == "variance" else 1
+    return value / ARCSEC_PER_DEG**power
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    return lines + ["| " + " | ".join(row) + " |" for row in rows]
+
+
+# ---------------------------------------------------------------- sections
+
+
+def _input_section(provenance: dict) -> list[str]:
+    lines = ["## Input", ""]
+    if provenance.get("embedded_example"):
+        lines += [
+            "**This is the embedded example grid: it is SIMULATED, not a measurement.** "
+            f"Its true error terms are in `{provenance.get('truth_file')}`.",
+            "",
+        ]
+    lines += [
+        f"- file: `{provenance.get('path')}` (format `{provenance.get('format')}`)",
+        f"- poses: {provenance.get('n_poses')}, measured readouts: {provenance.get('n_used')}",
+    ]
+    comments = [c for c in provenance.get("comments", ()) if c.strip()]
+    if comments:
+        lines += ["", "Provenance (the file's comment lines):", "", "```"] + comments + ["```"]
+    return lines + [""]
+
+
+def _model_section(fit_json: dict) -> list[str]:
+    return [
+        "## Model",
+        "",
+        f"- model: `{fit_json.get('model')}`, setup: `{fit_json.get('setup')}`",
+        f"- solver: `{fit_json.get('solver')}`, robust loss: `{fit_json.get('robust') or 'none'}`",
+        f"- measured residuals minus free terms (dof): {fit_json.get('dof')}",
+        "",
+    ]
+
+
+def _convergence_section(fit_json: dict) -> list[str]:
+    steps, message = fit_json["iterations"], fit_json.get("message") or ""
+    if fit_json["converged"]:
+        text = f"The fit converged after {steps} iterations."
+        text += "" if message == "converged" else f" ({message})"
+        return ["## Convergence", "", text, ""]
+    return [
+        "## Convergence",
+        "",
+        f"**The fit did NOT converge** (stopped after {steps} iterations): {message}.",
+        "",
+        "The numbers below are those of the last iterate; do not use them.",
+        "",
+    ]
+
+
+def _table2_rows(stages: dict, to_deg: bool) -> list[list[str]]:
+    rows = []
+    for stat in STATISTICS:
+        unit = stages[next(iter(stages))]["unit"]
+        if to_deg:
+            label = f"{stat} ({'(°)²' if stat == 'variance' else '°'})"
+            cells = [fmt(stat_in_deg(stat, stages[s][stat]), 4) for s in stages]
+        else:
+            label = f"{stat} ({unit}{'²' if stat == 'variance' else ''})"
+            cells = [fmt(stages[s][stat], 2) for s in stages]
+        rows.append([label, *cells])
+    return rows
+
+
+def _paper_rows(stages: dict) -> list[list[str]]:
+    rows = []
+    for stat in ("mean", "variance", "max", "min"):
+        label = f"{stat} ({'(°)²' if stat == 'variance' else '°'})"
+        cells = [fmt(stat_in_deg(stat, stages[s][stat]), 4) for s in ("before", "eta_only")]
+        paper = [fmt(PAPER_TABLE2_DEG[s][stat], 4) for s in ("before", "eta_only")]
+        rows.append([label, cells[0], paper[0], cells[1], paper[1]])
+    return rows
+
+
+_GRID_STATS_TEXT = (
+    "Statistics of each channel's residual over the measured poses: `before` is the raw "
+    "readout, `η-only` the readout minus the η prediction of eq. 34 (the paper's "
+    "compensation; eq. 34 has no elevation part), `full fit` the residual of this fit. "
+    "Variance is the population variance (divide by n)."
+)
+_SKY_STATS_TEXT = (
+    "Statistics of the on-sky residuals (azimuth: dA cos E) over the fitted stars: `before` "
+    "is the raw offset (observed minus encoder), `full fit` the residual of this fit. "
+    "Variance is the population variance (divide by n)."
+)
+
+
+def _table2_section(fit_json: dict) -> list[str]:
+    residuals = fit_json["residuals"]
+    is_grid = any("eta_only" in stages for stages in residuals.values())
+    title = "Compensation (the paper's Table 2)" if is_grid else "Residual statistics"
+    lines = [f"## {title}", "", _GRID_STATS_TEXT if is_grid else _SKY_STATS_TEXT, ""]
+    for channel, stages in residuals.items():
+        header = ["statistic"] + [STAGE_TITLES.get(s, s) for s in stages]
+        lines += [f"### {CHANNEL_TITLES.get(channel, channel)}", ""]
+        lines += _table(header, _table2_rows(stages, to_deg=False)) + [""]
+        if is_grid:
+            lines += _table(header, _table2_rows(stages, to_deg=True)) + [""]
+        if channel == "az" and {"before", "eta_only"} <= set(stages):
+            lines += ["Beside the paper's Table 2 (azimuth, degrees):", ""]
+            head = ["statistic", "before", "paper before", "η-only", "paper η-only"]
+            lines += _table(head, _paper_rows(stages)) + [""]
+    return lines
+
+
+def _stderr_note(fit_json: dict) -> str:
+    variance = fit_json.get("residual_variance")
+    note = (
+        "Standard errors are from the Jacobian of the whitened residuals at the solution, "
+        "scaled by the residual variance χ²/dof"
+    )
+    if variance:
+        note += (
+            f" = {fmt_sig(variance)}: the residuals scatter {math.sqrt(variance):.3g} times "
+            "the assumed σ."
+        )
+    else:
+        note += "."
+    if all(p["stderr"] is None for p in fit_json["parameters"].values()):
+        note += " **No standard errors are reported** (see Identifiability)."
+    return note
+
+
+def _free_rows(fit_json: dict, meanings: dict, truth: dict | None) -> list[list[str]]:
+    rows = []
+    for name, p in fit_json["parameters"].items():
+        if not p["free"]:
+            continue
+        row = [f"`{name}`", fmt(p["value"], 2), fmt(p["stderr"], 2), p["unit"]]
+        if truth is not None:
+            true = truth.get(name, 0.0)
+            pull = (p["value"] - true) / p["stderr"] if p["stderr"] else None
+            row += [fmt(true, 1), fmt(pull, 2)]
+        rows.append(row + [meanings.get(name, "")])
+    return rows
+
+
+def _parameters_section(fit_json: dict, meanings: dict, truth: dict | None = None) -> list[str]:
+    lines = ["## Fitted terms", "", _stderr_note(fit_json), ""]
+    header = ["term", "value", "stderr", "unit"]
+    if truth is not None:
+        header += ["truth (simulated)", "(value − truth)/stderr"]
+        lines += [
+            "The input is simulated, so its true values are known: the last columns compare "
+            "(the terms of the truth that are not free are absorbed by the free ones).",
+            "",
+        ]
+    lines += _table([*header, "meaning"], _free_rows(fit_json, meanings, truth)) + [""]
+    return lines + _fixed_lines(fit_json)
+
+
+def _fixed_lines(fit_json: dict) -> list[str]:
+    """One sentence listing the terms held fixed (those at 0 together)."""
+    fixed = {n: p for n, p in fit_json["parameters"].items() if not p["free"]}
+    if not fixed:
+        return []
+    parts = [f"`{n}` = {fmt(p['value'], 2)} {p['unit']}" for n, p in fixed.items() if p["value"]]
+    zero = [f"`{n}`" for n, p in fixed.items() if not p["value"]]
+    if zero:
+        parts.append(f"{', '.join(zero)} at 0")
+    return [f"Held fixed (not fitted): {'; '.join(parts)}.", ""]
+
+
+STRONG_CORRELATION = 0.95
+
+
+def strong_correlations(fit_json: dict, threshold: float = STRONG_CORRELATION) -> list[tuple]:
+    """Pairs of free terms with ``|correlation| >= threshold``: ``(a, b, rho)``, largest first."""
+    corr = fit_json.get("correlation") or {}
+    names, matrix = corr.get("names") or [], corr.get("matrix")
+    if matrix is None:
+        return []
+    pairs = [
+        (names[i], names[j], matrix[i][j])
+        for i in range(len(names))
+        for j in range(i + 1, len(names))
+        if abs(matrix[i][j]) >= threshold
+    ]
+    return sorted(pairs, key=lambda p: -abs(p[2]))
+
+
+def _identifiability_section(fit_json: dict) -> list[str]:
+    ident = fit_json.get("identifiability") or {}
+    verdict = ident.get("verdict", "")
+    lines = ["## Identifiability", "", f"{verdict}.".replace("..", "."), ""]
+    lines += [f"- {combo['text']}" for combo in ident.get("combinations", [])]
+    if ident.get("suggestion"):
+        lines += ["", f"Suggestion: {ident['suggestion']}."]
+    pairs = strong_correlations(fit_json)
+    if pairs:
+        lines += [
+            f"Nearly degenerate pairs (|correlation| ≥ {STRONG_CORRELATION}): the grid "
+            "determines their combination much better than each term; their standard errors "
+            "are large for that reason.",
+            "",
+        ]
+        lines += [f"- `{a}` and `{b}`: correlation {rho:+.4f}" for a, b, rho in pairs]
+    if "condition number" not in verdict:
+        cond = ident.get("condition_number")
+        lines += ["", f"Condition number of the column-scaled Jacobian: {fmt_sig(cond)}."]
+    return lines + [""]
+
+
+def _downweighted_section(fit_json: dict) -> list[str]:
+    poses = fit_json.get("downweighted") or []
+    if not fit_json.get("robust"):
+        return []
+    lines = ["## Down-weighted residuals (robust loss)", ""]
+    if not poses:
+        return lines + ["No residual was given a weight below 0.5.", ""]
+    rows = [
+        [str(d.get("pose", d.get("index"))), str(d.get("channel")), fmt(d.get("weight"), 3),
+         fmt(d.get("residual"), 2), str(d.get("line", ""))]
+        for d in poses
+    ]  # fmt: skip
+    header = ["pose (from 0)", "channel", "weight", "residual (arcsec)", "file line"]
+    return lines + _table(header, rows) + [""]
+
+
+def _figures_section(figure_files: dict[str, str]) -> list[str]:
+    lines = ["## Figures", ""]
+    for caption, name in figure_files.items():
+        lines += [f"![{caption}]({name})", ""]
+    return lines
+
+
+def render_markdown(
+    fit_json: dict,
+    provenance: dict,
+    figure_files: dict[str, str],
+    *,
+    meanings: dict[str, str] | None = None,
+    extra_sections: list[str] | None = None,
+    truth: dict[str, float] | None = None,
+) -> str:
+    """The Markdown report of a fit (see the module docstring for its sections).
+
+    ``truth`` (arcsec by name; default ``provenance["truth_arcsec"]`` when
+    present), for a simulated input, adds a comparison with the fitted values.
+    """
+    truth = provenance.get("truth_arcsec") if truth is None else truth
+    lines = ["# isp-jax fit report", ""]
+    lines += _input_section(provenance)
+    lines += _model_section(fit_json)
+    lines += _convergence_section(fit_json)
+    lines += _table2_section(fit_json) if fit_json.get("residuals") else []
+    lines += _parameters_section(fit_json, meanings or {}, truth)
+    lines += extra_sections or []
+    lines += _identifiability_section(fit_json)
+    lines += _downweighted_section(fit_json)
+    lines += _figures_section(figure_files)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+# ---------------------------------------------------------------- Markdown -> HTML
+
+_IMAGE = re.compile(r"^!\[([^\]]*)\]\(([^)\s]+)\)$")
+_SAFE_SRC = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-/]*$")
+_CSS = (
+    "body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;line-height:1.4}"
+    "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #bbb;"
+    "padding:0.2em 0.6em;text-align:right}td:first-child,th:first-child{text-align:left}"
+    "pre{background:#f4f4f4;padding:0.6em;overflow-x:auto}img{max-width:100%}"
+    "code{background:#f4f4f4}"
+)
+
+
+def _inline(text: str) -> str:
+    """Escape ``text`` and render its inline code spans and bold (``**``)."""
+    parts = text.split("`")
+    out = []
+    for k, part in enumerate(parts):
+        escaped = html.escape(part, quote=True)
+        if k % 2 == 1 and k < len(parts) - 1:
+            out.append(f"<code>{escaped}</code>")
+        else:
+            prefix = "`" if k % 2 == 1 else ""
+            out.append(prefix + re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", escaped))
+    return "".join(out)
+
+
+def _table_html(rows: list[str]) -> str:
+    def cells(line):
+        return [c.strip() for c in line.strip().strip("|").split("|")]
+
+    head = "".join(f"<th>{_inline(c)}</th>" for c in cells(rows[0]))
+    body = "".join(
+        "<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in cells(r)) + "</tr>" for r in rows[2:]
+    )
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _image_html(line: str) -> str:
+    alt, src = _IMAGE.match(line).groups()
+    if not _SAFE_SRC.match(src) or ".." in src:
+        return f"<p>{_inline(alt)} (image not shown: unsafe path)</p>"
+    alt_e, src_e = html.escape(alt, quote=True), html.escape(src, quote=True)
+    return f'<figure><img src="{src_e}" alt="{alt_e}"><figcaption>{alt_e}</figcaption></figure>'
+
+
+def _take_while(lines: list[str], i: int, keep) -> tuple[list[str], int]:
+    start = i
+    while i < len(lines) and keep(lines[i]):
+        i += 1
+    return lines[start:i], i
+
+
+def _block(lines: list[str], i: int) -> tuple[str, int]:
+    """The HTML of the block starting at ``lines[i]`` and the index after it."""
+    line = lines[i]
+    if line.startswith("```"):
+        body, j = _take_while(lines, i + 1, lambda s: not s.startswith("```"))
+        return f"<pre><code>{html.escape(chr(10).join(body))}</code></pre>", j + 1
+    heading = re.match(r"^(#{1,6}) (.*)$", line)
+    if heading:
+        level = len(heading.group(1))
+        return f"<h{level}>{_inline(heading.group(2))}</h{level}>", i + 1
+    if _IMAGE.match(line.strip()):
+        return _image_html(line.strip()), i + 1
+    if line.startswith("|"):
+        rows, j = _take_while(lines, i, lambda s: s.startswith("|"))
+        return _table_html(rows), j
+    if line.startswith("- "):
+        items, j = _take_while(lines, i, lambda s: s.startswith("- "))
+        return "<ul>" + "".join(f"<li>{_inline(s[2:])}</li>" for s in items) + "</ul>", j
+    para, j = _take_while(lines, i, lambda s: s.strip() and not _starts_block(s))
+    return f"<p>{_inline(' '.join(para))}</p>", j
+
+
+def _starts_block(line: str) -> bool:
+    return line.startswith(("```", "#", "|", "- ")) or bool(_IMAGE.match(line.strip()))
+
+
+def markdown_to_html(markdown: str, *, title: str = "isp-jax fit report") -> str:
+    """A standalone HTML page of ``markdown`` (the subset :func:`render_markdown` writes).
+
+    Supported: ATX headings, paragraphs, ``- `` lists, pipe tables, fenced code,
+    images alone on a line (relative paths only), inline code and bold. All
+    text is HTML-escaped; nothing from the input is passed through as markup.
+    """
+    lines, body, i = markdown.splitlines(), [], 0
+    while i < len(lines):
+        if not lines[i].strip():
+            i += 1
+            continue
+        block, i = _block(lines, i)
+        body.append(block)
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head>\n<body>\n"
+        + "\n".join(body)
+        + "\n</body></html>\n"
+    )
+
+
+# ---------------------------------------------------------------- figures and writing
+
+
+def _per_pose(problem, values, channel: str) -> np.ndarray:
+    """The entries of a per-residual array for ``channel``, NaN where not measured."""
+    rows = np.asarray(problem.channels) == channel
+    mask = np.asarray(problem.mask)[rows] > 0
+    return np.where(mask, np.asarray(values, dtype=np.float64)[rows], np.nan)
+
+
+def grid_figures(result, grid, out_dir: Path) -> dict[str, str]:
+    """The figures of a grid fit in ``out_dir``: caption -> file name."""
+    problem, files = result.problem, {}
+    omega_deg, alpha_deg = np.degrees(grid.turntable_az), np.degrees(grid.turntable_el)
+    channels = list(dict.fromkeys(np.asarray(problem.channels).tolist()))
+    meta = problem.meta
+    if "az" in channels and "readout_arcsec" in meta and "eta_arcsec" in meta:
+        before = _per_pose(problem, meta["readout_arcsec"], "az")
+        eta_only = before - _per_pose(problem, meta["eta_arcsec"], "az")
+        after = _per_pose(problem, result.residuals, "az")
+        panels = {
+            "before compensation": before / ARCSEC_PER_DEG,
+            "after η-only compensation (eq. 34)": eta_only / ARCSEC_PER_DEG,
+            f"after the full fit ({problem.model} model)": after / ARCSEC_PER_DEG,
+        }
+        figures.plot_azimuth_compensation(
+            omega_deg, alpha_deg, panels, out_dir / "azimuth_compensation.png"
+        )
+        files["Azimuth error before and after compensation (as the paper's Figure 8)"] = (
+            "azimuth_compensation.png"
+        )
+    residuals = {c: _per_pose(problem, result.residuals, c) for c in channels}
+    figures.plot_residual_maps(omega_deg, alpha_deg, residuals, out_dir / "residual_maps.png")
+    files["Residuals of the full fit over the grid, arcsec"] = "residual_maps.png"
+    return files | _correlation_figure(result, out_dir)
+
+
+def _correlation_figure(result, out_dir: Path) -> dict[str, str]:
+    """The correlation matrix figure, when there is a meaningful one (identifiable, > 1 term)."""
+    if result.correlation is None or len(result.names) < 2:
+        return {}
+    figures.plot_correlation(result.names, result.correlation, out_dir / "correlation.png")
+    return {"Correlation matrix of the fitted terms": "correlation.png"}
+
+
+def write_fit_report(
+    out_dir,
+    fit_json: dict,
+    provenance: dict,
+    figure_files: dict[str, str],
+    *,
+    meanings: dict[str, str] | None = None,
+    extra_sections: list[str] | None = None,
+) -> Path:
+    """Write ``fit.json``, ``report.md`` and ``report.html`` into ``out_dir``; the .md path.
+
+    ``fit_json`` is ``FitResult.to_json()`` with any additions; it is written
+    with ``input`` = ``provenance``. The figures are expected in ``out_dir`` already.
+    """
+    out_dir = Path(out_dir)
+    fit_json = {**fit_json, "input": provenance}
+    atomic_write_json(out_dir / "fit.json", fit_json)
+    markdown = render_markdown(
+        fit_json, provenance, figure_files, meanings=meanings, extra_sections=extra_sections
+    )
+    atomic_write_text(out_dir / "report.md", markdown)
+    atomic_write_text(out_dir / "report.html", markdown_to_html(markdown))
+    return out_dir / "report.md"
+
+
+def input_provenance(source, *, embedded_example: bool = False) -> dict:
+    """What was fitted: path, format, size and the file's own comment lines."""
+    from isp_jax.data import Grid
+
+    if isinstance(source, Grid):
+        info = {"format": "grid", "n_poses": source.n_poses, "n_used": source.n_used}
+    else:
+        n_used = int(np.sum(~np.asarray(source.masked)))
+        info = {"format": "tpoint", "n_poses": int(np.size(source.masked)), "n_used": n_used,
+                "caption": source.caption}  # fmt: skip
+    info = {"path": str(source.source), **info, "comments": list(source.comments)}
+    info["embedded_example"] = bool(embedded_example)
+    if embedded_example:
+        truth_file = Path(source.source).with_name("paper_grid_truth.json")
+        info["truth_file"] = str(truth_file)
+        info["truth_arcsec"] = json.loads(truth_file.read_text(encoding="utf-8"))["truth_arcsec"]
+    return info
+
+
+def write_fit_outputs(out_dir, result, source, *, embedded_example: bool = False) -> Path:
+    """All outputs of a fit of ``source`` (a Grid or a PointingRun) into ``out_dir``, atomically.
+
+    Everything is written into a staging folder first
+    (:func:`isp_jax.outputs.staged_output_dir`) and moved into ``out_dir``
+    only when all of it succeeded. Returns the path of ``report.md``.
+    """
+    from isp_jax.data import Grid
+
+    fit_json = result.to_json()
+    provenance = input_provenance(source, embedded_example=embedded_example)
+    meanings = term_meanings(result)
+    with staged_output_dir(out_dir) as stage:
+        if isinstance(source, Grid):
+            figure_files, extra = grid_figures(result, source, stage), []
+        else:
+            figure_files, extra, sky = pointing_outputs(result, source, stage)
+            fit_json |= sky
+        write_fit_report(
+            stage, fit_json, provenance, figure_files, meanings=meanings, extra_sections=extra
+        )
+    return Path(out_dir) / "report.md"
+
+
+def term_meanings(result) -> dict[str, str]:
+    """One-line meaning of each fitted or fixed term, from the catalog (models/terms.py)."""
+    from isp_jax.models.terms import catalog
+
+    problem = result.problem
+    setup = problem.meta.get("setup") or "paper"
+    docs = {t.name: t.meaning for t in catalog(problem.model, setup)}
+    return {name: docs[name] for name in (*result.names, *problem.fixed) if name in docs}
+
+
+def _sky_residuals(problem, theta) -> tuple[np.ndarray, np.ndarray]:
+    """On-sky residuals ``(r_A cos E, r_E)`` per star, arcsec, at ``theta``."""
+    residuals = np.asarray(problem.residuals(np.asarray(theta, dtype=np.float64)))
+    channels = np.asarray(problem.channels)
+    return residuals[channels == "az"], residuals[channels == "el"]
+
+
+def pointing_outputs(result, run, out_dir: Path) -> tuple[dict[str, str], list[str], dict]:
+    """Figures, report sections and fit.json additions of a TPOINT-run fit.
+
+    Returns ``(figure_files, markdown_lines, {"sky_rms_arcsec", "popn_sd_arcsec", ...})``:
+    the TPOINT-style coefficient table, sky RMS and population SD (defined in
+    :mod:`isp_jax.pointing.sky_stats`), the outlier candidates (> 3 popn SD) and
+    the sky plots of the residuals before and after the fit.
+    """
+    from isp_jax.pointing import sky_stats
+    from isp_jax.report import pointing
+
+    problem = result.problem
+    stats = sky_stats(problem, result.value)
+    before = _sky_residuals(problem, np.zeros(problem.n_params))
+    after = _sky_residuals(problem, result.value)
+    masked = np.asarray(run.masked, bool)
+    outliers = pointing.outlier_candidates(
+        *after, stats["popn_sd_arcsec"], lines=run.lines, masked=masked
+    )
+    pointing.plot_sky_residuals(
+        run.obs_az, run.obs_el, {"before the fit (raw offsets)": before, "after the fit": after},
+        out_dir / "sky_residuals.png", masked=masked,
+    )  # fmt: skip
+    table = pointing.coefficient_table(
+        result.names, result.value, result.stderr, meanings=term_meanings(result)
+    )
+    lines = ["## TPOINT-style coefficients", "", *table.splitlines(), ""]
+    lines += [*pointing.stats_markdown(stats).splitlines(), ""]
+    lines += [*pointing.outliers_markdown(outliers).splitlines(), ""]
+    extra = {k: _json_number(v) for k, v in stats.items()} | {"outlier_candidates": outliers}
+    files = {"On-sky residuals before and after the fit, arcsec": "sky_residuals.png"}
+    return files | _correlation_figure(result, out_dir), lines, extra
+
+
+def _json_number(x):
+    """NaN/inf -> None (fit.json is strict JSON); ints stay ints."""
+    if isinstance(x, int | np.integer):
+        return int(x)
+    return float(x) if np.isfinite(x) else None

@@ -1,0 +1,161 @@
+"""Simulated measured grids from the exact forward model.
+
+:func:`simulate_grid` commands the paper's calibration (turntable at
+``(Ω, α)``, platform at ``(-Ω, -α)``, READING_NOTES point 5) on a setup of
+:mod:`isp_jax.models.chain`, reads the mirror normal exactly
+(:func:`isp_jax.models.chain.readout`) with the given error terms, and adds
+independent Gaussian readout noise. With no error terms the platform is ideal
+and only the geometric effect remains: η of eq. 34 in the azimuth channel
+(readout ``-η`` to leading order) and the elevation coupling the paper calls
+"minute".
+
+The result is a :class:`isp_jax.data.Grid` whose ``comments`` carry the
+provenance (``simulated``, setup, truth, noise, seed), so a file written with
+:func:`isp_jax.data.write_grid` says what it is.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from isp_jax._float64 import float64
+from isp_jax.data import Grid, paper_poses
+from isp_jax.errors import InputError
+from isp_jax.models import chain
+
+__all__ = ["simulate_grid", "ARCSEC", "provenance_comments"]
+
+#: one arcsecond in radians
+ARCSEC = math.pi / (180.0 * 3600.0)
+
+_readout = jax.jit(chain.readout, static_argnums=0)
+
+_COUNTER_ROTATED = frozenset(("turntable_az", "turntable_el", "platform_az", "platform_el"))
+
+
+def _check_setup(setup: str) -> chain.Setup:
+    if setup not in chain.SETUPS:
+        raise InputError(f"setup: unknown {setup!r}; expected one of {sorted(chain.SETUPS)}")
+    spec = chain.SETUPS[setup]
+    if set(spec.commands) != _COUNTER_ROTATED:
+        usable = sorted(k for k, s in chain.SETUPS.items() if set(s.commands) == _COUNTER_ROTATED)
+        raise InputError(
+            f"setup: {setup!r} is not a platform on a turntable; a simulated grid needs one "
+            f"of {usable}"
+        )
+    return spec
+
+
+def _check_truth(setup: str, truth_arcsec: Mapping[str, float] | None) -> dict[str, float]:
+    """Truth values by name (arcsec), checked against the setup's error names."""
+    truth = dict(truth_arcsec or {})
+    valid = chain.error_names(setup)
+    unknown = sorted(set(truth) - set(valid))
+    if unknown:
+        raise InputError(
+            f"truth: unknown error terms {unknown} for setup {setup!r}; valid: {', '.join(valid)}"
+        )
+    checked = {}
+    for name, value in truth.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f"truth: {name} must be a number of arcsec, got {value!r}")
+        if not math.isfinite(value):
+            raise InputError(f"truth: {name} must be finite, got {value!r}")
+        checked[name] = float(value)
+    return checked
+
+
+def _check_poses(poses) -> tuple[np.ndarray, np.ndarray]:
+    if poses is None:
+        return paper_poses()
+    try:
+        omega, alpha = (np.asarray(p, dtype=np.float64) for p in poses)
+    except (TypeError, ValueError):
+        raise InputError("poses: expected a pair (omega_rad, alpha_rad) of arrays") from None
+    if omega.ndim != 1 or omega.shape != alpha.shape or omega.size == 0:
+        raise InputError(
+            f"poses: need two 1-D arrays of one length, got {omega.shape}, {alpha.shape}"
+        )
+    if not (np.all(np.isfinite(omega)) and np.all(np.isfinite(alpha))):
+        raise InputError("poses: angles must be finite")
+    return omega, alpha
+
+
+def _check_noise(noise_arcsec) -> float:
+    if isinstance(noise_arcsec, bool) or not isinstance(noise_arcsec, int | float):
+        raise InputError(f"noise_arcsec must be a number, got {noise_arcsec!r}")
+    if not (math.isfinite(noise_arcsec) and noise_arcsec >= 0):
+        raise InputError(f"noise_arcsec must be finite and >= 0, got {noise_arcsec!r}")
+    return float(noise_arcsec)
+
+
+def provenance_comments(
+    *, setup: str, truth_arcsec: Mapping[str, float], noise_arcsec: float, seed: int, n_poses: int
+) -> tuple[str, ...]:
+    """The ``#`` comment lines that say a grid is simulated, and how."""
+    truth = json.dumps(dict(truth_arcsec), sort_keys=True) if truth_arcsec else "{} (ideal)"
+    return (
+        "SIMULATED grid, not a measurement (isp_jax.simulate.simulate_grid, exact forward model)",
+        f"simulated: setup={setup}, {n_poses} poses, turntable (omega, alpha), "
+        "platform (-omega, -alpha)",
+        f"simulated: truth_arcsec={truth}",
+        f"simulated: noise_arcsec={noise_arcsec!r} (independent Gaussian, each readout)",
+        f"simulated: seed={seed}",
+    )
+
+
+@float64
+def simulate_grid(
+    *,
+    setup: str = "paper",
+    truth_arcsec: Mapping[str, float] | None = None,
+    noise_arcsec: float = 0.0,
+    seed: int = 0,
+    poses: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Grid:
+    """A simulated measured grid: exact readouts of ``setup`` with ``truth_arcsec``, plus noise.
+
+    Args:
+        setup: a platform-on-turntable setup of :data:`isp_jax.models.chain.SETUPS`.
+        truth_arcsec: error-term values by name (:func:`isp_jax.models.chain.error_names`),
+            arcsec; missing terms are zero, ``None`` is the ideal platform.
+        noise_arcsec: standard deviation of the Gaussian noise added to each readout.
+        seed: seed of the noise (numpy ``default_rng``): the same seed gives the same grid.
+        poses: ``(omega_rad, alpha_rad)`` turntable angles; default the paper's 63 poses.
+
+    Returns:
+        A :class:`~isp_jax.data.Grid` (float64 radians) whose comments carry the provenance.
+    """
+    _check_setup(setup)
+    truth = _check_truth(setup, truth_arcsec)
+    noise = _check_noise(noise_arcsec)
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
+    omega, alpha = _check_poses(poses)
+    # Every term is passed (zeros included) so one compiled readout serves every truth.
+    errors_rad = {
+        name: jnp.asarray(truth.get(name, 0.0) * ARCSEC, dtype=jnp.float64)
+        for name in chain.error_names(setup)
+    }
+    commands = chain.counter_rotated_commands(jnp.asarray(omega), jnp.asarray(alpha))
+    az, el = (np.asarray(r, dtype=np.float64) for r in _readout(setup, errors_rad, commands))
+    draws = np.random.default_rng(int(seed)).standard_normal((2, omega.size))
+    comments = provenance_comments(
+        setup=setup, truth_arcsec=truth, noise_arcsec=noise, seed=int(seed), n_poses=omega.size
+    )
+    return Grid(
+        turntable_az=omega,
+        turntable_el=alpha,
+        platform_az=-omega,
+        platform_el=-alpha,
+        readout_az=az + noise * ARCSEC * draws[0],
+        readout_el=el + noise * ARCSEC * draws[1],
+        source="simulated",
+        comments=comments,
+    )
