@@ -1,0 +1,222 @@
+"""emcee driver: chunked sampling with atomic ``.npz`` checkpoints and exact resume.
+
+The chain is drawn in chunks of ``checkpoint_every`` steps; after each chunk
+the whole chain so far, the acceptance counts and emcee's random state
+(NumPy ``RandomState`` of the ensemble) are written to one ``.npz`` file
+through a temporary file and a rename. An interrupted run loses at most the
+last chunk, and ``resume=True`` continues the very same chain: because the
+random state is restored, interrupted + resumed is bit-for-bit the
+uninterrupted chain of the same seed (tested). emcee's ``HDFBackend`` would
+write every step (about 10x slower here, and it needs h5py, not installed).
+
+Moves: differential evolution (ter Braak 2006; emcee's ``DEMove``, step
+``γ (x_j - x_k)`` with ``γ = 2.38 / sqrt(2 ndim)``), with 10% of the steps at
+``γ = 1`` (ter Braak's mode-jumping steps). Measured on the correlated
+linear-Gaussian posterior of the tests: τ ≈ 11 steps against ≈ 35 for the
+default stretch move (3x fewer steps for the same effective samples), both
+unbiased. emcee 3.1.6's ``DESnookerMove`` is **not** used: alone it gave
+posterior widths 0.66 of the analytic ones (acceptance 0.94) and, mixed in at
+20% (emcee's documented recipe), widths 0.96 (4 σ off with 3,000 effective
+samples): its direction ``u = delta / sqrt(|delta|)`` is not a unit vector,
+so the proposal is not reversible with the Metropolis factor it applies.
+``moves="stretch"`` selects emcee's default.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import emcee
+import numpy as np
+
+from isp_jax.bayes.logpost import LogPosterior
+from isp_jax.errors import InputError
+
+__all__ = ["ChainRun", "run_emcee", "make_moves", "MOVES", "load_checkpoint"]
+
+MOVES = ("de", "stretch")
+
+
+def make_moves(name: str):
+    """emcee moves by name: ``"de"`` (default, see the module docstring) or ``"stretch"``."""
+    if name == "de":
+        return [(emcee.moves.DEMove(), 0.9), (emcee.moves.DEMove(gamma0=1.0), 0.1)]
+    if name == "stretch":
+        return emcee.moves.StretchMove()
+    raise InputError(f"moves: unknown {name!r}; use one of {MOVES}")
+
+
+@dataclass(frozen=True)
+class ChainRun:
+    """A drawn chain: ``chain (n_steps, n_walkers, ndim)``, ``log_prob (n_steps, n_walkers)``."""
+
+    chain: np.ndarray
+    log_prob: np.ndarray
+    accepted: np.ndarray  # (n_walkers,) accepted proposals over all steps
+    wall_s: float
+    resumed_from: int  # steps already in the checkpoint when this run began
+
+    @property
+    def n_steps(self) -> int:
+        return self.chain.shape[0]
+
+    @property
+    def acceptance(self) -> float:
+        return float(np.mean(self.accepted) / max(self.n_steps, 1))
+
+
+def _save(path: Path, chain, log_prob, accepted, rng_state, meta: dict) -> None:
+    """Write the checkpoint atomically (temporary file in the same folder, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(
+                f,
+                chain=chain,
+                log_prob=log_prob,
+                accepted=accepted,
+                rng_keys=rng_state[1],
+                rng_pos=np.int64(rng_state[2]),
+                rng_has_gauss=np.int64(rng_state[3]),
+                rng_cached=np.float64(rng_state[4]),
+                meta=np.array(json.dumps(meta)),
+            )
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """The arrays of a checkpoint, its ``meta`` dict and the random state tuple."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {k: z[k] for k in z.files}
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(f"cannot read the chain checkpoint: {exc}", path=path) from exc
+    out["meta"] = json.loads(str(out["meta"]))
+    out["rng_state"] = (
+        "MT19937",
+        out.pop("rng_keys"),
+        int(out.pop("rng_pos")),
+        int(out.pop("rng_has_gauss")),
+        float(out.pop("rng_cached")),
+    )
+    return out
+
+
+def _resume_from(path: Path, meta: dict) -> dict:
+    if not path.is_file():
+        raise InputError("resume: no chain checkpoint to continue; run without --resume", path=path)
+    saved = load_checkpoint(path)
+    for key in ("names", "n_walkers", "moves", "seed", "fingerprint"):
+        if saved["meta"].get(key) != meta.get(key):
+            raise InputError(
+                f"resume: the checkpoint was drawn with another {key} "
+                f"({saved['meta'].get(key)!r}, now {meta.get(key)!r}); run without --resume",
+                path=path,
+            )
+    return saved
+
+
+def _report(done: int, total: int, t0: float, accepted: np.ndarray) -> None:
+    rate = float(np.mean(accepted)) / max(done, 1)
+    print(
+        f"emcee: {done}/{total} steps ({100 * done / total:.0f}%), "
+        f"{time.perf_counter() - t0:.1f} s, acceptance {rate:.2f}",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def _chunks(done: int, total: int, every: int):
+    while done < total:
+        n = min(every, total - done)
+        yield n
+        done += n
+
+
+def run_emcee(
+    logpost: LogPosterior,
+    walkers0: np.ndarray,
+    *,
+    steps: int,
+    seed: int,
+    moves: str = "de",
+    checkpoint: str | os.PathLike | None = None,
+    checkpoint_every: int = 500,
+    resume: bool = False,
+    progress: bool = True,
+    fingerprint: str = "",
+) -> ChainRun:
+    """Draw ``steps`` ensemble steps (in total, counting any resumed ones) from ``walkers0``."""
+    n_walkers, ndim = walkers0.shape
+    meta = {
+        "names": list(logpost.names),
+        "n_walkers": n_walkers,
+        "moves": moves,
+        "seed": seed,
+        "fingerprint": fingerprint,
+    }
+    path = None if checkpoint is None else Path(checkpoint)
+    chains, log_probs = [np.empty((0, n_walkers, ndim))], [np.empty((0, n_walkers))]
+    accepted = np.zeros(n_walkers)
+    rng_state = np.random.RandomState(seed).get_state()
+    state = emcee.State(walkers0, log_prob=logpost.batch(walkers0), random_state=rng_state)
+    if resume:
+        if path is None:
+            raise InputError("resume: needs a checkpoint path")
+        saved = _resume_from(path, meta)
+        chains, log_probs = [saved["chain"]], [saved["log_prob"]]
+        accepted = saved["accepted"].astype(np.float64)
+        state = emcee.State(
+            saved["chain"][-1], log_prob=saved["log_prob"][-1], random_state=saved["rng_state"]
+        )
+    resumed_from = done = chains[0].shape[0]
+    sampler = emcee.EnsembleSampler(
+        n_walkers, ndim, logpost.batch, vectorize=True, moves=make_moves(moves)
+    )
+    t0 = time.perf_counter()
+    for n in _chunks(done, steps, max(1, int(checkpoint_every))):
+        state = sampler.run_mcmc(state, n, progress=progress and _has_tqdm())
+        chains.append(sampler.get_chain())
+        log_probs.append(sampler.get_log_prob())
+        accepted = accepted + sampler.backend.accepted
+        sampler.reset()
+        done += n
+        if path is not None:
+            _save(
+                path,
+                np.concatenate(chains),
+                np.concatenate(log_probs),
+                accepted,
+                state.random_state,
+                {**meta, "n_steps": done},
+            )
+        if progress:
+            _report(done, steps, t0, accepted)
+    return ChainRun(
+        np.concatenate(chains),
+        np.concatenate(log_probs),
+        accepted,
+        time.perf_counter() - t0,
+        resumed_from,
+    )
+
+
+def _has_tqdm() -> bool:
+    """emcee's own bar needs tqdm; without it we print one line per checkpoint instead."""
+    try:
+        import tqdm  # noqa: F401
+    except ImportError:
+        return False
+    return True

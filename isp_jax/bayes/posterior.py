@@ -1,0 +1,162 @@
+"""The :class:`Posterior`: draws, intervals per term in its unit, diagnostics, JSON."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from isp_jax.bayes.diagnostics import Diagnostics
+from isp_jax.bayes.logpost import channel_index
+from isp_jax.bayes.priors import Normal, Prior, Uniform
+from isp_jax.bayes.shape import QUANTILES, ShapeCheck, shape_checks
+from isp_jax.problem import Problem
+
+__all__ = ["Posterior", "prior_sd"]
+
+
+def prior_sd(prior: Prior) -> float:
+    """The prior's standard deviation (``inf`` for the scale-free noise priors)."""
+    if isinstance(prior, Normal):
+        return prior.sd
+    if isinstance(prior, Uniform):
+        return (prior.upper - prior.lower) / math.sqrt(12.0)
+    return math.inf
+
+
+def _clean(obj):
+    """JSON-safe: non-finite floats become ``None`` (the JSON writer refuses NaN)."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+@dataclass(frozen=True, eq=False)
+class Posterior:
+    """Draws from the posterior of a :class:`~isp_jax.problem.Problem`.
+
+    Attributes:
+        names, units: parameters (the free terms, then ``sigma_<channel>`` when
+            the noise is sampled) and their display units.
+        samples: flat draws after burn-in, ``(n_samples, ndim)``.
+        chain: every step, burn-in included, ``(n_steps, n_chains, ndim)`` (emcee:
+            chains are walkers; NUTS: warm-up is not kept, ``n_burn`` is 0).
+        log_prob: ``(n_steps, n_chains)``.
+        n_burn: steps of ``chain`` discarded before ``samples``.
+        diagnostics: acceptance, τ, n_eff, R-hat and the convergence verdict.
+        laplace_stderr: least-squares (Laplace) standard errors, ``inf`` where a
+            term is not identified by the data.
+        laplace_center: the least-squares solution (the start's center).
+        laplace_covariance: the matching covariance (``None`` if not identified).
+        priors: the prior of each parameter.
+        problem: the problem sampled (for the posterior predictive).
+    """
+
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+    samples: np.ndarray
+    chain: np.ndarray
+    log_prob: np.ndarray
+    n_burn: int
+    diagnostics: Diagnostics
+    laplace_stderr: np.ndarray
+    laplace_center: np.ndarray
+    laplace_covariance: np.ndarray | None
+    priors: tuple[Prior, ...]
+    problem: Problem
+    n_terms: int
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def converged(self) -> bool:
+        return self.diagnostics.converged
+
+    @cached_property
+    def quantiles(self) -> dict[str, np.ndarray]:
+        """``median, lo68, hi68, lo95, hi95``: each an ``(ndim,)`` array."""
+        return {k: np.percentile(self.samples, p, axis=0) for k, p in QUANTILES.items()}
+
+    @property
+    def median(self) -> np.ndarray:
+        return self.quantiles["median"]
+
+    @cached_property
+    def shape(self) -> dict[str, ShapeCheck]:
+        """Gaussianity and Laplace-agreement checks per parameter (see ``bayes.shape``)."""
+        sd = [prior_sd(p) for p in self.priors]
+        return shape_checks(self.samples, self.names, self.laplace_stderr, sd)
+
+    @property
+    def non_gaussian(self) -> dict[str, tuple[str, ...]]:
+        """The parameters whose posterior is visibly non-Gaussian, with the reasons."""
+        return {n: c.non_gaussian for n, c in self.shape.items() if c.non_gaussian}
+
+    def summary(self) -> dict[str, dict[str, Any]]:
+        """Per parameter: the quantiles, its unit, mean, sd and the Laplace stderr."""
+        out = {}
+        for i, name in enumerate(self.names):
+            row = {k: float(v[i]) for k, v in self.quantiles.items()}
+            row.update(
+                unit=self.units[i],
+                mean=float(np.mean(self.samples[:, i])),
+                sd=float(np.std(self.samples[:, i])),
+                laplace_stderr=float(self.laplace_stderr[i]),
+                prior=self.priors[i].describe(),
+            )
+            out[name] = row
+        return out
+
+    def to_json(self) -> dict:
+        """The ``posterior.json`` dict of issue 5 (non-finite numbers as ``null``)."""
+        params = {}
+        for name, row in self.summary().items():
+            order = ("median", "lo68", "hi68", "lo95", "hi95", "unit")
+            params[name] = {k: row[k] for k in order} | {
+                k: row[k] for k in ("mean", "sd", "laplace_stderr", "prior")
+            }
+        return _clean(
+            {
+                "parameters": params,
+                "diagnostics": self.diagnostics.to_json(),
+                "n_samples": int(self.samples.shape[0]),
+                "shape": {n: c.to_json() for n, c in self.shape.items()},
+                "non_gaussian": sorted(self.non_gaussian),
+                "model": self.problem.model,
+                "meta": self.meta,
+            }
+        )
+
+    def predictive_residuals(self, n_draws: int = 400, seed: int = 0):
+        """Compensated residuals over the grid for posterior draws.
+
+        Returns ``(r_theta, r_pred)``, both ``(n_draws, n_residuals)`` in the
+        residual unit: ``r_theta`` = observed - model(θ) for draws θ (how well
+        the calibration is determined), ``r_pred`` adds Gaussian noise of the
+        data's (or the sampled) sigma: the posterior predictive band for a new
+        measurement, residual of the compensated gimbal.
+        """
+        rng = np.random.default_rng(seed)
+        pick = rng.choice(
+            self.samples.shape[0], size=min(n_draws, len(self.samples)), replace=False
+        )
+        draws = jnp.asarray(self.samples[pick])
+        terms = draws[:, : self.n_terms]
+        r_theta = np.asarray(jax.jit(jax.vmap(self.problem.residuals))(terms))
+        sigma = np.broadcast_to(np.asarray(self.problem.sigma), r_theta.shape)
+        if len(self.names) > self.n_terms:
+            _, idx = channel_index(self.problem)
+            sigma = np.asarray(draws[:, self.n_terms :])[:, idx]
+        mask = np.asarray(self.problem.mask, dtype=bool)
+        r_pred = r_theta + np.where(mask, rng.standard_normal(r_theta.shape) * sigma, 0.0)
+        return r_theta, r_pred

@@ -1,0 +1,219 @@
+"""``sample(problem, ...) -> Posterior``: the one verb of Bayesian uncertainty."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Mapping
+
+import jax
+import numpy as np
+
+from isp_jax._float64 import float64
+from isp_jax.bayes.diagnostics import diagnose
+from isp_jax.bayes.emcee_driver import MOVES, run_emcee
+from isp_jax.bayes.logpost import LogPosterior, channel_index, make_log_posterior
+from isp_jax.bayes.nuts_driver import run_nuts
+from isp_jax.bayes.posterior import Posterior
+from isp_jax.bayes.priors import (
+    DEFAULT_TERM_PRIOR,
+    SIGMA_PRIORS,
+    Prior,
+    resolve_priors,
+)
+from isp_jax.bayes.start import Start, initial_walkers
+from isp_jax.errors import InputError
+from isp_jax.problem import Problem
+
+__all__ = ["sample", "SAMPLERS", "DEFAULTS"]
+
+SAMPLERS = ("emcee", "nuts")
+# Defaults: emcee ``steps`` ensemble steps of which ``burn`` are discarded; NUTS
+# ``steps`` draws per chain after ``burn`` warm-up steps.
+DEFAULTS = {"emcee": {"steps": 4000, "burn": 1000}, "nuts": {"steps": 1000, "burn": 500}}
+
+
+def _fingerprint(problem: Problem, logpost: LogPosterior) -> str:
+    """A hash of the data, the free terms and the priors: a checkpoint belongs to one run."""
+    h = hashlib.sha256()
+    h.update(repr((logpost.names, [p.describe() for p in logpost.priors])).encode())
+    for key in sorted(problem.data):
+        for leaf in jax.tree_util.tree_leaves(problem.data[key]):
+            h.update(key.encode() + np.ascontiguousarray(np.asarray(leaf)).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _posterior_model(problem, priors, noise, sigma_prior) -> LogPosterior:
+    if noise not in ("known", "sampled"):
+        raise InputError(f"noise: expected 'known' or 'sampled', got {noise!r}")
+    term_priors, rest = resolve_priors(problem.names, priors, DEFAULT_TERM_PRIOR)
+    sigma_priors = None
+    if noise == "sampled":
+        if sigma_prior not in SIGMA_PRIORS:
+            raise InputError(f"sigma_prior: expected one of {sorted(SIGMA_PRIORS)}")
+        channels, _ = channel_index(problem)
+        names = [f"sigma_{c}" for c in channels]
+        sigma_priors, rest = resolve_priors(names, rest, SIGMA_PRIORS[sigma_prior])
+    if rest:
+        raise InputError(
+            f"priors: {sorted(rest)} are not parameters of this problem "
+            f"(free terms: {list(problem.names)})"
+        )
+    return make_log_posterior(problem, term_priors, sigma_priors)
+
+
+def _check_sizes(sampler, n_walkers, ndim, steps, burn) -> None:
+    if sampler not in SAMPLERS:
+        raise InputError(f"sampler: expected one of {SAMPLERS}, got {sampler!r}")
+    if not 0 <= burn < steps:
+        raise InputError(f"burn ({burn}) must be >= 0 and below steps ({steps})")
+    if sampler == "emcee" and n_walkers < 2 * ndim + 2:
+        raise InputError(
+            f"walkers ({n_walkers}) must be at least 2 x parameters + 2 = {2 * ndim + 2}"
+        )
+
+
+def _run_emcee(logpost, start: Start, fingerprint, *, steps, burn, seed, options) -> tuple:
+    run = run_emcee(
+        logpost, start.walkers, steps=steps, seed=seed, fingerprint=fingerprint, **options
+    )
+    extra = {
+        "moves": options["moves"],
+        "n_walkers": start.walkers.shape[0],
+        "wall_s": run.wall_s,
+        "resumed_from": run.resumed_from,
+    }
+    diag = diagnose(
+        run.chain[burn:],
+        names=logpost.names,
+        acceptance=run.acceptance,
+        sampler="emcee",
+        n_burn=burn,
+        extra=extra,
+    )
+    return run.chain, run.log_prob, burn, diag
+
+
+def _run_nuts(logpost, start: Start, *, steps, burn, seed) -> tuple:
+    run = run_nuts(
+        logpost, start.walkers, start.covariance, n_warmup=burn, n_draws=steps, seed=seed
+    )
+    extra = {
+        "n_warmup": burn,
+        "divergences": run.divergences,
+        "wall_s": run.wall_s,
+        "mean_tree_depth": run.mean_tree_depth,
+    }
+    diag = diagnose(
+        run.chain,
+        names=logpost.names,
+        acceptance=run.acceptance,
+        sampler="nuts",
+        n_burn=0,
+        extra=extra,
+    )
+    return run.chain, run.log_prob, 0, diag
+
+
+def _steps_and_burn(sampler: str, steps: int | None, burn: int | None) -> tuple[int, int]:
+    """Defaults; an emcee run shorter than the default burns a quarter of its steps."""
+    default = DEFAULTS.get(sampler, DEFAULTS["emcee"])
+    steps = int(default["steps"] if steps is None else steps)
+    if burn is None:
+        burn = min(default["burn"], steps // 4) if sampler == "emcee" else default["burn"]
+    return steps, int(burn)
+
+
+@float64
+def sample(
+    problem: Problem,
+    *,
+    start=None,
+    sampler: str = "emcee",
+    walkers: int | None = None,
+    steps: int | None = None,
+    burn: int | None = None,
+    seed: int = 0,
+    priors: Mapping[str, Prior | str] | None = None,
+    noise: str = "known",
+    sigma_prior: str = "log-uniform",
+    moves: str = "de",
+    chains: int = 4,
+    checkpoint: str | os.PathLike | None = None,
+    checkpoint_every: int = 500,
+    resume: bool = False,
+    progress: bool = False,
+) -> Posterior:
+    """Sample the posterior of ``problem``'s free terms.
+
+    Args:
+        problem: the least-squares problem (its ``whitened`` residuals give the
+            Gaussian likelihood).
+        start: a ``FitResult`` (walkers drawn from its value and covariance), a
+            mapping name -> value, an array of the terms, an ``(n_walkers, ndim)``
+            array of walker positions, or ``None``: the least-squares fit of
+            ``problem`` (:func:`isp_jax.fit.fit`; ``problem.theta0`` if it fails).
+        sampler: ``"emcee"`` (default; no gradients) or ``"nuts"`` (blackjax).
+        walkers: emcee walkers (default ``max(32, 4 ndim)``).
+        steps, burn: emcee: total steps per walker and how many to discard
+            (defaults 4000, 1000); NUTS: draws per chain and warm-up steps
+            (defaults 1000, 500).
+        seed: the same seed gives the same chain.
+        priors: by parameter name, a prior or a string (``"normal(0, 100)"``);
+            default ``Normal(0, 600) on [-36000, 36000]`` in the term's unit.
+        noise: ``"known"`` (the data's sigma) or ``"sampled"`` (one sigma per
+            channel, ``sigma_prior`` ``"log-uniform"`` or ``"half-normal"``).
+        moves: emcee moves, ``"de"`` (default: differential evolution) or ``"stretch"``.
+        chains: NUTS chains (vmapped).
+        checkpoint, checkpoint_every, resume: emcee only; write the chain to the
+            ``.npz`` file every so many steps and continue it with ``resume``.
+        progress: report progress on stderr (emcee's bar when tqdm is installed).
+    """
+    logpost = _posterior_model(problem, priors, noise, sigma_prior)
+    steps, burn = _steps_and_burn(sampler, steps, burn)
+    n_walkers = int(walkers or max(32, 4 * logpost.ndim))
+    _check_sizes(sampler, n_walkers, logpost.ndim, steps, burn)
+    if sampler == "nuts" and resume:
+        raise InputError("resume: only emcee chains are checkpointed; NUTS runs in one go")
+    rng = np.random.default_rng(seed)
+    start_ = initial_walkers(
+        logpost, problem, start, n_walkers if sampler == "emcee" else chains, rng
+    )
+    if sampler == "emcee":
+        options = {
+            "moves": moves,
+            "checkpoint": checkpoint,
+            "resume": resume,
+            "checkpoint_every": checkpoint_every,
+            "progress": progress,
+        }
+        if moves not in MOVES:
+            raise InputError(f"moves: expected one of {MOVES}, got {moves!r}")
+        out = _run_emcee(
+            logpost,
+            start_,
+            _fingerprint(problem, logpost),
+            steps=steps,
+            burn=burn,
+            seed=seed,
+            options=options,
+        )
+    else:
+        out = _run_nuts(logpost, start_, steps=steps, burn=burn, seed=seed)
+    chain, log_prob, n_burn, diag = out
+    return Posterior(
+        names=logpost.names,
+        units=logpost.units,
+        samples=chain[n_burn:].reshape(-1, logpost.ndim),
+        chain=chain,
+        log_prob=log_prob,
+        n_burn=n_burn,
+        diagnostics=diag,
+        laplace_stderr=start_.laplace_stderr,
+        laplace_center=start_.center,
+        laplace_covariance=start_.laplace_covariance,
+        priors=logpost.priors,
+        problem=problem,
+        n_terms=logpost.n_terms,
+        meta={"sampler": sampler, "seed": seed, "noise": noise, "start": start_.source},
+    )

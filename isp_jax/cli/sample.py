@@ -1,0 +1,235 @@
+"""``isp-jax sample``: the Bayesian uncertainty of a fit, with diagnostics that guard the user.
+
+A thin shell: :func:`isp_jax.data.load_input` -> :func:`isp_jax.build.build_problem`
+-> :func:`isp_jax.fit.fit` (the walkers' start) -> :func:`isp_jax.bayes.sample`
+-> :func:`isp_jax.report.posterior_report.write_posterior_report`. The chain is
+checkpointed to ``DIR/chain.npz`` while it is drawn (``--resume`` continues
+it); the other outputs are staged and moved into DIR only when all succeeded.
+Exit 0 on success, 2 on bad input, 3 when the chain is not to be trusted yet
+(results written with ``"converged": false``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from isp_jax.errors import InputError, NotConvergedError
+
+__all__ = ["add_parser", "run", "parse_priors", "CHAIN_FILE"]
+
+CHAIN_FILE = "chain.npz"
+
+DESCRIPTION = """\
+Sample the posterior of the error terms of a measured grid (CSV) or a TPOINT run
+and write DIR/posterior.json, DIR/chain.npz (the chain, checkpointed while it is
+drawn), DIR/corner.png, DIR/trace.png, DIR/predictive.png and DIR/report.md /
+report.html: medians and 68% / 95% credible intervals in arcsec beside the
+least-squares errors, and whether the chain can be trusted yet. Without an input
+file it samples the embedded example grid (SIMULATED). Walkers start from the
+least-squares fit. Noise: with --sigma-arcsec the readout sigma is known;
+without it one sigma per channel is sampled (log-uniform prior).
+Exit codes: 0 success, 2 bad input, 3 the chain is too short or has not mixed
+(results written with "converged": false; the message says what to run)."""
+
+
+def _add_input_options(parser) -> None:
+    parser.add_argument(
+        "input", nargs="?", metavar="GRID.csv|RUN.dat",
+        help="measured grid CSV or TPOINT run (default: the embedded simulated example)",
+    )  # fmt: skip
+    parser.add_argument("--format", choices=("grid", "tpoint"), default=None,
+                        help="input format (default: detected from the file)")  # fmt: skip
+    parser.add_argument(
+        "--model", choices=("kinematic", "paper", "tpoint"), default=None,
+        help="error model (default: kinematic for grids, tpoint for TPOINT runs)",
+    )  # fmt: skip
+    parser.add_argument("--setup", default="paper", metavar="paper|elevation_outer",
+                        help="kinematic chain of a grid (default paper)")  # fmt: skip
+    parser.add_argument(
+        "--free",
+        metavar="a,b,...",
+        help="error terms to sample (default: the model's default free set)",
+    )
+    parser.add_argument("--fix", metavar="name=arcsec,...", help="hold terms fixed (arcsec)")
+    parser.add_argument("--terms", metavar="IA,IE,...",
+                        help="TPOINT terms to sample (default all eight)")  # fmt: skip
+    parser.add_argument(
+        "--sigma-arcsec", type=float, default=None, metavar="S",
+        help="known readout standard deviation, arcsec (default: sampled per channel)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--prior", action="append", default=[], metavar="NAME=SPEC",
+        help="prior of one term, e.g. platform_el_tilt_y='normal(0,120)' or "
+        "ac_zero_az='uniform(-600,600)' (repeatable; default normal(0,600) on [-36000,36000])",
+    )  # fmt: skip
+    parser.add_argument(
+        "--sigma-prior",
+        choices=("log-uniform", "half-normal"),
+        default="log-uniform",
+        help="prior of a sampled noise sigma",
+    )
+
+
+def _add_sampler_options(parser) -> None:
+    parser.add_argument("--sampler", choices=("emcee", "nuts"), default="emcee",
+                        help="emcee (default, no gradients) or blackjax NUTS")  # fmt: skip
+    parser.add_argument("--walkers", type=int, default=None, metavar="N",
+                        help="emcee walkers (default max(32, 4 x parameters))")  # fmt: skip
+    parser.add_argument(
+        "--steps", type=int, default=None, metavar="N",
+        help="emcee: steps per walker in total, burn-in included (default 4000); "
+        "NUTS: draws per chain (default 1000)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--burn", type=int, default=None, metavar="N",
+        help="emcee: steps discarded (default 1000, at most steps/4); NUTS: warm-up (500)",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0, metavar="N",
+                        help="the same seed gives the same chain (default 0)")  # fmt: skip
+    parser.add_argument(
+        "--resume", action="store_true",
+        help="continue the chain in DIR/chain.npz (same input, options and seed) to --steps",
+    )  # fmt: skip
+    parser.add_argument(
+        "--moves",
+        choices=("de", "stretch"),
+        default="de",
+        help="emcee moves (default de: differential evolution; stretch: emcee's default)",
+    )
+    parser.add_argument("--checkpoint-every", type=int, default=500, metavar="N",
+                        help="write the chain every N steps (default 500)")  # fmt: skip
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress lines on stderr")  # fmt: skip
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "sample",
+        help="sample the posterior of the error terms (emcee or NUTS) and write a report",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_input_options(parser)
+    _add_sampler_options(parser)
+    parser.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder (posterior.json, chain.npz, figures, report)",
+    )
+    parser.set_defaults(func=run)
+    return parser
+
+
+def parse_priors(items: list[str]) -> dict:
+    """``["a=normal(0,1)", ...]`` -> ``{"a": Normal(0, 1)}`` (the names are checked later)."""
+    from isp_jax.bayes import parse_prior
+
+    out = {}
+    for item in items:
+        name, sep, spec = item.partition("=")
+        if not sep or not name.strip() or not spec.strip():
+            raise InputError(f"--prior: expected NAME=SPEC such as a='normal(0,600)', got {item!r}")
+        out[name.strip()] = parse_prior(spec.strip())
+    return out
+
+
+def _problem(args):
+    """(problem, source, provenance) from the command line, as ``isp-jax fit`` builds it."""
+    from isp_jax.build import build_problem
+    from isp_jax.cli.fit import parse_fixed, parse_names
+    from isp_jax.data import Grid, example_grid_path, load_input
+
+    path = args.input
+    if path is None:
+        path = example_grid_path()
+        print(f"no input file given: sampling the embedded SIMULATED example grid {path}")
+    source = load_input(path, format=args.format)
+    is_grid = isinstance(source, Grid)
+    model = args.model or ("kinematic" if is_grid else "tpoint")
+    free = parse_names(args.free, "--free")
+    if not is_grid and args.terms is not None:
+        free = parse_names(args.terms, "--terms")
+    problem = build_problem(
+        source,
+        model=model,
+        setup=args.setup,
+        free=free,
+        fixed=parse_fixed(args.fix),
+        sigma_arcsec=args.sigma_arcsec,
+    )
+    provenance = {"input": f"`{path}`" + (" (embedded SIMULATED example)" if args.input is None
+                                          else ""),
+                  "format": "grid" if is_grid else "tpoint"}  # fmt: skip
+    return problem, provenance
+
+
+def _start(problem):
+    """The least-squares fit the walkers start from (``problem.theta0`` if it failed)."""
+    import numpy as np
+
+    from isp_jax.fit import fit
+
+    result = fit(problem)
+    if not np.all(np.isfinite(result.value)):
+        print("least-squares fit failed: starting the walkers at the model's start values")
+        return None
+    if not result.converged:
+        print(f"least-squares fit did not converge ({result.message}); starting there anyway")
+    return result
+
+
+def _print_summary(posterior, out: Path) -> None:
+    for name, row in posterior.summary().items():
+        print(f"  {name:24s} {row['median']:+12.4f} {row['unit']}  68% "
+              f"[{row['lo68']:+.4f}, {row['hi68']:+.4f}]  95% [{row['lo95']:+.4f}, "
+              f"{row['hi95']:+.4f}]")  # fmt: skip
+    if posterior.non_gaussian:
+        print(f"posterior visibly non-Gaussian for: {', '.join(posterior.non_gaussian)}")
+    print(f"report: {out / 'report.md'}")
+
+
+def _write(out: Path, posterior, provenance) -> None:
+    from isp_jax.outputs import atomic_write_json, staged_output_dir
+    from isp_jax.report.posterior_report import write_posterior_report
+
+    with staged_output_dir(out) as stage:
+        atomic_write_json(stage / "posterior.json", posterior.to_json())
+        write_posterior_report(posterior, stage, provenance)
+
+
+def run(args) -> int:
+    from isp_jax.bayes import sample
+
+    out = Path(args.out)
+    priors = parse_priors(args.prior)
+    problem, provenance = _problem(args)
+    noise = "sampled" if args.sigma_arcsec is None else "known"
+    start = _start(problem)
+    chain_file = out / CHAIN_FILE
+    try:
+        posterior = sample(
+            problem, start=start, sampler=args.sampler, walkers=args.walkers,
+            steps=args.steps, burn=args.burn, seed=args.seed,
+            priors=priors, noise=noise, sigma_prior=args.sigma_prior,
+            moves=args.moves, resume=args.resume, progress=not args.no_progress,
+            checkpoint=chain_file if args.sampler == "emcee" else None,
+            checkpoint_every=args.checkpoint_every,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        if chain_file.is_file():
+            print(f"interrupted: the chain so far is in {chain_file}; continue it with --resume",
+                  file=sys.stderr)  # fmt: skip
+        raise
+    provenance["noise"] = "known" if noise == "known" else "sampled per channel"
+    _write(out, posterior, provenance)
+    d = posterior.diagnostics
+    print(f"{d.sampler}: {d.n_steps} steps x {d.n_chains} chains, acceptance {d.acceptance:.2f}, "
+          f"tau_max {d.tau_max:.1f}")  # fmt: skip
+    _print_summary(posterior, out)
+    if not d.converged:
+        raise NotConvergedError(f"{d.message}; results written to {out} (converged false)")
+    print(d.message)
+    return 0
