@@ -1,15 +1,76 @@
 """isp_jax: differentiable calibration of two-axis gimbals in JAX.
 
-Importing the package turns on JAX's float64 (see ``isp_jax._float64`` for the
-policy and how to opt out of the global switch).
+The public names, nothing else. Importing the package turns on JAX's float64
+(see ``isp_jax._float64`` for the policy and how to opt out of the global
+switch). Names other than the algebra types are loaded on first use, so that
+``import isp_jax`` stays cheap (optimistix, emcee and matplotlib are imported
+only by the parts that need them).
 """
+
+from __future__ import annotations
+
+import importlib
 
 from isp_jax._float64 import enable_global_x64 as _enable_global_x64
 
 _enable_global_x64()
 
 from isp_jax.algebra import Octonion, Quaternion  # noqa: E402
+from isp_jax.errors import InputError, NotConvergedError  # noqa: E402
 
 __version__ = "0.1.0"
 
-__all__ = ["Octonion", "Quaternion", "__version__"]
+# public name -> module that defines it (loaded lazily, PEP 562)
+_LAZY = {
+    # geometry: eqs 30-33 and the exact decomposition
+    "paper_decomposition": "isp_jax.rotation",
+    "swing_twist": "isp_jax.rotation",
+    "twist_angle": "isp_jax.rotation",
+    # models: eq 34 and the exact kinematic chain
+    "eta": "isp_jax.models.eta",
+    "eta_deg": "isp_jax.models.eta",
+    "Joint": "isp_jax.models.chain",
+    "Setup": "isp_jax.models.chain",
+    "SETUPS": "isp_jax.models.chain",
+    "readout": "isp_jax.models.chain",
+    "simulate_readout": "isp_jax.models.chain",
+    "error_names": "isp_jax.models.chain",
+    "catalog": "isp_jax.models.terms",
+    # data
+    "Grid": "isp_jax.data",
+    "read_grid": "isp_jax.data",
+    "write_grid": "isp_jax.data",
+    "load_input": "isp_jax.data",
+    "paper_poses": "isp_jax.data",
+    "example_grid_path": "isp_jax.data",
+    "simulate_grid": "isp_jax.simulate",
+    "PointingRun": "isp_jax.pointing",
+    "read_tpoint": "isp_jax.pointing",
+    # inference
+    "Problem": "isp_jax.problem",
+    "build_problem": "isp_jax.build",
+    "fit": "isp_jax.fit",
+    "FitResult": "isp_jax.fit",
+    "fit_batch": "isp_jax.fit_batch",
+    "BatchFitResult": "isp_jax.fit_batch",
+    "sample": "isp_jax.bayes",
+    "Posterior": "isp_jax.bayes",
+    # sweeps
+    "sweep_grid": "isp_jax.sweep",
+    "sweep_points": "isp_jax.sweep",
+    "pose_surface": "isp_jax.sweep",
+}
+
+__all__ = ["Octonion", "Quaternion", "InputError", "NotConvergedError", "__version__", *_LAZY]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'isp_jax' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
