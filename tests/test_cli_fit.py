@@ -11,7 +11,7 @@ from isp_jax.data import parse_grid_spec, write_grid
 from isp_jax.report.fit_report import stat_in_deg
 from isp_jax.simulate import simulate_grid
 
-MMT_RUN = Path("/work/shared/data/pointing/mmt_k_and_e_20210821.dat")
+MMT_RUN = Path(__file__).parent / "data" / "mmt_k_and_e_20210821.dat"
 STAT_KEYS = {"mean", "variance", "max", "min", "rms", "unit"}
 # A small grid for the cheap (paper-model) fits; its compiles are shared with test_report.
 SMALL_GRID = "-20:20:10,-20:10:10"

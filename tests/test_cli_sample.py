@@ -1,6 +1,7 @@
 """``isp-jax sample`` (issue 5): outputs, exit codes 0 / 2 / 3, checkpoint and --resume."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -64,7 +65,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, extra, needle):
     assert not (tmp_path / "o" / "posterior.json").exists()
 
 
-MMT = "/work/shared/data/pointing/mmt_k_and_e_20210821.dat"
+MMT = str(Path(__file__).parent / "data" / "mmt_k_and_e_20210821.dat")
 
 
 def test_tpoint_run_is_sampled_via_build_problem(tmp_path, capsys):

@@ -19,7 +19,7 @@ from isp_jax.data import (
 from isp_jax.errors import InputError
 
 ARCSEC = np.pi / 648000
-MMT = Path("/work/shared/data/pointing/mmt_k_and_e_20210821.dat")
+MMT = Path(__file__).parent / "data" / "mmt_k_and_e_20210821.dat"
 
 CANONICAL = """\
 # simulated: three poses

@@ -9,7 +9,7 @@ from isp_jax.data import load_input
 from isp_jax.errors import InputError
 from isp_jax.pointing import PointingRun, read_tpoint, south_to_north_azimuth
 
-MMT = Path("/work/shared/data/pointing/mmt_k_and_e_20210821.dat")
+MMT = Path(__file__).parent / "data" / "mmt_k_and_e_20210821.dat"
 
 SMALL = """\
 ! a small run written for the tests

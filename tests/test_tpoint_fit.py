@@ -35,7 +35,7 @@ from isp_jax.report.pointing import (
     stats_markdown,
 )
 
-MMT = Path("/work/shared/data/pointing/mmt_k_and_e_20210821.dat")
+MMT = Path(__file__).parent / "data" / "mmt_k_and_e_20210821.dat"
 #: published beside the run (pytelpoint notebooks/dev.ipynb), arcsec
 REFERENCE = {
     "IA": 1209.2612,
