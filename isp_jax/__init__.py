@@ -18,6 +18,14 @@ _enable_global_x64()
 from isp_jax.algebra import Octonion, Quaternion  # noqa: E402
 from isp_jax.errors import InputError, NotConvergedError  # noqa: E402
 
+# ``fit`` and ``fit_batch`` share their names with the modules that define them.
+# Importing a submodule sets the package attribute to the module, so a lazy
+# import would let ``isp_jax.fit`` become the module whenever any code had
+# imported ``isp_jax.fit`` first. Binding the functions here, after their
+# modules are imported, makes the public names always the functions.
+from isp_jax.fit import FitResult, fit  # noqa: E402
+from isp_jax.fit_batch import BatchFitResult, fit_batch  # noqa: E402
+
 __version__ = "0.1.0"
 
 # public name -> module that defines it (loaded lazily, PEP 562)
@@ -49,10 +57,6 @@ _LAZY = {
     # inference
     "Problem": "isp_jax.problem",
     "build_problem": "isp_jax.build",
-    "fit": "isp_jax.fit",
-    "FitResult": "isp_jax.fit",
-    "fit_batch": "isp_jax.fit_batch",
-    "BatchFitResult": "isp_jax.fit_batch",
     "sample": "isp_jax.bayes",
     "Posterior": "isp_jax.bayes",
     # sweeps
@@ -61,7 +65,18 @@ _LAZY = {
     "pose_surface": "isp_jax.sweep",
 }
 
-__all__ = ["Octonion", "Quaternion", "InputError", "NotConvergedError", "__version__", *_LAZY]
+__all__ = [
+    "Octonion",
+    "Quaternion",
+    "InputError",
+    "NotConvergedError",
+    "fit",
+    "FitResult",
+    "fit_batch",
+    "BatchFitResult",
+    "__version__",
+    *_LAZY,
+]
 
 
 def __getattr__(name: str):
