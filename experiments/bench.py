@@ -413,7 +413,7 @@ def wrap(module, name, phase):
             phases[phase] += time.perf_counter() - t
     setattr(module, name, timed_call)
 wrap(isp_jax.build, "build_problem", "build_and_fit")
-wrap(isp_jax.fit, "fit", "build_and_fit")
+wrap(sys.modules["isp_jax.fit"], "fit", "build_and_fit")  # the module, not the function
 wrap(isp_jax.report, "write_fit_outputs", "figures_and_report")
 t1 = time.perf_counter()
 code = main(["fit", "--out", sys.argv[1]])
