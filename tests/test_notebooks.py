@@ -1,8 +1,8 @@
 """The tutorial notebooks run from top to bottom (nbclient), so they cannot rot.
 
 They are stored without outputs (checked here too) and executed in a fresh kernel of
-this interpreter. Notebook 02 fits, samples and writes a report (about 1.5 minutes on
-the 2-core machine): it is marked slow.
+this interpreter. Notebook 02 fits, samples and writes a report (about 45 s on a quiet
+2-core machine); it runs in the default suite all the same, so that CI executes both.
 """
 
 from pathlib import Path
@@ -50,7 +50,6 @@ def test_notebook_01_algebra_and_the_paper_runs(tmp_path):
     assert "largest |η| on Figure 7's window: 2.5055°" in text
 
 
-@pytest.mark.slow
 def test_notebook_02_calibrate_a_platform_runs(tmp_path):
     """The fit, the identifiability verdict, a converged posterior and the report files."""
     text = _stream_text(_execute("02_calibrate_a_platform.ipynb", tmp_path))

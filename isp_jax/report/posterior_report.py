@@ -19,7 +19,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from isp_jax.outputs import atomic_write_text  # noqa: E402
-from isp_jax.report.fit_report import fmt, markdown_to_html  # noqa: E402
+from isp_jax.report.fit_report import fmt  # noqa: E402
+from isp_jax.report.html import markdown_to_html  # noqa: E402
 
 __all__ = [
     "plot_corner",

@@ -1,0 +1,116 @@
+"""A small, safe Markdown -> HTML converter for the subset the reports emit.
+
+Headings, paragraphs, pipe tables, fenced code, images and inline code/bold.
+All text is HTML-escaped and image sources must be plain relative file names,
+so a report built from a user's file cannot inject markup. (The ``markdown``
+package would do more, but is not a dependency.)
+"""
+
+from __future__ import annotations
+
+import html
+import re
+
+__all__ = ["markdown_to_html"]
+
+
+_IMAGE = re.compile(r"^!\[([^\]]*)\]\(([^)\s]+)\)$")
+_SAFE_SRC = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-/]*$")
+_CSS = (
+    "body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;line-height:1.4}"
+    "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #bbb;"
+    "padding:0.2em 0.6em;text-align:right}td:first-child,th:first-child{text-align:left}"
+    "pre{background:#f4f4f4;padding:0.6em;overflow-x:auto}img{max-width:100%}"
+    "code{background:#f4f4f4}"
+)
+
+
+def _inline(text: str) -> str:
+    """Escape ``text`` and render its inline code spans and bold (``**``)."""
+    parts = text.split("`")
+    out = []
+    for k, part in enumerate(parts):
+        escaped = html.escape(part, quote=True)
+        if k % 2 == 1 and k < len(parts) - 1:
+            out.append(f"<code>{escaped}</code>")
+        else:
+            prefix = "`" if k % 2 == 1 else ""
+            out.append(prefix + re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", escaped))
+    return "".join(out)
+
+
+def _table_html(rows: list[str]) -> str:
+    def cells(line):
+        return [c.strip() for c in line.strip().strip("|").split("|")]
+
+    head = "".join(f"<th>{_inline(c)}</th>" for c in cells(rows[0]))
+    body = "".join(
+        "<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in cells(r)) + "</tr>" for r in rows[2:]
+    )
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _image_html(line: str) -> str:
+    alt, src = _IMAGE.match(line).groups()
+    if not _SAFE_SRC.match(src) or ".." in src:
+        return f"<p>{_inline(alt)} (image not shown: unsafe path)</p>"
+    alt_e, src_e = html.escape(alt, quote=True), html.escape(src, quote=True)
+    return f'<figure><img src="{src_e}" alt="{alt_e}"><figcaption>{alt_e}</figcaption></figure>'
+
+
+def _take_while(lines: list[str], i: int, keep) -> tuple[list[str], int]:
+    start = i
+    while i < len(lines) and keep(lines[i]):
+        i += 1
+    return lines[start:i], i
+
+
+def _block(lines: list[str], i: int) -> tuple[str, int]:
+    """The HTML of the block starting at ``lines[i]`` and the index after it."""
+    line = lines[i]
+    if line.startswith("```"):
+        body, j = _take_while(lines, i + 1, lambda s: not s.startswith("```"))
+        return f"<pre><code>{html.escape(chr(10).join(body))}</code></pre>", j + 1
+    heading = re.match(r"^(#{1,6}) (.*)$", line)
+    if heading:
+        level = len(heading.group(1))
+        return f"<h{level}>{_inline(heading.group(2))}</h{level}>", i + 1
+    if _IMAGE.match(line.strip()):
+        return _image_html(line.strip()), i + 1
+    if line.startswith("|"):
+        rows, j = _take_while(lines, i, lambda s: s.startswith("|"))
+        return _table_html(rows), j
+    if line.startswith("- "):
+        items, j = _take_while(lines, i, lambda s: s.startswith("- "))
+        return "<ul>" + "".join(f"<li>{_inline(s[2:])}</li>" for s in items) + "</ul>", j
+    para, j = _take_while(lines, i, lambda s: s.strip() and not _starts_block(s))
+    return f"<p>{_inline(' '.join(para))}</p>", j
+
+
+def _starts_block(line: str) -> bool:
+    return line.startswith(("```", "#", "|", "- ")) or bool(_IMAGE.match(line.strip()))
+
+
+def markdown_to_html(markdown: str, *, title: str = "isp-jax fit report") -> str:
+    """A standalone HTML page of ``markdown`` (the subset :func:`render_markdown` writes).
+
+    Supported: ATX headings, paragraphs, ``- `` lists, pipe tables, fenced code,
+    images alone on a line (relative paths only), inline code and bold. All
+    text is HTML-escaped; nothing from the input is passed through as markup.
+    """
+    lines, body, i = markdown.splitlines(), [], 0
+    while i < len(lines):
+        if not lines[i].strip():
+            i += 1
+            continue
+        block, i = _block(lines, i)
+        body.append(block)
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head>\n<body>\n"
+        + "\n".join(body)
+        + "\n</body></html>\n"
+    )
+
+
+# ---------------------------------------------------------------- figures and writing
