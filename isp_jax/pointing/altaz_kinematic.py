@@ -39,13 +39,11 @@ import functools
 from collections.abc import Sequence
 
 import jax.numpy as jnp
-import numpy as np
 
-from isp_jax.data import require_enough
 from isp_jax.errors import InputError
 from isp_jax.models.chain import error_names, readout, wrap_angle
 from isp_jax.pointing.tpoint_file import PointingRun
-from isp_jax.pointing.tpoint_terms import ARCSEC, TPOINT_TERMS, check_tx_elevation, run_data
+from isp_jax.pointing.tpoint_terms import ARCSEC, TPOINT_TERMS, run_problem
 from isp_jax.problem import Problem
 
 __all__ = [
@@ -143,24 +141,14 @@ def altaz_kinematic_problem(
     :func:`isp_jax.pointing.tpoint_terms.tpoint_problem` (on sky, arcsec).
     """
     names = _check_free(free)
-    check_tx_elevation(run, names)
-    require_enough(2 * run.n_used, len(names), run.source)
-    return Problem(
-        names=names,
-        units=("arcsec",) * len(names),
-        residual_fn=_residual_fn(names),
-        data=run_data(run, sigma_arcsec),
-        channels=np.array(["az"] * run.n_obs + ["el"] * run.n_obs),
-        theta0=jnp.zeros(len(names)),
+    return run_problem(
+        run,
+        names,
+        _residual_fn(names),
         model="kinematic",
+        sigma_arcsec=sigma_arcsec,
         meta={
-            "source": run.source,
-            "caption": run.caption,
             "setup": SETUP,
-            "azimuth_convention": "North=0, East=90 (converted from TPOINT's South=0)",
-            "n_obs": run.n_obs,
-            "n_masked": int(np.sum(run.masked)),
-            "residuals": "on sky: dA cos E, dE",
             "tpoint_mapping": "isp_jax.pointing.altaz_kinematic.TPOINT_FROM_CHAIN",
         },
     )

@@ -44,6 +44,7 @@ __all__ = [
     "parse_terms",
     "corrections",
     "tpoint_problem",
+    "run_problem",
     "ARCSEC",
 ]
 
@@ -186,16 +187,26 @@ def tpoint_problem(
     errors by the residual variance, so its value sets only the weights).
     """
     names = parse_terms(terms)
+    return run_problem(run, names, _residual_fn(names), model="tpoint", sigma_arcsec=sigma_arcsec)
+
+
+def run_problem(run, names, residual_fn, *, model: str, sigma_arcsec=1.0, meta=None) -> Problem:
+    """The :class:`Problem` of a pointing run for any model of its on-sky residuals.
+
+    Shared by the TPOINT terms and the exact alt-az chain: the same data, mask,
+    channel layout (azimuth offsets of every observation, then elevation) and
+    provenance; only the free names and the residual function differ.
+    """
     check_tx_elevation(run, names)
     require_enough(2 * run.n_used, len(names), run.source)
     return Problem(
         names=names,
         units=("arcsec",) * len(names),
-        residual_fn=_residual_fn(names),
+        residual_fn=residual_fn,
         data=run_data(run, sigma_arcsec),
         channels=np.array(["az"] * run.n_obs + ["el"] * run.n_obs),
         theta0=jnp.zeros(len(names)),
-        model="tpoint",
+        model=model,
         meta={
             "source": run.source,
             "caption": run.caption,
@@ -204,5 +215,6 @@ def tpoint_problem(
             "n_obs": run.n_obs,
             "n_masked": int(np.sum(run.masked)),
             "residuals": "on sky: dA cos E, dE",
+            **(meta or {}),
         },
     )
