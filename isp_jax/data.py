@@ -531,7 +531,13 @@ def parse_grid_spec(spec: str) -> tuple[np.ndarray, np.ndarray]:
     if az_deg.size * el_deg.size > MAX_SPEC_POSES:
         raise InputError(f"grid spec {spec!r}: {az_deg.size * el_deg.size} poses is too many")
     el_grid, az_grid = np.meshgrid(el_deg, az_deg, indexing="ij")
-    return np.deg2rad(az_grid.ravel()), np.deg2rad(el_grid.ravel())
+    return _deg_to_rad(az_grid.ravel()), _deg_to_rad(el_grid.ravel())
+
+
+def _deg_to_rad(deg: np.ndarray) -> np.ndarray:
+    """Degrees -> radians exactly as the CSV reader converts them (one rounding), so that a
+    simulated grid writes 15, not 14.999999999999998 (``np.deg2rad`` rounds twice)."""
+    return np.array([_to_radians(repr(float(d)), "deg") for d in deg], dtype=np.float64)
 
 
 def example_grid_path() -> Path:

@@ -279,3 +279,24 @@ def test_load_input_detects_the_format(tmp_path):
     assert type(run).__name__ == "PointingRun"
     with pytest.raises(InputError, match="format must be"):
         load_input(grid_path, format="xlsx")
+
+
+def test_simulated_grid_angles_write_as_the_integers_they_are(tmp_path):
+    """Regression: np.deg2rad rounded twice, so a simulated grid wrote 14.999999999999998."""
+    omega, alpha = parse_grid_spec("-20:20:5,-20:10:5")
+    nan = np.full(omega.shape, np.nan)
+    grid = Grid(
+        turntable_az=omega,
+        turntable_el=alpha,
+        platform_az=-omega,
+        platform_el=-alpha,
+        readout_az=nan + 0.0,
+        readout_el=None,
+        source="test",
+        comments=(),
+        lines=np.arange(omega.size),
+    )
+    path = tmp_path / "g.csv"
+    write_grid(path, grid)
+    angles = [line.split(",")[:2] for line in path.read_text().splitlines()[1:]]
+    assert all(float(a).is_integer() and "." not in a for row in angles for a in row)
