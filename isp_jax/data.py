@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax._textfile import read_user_text
 from isp_jax.errors import InputError
 from isp_jax.outputs import atomic_write_text
 
@@ -295,26 +296,6 @@ def _check_required(seen: dict[str, str], *, path, line: int) -> None:
 # ---------------------------------------------------------------- reading
 
 
-def _read_text(path: Path) -> str:
-    """The file's text; InputError for a missing, unreadable or binary file."""
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", path=path) from None
-    except IsADirectoryError:
-        raise InputError("is a folder, not a grid file", path=path) from None
-    except OSError as exc:
-        raise InputError(f"cannot read the file: {exc.strerror}", path=path) from None
-    if b"\x00" in raw[:65536]:
-        raise InputError("this is a binary file, not a CSV grid", path=path)
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(
-            f"not a UTF-8 text file (byte {exc.start}); a grid is a CSV text file", path=path
-        ) from None
-
-
 def sniff_format(text: str) -> str:
     """``"tpoint"`` when ``text`` looks like a TPOINT run, else ``"grid"``.
 
@@ -419,7 +400,7 @@ def _check_duplicates(poses: np.ndarray, lines: np.ndarray, path) -> None:
 def read_grid(path: str | os.PathLike) -> Grid:
     """Read and validate a measured grid (module docstring); InputError on any bad input."""
     path = Path(path)
-    text = _read_text(path)
+    text = read_user_text(path, "a CSV grid")
     if sniff_format(text) == "tpoint":
         raise InputError("this looks like a TPOINT file; use --format tpoint", path=path)
     comments, (header_line, header_cells), rows = _data_lines(text, path)
@@ -560,7 +541,9 @@ def load_input(path: str | os.PathLike, format: str | None = None):
         raise InputError(f"format must be 'grid' or 'tpoint', got {format!r}")
     path = Path(path)
     if format is None:
-        format = sniff_format(_read_text(path))
+        # Latin-1 is allowed while sniffing: a TPOINT run may be Latin-1, a grid is then
+        # re-read strictly as UTF-8 by read_grid.
+        format = sniff_format(read_user_text(path, "a grid or run", latin1_fallback=True))
     if format == "tpoint":
         from isp_jax.pointing.tpoint_file import read_tpoint
 

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax._textfile import read_user_text
 from isp_jax.errors import InputError
 
 __all__ = ["PointingRun", "read_tpoint", "south_to_north_azimuth"]
@@ -230,21 +231,6 @@ def _take_line(number: int, raw: str, state: _State, path) -> bool:
     return True
 
 
-def _read_text(path: Path) -> str:
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", path=path) from None
-    except OSError as exc:
-        raise InputError(f"cannot read the file: {exc.strerror}", path=path) from None
-    if b"\x00" in raw[:65536]:
-        raise InputError("this is a binary file, not a TPOINT run", path=path)
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return raw.decode("latin-1")
-
-
 def _to_run(state: _State, path: Path) -> PointingRun:
     if state.caption is None:
         raise InputError("empty file: no caption, options, site record or data", path=path)
@@ -274,7 +260,7 @@ def _to_run(state: _State, path: Path) -> PointingRun:
 def read_tpoint(path: str | os.PathLike) -> PointingRun:
     """Read a TPOINT ALTAZ run (module docstring); one InputError with the line if malformed."""
     path = Path(path)
-    text = _read_text(path)
+    text = read_user_text(path, "a TPOINT run", latin1_fallback=True)
     first = next((ln.strip() for ln in text.splitlines() if ln.strip()), "")
     if "," in first and first.startswith(("#", "turntable_")):
         raise InputError("this looks like a CSV grid; use --format grid", path=path)
