@@ -17,9 +17,12 @@ the largest disagreement between the two answers, in the unit the row states):
   Both modes fit the N grids the name says (``--quick`` times fewer scipy fits).
   agree: max |Δθ| / stderr.
 - ``emcee_step``: seconds per ensemble step of emcee (32 walkers, the same moves, seed
-  and start) with isp_jax's jitted, vmapped posterior (``vectorize=True``) against a
-  per-walker numpy posterior (the details add a numpy posterior broadcast over walkers).
-  agree: max |Δ log p| at the start.
+  and start) as :func:`isp_jax.bayes.sample` runs it (the JAX posterior, both halves of
+  each DE step in one call: :class:`isp_jax.bayes.moves.FusedDEMove`) against emcee's
+  ``DEMove`` with a per-walker numpy posterior (the details add emcee's two-call
+  ``DEMove`` on the JAX posterior, ``vectorize=True``, and a numpy posterior broadcast
+  over walkers). agree: max |Δ log p| at the start; the details give the largest
+  difference between the two chains (the same chain, to rounding).
 - ``nuts_ess``: seconds per effective sample (the smallest n_eff over the terms, whole
   call including compilation) of :func:`isp_jax.bayes.sample` with NUTS against emcee
   with the JAX posterior. agree: max |Δ mean| / posterior sd.
@@ -233,38 +236,43 @@ def _walkers(center, n_walkers: int, seed: int) -> np.ndarray:
     return center + rng.normal(0.0, 1.0, (n_walkers, center.size))
 
 
-def _emcee_seconds_per_step(log_prob, vectorize: bool, start, steps: int) -> float:
+def _emcee_run(log_prob, vectorize: bool, start, steps: int, moves):
+    """emcee from ``start``, seed 0: the sampler and the seconds per step."""
     import emcee
 
-    from isp_jax.bayes.emcee_driver import make_moves
-
     sampler = emcee.EnsembleSampler(
-        start.shape[0], start.shape[1], log_prob, vectorize=vectorize, moves=make_moves("de")
+        start.shape[0], start.shape[1], log_prob, vectorize=vectorize, moves=moves
     )
     sampler.random_state = np.random.mtrand.RandomState(0).get_state()
     _, seconds = timed(sampler.run_mcmc, start, steps)
-    return seconds / steps
+    return sampler, seconds / steps
 
 
 def bench_emcee(problem, center, steps: int) -> dict:
     from isp_jax.bayes import DEFAULT_TERM_PRIOR
+    from isp_jax.bayes.emcee_driver import make_moves
     from isp_jax.bayes.logpost import make_log_posterior
 
     logpost = make_log_posterior(problem, (DEFAULT_TERM_PRIOR,) * problem.n_params)
     data, names = numpy_data(problem.data), problem.names
     start = _walkers(center, 32, 1)
-    # compile outside the timing (emcee calls with all walkers once, then with halves)
-    logpost.batch(start), logpost.batch(start[: start.shape[0] // 2])
-    jax_s = _emcee_seconds_per_step(logpost.batch, True, start, steps)
-    per_walker_s = _emcee_seconds_per_step(
-        lambda x: peers.log_posterior(x, names, data), False, start, steps
+    # what run_emcee uses: the fused DE moves (one call per step); compile outside the timing
+    _emcee_run(logpost.batch, True, start, 2, make_moves("de", logpost.log_prob))
+    fused, jax_s = _emcee_run(logpost.batch, True, start, steps, make_moves("de", logpost.log_prob))
+    logpost.batch(start[: start.shape[0] // 2])
+    _, two_call_s = _emcee_run(logpost.batch, True, start, steps, make_moves("de"))
+    peer, per_walker_s = _emcee_run(
+        lambda x: peers.log_posterior(x, names, data), False, start, steps, make_moves("de")
     )
-    broadcast_s = _emcee_seconds_per_step(
-        lambda x: peers.log_posterior_walkers(x, names, data), True, start, steps
-    )
+    _, broadcast_s = _emcee_run(
+        lambda x: peers.log_posterior_walkers(x, names, data), True, start, steps,
+        make_moves("de"),
+    )  # fmt: skip
     lp_np = np.array([peers.log_posterior(x, names, data) for x in start])
     agree = np.max(np.abs(logpost.batch(start) - lp_np))
     agree_bc = np.max(np.abs(peers.log_posterior_walkers(start, names, data) - lp_np))
+    # the same seed and moves: the fused chain is emcee's own DEMove chain of the numpy peer
+    chain_diff = np.max(np.abs(fused.get_chain() - peer.get_chain()))
     return {
         "emcee_step": row(
             jax_s,
@@ -273,6 +281,10 @@ def bench_emcee(problem, center, steps: int) -> dict:
             agree_unit="max |d log p|",
             walkers=32,
             steps=steps,
+            chain_max_abs_diff_vs_peer=float(chain_diff),
+            same_acceptance=bool(np.array_equal(fused.backend.accepted, peer.backend.accepted)),
+            two_call_demove_s=two_call_s,
+            speedup_two_call_demove=per_walker_s / two_call_s,
             numpy_broadcast_s=broadcast_s,
             speedup_vs_broadcast=broadcast_s / jax_s,
             agree_broadcast=float(agree_bc),

@@ -4,7 +4,6 @@ determinism, checkpoint + resume, sampled noise, non-Gaussian detection, the rep
 import json
 from dataclasses import replace
 
-import emcee
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,6 +11,7 @@ import pytest
 
 from isp_jax.bayes import Normal, Uniform, parse_prior, sample
 from isp_jax.bayes.emcee_driver import load_checkpoint
+from isp_jax.bayes.moves import FusedDEMove
 from isp_jax.bayes.sampling import _posterior_model
 from isp_jax.errors import InputError
 from isp_jax.outputs import atomic_write_json
@@ -139,20 +139,20 @@ def test_interrupted_then_resumed_chain_equals_the_uninterrupted_one(lin, tmp_pa
 
     whole = sample(lin, steps=300, burn=50, seed=5, start=START)
     path = tmp_path / "chain.npz"
-    real = emcee.EnsembleSampler.compute_log_prob
+    real = FusedDEMove.propose
     calls = {"n": 0}
 
-    def interrupt_at_step_230(self, coords):  # two log-prob calls per DE step (two halves)
+    def interrupt_at_step_230(self, model, state):  # one proposal per DE step
         calls["n"] += 1
-        if calls["n"] == 2 * 230:
+        if calls["n"] == 230:
             os.kill(os.getpid(), signal.SIGINT)
-        return real(self, coords)
+        return real(self, model, state)
 
-    monkeypatch.setattr(emcee.EnsembleSampler, "compute_log_prob", interrupt_at_step_230)
+    monkeypatch.setattr(FusedDEMove, "propose", interrupt_at_step_230)
     with pytest.raises(KeyboardInterrupt, match=r"stopped after 230 of 300 steps"):
         sample(lin, steps=300, burn=50, seed=5, checkpoint=path, checkpoint_every=100,
                start=START)  # fmt: skip
-    monkeypatch.setattr(emcee.EnsembleSampler, "compute_log_prob", real)
+    monkeypatch.setattr(FusedDEMove, "propose", real)
     assert load_checkpoint(path)["chain"].shape[0] == 230
     resumed = sample(lin, steps=300, burn=50, seed=5, checkpoint=path, checkpoint_every=100,
                      resume=True, start=START)  # fmt: skip

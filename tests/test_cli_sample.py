@@ -89,22 +89,22 @@ def test_ctrl_c_exits_130_one_line_dir_unchanged_and_resume_completes(
     import os
     import signal
 
-    import emcee
+    from isp_jax.bayes.moves import FusedDEMove
 
     out = tmp_path / "res"
     base = ["sample", "--model", "paper", "--seed", "2", "--walkers", "10",
             "--checkpoint-every", "50", "--out", str(out)]  # fmt: skip
     assert main([*base, "--steps", "60", "--no-progress"]) in (0, 3)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    real, calls = emcee.EnsembleSampler.compute_log_prob, {"n": 0}
+    real, calls = FusedDEMove.propose, {"n": 0}
 
-    def interrupt(self, coords):
+    def interrupt(self, model, state):  # one proposal per DE step
         calls["n"] += 1
-        if calls["n"] == 2 * 120:
+        if calls["n"] == 120:
             os.kill(os.getpid(), signal.SIGINT)
-        return real(self, coords)
+        return real(self, model, state)
 
-    monkeypatch.setattr(emcee.EnsembleSampler, "compute_log_prob", interrupt)
+    monkeypatch.setattr(FusedDEMove, "propose", interrupt)
     capsys.readouterr()
     assert main([*base, "--steps", "200"]) == 130
     err = capsys.readouterr().err
@@ -114,7 +114,7 @@ def test_ctrl_c_exits_130_one_line_dir_unchanged_and_resume_completes(
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     checkpoint = tmp_path / "res.chain-checkpoint.npz"
     assert load_checkpoint(checkpoint)["chain"].shape[0] == 120
-    monkeypatch.setattr(emcee.EnsembleSampler, "compute_log_prob", real)
+    monkeypatch.setattr(FusedDEMove, "propose", real)
     assert main([*base, "--steps", "200", "--resume", "--no-progress"]) in (0, 3)
     assert load_checkpoint(out / "chain.npz")["chain"].shape[0] == 200
     assert not checkpoint.exists()

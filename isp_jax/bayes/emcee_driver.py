@@ -20,6 +20,10 @@ posterior widths 0.66 of the analytic ones (acceptance 0.94) and, mixed in at
 samples): its direction ``u = delta / sqrt(|delta|)`` is not a unit vector,
 so the proposal is not reversible with the Metropolis factor it applies.
 ``moves="stretch"`` selects emcee's default.
+
+The DE moves run as :class:`isp_jax.bayes.moves.FusedDEMove`: both halves of a step in
+one compiled call, emcee's own ``DEMove`` chain bit for bit (tested), 0.6-0.75 ms per
+32-walker step on the example against 0.9-1.2 ms for emcee's two calls and Python loop.
 """
 
 from __future__ import annotations
@@ -40,15 +44,22 @@ import emcee
 import numpy as np
 
 from isp_jax.bayes.logpost import LogPosterior
+from isp_jax.bayes.moves import FusedDEMove
 from isp_jax.bayes.registry import MOVES
 from isp_jax.errors import InputError
 
 __all__ = ["ChainRun", "run_emcee", "make_moves", "MOVES", "load_checkpoint"]
 
 
-def make_moves(name: str):
-    """emcee moves by name: ``"de"`` (default, see the module docstring) or ``"stretch"``."""
+def make_moves(name: str, log_prob=None):
+    """emcee moves by name: ``"de"`` (default, see the module docstring) or ``"stretch"``.
+
+    With a JAX ``log_prob`` (scalar, jittable), ``"de"`` is the same mixture of
+    :class:`~isp_jax.bayes.moves.FusedDEMove`: the same chain, one call per step.
+    """
     if name == "de":
+        if log_prob is not None:
+            return [(FusedDEMove(log_prob), 0.9), (FusedDEMove(log_prob, gamma0=1.0), 0.1)]
         return [(emcee.moves.DEMove(), 0.9), (emcee.moves.DEMove(gamma0=1.0), 0.1)]
     if name == "stretch":
         return emcee.moves.StretchMove()
@@ -186,7 +197,7 @@ def run_emcee(
         )
     resumed_from = done = chains[0].shape[0]
     sampler = emcee.EnsembleSampler(
-        n_walkers, ndim, logpost.batch, vectorize=True, moves=make_moves(moves)
+        n_walkers, ndim, logpost.batch, vectorize=True, moves=make_moves(moves, logpost.log_prob)
     )
     t0 = time.perf_counter()
     bar = progress and _has_tqdm() and sys.stderr.isatty()

@@ -1,0 +1,111 @@
+"""emcee's differential-evolution move in one compiled call per step.
+
+emcee's ``DEMove`` is a red-blue move (Foreman-Mackey et al. 2013): the ensemble is
+split at random into two halves, and each half in turn proposes
+``q = x_i + γ (x_b - x_a)`` from a random pair ``(a, b)`` of the other half, with
+``γ = γ₀ (1 + σ N(0, 1))`` (ter Braak 2006; Nelson et al. 2013), and accepts when
+``log p(q) - log p(x_i) > log u``. emcee evaluates the log-posterior once per half and
+decides in a Python loop: two calls and a loop per step.
+
+:class:`FusedDEMove` draws the very same random numbers from emcee's generator in the
+same order (the split's shuffle; per half the pair choice, the γ normals and one
+uniform per walker, none of which depends on the positions) and gives them, with the
+ensemble, to one jitted program that proposes, evaluates and accepts both halves, the
+second from the first's updated positions. Its chain is emcee's own ``DEMove`` chain of
+the same seed, to rounding (tested step for step); emcee still drives the sampler: the
+move mixture, the state, the backend and the random state are emcee's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import lru_cache
+
+import emcee
+import jax
+import jax.numpy as jnp
+import numpy as np
+from emcee.moves.de import _get_nondiagonal_pairs
+
+__all__ = ["FusedDEMove"]
+
+
+def _half(log_prob, s, c, log_p, draws):
+    """Propose, evaluate and accept one half ``s`` against the other half ``c``.
+
+    ``draws`` rows: the pair ``(a, b)`` (rows of ``c``, as floats), γ and log u. Returns the
+    half's new positions, log-densities and acceptances.
+    """
+    a, b = draws[0].astype(jnp.int32), draws[1].astype(jnp.int32)
+    # XLA's CPU code contracts `s + γ d` into a fused multiply-add (rounded once, where
+    # numpy rounds twice: a quarter of the results differ by an ulp, and the chains part);
+    # a select between the product and the sum stops the contraction, and the chain is
+    # emcee's to the last bit (the select changes no value: s is NaN in both branches)
+    step = draws[2][:, None] * (c[b] - c[a])
+    q = s + jnp.where(jnp.isnan(s), 0.0, step)
+    new = jax.vmap(log_prob)(q)
+    accept = (0.0 + new - log_p) > draws[3]  # emcee's `f + nlp - lp > log u`, with f = 0
+    flag = accept + 2 * jnp.isnan(new)  # emcee refuses a NaN density: reported to the host
+    return jnp.where(accept[:, None], q, s), jnp.where(accept, new, log_p), flag
+
+
+@lru_cache(maxsize=16)  # one program per density, shared by the moves of a mixture
+def _step_program(log_prob: Callable) -> Callable:
+    """The step on ``[coords | log p]`` ordered half 0 then half 1, with each half's draws
+    (:func:`_half`); returns ``[coords | log p | flag]`` in that order (flag: 1 when
+    accepted, plus 2 when the proposal's density was NaN)."""
+
+    def step(walkers, draws0, draws1):
+        n0 = draws0.shape[1]
+        coords, log_p = walkers[:, :-1], walkers[:, -1]
+        s0, lp0, acc0 = _half(log_prob, coords[:n0], coords[n0:], log_p[:n0], draws0)
+        s1, lp1, acc1 = _half(log_prob, coords[n0:], s0, log_p[n0:], draws1)
+        log_p, accepted = jnp.concatenate([lp0, lp1]), jnp.concatenate([acc0, acc1])
+        return jnp.concatenate([jnp.concatenate([s0, s1]), log_p[:, None], accepted[:, None]], 1)
+
+    # one thread: the program is a few hundred microseconds of small kernels (measured
+    # 0.10 ms against 0.13 ms for 4 walkers, 0.35 against 0.36 for 32)
+    return jax.jit(step, compiler_options={"xla_cpu_multi_thread_eigen": False})
+
+
+class FusedDEMove(emcee.moves.DEMove):
+    """``emcee.moves.DEMove(sigma, gamma0)`` for a JAX log-density ``log_prob(x)``
+    (scalar, jittable): the same chain, both halves in one call."""
+
+    def __init__(self, log_prob: Callable, sigma: float = 1.0e-5, gamma0: float | None = None):
+        super().__init__(sigma=sigma, gamma0=gamma0)
+        self._step = _step_program(log_prob)
+
+    def _draws(self, ns: int, nc: int, random) -> np.ndarray:
+        """One half's draws in emcee's order (pair choice, γ, the ns uniforms): ``(4, ns)``."""
+        pairs = _get_nondiagonal_pairs(nc)
+        pairs = pairs[random.randint(0, pairs.shape[0], size=ns)]  # = random.choice(len, ns)
+        out = np.empty((4, ns))
+        out[:2] = pairs.T
+        out[2] = self.g0 * (1 + self.sigma * random.randn(ns))
+        out[3] = np.log(random.rand(ns))  # the same stream as emcee's ns scalar draws
+        return out
+
+    def propose(self, model, state):
+        nwalkers, ndim = state.coords.shape
+        if nwalkers < 2 * ndim and not self.live_dangerously:
+            raise RuntimeError(
+                "It is unadvisable to use a red-blue move "
+                "with fewer walkers than twice the number of dimensions."
+            )
+        self.setup(state.coords)
+        inds = np.arange(nwalkers) % 2
+        if self.randomize_split:
+            model.random.shuffle(inds)
+        order = np.argsort(inds, kind="stable")  # half 0, then half 1, each ascending
+        n0 = nwalkers - int(inds.sum())
+        draws0 = self._draws(n0, nwalkers - n0, model.random)
+        draws1 = self._draws(nwalkers - n0, n0, model.random)
+        walkers = np.empty((nwalkers, ndim + 1))
+        walkers[:, :-1], walkers[:, -1] = state.coords[order], state.log_prob[order]
+        out = np.asarray(self._step(walkers, draws0, draws1))[np.argsort(order)]
+        flag = out[:, ndim + 1]
+        if np.any(flag > 1.5):
+            raise ValueError("Probability function returned NaN")
+        new = emcee.State(out[:, :ndim].copy(), log_prob=out[:, ndim].copy(), blobs=state.blobs)
+        return new, flag > 0.5
