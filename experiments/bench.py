@@ -456,6 +456,8 @@ t1 = time.perf_counter()
 code = main(["fit", "--out", sys.argv[1]])
 print(json.dumps({"code": code, "imports_s": t_import, "run_s": time.perf_counter() - t1,
                   "events": events, **phases}))
+from isp_jax.cli import exit_promptly  # how the isp-jax command ends (isp_jax.cli.run)
+exit_promptly(code)
 """
 
 

@@ -1,7 +1,5 @@
 """``python -m isp_jax`` is the ``isp-jax`` command."""
 
-import sys
+from isp_jax.cli import run
 
-from isp_jax.cli import main
-
-sys.exit(main())
+run()

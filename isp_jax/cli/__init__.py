@@ -12,13 +12,17 @@ with the reasons), 130 interrupted (Ctrl-C; nothing partial is left in ``--out``
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
 import importlib
+import os
 import sys
+from typing import NoReturn
 
 from isp_jax._cache import enable_compilation_cache
 from isp_jax.errors import InputError, NotConvergedError, NotTrustedError
 
-__all__ = ["main", "SUBCOMMANDS"]
+__all__ = ["main", "run", "exit_promptly", "SUBCOMMANDS"]
 
 # name -> module under isp_jax.cli; each module owns its options.
 SUBCOMMANDS = ("fit", "simulate", "sample", "sweep", "predict", "correct", "apply", "design")
@@ -81,6 +85,27 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(args, "interrupted", said, EXIT_INTERRUPTED)
     finally:
         current_command.reset(token)
+
+
+def run() -> NoReturn:
+    """The ``isp-jax`` command (the console script and ``python -m isp_jax``):
+    :func:`main` on ``sys.argv``, then :func:`exit_promptly` with its exit code."""
+    exit_promptly(main())
+
+
+def exit_promptly(code: int) -> NoReturn:
+    """End the process with ``code``: the exit handlers run (the figure workers stop,
+    temporary folders go), the streams are flushed, and the interpreter's own teardown is
+    skipped. Every output is written, renamed into place and closed before :func:`main`
+    returns; what is skipped is freeing JAX's runtime and its loaded executables, which
+    took 0.3-0.5 s of a 2.8 s warm ``isp-jax fit`` on the 2-core machine."""
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):  # a closed pipe: nothing left to say
+                stream.flush()
+        os._exit(code)
 
 
 def _fail(args, kind: str, message, code: int) -> int:

@@ -1,0 +1,92 @@
+"""The ``isp-jax`` command as a process: exit codes, flushed output, no workers left.
+
+:func:`isp_jax.cli.run` ends the process without the interpreter's teardown
+(:func:`isp_jax.cli.exit_promptly`); these check that nothing a user sees is lost by it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytestmark = pytest.mark.filterwarnings("ignore")
+
+
+def _command(*args, env=None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "isp_jax", *args],
+        capture_output=True, text=True, check=False, timeout=300,
+        env=os.environ | (env or {}),
+    )  # fmt: skip
+
+
+def _children_of(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(entry))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+def test_fit_process_exits_0_with_its_output_flushed_and_written(tmp_path):
+    out = tmp_path / "res"
+    proc = _command("fit", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == f"report: {out / 'report.md'}"
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["converged"] is True
+    for name in ("report.md", "residuals.csv", "residual_maps.png", "envelope.png"):
+        assert (out / name).stat().st_size > 0, name
+
+
+def test_bad_input_process_exits_2_with_one_line(tmp_path):
+    proc = _command("fit", "--free", "nonsense", "--out", str(tmp_path / "res"))
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("isp-jax")]
+    assert len(lines) == 1 and "unknown terms ['nonsense']" in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "res").exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_no_figure_worker_outlives_the_command(tmp_path):
+    """The figure workers (forked) are stopped by the exit handlers the prompt exit runs."""
+    script = (
+        "import os, sys; sys.argv = ['isp-jax', 'fit', '--out', sys.argv[1]];"
+        "print(os.getpid(), flush=True); from isp_jax.cli import run; run()"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script, str(tmp_path / "res")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    pid = int(proc.stdout.readline())
+    seen: set[int] = set()
+    while proc.poll() is None:
+        seen.update(_children_of(pid))
+        time.sleep(0.05)
+    assert proc.returncode == 0
+    assert seen, "the command started no figure worker: the test checks nothing"
+    deadline = time.monotonic() + 5.0
+    alive = [c for c in seen if os.path.exists(f"/proc/{c}")]
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.05)
+        alive = [c for c in seen if os.path.exists(f"/proc/{c}") and _is_running(c)]
+    assert not alive
+
+
+def _is_running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
