@@ -33,13 +33,24 @@ def _same(a, b) -> None:
                                                               b.iterations, b.cost)  # fmt: skip
 
 
+#: a residual is observed minus modelled angle, each up to 2π rad: its last bit is the
+#: angle's, 4.4e-16 rad = 9.2e-11 arcsec, whatever the residual's own size
+_ANGLE_ULP_ARCSEC = float(np.spacing(2 * np.pi)) * 180 / np.pi * 3600
+
+
 def _close(a, b) -> None:
     """The traced and the exported program are compiled separately (isp_jax._compile's
     options, LLVM -O0): the same arithmetic up to the last bits, not bit for bit."""
     for name in ("value", "stderr", "residuals", "covariance"):
         x, y = getattr(a, name), getattr(b, name)
-        np.testing.assert_allclose(x, y, rtol=1e-11, atol=1e-12 * np.max(np.abs(x)), err_msg=name)
-    assert (a.converged, a.message, a.iterations) == (b.converged, b.message, b.iterations)
+        atol = 1e-12 * np.max(np.abs(x))
+        if name == "residuals":
+            atol = max(atol, 2 * _ANGLE_ULP_ARCSEC)
+        np.testing.assert_allclose(x, y, rtol=1e-11, atol=atol, err_msg=name)
+    assert (a.converged, a.message) == (b.converged, b.message)
+    # LM's last steps are at the rounding floor of its tolerance (1e-10): two compilations
+    # may stop a few steps apart (seen: 25 and 28), at the same optimum (checked above)
+    assert abs(a.iterations - b.iterations) <= 5
 
 
 def _fresh_process(folder) -> None:

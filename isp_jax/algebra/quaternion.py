@@ -185,8 +185,12 @@ def rotate_axis_parts(axis: int, tilt: tuple) -> tuple:
 def from_axis_angle_parts(axis: tuple, angle: Array) -> tuple:
     """:func:`from_axis_angle` (eq. 10) with a component-tuple axis (None = 0)."""
     half = 0.5 * angle
-    sin = jnp.sin(half)
-    return (jnp.cos(half), *(_scaled(sin, a) for a in axis))
+    return from_axis_cos_sin_parts(axis, jnp.cos(half), jnp.sin(half))
+
+
+def from_axis_cos_sin_parts(axis: tuple, cos_half: Array, sin_half: Array) -> tuple:
+    """Eq. 10 from the half angle's cosine and sine: ``(cos θ/2, a sin θ/2)``."""
+    return (cos_half, *(_scaled(sin_half, a) for a in axis))
 
 
 def _scaled(value: Array, factor) -> Array | None:

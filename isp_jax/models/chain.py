@@ -64,6 +64,7 @@ from isp_jax._compile import small_program_jit
 from isp_jax._float64 import float64
 from isp_jax.algebra.quaternion import (
     from_axis_angle_parts,
+    from_axis_cos_sin_parts,
     from_rotvec_parts,
     qmul_parts,
     qrotate_parts,
@@ -126,12 +127,39 @@ def _small_rotvec(errors: Mapping[str, Array], prefix: str, axes: str) -> tuple 
 
 def _joint_rotation(joint: Joint, errors: Mapping[str, Array], command: Array) -> tuple:
     """``T R(a, s c + z) T*``: the joint's rotation about its tilted axis ``T a``."""
-    angle = joint.sign * command + errors.get(f"{joint.name}_zero", 0.0)
     k = _INDEX[joint.axis]
     tilt = _small_rotvec(errors, f"{joint.name}_tilt", "".join(joint.tilt_axes))
     # T R(a, angle) T* == R(T a, angle): rotate the axis, not the whole rotation.
     axis = tuple(1.0 if i == k else None for i in range(3))
-    return from_axis_angle_parts(axis if tilt is None else rotate_axis_parts(k, tilt), angle)
+    axis = axis if tilt is None else _materialised(rotate_axis_parts(k, tilt))
+    zero = errors.get(f"{joint.name}_zero")
+    if zero is None:
+        return from_axis_angle_parts(axis, joint.sign * command)
+    # cos and sin of (s c + z)/2 by the sum formulas: the offset's pair is computed once per
+    # parameter set (materialised), the command's once per pose, not both per residual
+    c, z = 0.5 * joint.sign * command, 0.5 * zero
+    cos_z, sin_z = _materialised((jnp.cos(z), jnp.sin(z)))
+    cos_c, sin_c = jnp.cos(c), jnp.sin(c)
+    cos_half, sin_half = cos_c * cos_z - sin_c * sin_z, sin_c * cos_z + cos_c * sin_z
+    return from_axis_cos_sin_parts(axis, cos_half, sin_half)
+
+
+def _materialised(parts: tuple) -> tuple:
+    """``parts`` (a component tuple; None and Python floats pass) computed as arrays of
+    their own, before the per-pose arithmetic that uses them.
+
+    XLA's CPU fusion otherwise inlines a value that depends on the error terms only (the
+    sine and cosine of a tilt or an offset) into the loop over the residuals, and
+    evaluates it again for every residual: under ``vmap`` over walkers or grids, about
+    two thirds of the transcendental functions of the example's residual kernel. An
+    optimisation barrier does not prevent it (XLA expands barriers before fusion); a
+    reduction does: ``x`` is written as the sum of ``[x, 0]`` (exact; only the sign of
+    a zero can change).
+    """
+    return tuple(
+        p if p is None or isinstance(p, float) else jnp.sum(jnp.stack([p, jnp.zeros_like(p)]), 0)
+        for p in parts
+    )
 
 
 def _chain(setup: Setup, errors: Mapping[str, Array], commands: Mapping[str, Array]) -> tuple:
@@ -140,7 +168,7 @@ def _chain(setup: Setup, errors: Mapping[str, Array], commands: Mapping[str, Arr
     for k, joint in enumerate(setup.joints):
         if k == setup.mount_after:
             mount = _small_rotvec(errors, "mount", "xyz")
-            q = q if mount is None else qmul_parts(q, from_rotvec_parts(mount))
+            q = q if mount is None else qmul_parts(q, _materialised(from_rotvec_parts(mount)))
         r = _joint_rotation(joint, errors, commands[joint.command])
         q = r if q is None else qmul_parts(q, r)
     return q
@@ -149,7 +177,7 @@ def _chain(setup: Setup, errors: Mapping[str, Array], commands: Mapping[str, Arr
 def _boresight(setup: Setup, errors: Mapping[str, Array]) -> tuple:
     """The target direction in the last body, ``C y`` (collimation applied)."""
     collim = _small_rotvec(errors, f"{setup.collim_prefix}_collim", "xz")
-    return (None, 1.0, None) if collim is None else rotate_axis_parts(1, collim)
+    return (None, 1.0, None) if collim is None else _materialised(rotate_axis_parts(1, collim))
 
 
 def _az_el(n: tuple) -> tuple[Array, Array]:
