@@ -63,9 +63,9 @@ def _step_program(log_prob: Callable) -> Callable:
         log_p, accepted = jnp.concatenate([lp0, lp1]), jnp.concatenate([acc0, acc1])
         return jnp.concatenate([jnp.concatenate([s0, s1]), log_p[:, None], accepted[:, None]], 1)
 
-    # one thread: the program is a few hundred microseconds of small kernels (measured
-    # 0.10 ms against 0.13 ms for 4 walkers, 0.35 against 0.36 for 32)
-    return jax.jit(step, compiler_options={"xla_cpu_multi_thread_eigen": False})
+    # XLA's defaults: `xla_cpu_multi_thread_eigen=False` made this program 5 % faster but
+    # stayed in force for the process (a 4096² η surface after it ran 2x slower)
+    return jax.jit(step)
 
 
 class FusedDEMove(emcee.moves.DEMove):
