@@ -32,7 +32,8 @@ def test_fit_and_fit_batch_stay_functions_after_their_modules_are_imported():
 
 
 def test_import_isp_jax_stays_lazy():
-    """``import isp_jax`` loads neither optimistix nor the fitting package; ``fit`` does."""
+    """``import isp_jax`` loads neither optimistix nor the fitting package; ``fit`` loads the
+    fitting package, and optimistix comes with the first traced solve."""
     code = (
         "import sys, isp_jax\n"
         "assert 'optimistix' not in sys.modules\n"
@@ -43,6 +44,10 @@ def test_import_isp_jax_stays_lazy():
         "assert abs(float(wrap_angle(2.5 * math.pi)) - 0.5 * math.pi) < 1e-12\n"
         "assert 'optimistix' not in sys.modules\n"
         "isp_jax.fit\n"
+        "assert 'isp_jax.fitting' in sys.modules and 'optimistix' not in sys.modules\n"
+        "from isp_jax.build import build_problem\n"
+        "from isp_jax.data import example_grid_path, read_grid\n"
+        "assert isp_jax.fit(build_problem(read_grid(example_grid_path()))).converged\n"
         "assert 'optimistix' in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -9,21 +9,47 @@ elementwise test on the step and on the change of the whitened residuals
 against ``atol + rtol·|x|``. Two cost-guarded Gauss-Newton steps then polish
 the solution; convergence stays optimistix's verdict. Result codes are read
 through optimistix's public API only: ``result == optx.RESULTS.successful``
-and ``optx.RESULTS[item]`` for the message.
+and ``optx.RESULTS[item]`` for the message. A program kept across processes returns
+its result as a position in :data:`RESULT_NAMES` (:class:`IndexedResult`), read
+without importing optimistix unless the solve failed.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from isp_jax.errors import InputError
 from isp_jax.fitting.jacobian import traced_jacobian, weighted_whitened
 from isp_jax.fitting.registry import SOLVERS, Solver
+
+
+def _optx():
+    """optimistix, imported when first needed: a fit whose program was kept across
+    processes (:mod:`isp_jax._cache`) runs without it (its import is 0.13 s of a warm
+    ``isp-jax fit``); tracing a solve and reading a failed result import it."""
+    import optimistix
+
+    return optimistix
+
+
+@jax.tree_util.register_static  # a pytree without leaves: tree maps pass it through
+@dataclass(frozen=True)
+class IndexedResult:
+    """A solver result as its position in :data:`RESULT_NAMES` (what a kept program
+    returns); the result helpers here accept it beside an ``optx.RESULTS`` item."""
+
+    index: int
+
+    @property
+    def item(self):
+        """The ``optx.RESULTS`` item."""
+        return getattr(_optx().RESULTS, RESULT_NAMES[self.index])
+
 
 __all__ = [
     "Solver",
@@ -42,6 +68,7 @@ __all__ = [
     "result_messages",
     "result_index",
     "result_from_index",
+    "IndexedResult",
     "DEFAULT_RTOL",
     "DEFAULT_ATOL",
     "DEFAULT_MAX_STEPS",
@@ -153,6 +180,7 @@ def solve_one(residual_fn, solver: str, rtol: float, atol: float, max_steps: int
     fields do. The polish improves the value, it never turns a failed solve
     into a converged one.
     """
+    optx = _optx()
     fn = weighted_whitened(residual_fn)
     opt = SOLVERS[solver].make(rtol=rtol, atol=atol)
 
@@ -181,7 +209,7 @@ def gauss_newton_fixed(residual_fn, n_steps: int, rtol: float, atol: float):
     when the last step moved no term by more than ``atol + rtol·max(1, max|θ|)``;
     otherwise ``optx.RESULTS.nonlinear_max_steps_reached``.
     """
-    results = optx.RESULTS
+    results = _optx().RESULTS
 
     def run(theta0, data, weights):
         def step(theta, _):
@@ -235,7 +263,7 @@ def gauss_newton_chord(residual_fn, rtol: float, atol: float, chord_steps: int =
     :func:`isp_jax.fitting.fit_batch` re-solves the grid with optimistix. The dict adds
     ``jac`` (``J``, for the covariance); ``steps`` counts the Gauss-Newton-type steps.
     """
-    results = optx.RESULTS
+    results = _optx().RESULTS
     fn = weighted_whitened(residual_fn)
     jac_fn = traced_jacobian(residual_fn)
 
@@ -282,7 +310,7 @@ def _indexed(run):
     def program(*args):
         out = dict(run(*args))
         result = out.pop("result")
-        hits = [jnp.where(result == getattr(optx.RESULTS, n), i + 1, 0)
+        hits = [jnp.where(result == getattr(_optx().RESULTS, n), i + 1, 0)
                 for i, n in enumerate(RESULT_NAMES)]  # fmt: skip
         out["result_index"] = sum(hits) - 1
         return out
@@ -296,7 +324,7 @@ def _restored(out: dict) -> dict:
     index = int(out.pop("result_index"))
     if not 0 <= index < len(RESULT_NAMES):
         raise RuntimeError("the solver returned a result that RESULT_NAMES does not list")
-    out["result"] = getattr(optx.RESULTS, RESULT_NAMES[index])
+    out["result"] = IndexedResult(index)
     return out
 
 
@@ -313,7 +341,14 @@ def compiled(residual_fn, solver, rtol, atol, max_steps):
 
     key = (residual_fn, solver, float(rtol), float(atol), int(max_steps))
     if key not in _COMPILED:
-        jitted = small_program_jit(solve_one(residual_fn, solver, rtol, atol, max_steps))
+        traced: list = []  # the jitted solve, made only when no kept program runs
+
+        def jitted(*args):
+            if not traced:
+                solve = solve_one(residual_fn, solver, rtol, atol, max_steps)
+                traced.append(small_program_jit(solve))
+            return traced[0](*args)
+
         name = f"solve/{solver}/{float(rtol)!r}/{float(atol)!r}/{int(max_steps)}"
         fn_key = stable_key(residual_fn)
 
@@ -331,20 +366,27 @@ def compiled(residual_fn, solver, rtol, atol, max_steps):
 
 def succeeded(result) -> np.ndarray:
     """``result == optx.RESULTS.successful`` as a numpy bool (per member when batched)."""
-    return np.asarray(result == optx.RESULTS.successful)
+    if isinstance(result, IndexedResult):
+        return np.asarray(RESULT_NAMES[result.index] == "successful")
+    return np.asarray(result == _optx().RESULTS.successful)
 
 
 def _message(item) -> str:
-    return optx.RESULTS[item] or "converged"
+    return _optx().RESULTS[item] or "converged"
 
 
 def result_message(result) -> str:
     """optimistix's message for one (unbatched) result; ``"converged"`` for success."""
+    if isinstance(result, IndexedResult):
+        return "converged" if succeeded(result) else _message(result.item)
     return _message(result)
 
 
 def result_index(result) -> np.ndarray:
     """Per member: the position of its item in :data:`RESULT_NAMES` (-1 when not listed)."""
+    if isinstance(result, IndexedResult):
+        return np.asarray(result.index, dtype=np.int64)
+    optx = _optx()
     index = np.full(np.shape(succeeded(result)), -1, dtype=np.int64)
     for i, name in enumerate(RESULT_NAMES):
         index[np.asarray(result == getattr(optx.RESULTS, name))] = i
@@ -356,6 +398,8 @@ def result_from_index(index):
     index = np.asarray(index)
     if index.ndim != 1 or np.any((index < 0) | (index >= len(RESULT_NAMES))):
         raise ValueError("result_from_index needs a 1-D array of positions in RESULT_NAMES")
+
+    optx = _optx()
 
     def one(i):
         item = optx.RESULTS.successful
@@ -370,6 +414,6 @@ def result_messages(result) -> tuple[str, ...]:
     """Per member of a batched result: its message, by comparing with each member of RESULTS."""
     out = np.full(np.shape(succeeded(result)), "unknown optimistix result", dtype=object)
     for name in RESULT_NAMES:
-        item = getattr(optx.RESULTS, name)
+        item = getattr(_optx().RESULTS, name)
         out[np.asarray(result == item)] = _message(item)
     return tuple(out.tolist())
