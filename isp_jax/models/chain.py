@@ -125,59 +125,76 @@ def _small_rotvec(errors: Mapping[str, Array], prefix: str, axes: str) -> tuple 
     return None if all(p is None for p in parts) else tuple(parts)
 
 
-def _joint_rotation(joint: Joint, errors: Mapping[str, Array], command: Array) -> tuple:
-    """``T R(a, s c + z) T*``: the joint's rotation about its tilted axis ``T a``."""
-    k = _INDEX[joint.axis]
-    tilt = _small_rotvec(errors, f"{joint.name}_tilt", "".join(joint.tilt_axes))
-    # T R(a, angle) T* == R(T a, angle): rotate the axis, not the whole rotation.
-    axis = tuple(1.0 if i == k else None for i in range(3))
-    axis = axis if tilt is None else _materialised(rotate_axis_parts(k, tilt))
-    zero = errors.get(f"{joint.name}_zero")
-    if zero is None:
-        return from_axis_angle_parts(axis, joint.sign * command)
-    # cos and sin of (s c + z)/2 by the sum formulas: the offset's pair is computed once per
-    # parameter set (materialised), the command's once per pose, not both per residual
-    c, z = 0.5 * joint.sign * command, 0.5 * zero
-    cos_z, sin_z = _materialised((jnp.cos(z), jnp.sin(z)))
-    cos_c, sin_c = jnp.cos(c), jnp.sin(c)
-    cos_half, sin_half = cos_c * cos_z - sin_c * sin_z, sin_c * cos_z + cos_c * sin_z
-    return from_axis_cos_sin_parts(axis, cos_half, sin_half)
+def _error_factors(setup: Setup, errors: Mapping[str, Array]) -> dict:
+    """What depends on the error terms only, computed once per parameter set: each joint's
+    tilted axis ``T a`` and the cosine and sine of half its offset, the mount rotation and
+    the boresight ``C y`` (:func:`_materialised`)."""
+    joints = []
+    for joint in setup.joints:
+        k = _INDEX[joint.axis]
+        tilt = _small_rotvec(errors, f"{joint.name}_tilt", "".join(joint.tilt_axes))
+        # T R(a, angle) T* == R(T a, angle): rotate the axis, not the whole rotation.
+        axis = tuple(1.0 if i == k else None for i in range(3))
+        axis = axis if tilt is None else rotate_axis_parts(k, tilt)
+        zero = errors.get(f"{joint.name}_zero")
+        joints.append((axis, None if zero is None else (jnp.cos(0.5 * zero), jnp.sin(0.5 * zero))))
+    mount = _small_rotvec(errors, "mount", "xyz") if setup.mount_after is not None else None
+    collim = _small_rotvec(errors, f"{setup.collim_prefix}_collim", "xz")
+    return _materialised({
+        "joints": joints,
+        "mount": None if mount is None else from_rotvec_parts(mount),
+        "boresight": (None, 1.0, None) if collim is None else rotate_axis_parts(1, collim),
+    })  # fmt: skip
 
 
-def _materialised(parts: tuple) -> tuple:
-    """``parts`` (a component tuple; None and Python floats pass) computed as arrays of
-    their own, before the per-pose arithmetic that uses them.
+def _materialised(factors):
+    """``factors`` (a pytree; None and Python floats pass) computed as arrays of their own,
+    before the per-pose arithmetic that uses them.
 
     XLA's CPU fusion otherwise inlines a value that depends on the error terms only (the
     sine and cosine of a tilt or an offset) into the loop over the residuals, and
     evaluates it again for every residual: under ``vmap`` over walkers or grids, about
     two thirds of the transcendental functions of the example's residual kernel. An
     optimisation barrier does not prevent it (XLA expands barriers before fusion); a
-    reduction does: ``x`` is written as the sum of ``[x, 0]`` (exact; only the sign of
-    a zero can change).
+    reduction does: the values of each shape are stacked and written as the sum of
+    ``[x, 0]`` (exact; only the sign of a zero can change), one reduction per shape.
     """
-    return tuple(
-        p if p is None or isinstance(p, float) else jnp.sum(jnp.stack([p, jnp.zeros_like(p)]), 0)
-        for p in parts
-    )
+    leaves, tree = jax.tree.flatten(factors)
+    traced = [i for i, x in enumerate(leaves) if not isinstance(x, float)]
+    groups: dict[tuple, list[int]] = {}
+    for i in traced:
+        leaves[i] = jnp.asarray(leaves[i])
+        groups.setdefault((leaves[i].shape, leaves[i].dtype), []).append(i)
+    for members in groups.values():
+        stacked = jnp.stack([leaves[i] for i in members])
+        summed = jnp.sum(jnp.stack([stacked, jnp.zeros_like(stacked)]), 0)
+        for j, i in enumerate(members):
+            leaves[i] = summed[j]
+    return jax.tree.unflatten(tree, leaves)
 
 
-def _chain(setup: Setup, errors: Mapping[str, Array], commands: Mapping[str, Array]) -> tuple:
+def _joint_rotation(joint: Joint, factors: tuple, command: Array) -> tuple:
+    """``T R(a, s c + z) T*``: the joint's rotation about its tilted axis ``T a``, from its
+    factors (:func:`_error_factors`). cos and sin of ``(s c + z)/2`` by the sum formulas:
+    the offset's pair is computed once per parameter set, the command's once per pose."""
+    axis, offset = factors
+    if offset is None:
+        return from_axis_angle_parts(axis, joint.sign * command)
+    c = 0.5 * joint.sign * command
+    (cos_z, sin_z), cos_c, sin_c = offset, jnp.cos(c), jnp.sin(c)
+    cos_half, sin_half = cos_c * cos_z - sin_c * sin_z, sin_c * cos_z + cos_c * sin_z
+    return from_axis_cos_sin_parts(axis, cos_half, sin_half)
+
+
+def _chain(setup: Setup, factors: dict, commands: Mapping[str, Array]) -> tuple:
     """``q_lab_target``: the product of the joints (and the mount) from the lab outward."""
     q = None
     for k, joint in enumerate(setup.joints):
-        if k == setup.mount_after:
-            mount = _small_rotvec(errors, "mount", "xyz")
-            q = q if mount is None else qmul_parts(q, _materialised(from_rotvec_parts(mount)))
-        r = _joint_rotation(joint, errors, commands[joint.command])
+        if k == setup.mount_after and factors["mount"] is not None:
+            q = qmul_parts(q, factors["mount"])
+        r = _joint_rotation(joint, factors["joints"][k], commands[joint.command])
         q = r if q is None else qmul_parts(q, r)
     return q
-
-
-def _boresight(setup: Setup, errors: Mapping[str, Array]) -> tuple:
-    """The target direction in the last body, ``C y`` (collimation applied)."""
-    collim = _small_rotvec(errors, f"{setup.collim_prefix}_collim", "xz")
-    return (None, 1.0, None) if collim is None else _materialised(rotate_axis_parts(1, collim))
 
 
 def _az_el(n: tuple) -> tuple[Array, Array]:
@@ -245,8 +262,9 @@ def readout(
 def _readout(setup: Setup, errors: dict[str, Array], commands: dict[str, Array]):
     # Jitted so that eager calls compile once per (setup, error names, shapes)
     # instead of dispatching each small op; inside a caller's jit it is inlined.
-    q = _chain(setup, errors, commands)
-    n = qrotate_parts(q, _boresight(setup, errors))
+    factors = _error_factors(setup, errors)
+    q = _chain(setup, factors, commands)
+    n = qrotate_parts(q, factors["boresight"])
     shape = jnp.broadcast_shapes(*(jnp.shape(c) for c in (*q, *n) if c is not None))
     n = tuple(jnp.zeros(shape) if c is None else jnp.broadcast_to(c, shape) for c in n)
     az, el = _az_el(n)
