@@ -21,8 +21,9 @@ the largest disagreement between the two answers, in the unit the row states):
   each DE step in one call: :class:`isp_jax.bayes.moves.FusedDEMove`) against emcee's
   ``DEMove`` with a per-walker numpy posterior (the details add emcee's two-call
   ``DEMove`` on the JAX posterior, ``vectorize=True``, and a numpy posterior broadcast
-  over walkers). agree: max |Δ log p| at the start; the details give the largest
-  difference between the two chains (the same chain, to rounding).
+  over walkers); both sides the median of three runs of the same chain. agree: max
+  |Δ log p| at the start; the details give the largest difference between the two
+  chains (the same chain, bit for bit).
 - ``nuts_ess``: seconds per effective sample (the smallest n_eff over the terms, whole
   call including compilation) of :func:`isp_jax.bayes.sample` with NUTS against emcee
   with the JAX posterior. agree: max |Δ mean| / posterior sd.
@@ -236,16 +237,19 @@ def _walkers(center, n_walkers: int, seed: int) -> np.ndarray:
     return center + rng.normal(0.0, 1.0, (n_walkers, center.size))
 
 
-def _emcee_run(log_prob, vectorize: bool, start, steps: int, moves):
-    """emcee from ``start``, seed 0: the sampler and the seconds per step."""
+def _emcee_run(log_prob, vectorize: bool, start, steps: int, moves, runs: int = 1):
+    """emcee from ``start``, seed 0 (the same chain each run): the sampler and the median
+    seconds per step over ``runs`` runs."""
     import emcee
 
-    sampler = emcee.EnsembleSampler(
-        start.shape[0], start.shape[1], log_prob, vectorize=vectorize, moves=moves
-    )
-    sampler.random_state = np.random.mtrand.RandomState(0).get_state()
-    _, seconds = timed(sampler.run_mcmc, start, steps)
-    return sampler, seconds / steps
+    seconds = []
+    for _ in range(runs):
+        sampler = emcee.EnsembleSampler(
+            start.shape[0], start.shape[1], log_prob, vectorize=vectorize, moves=moves
+        )
+        sampler.random_state = np.random.mtrand.RandomState(0).get_state()
+        seconds.append(timed(sampler.run_mcmc, start, steps)[1] / steps)
+    return sampler, float(np.median(seconds))
 
 
 def bench_emcee(problem, center, steps: int) -> dict:
@@ -258,12 +262,15 @@ def bench_emcee(problem, center, steps: int) -> dict:
     start = _walkers(center, 32, 1)
     # what run_emcee uses: the fused DE moves (one call per step); compile outside the timing
     _emcee_run(logpost.batch, True, start, 2, make_moves("de", logpost.log_prob))
-    fused, jax_s = _emcee_run(logpost.batch, True, start, steps, make_moves("de", logpost.log_prob))
+    fused, jax_s = _emcee_run(
+        logpost.batch, True, start, steps, make_moves("de", logpost.log_prob), runs=3
+    )
     logpost.batch(start[: start.shape[0] // 2])
     _, two_call_s = _emcee_run(logpost.batch, True, start, steps, make_moves("de"))
     peer, per_walker_s = _emcee_run(
-        lambda x: peers.log_posterior(x, names, data), False, start, steps, make_moves("de")
-    )
+        lambda x: peers.log_posterior(x, names, data), False, start, steps, make_moves("de"),
+        runs=3,
+    )  # fmt: skip
     _, broadcast_s = _emcee_run(
         lambda x: peers.log_posterior_walkers(x, names, data), True, start, steps,
         make_moves("de"),
@@ -281,6 +288,7 @@ def bench_emcee(problem, center, steps: int) -> dict:
             agree_unit="max |d log p|",
             walkers=32,
             steps=steps,
+            runs=3,
             chain_max_abs_diff_vs_peer=float(chain_diff),
             same_acceptance=bool(np.array_equal(fused.backend.accepted, peer.backend.accepted)),
             two_call_demove_s=two_call_s,
