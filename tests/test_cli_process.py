@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import subprocess
@@ -90,3 +91,26 @@ def _is_running(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def test_the_command_raises_the_collector_thresholds_and_exits_with_mains_code(monkeypatch):
+    import isp_jax.cli as cli
+
+    seen = {}
+
+    def fake_main():
+        seen["thresholds"] = gc.get_threshold()
+        return 3
+
+    def fake_exit(code):
+        raise SystemExit(code)
+
+    monkeypatch.setattr(cli, "main", fake_main)
+    monkeypatch.setattr(cli, "exit_promptly", fake_exit)
+    before = gc.get_threshold()
+    try:
+        with pytest.raises(SystemExit) as stop:
+            cli.run()
+    finally:
+        gc.set_threshold(*before)
+    assert stop.value.code == 3 and seen["thresholds"] == cli.GC_THRESHOLDS

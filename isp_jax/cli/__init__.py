@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import atexit
 import contextlib
+import gc
 import importlib
 import os
 import sys
@@ -22,12 +23,19 @@ from typing import NoReturn
 from isp_jax._cache import enable_compilation_cache
 from isp_jax.errors import InputError, NotConvergedError, NotTrustedError
 
-__all__ = ["main", "run", "exit_promptly", "SUBCOMMANDS"]
+__all__ = ["main", "run", "exit_promptly", "GC_THRESHOLDS", "SUBCOMMANDS"]
 
 # name -> module under isp_jax.cli; each module owns its options.
 SUBCOMMANDS = ("fit", "simulate", "sample", "sweep", "predict", "correct", "apply", "design")
 
 EXIT_OK, EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+
+#: the cyclic garbage collector's thresholds while the command runs (Python's: 700, 10, 10).
+#: JAX's tracing and emcee's steps allocate many short-lived objects, and the default
+#: collections over the ~200,000 objects of the process took 0.1-0.2 s of a warm
+#: ``isp-jax fit`` (1.7 s) and a third of ``isp-jax sample`` (14.4 -> 9.6 s for 4,000
+#: steps); peak memory did not grow (fit 348 MB either way, sample 615 -> 536 MB).
+GC_THRESHOLDS = (100_000, 50, 50)
 
 
 def _wanted(argv: list[str] | None) -> tuple[str, ...]:
@@ -89,7 +97,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def run() -> NoReturn:
     """The ``isp-jax`` command (the console script and ``python -m isp_jax``):
-    :func:`main` on ``sys.argv``, then :func:`exit_promptly` with its exit code."""
+    :func:`main` on ``sys.argv`` with the collector at :data:`GC_THRESHOLDS`, then
+    :func:`exit_promptly` with its exit code. (The library leaves the collector alone.)"""
+    gc.set_threshold(*GC_THRESHOLDS)
     exit_promptly(main())
 
 
