@@ -84,8 +84,9 @@ def _key(model: Calibration) -> tuple:
 
 @functools.cache
 def _compiled(key: tuple, what: str):
-    """The jitted error function (``what``: ``"value"``, ``"jacobian"``, ``"draws"``) of one
-    model structure, cached so repeated predictions reuse one compile."""
+    """The jitted error function (``what``: ``"value"``, ``"jacobian"``, ``"draws"``,
+    ``"value_and_jacobian"``) of one model structure, cached so repeated predictions reuse
+    one compile."""
     forward = readout_fn(*key)
     kind, setup, mount = key[0], key[1], key[4]
 
@@ -97,6 +98,9 @@ def _compiled(key: tuple, what: str):
     def make():
         if what == "jacobian":
             return jax.jacfwd(errors)
+        if what == "value_and_jacobian":  # one program for the linear bands: (errors, jac)
+            jac = jax.jacfwd(lambda t, c: (errors(t, c),) * 2, has_aux=True)
+            return lambda t, c: jac(t, c)[::-1]
         return jax.vmap(errors, in_axes=(0, None)) if what == "draws" else errors
 
     # kept across command-line runs as an exported program (isp_jax._cache; same numbers)
@@ -151,13 +155,16 @@ def error_sensitivity(model_or_problem, commands, theta=None):
     return jnp.moveaxis(jac, 0, -2) if isinstance(jac, jax.core.Tracer) else _moved(jac)
 
 
-def _linear_bands(model, cmd, error):
+def _check_covariance(model) -> None:
     if model.covariance is None:
         raise InputError(
             "the model has no covariance of its free terms (the fit did not identify them): "
             "no bands can be given"
         )
-    sens = np.asarray(error_sensitivity(model, cmd))
+
+
+def _linear_bands(model, error, sens):
+    """The linear bands from the error ``(2, *poses)`` and its sensitivity (numpy)."""
     sd = np.sqrt(np.maximum(propagate(sens, model.covariance), 0.0))  # (n, 2)
     sd = np.moveaxis(sd, -1, 0)  # (2, *poses), as the draws give it
     bands = {
@@ -197,13 +204,21 @@ def predict(
     az = el = None
     if readouts:
         az, el = (np.asarray(r) for r in model.readout_fn()(theta, cmd))
-    error = np.asarray(error_fn(model)(theta, cmd))
     out = {k: np.asarray(v) for k, v in cmd.items()}
     if not uncertainty:
+        error = np.asarray(error_fn(model)(theta, cmd))
         return Prediction(out, az, el, error[0], error[1])
     if method == "auto":
         method = "draws" if model.draws is not None else "linear"
     if method == "draws" and model.draws is None:
         raise InputError("method='draws' needs a model with posterior draws (isp-jax sample)")
-    sd, bands = _linear_bands(model, cmd, error) if method == "linear" else _draw_bands(model, cmd)
+    if method == "linear":
+        _check_covariance(model)
+        # the error and its sensitivity from one program (one to compile, one to load)
+        error, jac = _compiled(_key(model), "value_and_jacobian")(theta, cmd)
+        error = np.asarray(error)
+        sd, bands = _linear_bands(model, error, _moved(jac))
+    else:
+        error = np.asarray(error_fn(model)(theta, cmd))
+        sd, bands = _draw_bands(model, cmd)
     return Prediction(out, az, el, error[0], error[1], sd[0], sd[1], bands, method)
