@@ -37,12 +37,13 @@ the largest disagreement between the two answers, in the unit the row states):
 - ``readout_surface``: the exact-readout surface (``pose_surface("readout_az")``, 1024 x 1024
   poses in both modes) against the numpy rotation-matrix chain. agree: arcsec.
 - ``cli_cold`` / ``cli_warm``: whole ``isp-jax fit`` processes on the example (fit, report,
-  figures), the first with an empty persistent compilation cache (``ISP_JAX_CACHE_DIR``),
-  then the median of ``cli_runs`` more with that cache, against the median of ``cli_runs``
-  processes of the plain scipy script ``experiments/scipy_fit_script.py`` (reads the CSV,
-  ``least_squares`` on the same 8 terms, writes JSON and one matplotlib figure); the
-  details give the breakdown (imports, tracing, compilation, build + fit, figures and
-  report). agree: max |Δθ| / stderr between the two fit.json files.
+  figures), each the median of ``cli_runs`` processes, with an empty persistent
+  compilation cache (``ISP_JAX_CACHE_DIR``, a fresh one each) and with a filled one,
+  taking turns with ``cli_runs`` processes of the plain scipy script
+  ``experiments/scipy_fit_script.py`` (reads the CSV, ``least_squares`` on the same 8
+  terms, writes JSON and one matplotlib figure); the details give the breakdown
+  (imports, tracing, compilation, build + fit, figures and report) and every run.
+  agree: max |Δθ| / stderr between the two fit.json files.
 
 Usage: ``python experiments/bench.py [--quick] [--json FILE] [--only ROW,...]``; on the
 2-core machine ``--quick`` takes about 1.5 minutes and the full run about 3 minutes.
@@ -529,22 +530,33 @@ def _isp_values(out_dir: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def bench_cli(runs: int) -> dict:
-    """``cli_cold``: ``isp-jax fit`` with an empty compilation cache; ``cli_warm``: the median
-    of ``runs`` more with that cache; both against the median of ``runs`` peer processes."""
+    """``cli_cold``: ``isp-jax fit`` with an empty compilation cache (a fresh one per run);
+    ``cli_warm``: with the cache the first cold run filled; each the median of ``runs``
+    processes against the median of ``runs`` peer processes. The three kinds take turns
+    (cold, warm, peer, cold, ...), so that the machine's drift reaches all of them alike."""
+    cold, warm, peer = [], [], []
     with tempfile.TemporaryDirectory(prefix="isp_jax_bench_") as tmp:
         tmp = Path(tmp)
-        first = cli_run(tmp / "first", tmp / "cache")
-        warm = [cli_run(tmp / f"warm{i}", tmp / "cache") for i in range(runs)]
-        peer_s = float(np.median([peer_run(tmp / f"peer{i}") for i in range(runs)]))
+        for i in range(runs):
+            cold.append(cli_run(tmp / f"cold{i}", tmp / f"cache{i}"))
+            warm.append(cli_run(tmp / f"warm{i}", tmp / "cache0"))
+            peer.append(peer_run(tmp / f"peer{i}"))
         value, stderr = _isp_values(tmp / "warm0")
         agree = float(np.max(np.abs(value - _peer_values(tmp / "peer0")) / stderr))
-    warm_s = float(np.median([w["process_s"] for w in warm]))
-    median = warm[int(np.argsort([w["process_s"] for w in warm])[len(warm) // 2])]
+    peer_s = float(np.median(peer))
+
+    def median(runs_: list[dict]) -> tuple[float, dict]:
+        times = [r["process_s"] for r in runs_]
+        return float(np.median(times)), runs_[int(np.argsort(times)[len(times) // 2])]
+
+    (warm_s, warm_mid), (cold_s, cold_mid) = median(warm), median(cold)
     unit = "max |dtheta|/stderr vs the scipy script"
     return {
-        "cli_warm": row(warm_s, peer_s, agree, agree_unit=unit, runs=runs, breakdown=median),
-        "cli_cold": row(first["process_s"], peer_s, agree, agree_unit=unit, breakdown=first),
-    }
+        "cli_warm": row(warm_s, peer_s, agree, agree_unit=unit, runs=runs, breakdown=warm_mid,
+                        all_s=[r["process_s"] for r in warm], peer_all_s=peer),
+        "cli_cold": row(cold_s, peer_s, agree, agree_unit=unit, runs=runs, breakdown=cold_mid,
+                        all_s=[r["process_s"] for r in cold], peer_all_s=peer),
+    }  # fmt: skip
 
 
 def bench_design() -> dict:
