@@ -14,11 +14,11 @@ or more is written by the caller with its brackets, as the paper writes
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
+from isp_jax.algebra.element import Element
 from isp_jax.algebra.quaternion import Quaternion, _float, pure, qconj, qmul
 
 __all__ = [
@@ -91,7 +91,7 @@ def mirror_octonion(v: ArrayLike) -> Array:
     return from_quaternions(jnp.zeros_like(p), p)
 
 
-class Octonion(eqx.Module):
+class Octonion(Element):
     """An immutable batch of octonions ``coeffs`` of shape ``(*batch, 8)``.
 
     ``x * y`` is the (non-associative) octonion product; a
@@ -99,6 +99,7 @@ class Octonion(eqx.Module):
     so the paper's sandwich reads ``(Q * O) * Q.conj()``.
     """
 
+    __slots__ = ("coeffs",)
     coeffs: Array
 
     def __init__(self, coeffs: ArrayLike):
@@ -107,7 +108,7 @@ class Octonion(eqx.Module):
             raise ValueError(f"Octonion coeffs must have shape (..., 8); got {coeffs.shape}")
         if not jnp.issubdtype(coeffs.dtype, jnp.floating):
             coeffs = coeffs.astype(float)
-        self.coeffs = coeffs
+        self._set(coeffs)
 
     @classmethod
     def from_quaternions(cls, a: Quaternion | ArrayLike, b: Quaternion | ArrayLike) -> Octonion:

@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import functools
 
-import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
+
+from isp_jax.algebra.element import Element
 
 __all__ = [
     "Quaternion",
@@ -401,13 +402,14 @@ def from_matrix(m: ArrayLike) -> Array:
     return jnp.where(q[..., :1] < 0, -q, q)
 
 
-class Quaternion(eqx.Module):
+class Quaternion(Element):
     """An immutable batch of quaternions ``wxyz`` of shape ``(*batch, 4)``.
 
     ``P * Q`` is the Hamilton product (eq. 3), ``s * Q`` scales,
     ``Q.rotate(v)`` is eq. 11. Indexing slices the batch axes.
     """
 
+    __slots__ = ("wxyz",)
     wxyz: Array
 
     def __init__(self, wxyz: ArrayLike):
@@ -416,7 +418,7 @@ class Quaternion(eqx.Module):
             raise ValueError(f"Quaternion wxyz must have shape (..., 4); got {wxyz.shape}")
         if not jnp.issubdtype(wxyz.dtype, jnp.floating):
             wxyz = wxyz.astype(float)
-        self.wxyz = wxyz
+        self._set(wxyz)
 
     # constructors
     @classmethod
@@ -487,12 +489,12 @@ class Quaternion(eqx.Module):
     def __mul__(self, other):
         if isinstance(other, Quaternion):
             return Quaternion(qmul(self.wxyz, other.wxyz))
-        if isinstance(other, eqx.Module):  # e.g. an Octonion: let it decide
+        if isinstance(other, Element):  # e.g. an Octonion: let it decide
             return NotImplemented
         return Quaternion(self.wxyz * jnp.asarray(other)[..., None])
 
     def __rmul__(self, other):
-        if isinstance(other, eqx.Module):
+        if isinstance(other, Element):
             return NotImplemented
         return Quaternion(jnp.asarray(other)[..., None] * self.wxyz)
 
