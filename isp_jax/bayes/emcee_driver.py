@@ -22,8 +22,8 @@ so the proposal is not reversible with the Metropolis factor it applies.
 ``moves="stretch"`` selects emcee's default.
 
 The DE moves run as :class:`isp_jax.bayes.moves.FusedDEMove`: both halves of a step in
-one compiled call, emcee's own ``DEMove`` chain bit for bit (tested), 0.6-0.75 ms per
-32-walker step on the example against 0.9-1.2 ms for emcee's two calls and Python loop.
+one compiled call, emcee's own ``DEMove`` chain bit for bit (tested), 0.45-0.65 ms per
+32-walker step on the example against 1.1 ms for emcee's two calls and Python loop.
 """
 
 from __future__ import annotations
