@@ -114,3 +114,18 @@ def test_the_command_raises_the_collector_thresholds_and_exits_with_mains_code(m
     finally:
         gc.set_threshold(*before)
     assert stop.value.code == 3 and seen["thresholds"] == cli.GC_THRESHOLDS
+
+
+def test_a_reader_that_goes_away_ends_the_command_silently_with_141(tmp_path):
+    """``isp-jax fit | head -1``: no error line, exit 141 (128 + SIGPIPE), results written."""
+    out = tmp_path / "res"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "isp_jax", "fit", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    proc.stdout.readline()
+    proc.stdout.close()  # as `head -1` does after its line
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 141, err
+    assert "error" not in err and "Traceback" not in err
+    assert json.loads((out / "fit.json").read_text())["converged"] is True

@@ -6,7 +6,8 @@ Each subcommand lives in its own module here and exposes
 0 success, 2 bad input (one readable line on stderr, no traceback; also an
 output that cannot be written and a request too large for memory), 3 a fit or
 chain that did not converge or a result that is not to be trusted (written,
-with the reasons), 130 interrupted (Ctrl-C; nothing partial is left in ``--out``).
+with the reasons), 130 interrupted (Ctrl-C; nothing partial is left in ``--out``), 141
+the reader of the output went away (``isp-jax fit | head -1``; silent, as Unix tools are).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ __all__ = ["main", "run", "exit_promptly", "GC_THRESHOLDS", "SUBCOMMANDS"]
 SUBCOMMANDS = ("fit", "simulate", "sample", "sweep", "predict", "correct", "apply", "design")
 
 EXIT_OK, EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a tool killed by it
 
 #: the cyclic garbage collector's thresholds while the command runs (Python's: 700, 10, 10).
 #: JAX's tracing and emcee's steps allocate many short-lived objects, and the default
@@ -82,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(args, "not trusted", exc, EXIT_NOT_CONVERGED)
     except NotConvergedError as exc:
         return _fail(args, "not converged", exc, EXIT_NOT_CONVERGED)
+    except BrokenPipeError:  # the reader went away (`| head`): nothing to say to anyone
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
     except MemoryError:
         message = "not enough memory for this request: use fewer poses or a coarser grid"
         return _fail(args, "error", message, EXIT_INPUT)
@@ -116,6 +121,15 @@ def exit_promptly(code: int) -> NoReturn:
             with contextlib.suppress(Exception):  # a closed pipe: nothing left to say
                 stream.flush()
         os._exit(code)
+
+
+def _silence_stdout() -> None:
+    """Point standard output at the null device, so that flushing it at exit (the rest of
+    the buffer, for a reader that is gone) raises nothing."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
 
 
 def _fail(args, kind: str, message, code: int) -> int:
