@@ -25,9 +25,16 @@ import emcee
 import jax
 import jax.numpy as jnp
 import numpy as np
-from emcee.moves.de import _get_nondiagonal_pairs
 
 __all__ = ["FusedDEMove"]
+
+
+@lru_cache(maxsize=8)
+def _nondiagonal_pairs(n: int) -> np.ndarray:
+    """The ordered pairs ``(i, j)``, ``i != j``, of ``n`` walkers in emcee's order (its
+    ``DEMove``'s private ``_get_nondiagonal_pairs``: lower triangle, then transposed)."""
+    rows, cols = np.tril_indices(n, -1)
+    return np.column_stack([np.concatenate([rows, cols]), np.concatenate([cols, rows])])
 
 
 def _half(log_prob, s, c, log_p, draws):
@@ -78,7 +85,7 @@ class FusedDEMove(emcee.moves.DEMove):
 
     def _draws(self, ns: int, nc: int, random) -> np.ndarray:
         """One half's draws in emcee's order (pair choice, γ, the ns uniforms): ``(4, ns)``."""
-        pairs = _get_nondiagonal_pairs(nc)
+        pairs = _nondiagonal_pairs(nc)
         pairs = pairs[random.randint(0, pairs.shape[0], size=ns)]  # = random.choice(len, ns)
         out = np.empty((4, ns))
         out[:2] = pairs.T
