@@ -160,9 +160,9 @@ def _materialised(factors):
     ``[x, 0]`` (exact; only the sign of a zero can change), one reduction per shape.
     """
     leaves, tree = jax.tree.flatten(factors)
-    traced = [i for i, x in enumerate(leaves) if not isinstance(x, float)]
+    arrays = [i for i, x in enumerate(leaves) if not isinstance(x, float)]
     groups: dict[tuple, list[int]] = {}
-    for i in traced:
+    for i in arrays:
         leaves[i] = jnp.asarray(leaves[i])
         groups.setdefault((leaves[i].shape, leaves[i].dtype), []).append(i)
     for members in groups.values():
