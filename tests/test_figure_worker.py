@@ -163,3 +163,13 @@ def test_the_workers_draw_with_stdout_and_stderr_closed(tmp_path):
                           stdin=subprocess.DEVNULL, timeout=120)  # fmt: skip
     assert proc.returncode == 0
     assert sorted(p.name for p in tmp_path.glob("*.png")) == [f"{k}.png" for k in range(4)]
+
+
+def test_the_warm_up_figure_is_closed_and_writes_nothing(tmp_path, monkeypatch):
+    from isp_jax.report.plot_common import pyplot, warm_up
+
+    monkeypatch.chdir(tmp_path)
+    before = set(pyplot().get_fignums())
+    warm_up()
+    assert set(pyplot().get_fignums()) == before
+    assert not list(tmp_path.iterdir())

@@ -1,7 +1,8 @@
 """Figures drawn off the critical path: worker processes that call plotting functions.
 
 ``isp-jax fit`` starts the workers at its start (:func:`start_worker`): one process
-imports matplotlib while the command imports JAX and fits, then forks its siblings
+imports matplotlib and draws one throwaway figure (:func:`isp_jax.report.plot_common.warm_up`:
+fonts and layout caches) while the command imports JAX and fits, then forks its siblings
 (``ISP_JAX_FIGURE_WORKERS``, default 2 where the platform forks, else 1), so a second
 worker needs no second import. :func:`render` hands a plotting function and its
 arguments (plain numpy arrays, strings, paths) to a worker and returns at once;
@@ -74,6 +75,8 @@ def serve(source, replies):
 def main():
     packages(sys.argv[1])
     import isp_jax.report.plot_grid, isp_jax.report.plot_pointing  # matplotlib, once
+    from isp_jax.report.plot_common import warm_up
+    warm_up()  # fonts and layout caches loaded while the command fits, inherited by siblings
     channels = [(0, 1)] + [tuple(map(int, c.split(":"))) for c in sys.argv[2:]]
     mine = 0
     for k in range(1, len(channels)):
