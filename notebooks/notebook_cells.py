@@ -323,8 +323,8 @@ A real pointing run: 80 stars observed by the MMT Observatory's 6.5 m telescope 
 2021-08-21 (`docs/data/mmt_k_and_e_20210821.dat`, from MMTObservatory/pytelpoint,
 BSD-3-Clause). We fit TPOINT's standard terms and compare with the published
 coefficients, add harmonics and a fixed term, let `--terms auto` choose a model by
-leave-one-star-out RMS, read the `.mod` file it writes, fit the exact kinematic
-alt-az chain, and sample the posterior.
+leave-one-star-out RMS and score the choice out of sample, read the `.mod` file it
+writes, fit the exact kinematic alt-az chain, and sample the posterior.
 
 The notebook runs from the `notebooks/` folder of the checkout.""",
     ),
@@ -419,9 +419,14 @@ over the standard terms, the single-factor harmonics and the two-factor products
 `HSCA5CE8`, all up to multiple 8 (`--harmonic-order`, `--no-harmonic-products`), scored by
 the exact leave-one-star-out (LOO) RMS: each star predicted by the model fitted to the
 other 79. An addition is kept only when it lowers the mean squared LOO error by more than
-one paired standard error over the stars; without that rule, among so many candidates
-one always lowers the LOO by chance. `fit.json` keeps the whole path, and `model.mod` the
-chosen model in TPOINT's format.""",
+a threshold in paired standard errors over the stars: one for a standard term, and for a
+harmonic the Bonferroni quantile over the harmonic candidates (3.85 for the 848 of order
+8), since the best of so many lowers the LOO by chance. The selected model's own LOO is
+optimistic (the search minimised it), so `--terms auto` also scores the whole procedure
+out of sample: the selection redone without each star, which then predicts that star
+(nested LOO, `nested_loo_rms_arcsec` in `fit.json`), beside the standard terms' LOO; the
+verdict is not trusted when the selection predicts worse than the standard terms.
+`fit.json` keeps the whole path, and `model.mod` the chosen model in TPOINT's format.""",
     ),
     (
         "code",
@@ -433,6 +438,8 @@ print(done.stdout)
 auto = json.loads((out / "fit.json").read_text())
 print(f"{auto['selection_n_candidates']} candidates besides IA, IE: harmonics to multiple "
       f"{auto['selection_harmonic_order']}, products {auto['selection_harmonic_products']}")
+print(f"out of sample: nested LOO {auto['nested_loo_rms_arcsec']:.3f} arcsec, the standard "
+      f"terms' LOO {auto['standard_loo_rms_arcsec']:.3f} arcsec")
 path = auto["selection_path"]
 for step in path:
     print(f"{step['step']:3d} {step['action']:>6} {step['term']:>8}  {step['n_terms']:2d} terms"
@@ -455,9 +462,11 @@ print((out / "model.mod").read_text())""",
     (
         "md",
         """\
-The selected model's own LOO score is optimistic (the search minimised it). Carried to
-other nights of the same telescope, the harmonics buy nothing (README: the terms
-themselves change between nights). The `.mod` file is a model like any other:""",
+On 80 stars the rule keeps few terms, and the selection redone without each star predicts
+it about as well as the eight standard terms (the two figures printed above): the data of
+one night do not ask for more. Carried to other nights of the same telescope, harmonics
+buy nothing either (README: the terms themselves change between nights). The `.mod`
+file is a model like any other:""",
     ),
     (
         "code",

@@ -83,11 +83,16 @@ def _check_03(text):
 
 
 def _check_04(text):
-    """The published MMT coefficients, the auto selection, the model file, the posterior."""
+    """The published MMT coefficients, the auto selection and its out-of-sample score, the
+    model file, the posterior."""
     assert "IA      1209.264" in text and "published  1209.2612" in text
     assert "sky RMS 0.932 arcsec, popn SD 0.982 arcsec" in text
     assert "858 candidates besides IA, IE: harmonics to multiple 8, products True" in text
-    assert "HACACE3  11 terms  LOO  0.865" in text and "END" in text
+    # the selection's stopping rule (a harmonic needs 3.85 paired SEs, selection/selection.py)
+    # keeps 8 terms on these 80 stars, scored out of sample by the nested LOO; the earlier
+    # rule (one SE for every candidate) ended with HACACE3 at 11 terms, LOO 0.865
+    assert "ECES   8 terms  LOO  0.981" in text and "END" in text
+    assert "out of sample: nested LOO 0.985 arcsec, the standard terms' LOO 0.988" in text
     assert "converged:" in text and "not to be trusted" not in text
 
 
