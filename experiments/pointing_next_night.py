@@ -8,11 +8,14 @@ Four real MMT nights (raw mount logs, ``tests/data/mmt_raw_*.dat``, read by
 - ``standard8``: IA, IE, NPAE, CA, AN, AW, TF, TX;
 - ``auto``: ``--terms auto`` with its defaults (stepwise selection from the base
   IA, IE over the standard terms, single-factor harmonics and two-factor products
-  up to multiple 8, scored by the exact leave-one-star-out RMS, an addition kept only
-  when it lowers the mean squared LOO error by more than one paired standard error;
-  :func:`isp_jax.selection.selection.select_terms`);
-- ``auto_previous``: the default before that (single-factor harmonics up to multiple
-  3, no products, any LOO gain kept: ``order=3, products=False, threshold_se=0``).
+  up to multiple 8, scored by the exact leave-one-star-out RMS; a standard term kept
+  when it lowers the mean squared LOO error by more than one paired standard error, a
+  harmonic only beyond the Bonferroni quantile over the harmonic candidates, 3.85 for
+  848 of them; :func:`isp_jax.selection.selection.select_terms`), with its nested LOO
+  (:func:`isp_jax.selection.selection.nested_loo_rms`, the selection redone without each
+  star), the out-of-sample figure ``fit.json`` reports;
+- ``auto_previous``: the rule before that (one paired standard error for every
+  candidate, harmonics too: ``harmonic_threshold_se=1``).
 
 Each model is then applied to every other night with all its terms held at
 the training values except IA and IE (the index terms, which change between
@@ -51,7 +54,8 @@ DATA = Path(__file__).parent.parent / "tests" / "data"
 NIGHTS = ("20210821", "20230702", "20230924", "20250326")
 STANDARD = ("IA", "IE", "NPAE", "CA", "AN", "AW", "TF", "TX")
 INDEX = ("IA", "IE")
-PREVIOUS = {"order": 3, "products": False, "threshold_se": 0.0}
+#: the stopping rule before the Bonferroni threshold of the harmonics
+PREVIOUS = {"harmonic_threshold_se": 1.0}
 #: TPOINT's automatic model of the AuxTel run of 2020-03-14 (TSTN-014; IE, CA held at 0)
 FAUTO_0314 = ("IA", "HACA2", "HASA7", "HESACE", "HESA2", "HESA3", "HESE", "HESE5", "HESE7",
               "HECE7", "HESE8", "HECE8", "NPAE", "HSCA5CE8", "HSSA6CE6", "HSCE3", "HSSE8",
@@ -141,6 +145,7 @@ def main(argv=None) -> dict:
                 "other_nights_rms_arcsec": others,
                 "mean_other_nights_rms_arcsec": float(np.mean(list(others.values()))),
             }
+        results[f"{train}/auto"]["nested_loo_rms_arcsec"] = nested_loo_rms(run)
         results[f"{train}/auto"]["other_nights_minus_auto_previous_arcsec"] = {
             n: dict(zip(("difference", "standard_error"),
                         rms_difference(squares["auto"][n], squares["auto_previous"][n]),
@@ -160,7 +165,10 @@ def main(argv=None) -> dict:
                 f"{k}:{v['difference']:+.2f}+-{v['standard_error']:.2f}"
                 for k, v in r["other_nights_minus_auto_previous_arcsec"].items()
             )
-            print(f"auto terms {r['train']}: {','.join(r['terms'])}")
+            print(
+                f"auto terms {r['train']}: {','.join(r['terms'])} (LOO"
+                f" {r['loo_rms_arcsec']:.2f}, nested LOO {r['nested_loo_rms_arcsec']:.2f})"
+            )
             print(f"  other nights, auto - auto_previous: {diffs}")
     if args.auxtel:
         results["auxtel"] = auxtel()
