@@ -39,6 +39,7 @@ def run_nights(args) -> int:
     """Fit ``args.input`` (several pointing runs) as one model (module docstring)."""
     from isp_jax.data import Grid, load_input
     from isp_jax.io.modfile import tpoint_sigmas, write_mod
+    from isp_jax.models.tpoint.drift import split_drift
     from isp_jax.outputs import atomic_write_json, check_output_dir, staged_output_dir
     from isp_jax.selection.nights import fit_pooled, pooled_json
 
@@ -58,6 +59,9 @@ def run_nights(args) -> int:
         for k, (path, night) in enumerate(zip(args.input, result["nights"], strict=True)):
             terms = {**result["shared_terms"], **night["terms"]}
             names = list(terms)
+            if any(split_drift(n) for n in names):  # TPOINT's files have no drift terms
+                night["model_file"] = None
+                continue
             sigmas = tpoint_sigmas([t["stderr"] for t in terms.values()], n_total, n_params)
             name = f"model_{k + 1}_{Path(path).stem}.mod"
             write_mod(stage / name, names, [terms[n]["value"] for n in names], sigmas,

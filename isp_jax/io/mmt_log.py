@@ -8,6 +8,10 @@ One block per star, each line a key and values (``tests/data/README.md``)::
     LST:  19:11:22.950                               local sidereal time
     AA:, ABS_AA:, TAPE_ALT_EW:, RRD:, ARD:, CRD:, SVEL:, SERR: (not used)
 
+The ``LST:`` of the stars gives the run's ``time`` covariate (hours since the first star,
+unwrapped at 24 h: :func:`isp_jax.models.tpoint.drift.hours_from_sidereal`), for drift
+terms such as ``IA:time``; a log with a block lacking ``LST:`` has no covariate.
+
 Both pairs are elevation first, then azimuth counted from North through East
 (the star of the first block, at hour angle +0.26 h and declination 44 deg,
 transits North of the MMT's zenith and is 12.4 deg West of North: azimuth
@@ -31,6 +35,7 @@ import numpy as np
 from isp_jax._textfile import read_user_text
 from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.models.tpoint.drift import hours_from_sidereal
 from isp_jax.units import ARCSEC
 
 __all__ = ["read_mmt_log", "MMT_LATITUDE_DEG"]
@@ -91,7 +96,7 @@ def read_mmt_log(
     """
     path = Path(path)
     text = read_user_text(path, "an MMT pointing log", latin1_fallback=True)
-    rows, lines, names = [], [], []
+    rows, lines, names, sidereal = [], [], [], []
     for start, block in _blocks(text, path):
         missing = [k for k in _NEEDED if k not in block]
         if missing:
@@ -101,6 +106,7 @@ def read_mmt_log(
         rows.append((obs_az, obs_el, raw_az, raw_el))
         lines.append(start)
         names.append(block["CAT"][1][0] if block["CAT"][1] else "")
+        sidereal.append(_sidereal_hours(block.get("LST"), path=path))
     if not rows:
         raise InputError("no star blocks (CAT: lines) in the log", path=path)
     deg = np.deg2rad(np.array(rows, dtype=np.float64))
@@ -119,4 +125,20 @@ def read_mmt_log(
         lines=np.array(lines, dtype=np.int64),
         has_end=False,
         mount="altaz",
+        covariates={} if None in sidereal else {"time": hours_from_sidereal(sidereal)},
     )
+
+
+def _sidereal_hours(entry, *, path) -> float | None:
+    """``LST: hh:mm:ss.sss`` -> hours; None when the block has no ``LST:``."""
+    if entry is None:
+        return None
+    line, words = entry
+    parts = words[0].split(":") if words else []
+    try:
+        h, m, sec = (float(p) for p in parts)
+    except ValueError:
+        h = m = sec = float("nan")
+    if len(parts) != 3 or not (0 <= h < 24 and 0 <= m < 60 and 0 <= sec < 60):
+        raise InputError("LST: expected the sidereal time as hh:mm:ss", path=path, line=line)
+    return h + m / 60.0 + sec / 3600.0

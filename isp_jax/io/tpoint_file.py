@@ -18,8 +18,9 @@ A TPOINT input file (TPOINT manual, "input data"; described in
   South = 0, East = 90. EQUAT: observed right ascension (h m s) and
   declination (d m s), raw right ascension (h m s) and declination (d m s),
   then the sidereal time (h m, minutes decimal); the reader turns them into
-  hour angles ``H = LST - RA`` (positive West). Further columns (e.g. a
-  rotator angle) are kept as text;
+  hour angles ``H = LST - RA`` (positive West), and the sidereal times into the
+  ``time`` covariate (hours since the first star, :mod:`isp_jax.models.tpoint.drift`).
+  Further columns (e.g. a rotator angle) are kept as text;
 - an observation line that starts with ``;`` is masked (read, kept, not
   fitted), text after a ``;`` elsewhere on a line is a comment, and ``END``
   ends the data (later lines are ignored).
@@ -45,6 +46,7 @@ import numpy as np
 
 from isp_jax._textfile import read_user_text
 from isp_jax.errors import InputError
+from isp_jax.models.tpoint.drift import hours_from_sidereal
 
 __all__ = [
     "PointingRun",
@@ -91,6 +93,9 @@ class PointingRun:
         mount: ``"altaz"`` or ``"equat"``.
         rotator: the rotator angle of each observation (radians) when the run
             has a ``: ROTNL``/``: ROTNR`` option, else None.
+        covariates: per-observation covariates of drift terms by name (``"time"``: hours
+            since the first star; :mod:`isp_jax.models.tpoint.drift`), where the file gives
+            them: the sidereal time of an equatorial run, the ``LST:`` of an MMT log.
     """
 
     obs_az: np.ndarray
@@ -108,6 +113,7 @@ class PointingRun:
     has_end: bool = True
     mount: str = "altaz"
     rotator: np.ndarray | None = None
+    covariates: dict = field(default_factory=dict)
 
     @property
     def n_obs(self) -> int:
@@ -227,7 +233,8 @@ def _sexagesimal(words, *, hours: bool, path, line: int) -> float:
 
 
 def _parse_equatorial(text: str, *, path, line: int):
-    """``RA(h m s) Dec(d m s) RA'(h m s) Dec'(d m s) ST(h m) [extra...]`` -> (H, D, H', D')."""
+    """``RA(h m s) Dec(d m s) RA'(h m s) Dec'(d m s) ST(h m) [extra...]`` -> (H, D, H', D'),
+    the extra words and the sidereal time (hours)."""
     words = text.split()
     if len(words) < 14:
         raise InputError(
@@ -246,7 +253,7 @@ def _parse_equatorial(text: str, *, path, line: int):
             raise InputError("declination outside [-90, 90] deg", path=path, line=line)
     wrap = lambda x: float(np.mod(x + np.pi, 2 * np.pi) - np.pi)  # noqa: E731
     values = [np.rad2deg(v) for v in (wrap(st - ra), dec, wrap(st - raw_ra), raw_dec)]
-    return values, tuple(words[14:])
+    return values, tuple(words[14:]), float(np.rad2deg(st) / 15.0)
 
 
 def _equatorial(options) -> bool:
@@ -282,6 +289,7 @@ class _State:
     masked: list = field(default_factory=list)
     extra: list = field(default_factory=list)
     lines: list = field(default_factory=list)
+    sidereal: list = field(default_factory=list)
     has_end: bool = False
 
 
@@ -320,7 +328,8 @@ def _take_line(number: int, raw: str, state: _State, path) -> bool:
         _check_options(state.options, path=path)
         state.site = _parse_site(body, path=path, line=number)
     elif _equatorial(state.options):
-        values, extra = _parse_equatorial(body, path=path, line=number)
+        values, extra, sidereal_hours = _parse_equatorial(body, path=path, line=number)
+        state.sidereal.append(sidereal_hours)
         state.values.append(values)
         state.masked.append(masked)
         state.extra.append(extra)
@@ -361,6 +370,7 @@ def _to_run(state: _State, path: Path) -> PointingRun:
         lines=np.array(state.lines, dtype=np.int64),
         comments=tuple(state.comments),
         has_end=state.has_end,
+        covariates={"time": hours_from_sidereal(state.sidereal)} if state.sidereal else {},
     )
 
 

@@ -171,15 +171,49 @@ def tpoint_problem(
              terms or ())]  # fmt: skip
     order = [w.upper() for w in words if w.strip()] if terms is not None else list(names)
     order += [k for k in held if k not in order]
+    residual_fn, drift_data = _drift_residual_fn(run, names, held, mount.name)
     problem = run_problem(
-        run, names, KIND.run_residual_fn(None, names, held, mount.name), model=KIND.name,
+        run, names, residual_fn, model=KIND.name,
         sigma_arcsec=sigma_arcsec, check_terms=True,
         meta={"setup": mount.name, "mount": mount.name,
               "azimuth_convention": mount.azimuth_convention, "residuals": mount.residuals,
               "term_order": order},
     )  # fmt: skip
+    if drift_data is not None:
+        problem = dataclasses.replace(problem, data={**problem.data, "drift": drift_data})
     if not held:
         return problem
     fixed_values = {k: values.get(k, 0.0) for k in held}
     data = {**problem.data, "held": jnp.asarray(list(fixed_values.values()))}
     return dataclasses.replace(problem, data=data, fixed=fixed_values)
+
+
+def _drift_residual_fn(run, names, held, mount: str):
+    """The residual function of ``names`` on ``run``, and the drift terms' columns or None.
+
+    Drift terms ``NAME:COVARIATE`` (:mod:`isp_jax.models.tpoint.drift`) are linear in their
+    rates: their on-sky columns (every star, :func:`isp_jax.selection.selection.design`'s)
+    go into ``data["drift"]`` and the residuals of the other terms lose ``columns @ rates``.
+    """
+    import jax.numpy as jnp
+
+    from isp_jax.models.tpoint.drift import split_drift
+
+    drift = [k for k, n in enumerate(names) if split_drift(n) is not None]
+    if any(split_drift(n) is not None for n in held):
+        raise InputError(f"drift terms are fitted, not held: {[n for n in held if ':' in n]}")
+    if not drift:
+        return KIND.run_residual_fn(None, names, held, mount), None
+    from isp_jax.pointing.problem import term_columns
+
+    everyone = np.ones(run.n_obs, bool)  # masked stars keep their rows (data["mask"] is 0)
+    columns = jnp.asarray(term_columns(run, [names[k] for k in drift], everyone))
+    plain = [k for k in range(len(names)) if k not in drift]
+    base = KIND.run_residual_fn(None, tuple(names[k] for k in plain), held, mount)
+    plain_at, drift_at = np.asarray(plain, int), np.asarray(drift, int)
+
+    def residual_fn(theta, data):
+        theta = jnp.asarray(theta)
+        return base(theta[plain_at], data) - data["drift"] @ theta[drift_at]
+
+    return residual_fn, columns

@@ -15,10 +15,11 @@ import numpy as np
 from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.kinds.base import mount_of
+from isp_jax.models.tpoint.drift import centred_covariate, split_drift, term_unit
 from isp_jax.models.tpoint.terms import lookup
 from isp_jax.problem import Problem
 
-__all__ = ["run_problem", "run_data", "MIN_TX_ELEVATION_RAD"]
+__all__ = ["run_problem", "run_data", "term_columns", "MIN_TX_ELEVATION_RAD"]
 
 #: the lowest elevation at which cot E (TX) is evaluated
 MIN_TX_ELEVATION_RAD = np.deg2rad(1.0)
@@ -40,10 +41,32 @@ def run_data(run: PointingRun, sigma_arcsec: float = 1.0) -> dict:
     }
 
 
+def term_columns(run: PointingRun, names, used=None) -> np.ndarray:
+    """The on-sky columns ``(dX cos Y, dY)`` per arcsec of each term at the ``used`` stars
+    (default: the fitted ones), shape ``(2 n, len(names))``: all first coordinates, then
+    the second ones. A drift term ``NAME:COVARIATE`` (:mod:`isp_jax.models.tpoint.drift`)
+    has the column of ``NAME`` times the run's centred covariate (InputError when the run
+    lacks it)."""
+    used = ~np.asarray(run.masked, bool) if used is None else np.asarray(used, bool)
+    x, y, phi = run.obs_az[used], run.obs_el[used], run.latitude_rad
+    mount = getattr(run, "mount", "altaz")
+    cols = []
+    for name in names:
+        drift = split_drift(name)
+        bx, by = lookup(drift[0] if drift else name, mount).basis(x, y, phi)
+        column = np.concatenate([np.asarray(bx) * np.cos(y), np.asarray(by) * np.ones_like(y)])
+        if drift:
+            factor = centred_covariate(getattr(run, "covariates", {}), name, source=run.source)
+            column = column * np.tile(factor[used], 2)
+        cols.append(column)
+    return np.stack(cols, axis=1) if cols else np.zeros((2 * int(used.sum()), 0))
+
+
 def check_tx_elevation(run: PointingRun, names) -> None:
     """InputError naming the line when TX (cot E) is fitted on a star below 1 degree."""
     low = np.abs(run.obs_el[~run.masked]) < MIN_TX_ELEVATION_RAD
-    if {"TX", "TX10"} & set(names) and np.any(low):
+    bases = {found[0] if (found := split_drift(n)) else n for n in names}
+    if {"TX", "TX10"} & bases and np.any(low):
         used = np.flatnonzero(~run.masked)[np.argmax(low)]
         line = int(run.lines[used]) if len(run.lines) == run.n_obs else None
         raise InputError(
@@ -58,7 +81,9 @@ def check_finite(run: PointingRun, names) -> None:
     mount = mount_of(run).name
     used = ~run.masked
     for name in names:
-        bx, by = lookup(name, mount).basis(run.obs_az, run.obs_el, run.latitude_rad)
+        drift = split_drift(name)
+        term = lookup(drift[0] if drift else name, mount)
+        bx, by = term.basis(run.obs_az, run.obs_el, run.latitude_rad)
         bad = ~(np.isfinite(np.asarray(bx)) & np.isfinite(np.asarray(by))) & used
         if np.any(bad):
             raise InputError(
@@ -95,7 +120,7 @@ def run_problem(
     check_enough(run, len(names))
     return Problem(
         names=names,
-        units=("arcsec",) * len(names),
+        units=tuple(term_unit(n) for n in names),
         residual_fn=residual_fn,
         data=run_data(run, sigma_arcsec),
         channels=np.array(["az"] * run.n_obs + ["el"] * run.n_obs),

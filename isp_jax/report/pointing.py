@@ -248,6 +248,7 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     selection (``selected_terms``, ``selection_path``) and ``rejected`` stars.
     """
     from isp_jax.io.modfile import tpoint_sigmas, write_mod
+    from isp_jax.models.tpoint.drift import split_drift
     from isp_jax.pointing.sky_stats import sky_stats
 
     out_dir = Path(out_dir)
@@ -284,17 +285,19 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     files["Histogram of the residuals, arcsec"] = "residual_histogram.png"
     names, values, sigmas = _tpoint_values(result)
     order = problem.meta.get("term_order") if get_kind(problem.model).tpoint_names else None
-    write_mod(
-        out_dir / "model.mod",
-        names,
-        values,
-        None if sigmas is None else tpoint_sigmas(sigmas, stats["n_stars"], problem.n_params),
-        fixed=dict(problem.fixed),
-        caption=run.caption,
-        n_obs=stats["n_stars"],
-        rms_arcsec=stats["sky_rms_arcsec"],
-        order=order,
-    )
+    drifts = [n for n in names if split_drift(n) is not None]
+    if not drifts:  # TPOINT's model files have no drift terms: model.json holds those
+        write_mod(
+            out_dir / "model.mod",
+            names,
+            values,
+            None if sigmas is None else tpoint_sigmas(sigmas, stats["n_stars"], problem.n_params),
+            fixed=dict(problem.fixed),
+            caption=run.caption,
+            n_obs=stats["n_stars"],
+            rms_arcsec=stats["sky_rms_arcsec"],
+            order=order,
+        )
     loo = _loo(run, result)
     title = "TPOINT-style coefficients" + (
         ""
@@ -310,13 +313,19 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     lines += [*stats_markdown(stats).splitlines()]
     if loo is not None:
         lines += [f"- Leave-one-star-out RMS = {loo:.3f} arcsec (exact, from the hat matrix)"]
-    lines += ["", "The model is also written as a TPOINT model file: `model.mod`.", ""]
+    if drifts:
+        lines += ["", f"No `model.mod`: TPOINT's model files have no drift terms"
+                  f" ({', '.join(drifts)}); `model.json` holds the model.", ""]  # fmt: skip
+    else:
+        lines += ["", "The model is also written as a TPOINT model file: `model.mod`.", ""]
     lines += [*outliers_markdown(outliers).splitlines(), ""]
     extra = {
         k: (int(v) if isinstance(v, int) else (float(v) if np.isfinite(v) else None))
         for k, v in stats.items()
     }
-    extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo, "model_file": "model.mod"}
+    extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo}
+    if not drifts:  # else model.json stays the model file
+        extra["model_file"] = "model.mod"
     selection = problem.meta.get("selection")
     if selection:
         extra |= selection

@@ -69,6 +69,7 @@ from isp_jax.fitting.registry import SCORES
 from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.models.tpoint.harmonics import harmonic_names
 from isp_jax.models.tpoint.terms import STANDARD_TERMS, lookup
+from isp_jax.pointing.problem import term_columns
 from isp_jax.units import ARCSEC
 
 __all__ = [
@@ -135,17 +136,16 @@ def _finite(x: float) -> float | None:
 
 
 def design(run: PointingRun, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
-    """``(X, y)`` of the fitted stars (module docstring): rows all azimuths, then elevations."""
+    """``(X, y)`` of the fitted stars (module docstring): rows all azimuths, then elevations.
+
+    A drift term ``NAME:COVARIATE`` (:mod:`isp_jax.models.tpoint.drift`) has the column of
+    ``NAME`` times the run's centred covariate (InputError when the run lacks it).
+    """
     used = ~np.asarray(run.masked, bool)
-    x, y, phi = run.obs_az[used], run.obs_el[used], run.latitude_rad
-    mount = getattr(run, "mount", "altaz")
-    cols = []
-    for name in names:
-        bx, by = lookup(name, mount).basis(x, y, phi)
-        cols.append(np.concatenate([np.asarray(bx) * np.cos(y), np.asarray(by) * np.ones_like(y)]))
+    y = run.obs_el[used]
+    matrix = term_columns(run, names, used)
     seen_x = np.mod(run.obs_az[used] - run.raw_az[used] + np.pi, 2 * np.pi) - np.pi
     target = np.concatenate([seen_x * np.cos(y), run.obs_el[used] - run.raw_el[used]]) / ARCSEC
-    matrix = np.stack(cols, axis=1) if cols else np.zeros((target.size, 0))
     return matrix, target
 
 

@@ -37,6 +37,7 @@ from collections.abc import Sequence
 import jax.numpy as jnp
 
 from isp_jax.errors import InputError
+from isp_jax.models.tpoint.drift import drift_term, split_drift
 from isp_jax.models.tpoint.equatorial_terms import DEFAULT_EQUAT_TERMS, EQUAT_TERMS
 from isp_jax.models.tpoint.harmonics import harmonic_term
 from isp_jax.models.tpoint.term_base import TpointTerm
@@ -145,7 +146,8 @@ MOUNT_DEFAULT_TERMS = {"altaz": DEFAULT_TERMS, "equat": DEFAULT_EQUAT_TERMS}
 
 
 def lookup(name: str, mount: str = "altaz") -> TpointTerm:
-    """The term called ``name`` (a standard term of ``mount`` or a generic harmonic).
+    """The term called ``name`` (a standard term of ``mount``, a generic harmonic, or the
+    drift ``NAME:COVARIATE`` of one, :mod:`isp_jax.models.tpoint.drift`).
 
     InputError naming the valid terms when ``name`` is neither.
     """
@@ -153,12 +155,15 @@ def lookup(name: str, mount: str = "altaz") -> TpointTerm:
     key = name.strip().upper()
     if key in table:
         return table[key]
+    drift = split_drift(key)
+    if drift is not None:  # NAME:COVARIATE (isp_jax.models.tpoint.drift)
+        return drift_term(key, lookup(drift[0], mount))
     found = harmonic_term(key, mount)
     if found is None:
         raise InputError(
             f"unknown TPOINT term {key!r} for an {mount} mount; the standard terms are "
             f"{', '.join(table)}, and generic harmonics are written H<result><S|C><coord>[n]"
-            " (e.g. HASA2, HECE, HSCA5CE8)"
+            " (e.g. HASA2, HECE, HSCA5CE8), drift terms NAME:COVARIATE (e.g. IA:time)"
         )
     return found
 
@@ -191,7 +196,8 @@ def parse_terms(terms: str | Sequence[str] | None, mount: str = "altaz") -> tupl
         valid = ", ".join(MOUNT_TERMS[mount])
         raise InputError(
             f"unknown TPOINT term(s) {', '.join(unknown)}; the terms are {valid}"
-            " and the generic harmonics H<result><S|C><coord>[n]"
+            " and the generic harmonics H<result><S|C><coord>[n], and drift terms"
+            " NAME:COVARIATE (e.g. IA:time)"
         )
     if len(set(names)) != len(names) or not names:
         raise InputError(f"terms must be distinct and at least one; got {terms!r}")
