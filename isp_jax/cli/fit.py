@@ -71,10 +71,13 @@ def _add_model_options(parser) -> None:
         "--terms", metavar="IA,IE,...|auto[:BASE]",
         help="TPOINT terms to fit: standard terms (IA, IE, CA, NPAE, AN, AW, TF, TX, ACEC, ...; "
         "equatorial IH, ID, CH, NP, MA, ME, ...), generic harmonics (HASA2, HECE, HSCA5CE8), "
-        "=NAME holds a term fixed at 0; default the eight standard alt-az terms. 'auto' "
-        "selects terms (standard + harmonics, see --harmonic-order, --harmonic-products) "
-        "stepwise by leave-one-star-out RMS, keeping an addition only when it lowers the mean "
-        "squared LOO error by more than one standard error; 'auto:IA,IE,...' forces a base set",
+        "drift terms NAME:COVARIATE (IA:time: d(IA)/d(hour) about the run's mean time, where "
+        "the file gives each star's time), =NAME holds a term fixed at 0; default the eight "
+        "standard alt-az terms. 'auto' selects terms (standard + harmonics, see "
+        "--harmonic-order, --harmonic-products) stepwise by leave-one-star-out RMS, keeping an "
+        "addition only when it lowers the mean squared LOO error by more than one standard "
+        "error (a harmonic: the Bonferroni quantile over the harmonic candidates), and scores "
+        "the selection out of sample (nested LOO); 'auto:IA,IE,...' forces a base set",
     )  # fmt: skip
     from isp_jax.fitting.registry import SCORES  # light: not the selection code
 
