@@ -160,3 +160,24 @@ def test_cli_fit_writes_the_rates_and_no_tpoint_model_file(tmp_path, capsys):
                  str(bad)]) == 2  # fmt: skip
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no per-star time" in err[0] and not bad.exists()
+
+
+def test_held_drift_terms_refresh_like_any_other_term(tmp_path):
+    """Held at the full fit's values, the drift terms leave IA, IE where the full fit put
+    them; ``--from MODEL --refit IA,IE`` holds a model's drift terms (no model.mod)."""
+    run = read_mmt_log(MMT[2])
+    names = [*STANDARD, "IA:time", "IE:time"]
+    full = ij.fit(ij.build_problem(run, model="tpoint", free=names))
+    values = dict(zip(full.names, map(float, full.value), strict=True))
+    held = {k: v for k, v in values.items() if k not in ("IA", "IE")}
+    refreshed = ij.fit(ij.build_problem(run, model="tpoint", free=["IA", "IE"], fixed=held))
+    np.testing.assert_allclose(refreshed.value, [values["IA"], values["IE"]], atol=1e-6)
+    out = tmp_path / "fit"
+    assert main(["fit", str(MMT[2]), "--terms", ",".join(names), "--out", str(out),
+                 "--quiet"]) == 0  # fmt: skip
+    again = tmp_path / "again"
+    assert main(["fit", str(MMT[2]), "--from", str(out / "model.json"), "--refit", "IA,IE",
+                 "--out", str(again), "--quiet"]) == 0  # fmt: skip
+    result = json.loads((again / "fit.json").read_text())["parameters"]
+    assert result["IA:TIME"]["free"] is False and not (again / "model.mod").exists()
+    assert result["IA"]["value"] == pytest.approx(values["IA"], abs=1e-5)

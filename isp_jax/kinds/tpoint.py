@@ -189,31 +189,39 @@ def tpoint_problem(
 
 
 def _drift_residual_fn(run, names, held, mount: str):
-    """The residual function of ``names`` on ``run``, and the drift terms' columns or None.
+    """The residual function of ``names`` (free) and ``held`` on ``run``, and the drift
+    terms' columns or None.
 
     Drift terms ``NAME:COVARIATE`` (:mod:`isp_jax.models.tpoint.drift`) are linear in their
-    rates: their on-sky columns (every star, :func:`isp_jax.selection.selection.design`'s)
-    go into ``data["drift"]`` and the residuals of the other terms lose ``columns @ rates``.
+    rates: their on-sky columns at every star (:func:`isp_jax.pointing.problem.term_columns`)
+    go into ``data["drift"]``, and the residuals of the other terms lose ``columns @ rates``
+    (the free rates, then the held ones of ``data["held"]``).
     """
     import jax.numpy as jnp
 
     from isp_jax.models.tpoint.drift import split_drift
-
-    drift = [k for k, n in enumerate(names) if split_drift(n) is not None]
-    if any(split_drift(n) is not None for n in held):
-        raise InputError(f"drift terms are fitted, not held: {[n for n in held if ':' in n]}")
-    if not drift:
-        return KIND.run_residual_fn(None, names, held, mount), None
     from isp_jax.pointing.problem import term_columns
 
+    def split(seq):
+        drift = [k for k, n in enumerate(seq) if split_drift(n) is not None]
+        return [k for k in range(len(seq)) if k not in drift], drift
+
+    (free_p, free_d), (held_p, held_d) = split(names), split(held)
+    if not free_d and not held_d:
+        return KIND.run_residual_fn(None, names, held, mount), None
     everyone = np.ones(run.n_obs, bool)  # masked stars keep their rows (data["mask"] is 0)
-    columns = jnp.asarray(term_columns(run, [names[k] for k in drift], everyone))
-    plain = [k for k in range(len(names)) if k not in drift]
-    base = KIND.run_residual_fn(None, tuple(names[k] for k in plain), held, mount)
-    plain_at, drift_at = np.asarray(plain, int), np.asarray(drift, int)
+    drift_names = [names[k] for k in free_d] + [held[k] for k in held_d]
+    columns = jnp.asarray(term_columns(run, drift_names, everyone))
+    base = KIND.run_residual_fn(None, tuple(names[k] for k in free_p),
+                                tuple(held[k] for k in held_p), mount)  # fmt: skip
+    free_p, free_d, held_p, held_d = (np.asarray(k, int) for k in (free_p, free_d, held_p, held_d))
 
     def residual_fn(theta, data):
         theta = jnp.asarray(theta)
-        return base(theta[plain_at], data) - data["drift"] @ theta[drift_at]
+        rates = theta[free_d]
+        if held_d.size:
+            rates = jnp.concatenate([rates, data["held"][held_d]])
+        plain = {**data, "held": data["held"][held_p]} if held_p.size else data
+        return base(theta[free_p], plain) - data["drift"] @ rates
 
     return residual_fn, columns

@@ -285,7 +285,7 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     files["Histogram of the residuals, arcsec"] = "residual_histogram.png"
     names, values, sigmas = _tpoint_values(result)
     order = problem.meta.get("term_order") if get_kind(problem.model).tpoint_names else None
-    drifts = [n for n in names if split_drift(n) is not None]
+    drifts = [n for n in (*names, *problem.fixed) if split_drift(n) is not None]
     if not drifts:  # TPOINT's model files have no drift terms: model.json holds those
         write_mod(
             out_dir / "model.mod",
