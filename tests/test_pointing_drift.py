@@ -114,8 +114,9 @@ def test_equatorial_runs_carry_the_time_of_their_sidereal_column(tmp_path):
 
 def test_a_run_without_the_covariate_and_an_unknown_covariate_are_refused():
     dat = read_tpoint(DATA / "mmt_k_and_e_20210821.dat")  # an ALTAZ file: no time per star
-    assert dat.covariates == {}
-    with pytest.raises(InputError, match="IA:time: the run .* gives no per-star time"):
+    assert "time" not in dat.covariates
+    given = r"\(its covariates: temperature, pressure\)"
+    with pytest.raises(InputError, match=r"IA:time: the run .* gives no per-star time " + given):
         design(dat, ["IA", "IA:time"])
     with pytest.raises(InputError, match="no per-star time"):
         ij.build_problem(dat, model="tpoint", free=["IA", "IE", "IA:time"])
@@ -181,3 +182,45 @@ def test_held_drift_terms_refresh_like_any_other_term(tmp_path):
     result = json.loads((again / "fit.json").read_text())["parameters"]
     assert result["IA:TIME"]["free"] is False and not (again / "model.mod").exists()
     assert result["IA"]["value"] == pytest.approx(values["IA"], abs=1e-5)
+
+
+def _night(temperature, ia, ie, seed, n=60, tf_rate=0.8, mean_temperature=9.0):
+    """A simulated night at one temperature: TF = 15 + tf_rate (T - mean_temperature)."""
+    rng = np.random.default_rng(seed)
+    az, el = rng.uniform(0, 2 * np.pi, n), np.deg2rad(rng.uniform(20, 85, n))
+    truth = {**TRUTH, "IA": ia, "IE": ie, "TF": 15.0 + tf_rate * (temperature - mean_temperature)}
+    d_a, d_e = (np.asarray(d) for d in corrections(np.array(list(truth.values())), list(truth),
+                                                   az, el))  # fmt: skip
+    d_a = d_a + rng.normal(0, 1.0, n) / np.cos(el)
+    d_e = d_e + rng.normal(0, 1.0, n)
+    return PointingRun(obs_az=az, obs_el=el, raw_az=az - d_a * ARCSEC, raw_el=el - d_e * ARCSEC,
+                       masked=np.zeros(n, bool), site={"latitude_deg": 31.7},
+                       covariates={"temperature": np.full(n, float(temperature))})  # fmt: skip
+
+
+def test_a_per_night_temperature_drives_a_shared_drift_over_several_nights():
+    temperatures = (2.0, 8.0, 13.0, 18.0, 4.0)  # mean 9.0, equal star counts
+    runs = [_night(t, 20.0 + 3 * k, -5.0 - k, seed=10 + k) for k, t in enumerate(temperatures)]
+    pooled = fit_pooled(runs, [*STANDARD, "TF:temperature"])
+    assert pooled.centres == {"temperature": pytest.approx(9.0)}
+    k = pooled.shared.index("TF:TEMPERATURE")
+    err = np.sqrt(np.diag(pooled.covariance))
+    assert abs(pooled.shared_values[k] - 0.8) < 3 * err[k] and err[k] < 0.2
+    tf = pooled.shared.index("TF")  # TF at the nights' mean temperature
+    assert abs(pooled.shared_values[tf] - 15.0) < 3 * err[tf]
+    # one night, or nights of one temperature: not determined, said so
+    with pytest.raises(InputError, match="does not vary between the nights"):
+        fit_pooled(runs[:1], [*STANDARD, "TF:temperature"])
+    with pytest.raises(InputError, match="one value per run"):
+        design(runs[0], ["TF:temperature"])
+
+
+def test_the_site_record_gives_the_temperature_and_pressure_of_every_star(tmp_path):
+    run = read_tpoint(DATA / "mmt_k_and_e_20210821.dat")  # site: 13.0 C, 741 mbar
+    assert np.all(run.covariates["temperature"] == 13.0) and run.covariates["pressure"].shape == (
+        run.n_obs,)  # fmt: skip
+    assert np.all(run.covariates["pressure"] == 741.0)
+    out = tmp_path / "one"
+    terms = ",".join([*STANDARD, "TF:temperature"])
+    assert main(["fit", str(DATA / "mmt_k_and_e_20210821.dat"), "--terms", terms, "--out",
+                 str(out)]) == 2 and not out.exists()  # fmt: skip

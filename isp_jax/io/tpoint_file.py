@@ -95,7 +95,8 @@ class PointingRun:
             has a ``: ROTNL``/``: ROTNR`` option, else None.
         covariates: per-observation covariates of drift terms by name (``"time"``: hours
             since the first star; :mod:`isp_jax.models.tpoint.drift`), where the file gives
-            them: the sidereal time of an equatorial run, the ``LST:`` of an MMT log.
+            them: the sidereal time of an equatorial run, the ``LST:`` of an MMT log; and
+            the site record's ``"temperature"`` and ``"pressure"``, the same for every star.
     """
 
     obs_az: np.ndarray
@@ -370,8 +371,18 @@ def _to_run(state: _State, path: Path) -> PointingRun:
         lines=np.array(state.lines, dtype=np.int64),
         comments=tuple(state.comments),
         has_end=state.has_end,
-        covariates={"time": hours_from_sidereal(state.sidereal)} if state.sidereal else {},
+        covariates=_covariates(state, len(state.values)),
     )
+
+
+def _covariates(state: _State, n: int) -> dict:
+    """The drift terms' covariates: ``time`` from an EQUAT run's sidereal times, and the
+    site record's temperature and pressure (one value per run) for every star."""
+    found = {"time": hours_from_sidereal(state.sidereal)} if state.sidereal else {}
+    for name, key in (("temperature", "temperature_C"), ("pressure", "pressure_mbar")):
+        if key in state.site:
+            found[name] = np.full(n, float(state.site[key]))
+    return found
 
 
 def _rotator(state: _State, path) -> np.ndarray | None:

@@ -41,12 +41,12 @@ def run_data(run: PointingRun, sigma_arcsec: float = 1.0) -> dict:
     }
 
 
-def term_columns(run: PointingRun, names, used=None) -> np.ndarray:
+def term_columns(run: PointingRun, names, used=None, centres=None) -> np.ndarray:
     """The on-sky columns ``(dX cos Y, dY)`` per arcsec of each term at the ``used`` stars
     (default: the fitted ones), shape ``(2 n, len(names))``: all first coordinates, then
     the second ones. A drift term ``NAME:COVARIATE`` (:mod:`isp_jax.models.tpoint.drift`)
-    has the column of ``NAME`` times the run's centred covariate (InputError when the run
-    lacks it)."""
+    has the column of ``NAME`` times the run's covariate less its centre (``centres`` by
+    covariate, default the run's mean; InputError when the run lacks it)."""
     used = ~np.asarray(run.masked, bool) if used is None else np.asarray(used, bool)
     x, y, phi = run.obs_az[used], run.obs_el[used], run.latitude_rad
     mount = getattr(run, "mount", "altaz")
@@ -56,7 +56,8 @@ def term_columns(run: PointingRun, names, used=None) -> np.ndarray:
         bx, by = lookup(drift[0] if drift else name, mount).basis(x, y, phi)
         column = np.concatenate([np.asarray(bx) * np.cos(y), np.asarray(by) * np.ones_like(y)])
         if drift:
-            factor = centred_covariate(getattr(run, "covariates", {}), name, source=run.source)
+            factor = centred_covariate(getattr(run, "covariates", {}), name, source=run.source,
+                                       centre=(centres or {}).get(drift[1]))  # fmt: skip
             column = column * np.tile(factor[used], 2)
         cols.append(column)
     return np.stack(cols, axis=1) if cols else np.zeros((2 * int(used.sum()), 0))

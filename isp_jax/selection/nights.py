@@ -26,12 +26,13 @@ refreshed terms, o the carried ones, C their covariance).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.models.tpoint.drift import pooled_centres, term_unit
 from isp_jax.models.tpoint.terms import parse_terms
 from isp_jax.selection.selection import design
 
@@ -55,6 +56,8 @@ class PooledFit:
         sigma_arcsec: the per-coordinate residual scatter ``s``.
         sky_rms_arcsec: in-sample on-sky RMS over every star of every night.
         n_stars: stars fitted per night.
+        centres: the centres of the per-night covariates its drift terms follow (the mean
+            over the nights' stars, :func:`isp_jax.models.tpoint.drift.pooled_centres`).
     """
 
     shared: tuple[str, ...]
@@ -66,6 +69,7 @@ class PooledFit:
     sky_rms_arcsec: float
     n_stars: tuple[int, ...]
     night_stderr: np.ndarray | None = None
+    centres: dict = field(default_factory=dict)
 
     def terms(self, night: int = 0) -> dict[str, float]:
         """Every term's value (arcsec) as seen from night ``night``."""
@@ -88,10 +92,11 @@ def fit_pooled(runs: Sequence[PointingRun], terms=None, per_night=DEFAULT_PER_NI
     if not runs:
         raise InputError("no nights given")
     shared, own = _names(runs, terms, per_night)
+    centres = pooled_centres([getattr(r, "covariates", {}) for r in runs], (*shared, *own))
     blocks, targets = [], []
     for run in runs:
-        xs, y = design(run, shared)
-        xo, _ = design(run, own)
+        xs, y = design(run, shared, centres)
+        xo, _ = design(run, own, centres)
         blocks.append((xs, xo))
         targets.append(y)
     k, p = len(runs), len(own)
@@ -117,7 +122,7 @@ def fit_pooled(runs: Sequence[PointingRun], terms=None, per_night=DEFAULT_PER_NI
         night_values=theta[len(shared):].reshape(k, p),
         covariance=cov[: len(shared), : len(shared)], sigma_arcsec=float(np.sqrt(s2)),
         sky_rms_arcsec=float(np.sqrt(np.sum(residual**2) / sum(n_stars))), n_stars=n_stars,
-        night_stderr=np.sqrt(np.diag(cov)[len(shared):]).reshape(k, p),
+        night_stderr=np.sqrt(np.diag(cov)[len(shared):]).reshape(k, p), centres=centres,
     )  # fmt: skip
 
 
@@ -144,10 +149,10 @@ def carry(model: PooledFit, run: PointingRun, refresh: int) -> dict:
     """``model`` carried to ``run``: refreshed on its first ``refresh`` stars, scored on the
     others (module docstring): ``{"rms_arcsec", "inside_68", "inside_95", "n_stars"}``."""
     head, tail = _split(run, refresh)
-    xa_o, ya = design(head, model.shared)
-    xa_r, _ = design(head, model.per_night)
-    xb_o, yb = design(tail, model.shared)
-    xb_r, _ = design(tail, model.per_night)
+    xa_o, ya = design(head, model.shared, model.centres)
+    xa_r, _ = design(head, model.per_night, model.centres)
+    xb_o, yb = design(tail, model.shared, model.centres)
+    xb_r, _ = design(tail, model.per_night, model.centres)
     theta_o = np.asarray(model.shared_values)
     gram_inv = np.linalg.pinv(xa_r.T @ xa_r)
     theta_r = gram_inv @ xa_r.T @ (ya - xa_o @ theta_o)
@@ -200,7 +205,7 @@ def pooled_json(pooled: PooledFit, sources: Sequence[str], *, require_arcsec: fl
     term's standard error exceeds ``require_arcsec`` or is not finite)."""
     shared_err = np.sqrt(np.diag(pooled.covariance))
     shared = {
-        n: {"value": float(v), "stderr": float(e), "unit": "arcsec"}
+        n: {"value": float(v), "stderr": float(e), "unit": term_unit(n)}
         for n, v, e in zip(pooled.shared, pooled.shared_values, shared_err, strict=True)
     }
     nights = []
@@ -209,7 +214,7 @@ def pooled_json(pooled: PooledFit, sources: Sequence[str], *, require_arcsec: fl
             n: {
                 "value": float(pooled.night_values[k, j]),
                 "stderr": float(pooled.night_stderr[k, j]),
-                "unit": "arcsec",
+                "unit": term_unit(n),
             }
             for j, n in enumerate(pooled.per_night)
         }
@@ -225,5 +230,6 @@ def pooled_json(pooled: PooledFit, sources: Sequence[str], *, require_arcsec: fl
         "shared_terms": shared, "per_night_terms": list(pooled.per_night), "nights": nights,
         "sigma_arcsec": pooled.sigma_arcsec, "sky_rms_arcsec": pooled.sky_rms_arcsec,
         "n_stars": int(sum(pooled.n_stars)),
+        **({"covariate_centres": dict(pooled.centres)} if pooled.centres else {}),
         "verdict": {"trusted": not reasons, "reasons": reasons},
     }  # fmt: skip

@@ -135,15 +135,17 @@ def _finite(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
-def design(run: PointingRun, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+def design(run: PointingRun, names: Sequence[str], centres: dict | None = None
+           ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """``(X, y)`` of the fitted stars (module docstring): rows all azimuths, then elevations.
 
     A drift term ``NAME:COVARIATE`` (:mod:`isp_jax.models.tpoint.drift`) has the column of
-    ``NAME`` times the run's centred covariate (InputError when the run lacks it).
+    ``NAME`` times the run's covariate less its centre (``centres``, default the run's mean;
+    InputError when the run lacks it).
     """
     used = ~np.asarray(run.masked, bool)
     y = run.obs_el[used]
-    matrix = term_columns(run, names, used)
+    matrix = term_columns(run, names, used, centres)
     seen_x = np.mod(run.obs_az[used] - run.raw_az[used] + np.pi, 2 * np.pi) - np.pi
     target = np.concatenate([seen_x * np.cos(y), run.obs_el[used] - run.raw_el[used]]) / ARCSEC
     return matrix, target

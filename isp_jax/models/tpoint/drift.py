@@ -18,7 +18,10 @@ The covariates (:data:`COVARIATES`) and their units: ``time`` in hours since the
 first star (solar hours; the MMT logs give the sidereal time of each star, unwrapped
 over 24 h and divided by 1.0027379), ``temperature`` (deg C) and ``pressure`` (mbar).
 A run holds them in ``covariates``, one value per observation, where its file gives them
-(``docs/formats/tpoint.md``).
+(``docs/formats/tpoint.md``). Temperature and pressure come from the site record, one
+value per run (:data:`PER_RUN`): within one run they do not vary, and a drift with them
+is fitted over several nights, centred on the mean over the nights' stars
+(:func:`pooled_centres`) instead of each run's own mean.
 """
 
 from __future__ import annotations
@@ -30,10 +33,13 @@ from isp_jax.errors import InputError
 from isp_jax.models.tpoint.term_base import TpointTerm
 
 __all__ = ["COVARIATES", "SEPARATOR", "split_drift", "drift_term", "centred_covariate",
-           "term_unit", "SIDEREAL_PER_SOLAR", "hours_from_sidereal"]  # fmt: skip
+           "term_unit", "SIDEREAL_PER_SOLAR", "hours_from_sidereal", "PER_RUN",
+           "pooled_centres"]  # fmt: skip
 
 #: the covariates a drift term may follow, and the unit of each
 COVARIATES = {"time": "hour", "temperature": "deg C", "pressure": "mbar"}
+#: the covariates of one value per run (its site record): centred over several nights
+PER_RUN = ("temperature", "pressure")
 #: between a term's name and its covariate's: ``IA:time``
 SEPARATOR = ":"
 #: sidereal hours per solar hour (a star's sidereal time advances this much faster)
@@ -87,11 +93,13 @@ def term_unit(name: str) -> str:
     return "arcsec" if found is None else f"arcsec/{COVARIATES[found[1]]}"
 
 
-def centred_covariate(covariates: dict, name: str, *, source: str = "<memory>") -> np.ndarray:
-    """The covariate of drift term ``name`` minus its mean over the run (module docstring).
+def centred_covariate(covariates: dict, name: str, *, source: str = "<memory>",
+                      centre: float | None = None) -> np.ndarray:  # fmt: skip
+    """The covariate of drift term ``name`` minus ``centre`` (default its mean over the run;
+    module docstring).
 
-    InputError when the run has no such covariate or it does not vary over the run (the
-    drift would then be the term itself, or nothing).
+    InputError when the run has no such covariate, or, without ``centre``, when it does not
+    vary over the run (the drift would then be the term itself, or nothing).
     """
     base, covariate = split_drift(name)
     values = (covariates or {}).get(covariate)
@@ -102,13 +110,45 @@ def centred_covariate(covariates: dict, name: str, *, source: str = "<memory>") 
             f" (its covariates: {given}); leave {base}{SEPARATOR}{covariate} out"
         )
     values = np.asarray(values, dtype=np.float64)
+    if centre is not None:
+        return values - float(centre)
     centred = values - values.mean()
     if not np.any(np.abs(centred) > 1e-12 * max(1.0, float(np.abs(values).max()))):
+        several = (
+            " (one value per run, from its site record: a drift with it needs several nights,"
+            " isp-jax fit A.dat B.dat ...)"
+            if covariate in PER_RUN
+            else ""
+        )
         raise InputError(
             f"{base}{SEPARATOR}{covariate}: the {covariate} does not vary over the run"
-            f" {source}; a drift with it is not determined"
+            f" {source}{several}; a drift with it is not determined"
         )
     return centred
+
+
+def pooled_centres(covariates: list[dict], names) -> dict[str, float]:
+    """The centres of the per-run covariates (:data:`PER_RUN`) that ``names`` drift with,
+    over several nights: the mean over every star of every night (``covariates`` one dict
+    per night). Per-star covariates (``time``) stay centred on each night's own mean.
+
+    InputError when such a covariate does not vary between the nights.
+    """
+    centres = {}
+    for name in names:
+        found = split_drift(name)
+        if found is None or found[1] not in PER_RUN or found[1] in centres:
+            continue
+        covariate = found[1]
+        if any(covariate not in (c or {}) for c in covariates):
+            raise InputError(f"{name}: not every night gives its {covariate} (site record)")
+        values = np.concatenate([np.asarray(c[covariate], np.float64) for c in covariates])
+        if np.ptp(values) <= 1e-12 * max(1.0, float(np.abs(values).max())):
+            raise InputError(f"{name}: the {covariate} (one value per night, from its site"
+                             " record) does not vary between the nights given; a drift with it"
+                             " needs nights of different " + covariate)  # fmt: skip
+        centres[covariate] = float(values.mean())
+    return centres
 
 
 def hours_from_sidereal(sidereal_hours) -> np.ndarray:
