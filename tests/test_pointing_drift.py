@@ -224,3 +224,22 @@ def test_the_site_record_gives_the_temperature_and_pressure_of_every_star(tmp_pa
     terms = ",".join([*STANDARD, "TF:temperature"])
     assert main(["fit", str(DATA / "mmt_k_and_e_20210821.dat"), "--terms", terms, "--out",
                  str(out)]) == 2 and not out.exists()  # fmt: skip
+
+
+def test_at_bare_positions_a_model_is_taken_at_its_mean_covariate(tmp_path):
+    """predict of poses (no star, no time): the drift terms add nothing, whatever their rate;
+    model.json names their unit."""
+    out = tmp_path / "fit"
+    terms = ",".join([*STANDARD, "IA:time", "IE:time"])
+    assert main(["fit", str(MMT[2]), "--terms", terms, "--out", str(out), "--quiet"]) == 0
+    saved = json.loads((out / "model.json").read_text())
+    assert saved["terms"]["IA:TIME"]["unit"] == "arcsec/hour"
+    assert saved["terms"]["IA"]["unit"] == "arcsec"
+    saved["terms"]["IA:TIME"]["value"] = saved["terms"]["IE:TIME"]["value"] = 1000.0
+    (tmp_path / "steep.json").write_text(json.dumps(saved))
+    poses = {"az": np.deg2rad([30.0, 120.0, 250.0]), "el": np.deg2rad([25.0, 50.0, 80.0])}
+    one = ij.load_model(out / "model.json").predict(poses)
+    other = ij.load_model(tmp_path / "steep.json").predict(poses)
+    np.testing.assert_allclose(other.error_az, one.error_az, atol=1e-9)
+    np.testing.assert_allclose(other.error_el, one.error_el, atol=1e-9)
+    assert np.all(np.abs(one.error_az) > 100)  # IA is there: the prediction is not empty

@@ -8,6 +8,7 @@ Layout (strict JSON, angles of the setup in degrees, terms in arcsec)::
      "mount": "altaz", "latitude_deg": 0.0,         # TPOINT models
      "commands": ["turntable_az", ...],              # what predict reads, chain order
      "terms": {"NAME": {"value": v, "unit": "arcsec", "free": true, "stderr": s}, ...},
+                                                     # a drift rate's unit: "arcsec/hour"
      "free": ["NAME", ...],                          # covariance order
      "covariance": {"names": [...], "unit": "arcsec^2", "matrix": [[...]]} | null,
      "posterior": {"names": [...], "draws": [[...]], ...} | null,
@@ -59,15 +60,16 @@ def _clean(obj):
 def model_to_json(model: Calibration) -> dict:
     """The ``model.json`` dict of ``model`` (module docstring)."""
     import isp_jax
+    from isp_jax.models.tpoint.drift import term_unit  # arcsec; a drift rate's arcsec/hour
 
     err = model.stderr
     terms = {
-        n: {"value": float(v), "unit": "arcsec", "free": True,
+        n: {"value": float(v), "unit": term_unit(n), "free": True,
             "stderr": None if err is None else float(err[i])}
         for i, (n, v) in enumerate(zip(model.names, model.values, strict=True))
     }  # fmt: skip
     terms |= {
-        n: {"value": v, "unit": "arcsec", "free": False, "stderr": None}
+        n: {"value": v, "unit": term_unit(n), "free": False, "stderr": None}
         for n, v in model.fixed.items()
     }
     cov = model.covariance

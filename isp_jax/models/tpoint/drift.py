@@ -88,9 +88,10 @@ def drift_term(name: str, term: TpointTerm) -> TpointTerm:
 
 
 def term_unit(name: str) -> str:
-    """``"arcsec"`` for a term, ``"arcsec/hour"`` (etc.) for a drift term."""
-    found = split_drift(name)
-    return "arcsec" if found is None else f"arcsec/{COVARIATES[found[1]]}"
+    """``"arcsec/hour"`` (etc.) for a drift term, ``"arcsec"`` for any other name."""
+    _, sep, covariate = name.partition(SEPARATOR)
+    unit = COVARIATES.get(covariate.strip().lower()) if sep else None
+    return "arcsec" if unit is None else f"arcsec/{unit}"
 
 
 def centred_covariate(covariates: dict, name: str, *, source: str = "<memory>",
