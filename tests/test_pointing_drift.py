@@ -243,3 +243,10 @@ def test_at_bare_positions_a_model_is_taken_at_its_mean_covariate(tmp_path):
     np.testing.assert_allclose(other.error_az, one.error_az, atol=1e-9)
     np.testing.assert_allclose(other.error_el, one.error_el, atol=1e-9)
     assert np.all(np.abs(one.error_az) > 100)  # IA is there: the prediction is not empty
+
+
+def test_the_kinematic_model_refuses_drift_terms():
+    run = read_mmt_log(MMT[2])
+    chain = ij.build_problem(run, model="kinematic").names
+    with pytest.raises(InputError, match=r"unknown terms \['TF:time'\]"):
+        ij.build_problem(run, model="kinematic", free=[*chain, "TF:time"])

@@ -271,6 +271,8 @@ class KinematicKind(ModelKind):
                 lookup(n, mount)
             except InputError:
                 unknown.append(n)
+            if ":" in n:  # a drift term needs each star's covariate: the tpoint model's only
+                unknown.append(n)
         return unknown, valid
 
 
