@@ -2,7 +2,7 @@
 
 Four real MMT nights (raw mount logs, ``tests/data/mmt_raw_*.dat``, read by
 :func:`isp_jax.io.mmt_log.read_mmt_log`): 2021-08-21, 2023-07-02,
-2023-09-24, 2025-03-26. For each training night, three models are fitted:
+2023-09-24, 2025-03-26. For each training night, four models are fitted:
 
 - ``IA,IE``: the index terms only;
 - ``standard8``: IA, IE, NPAE, CA, AN, AW, TF, TX;
@@ -29,7 +29,7 @@ difference).
 ``--auxtel`` adds the AuxTel runs with TPOINT's automatic models
 (``tests/data/auxtel_*``): the LOO of TPOINT's model, of both selections, and the
 nested LOO of each selection procedure (:func:`isp_jax.selection.selection.nested_loo_rms`,
-the selection redone without each star; about a minute).
+the selection redone without each star).
 
 Prints a table and writes ``pointing_next_night.json``. Run from the
 repository root::
@@ -120,7 +120,7 @@ def auxtel() -> dict:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="out/experiments")
-    parser.add_argument("--auxtel", action="store_true", help="also the AuxTel runs (a minute)")
+    parser.add_argument("--auxtel", action="store_true", help="also the AuxTel runs")
     args = parser.parse_args(argv)
     runs = {n: read_mmt_log(DATA / f"mmt_raw_{n}.dat") for n in NIGHTS}
     results = {}
