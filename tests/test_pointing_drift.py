@@ -250,3 +250,16 @@ def test_the_kinematic_model_refuses_drift_terms():
     chain = ij.build_problem(run, model="kinematic").names
     with pytest.raises(InputError, match=r"unknown terms \['TF:time'\]"):
         ij.build_problem(run, model="kinematic", free=[*chain, "TF:time"])
+
+
+def test_an_mmt_log_without_every_lst_has_no_time_and_a_bad_lst_names_its_line(tmp_path):
+    lines = (DATA / "mmt_raw_20210821.dat").read_text().splitlines()
+    first_lst = next(k for k, line in enumerate(lines) if line.startswith("LST:"))
+    partial = tmp_path / "partial.dat"
+    partial.write_text("\n".join(lines[:first_lst] + lines[first_lst + 1 :]) + "\n")
+    assert "time" not in read_mmt_log(partial).covariates
+    bad = tmp_path / "bad.dat"
+    bad.write_text("\n".join([*lines[:first_lst], "LST: 25:00:00", *lines[first_lst + 1 :]]))
+    with pytest.raises(InputError, match="sidereal time") as caught:
+        read_mmt_log(bad)
+    assert f"{first_lst + 1}" in str(caught.value)
