@@ -171,15 +171,57 @@ def tpoint_problem(
              terms or ())]  # fmt: skip
     order = [w.upper() for w in words if w.strip()] if terms is not None else list(names)
     order += [k for k in held if k not in order]
+    residual_fn, drift_data = _drift_residual_fn(run, names, held, mount.name)
     problem = run_problem(
-        run, names, KIND.run_residual_fn(None, names, held, mount.name), model=KIND.name,
+        run, names, residual_fn, model=KIND.name,
         sigma_arcsec=sigma_arcsec, check_terms=True,
         meta={"setup": mount.name, "mount": mount.name,
               "azimuth_convention": mount.azimuth_convention, "residuals": mount.residuals,
               "term_order": order},
     )  # fmt: skip
+    if drift_data is not None:
+        problem = dataclasses.replace(problem, data={**problem.data, "drift": drift_data})
     if not held:
         return problem
     fixed_values = {k: values.get(k, 0.0) for k in held}
     data = {**problem.data, "held": jnp.asarray(list(fixed_values.values()))}
     return dataclasses.replace(problem, data=data, fixed=fixed_values)
+
+
+def _drift_residual_fn(run, names, held, mount: str):
+    """The residual function of ``names`` (free) and ``held`` on ``run``, and the drift
+    terms' columns or None.
+
+    Drift terms ``NAME:COVARIATE`` (:mod:`isp_jax.models.tpoint.drift`) are linear in their
+    rates: their on-sky columns at every star (:func:`isp_jax.pointing.problem.term_columns`)
+    go into ``data["drift"]``, and the residuals of the other terms lose ``columns @ rates``
+    (the free rates, then the held ones of ``data["held"]``).
+    """
+    import jax.numpy as jnp
+
+    from isp_jax.models.tpoint.drift import split_drift
+    from isp_jax.pointing.problem import term_columns
+
+    def split(seq):
+        drift = [k for k, n in enumerate(seq) if split_drift(n) is not None]
+        return [k for k in range(len(seq)) if k not in drift], drift
+
+    (free_p, free_d), (held_p, held_d) = split(names), split(held)
+    if not free_d and not held_d:
+        return KIND.run_residual_fn(None, names, held, mount), None
+    everyone = np.ones(run.n_obs, bool)  # masked stars keep their rows (data["mask"] is 0)
+    drift_names = [names[k] for k in free_d] + [held[k] for k in held_d]
+    columns = jnp.asarray(term_columns(run, drift_names, everyone))
+    base = KIND.run_residual_fn(None, tuple(names[k] for k in free_p),
+                                tuple(held[k] for k in held_p), mount)  # fmt: skip
+    free_p, free_d, held_p, held_d = (np.asarray(k, int) for k in (free_p, free_d, held_p, held_d))
+
+    def residual_fn(theta, data):
+        theta = jnp.asarray(theta)
+        rates = theta[free_d]
+        if held_d.size:
+            rates = jnp.concatenate([rates, data["held"][held_d]])
+        plain = {**data, "held": data["held"][held_p]} if held_p.size else data
+        return base(theta[free_p], plain) - data["drift"] @ rates
+
+    return residual_fn, columns
