@@ -179,3 +179,13 @@ def test_terms_below_the_plausible_limit_stay_trusted():
     r = _fit_grid(_simulated(truth=truth))
     assert r.verdict.trusted, r.verdict.reasons
     assert PLAUSIBLE_LIMIT_ARCSEC == 3 * DEFAULT_TERM_PRIOR_SD_ARCSEC
+
+
+def test_a_drift_rate_is_judged_per_unit_of_its_covariate():
+    # IA:time ± 500 arcsec/hour is not determined; a rate in a unit that is not arcsec per
+    # something is not judged; the text names each term's unit and counts the judged terms
+    d = determined(("IA", "IA:time", "k"), ("arcsec", "arcsec/hour", "ppm"),
+                   np.array([1.0, 500.0, 1e9]))  # fmt: skip
+    assert set(d.undetermined) == {"IA:time"} and d.judged == ("IA", "IA:time")
+    assert "1 of 2 free terms" in d.text() and "IA:time ± 500 arcsec/hour" in d.text()
+    assert determined(("IA:time",), ("arcsec/hour",), np.array([0.5])).all_determined

@@ -41,7 +41,9 @@ pin them down: a term is *determined* when its standard error is at most a
 scale, the user's ``require_arcsec`` (``--require-arcsec S``) or else
 :data:`DETERMINED_SCALE_ARCSEC` = 60 arcsec (one arcminute: a calibration whose
 terms are known no better than that does not improve a gimbal whose errors are
-arcminutes). Terms in other units than arcsec are not judged. Fit, batch fits,
+arcminutes). A drift rate (``arcsec/hour``, ``arcsec/deg C``, ...: a term's change per
+unit of a covariate) is judged by its change over one unit of its covariate, against the
+same scale. Terms in other units are not judged. Fit, batch fits,
 the posterior and the design share this rule (:func:`determined`); the
 plausibility verdict (:mod:`isp_jax.fitting.verdict`) states the scale used.
 """
@@ -363,6 +365,8 @@ class Determination:
     stated: bool
     undetermined: dict[str, float]
     judged: tuple[str, ...]
+    #: the unit of each undetermined term (arcsec unless it is a drift rate)
+    units: dict[str, str] = field(default_factory=dict)
 
     @property
     def all_determined(self) -> bool:
@@ -376,12 +380,14 @@ class Determination:
         if not self.undetermined:
             return f"all {len(self.judged)} free terms are determined ({self.scale_text()})"
         terms = ", ".join(
-            f"{n} ± {e:.3g}" if np.isfinite(e) else f"{n} (no error: not identifiable)"
+            f"{n} ± {e:.3g} {self.units.get(n, 'arcsec')}"
+            if np.isfinite(e)
+            else f"{n} (no error: not identifiable)"
             for n, e in self.undetermined.items()
         )
         return (
             f"{len(self.undetermined)} of {len(self.judged)} free terms are not determined "
-            f"({self.scale_text()}): {terms} arcsec"
+            f"({self.scale_text()}): {terms}"
         )
 
     def to_json(self) -> dict:
@@ -406,10 +412,16 @@ def determined(names, units, stderr, *, require_arcsec: float | None = None) -> 
         raise InputError(f"require_arcsec must be a positive number (arcsec), got {require_arcsec}")
     scale = DETERMINED_SCALE_ARCSEC if require_arcsec is None else float(require_arcsec)
     errors = np.full(len(names), np.inf) if stderr is None else np.asarray(stderr, dtype=float)
-    judged = tuple(n for n, u in zip(names, units, strict=True) if u == "arcsec")
+    judged = tuple(n for n, u in zip(names, units, strict=True) if _judged_unit(u))
     bad = {
         n: float(e) if np.isfinite(e) else float("inf")
         for n, u, e in zip(names, units, errors, strict=True)
-        if u == "arcsec" and not e <= scale
+        if _judged_unit(u) and not e <= scale
     }
-    return Determination(scale, require_arcsec is not None, bad, judged)
+    unit_of = {n: u for n, u in zip(names, units, strict=True) if n in bad}
+    return Determination(scale, require_arcsec is not None, bad, judged, unit_of)
+
+
+def _judged_unit(unit: str) -> bool:
+    """Arcsec, or a drift rate in arcsec per unit of a covariate (module docstring)."""
+    return unit == "arcsec" or str(unit).startswith("arcsec/")
