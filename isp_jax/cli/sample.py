@@ -51,8 +51,9 @@ DIR is replaced whole; a non-empty DIR that is not an isp-jax result is refused.
 
 def _add_input_options(parser) -> None:
     parser.add_argument(
-        "input", nargs="?", metavar="GRID.csv|RUN.dat",
-        help="measured grid CSV or TPOINT run (default: the embedded simulated example)",
+        "input", nargs="*", metavar="GRID.csv|RUN.dat",
+        help="measured grid CSV or TPOINT run (default: the embedded simulated example); "
+        "several TPOINT runs (nights): the hierarchical model of the nights",
     )  # fmt: skip
     add_format_option(parser)
     add_model_option(
@@ -267,6 +268,11 @@ def run(args) -> int:
     from isp_jax.bayes import sample
     from isp_jax.outputs import check_output_dir
 
+    if len(args.input) > 1:
+        from isp_jax.cli.sample_nights import run_nights
+
+        return run_nights(args)
+    args.input = args.input[0] if args.input else None
     out = check_output_dir(args.out)  # before any work
     _check_args(args)
     if args.netcdf:

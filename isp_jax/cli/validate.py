@@ -17,7 +17,10 @@ Leave-one-night-out validation of pointing models: for each held-out night, ever
 made without it (each other night's own fit of the --terms, and the pooled fit of all the
 other nights: shared terms plus the --per-night terms of each night) has its per-night
 terms refitted on the night's first K stars (--refresh K, file order), the other terms
-held, and predicts the night's remaining stars. Printed and written to --out (JSON): the
+held, and predicts the night's remaining stars; the hierarchical model of the other
+nights (isp-jax sample A.dat B.dat ...: each night's terms drawn from a population) takes
+the K stars as one more night, so all the new night's terms are refreshed with shrinkage
+(--no-hierarchical skips it). Printed and written to --out (JSON): the
 on-sky RMS of those stars and the fraction of their residuals inside the predicted 68 % and
 95 % bands (noise plus the refreshed and carried terms' uncertainty), per night and model,
 and the means over held-out nights. Exit 2 on bad input (nothing written)."""
@@ -42,6 +45,10 @@ def add_parser(subparsers):
         metavar="IA,IE,...",
         help="terms fitted per night and refreshed (default IA,IE)",
     )
+    parser.add_argument(
+        "--no-hierarchical", action="store_true",
+        help="skip the hierarchical model (sampled once per held-out night: the slow row)",
+    )  # fmt: skip
     parser.add_argument("--format", default=None, help="input format (default: by content)")
     parser.add_argument("--out", required=True, metavar="FILE.json", help="output JSON")
     parser.set_defaults(func=run)
@@ -104,7 +111,8 @@ def run(args) -> int:
     if len(set(labels)) != len(labels):
         labels = [str(p) for p in args.nights]
     rows = validate_nights(runs, refresh=args.refresh, terms=args.terms,
-                           per_night=args.per_night, labels=labels)  # fmt: skip
+                           per_night=args.per_night, labels=labels,
+                           hierarchical=not args.no_hierarchical)  # fmt: skip
     means = summary(rows)
     atomic_write_json(args.out, {"refresh_stars": args.refresh, "terms": args.terms,
                                  "per_night": args.per_night, "nights": list(args.nights),
@@ -114,7 +122,7 @@ def run(args) -> int:
 
     say(args, table(rows))
     stats = []
-    for m in means[:2] + [m for m in means if m["model"] == "pooled"]:
+    for m in means[:2] + [m for m in means if m["model"] in ("pooled", "hierarchical")]:
         stats += [{"label": f"{m['model']}: RMS", "value": m["rms_arcsec"], "unit": "arcsec"},
                   {"label": f"{m['model']}: inside 95 %", "value": m["inside_95"],
                    "unit": ""}]  # fmt: skip

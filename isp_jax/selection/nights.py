@@ -172,10 +172,14 @@ def validate_nights(
     terms=None,
     per_night=DEFAULT_PER_NIGHT,
     labels: Sequence[str] | None = None,
+    hierarchical: bool = False,
+    seed: int = 0,
 ) -> list[dict]:
     """Leave-one-night-out validation (module docstring): one row per held-out night and
-    model (``"model"``: ``"night <label>"`` for each other night's own fit carried, or
-    ``"pooled"``), with :func:`carry`'s figures."""
+    model (``"model"``: ``"night <label>"`` for each other night's own fit carried,
+    ``"pooled"``, and with ``hierarchical`` ``"hierarchical"``:
+    :func:`isp_jax.selection.hierarchical.predict_night`, its chain's ``"converged"``
+    beside), with :func:`carry`'s figures."""
     if len(runs) < 2:
         raise InputError("leave-one-night-out validation needs at least two nights")
     labels = [str(k) for k in range(len(runs))] if labels is None else list(labels)
@@ -191,7 +195,20 @@ def validate_nights(
         if len(others) > 1:
             pooled = fit_pooled([runs[i] for i in others], terms, per_night)
             rows.append({"held_out": labels[j], "model": "pooled", **carry(pooled, held, refresh)})
+        if hierarchical:
+            rows.append(_hierarchical_row(runs, j, refresh, terms, per_night, labels[j], seed))
     return rows
+
+
+def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed) -> dict:
+    from isp_jax.selection.hierarchical import predict_night
+
+    others = [r for i, r in enumerate(runs) if i != j]
+    post, got = predict_night(others, runs[j], refresh, terms=terms, per_night=per_night,
+                              seed=seed)  # fmt: skip
+    keep = ("rms_arcsec", "inside_68", "inside_95", "n_stars")
+    return {"held_out": label, "model": "hierarchical", **{k: got[k] for k in keep},
+            "converged": bool(post.diagnostics.converged)}  # fmt: skip
 
 
 def pooled_json(pooled: PooledFit, sources: Sequence[str], *, require_arcsec: float = 60.0) -> dict:

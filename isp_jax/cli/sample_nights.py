@@ -1,0 +1,177 @@
+"""``isp-jax sample A.dat B.dat ...``: the hierarchical model of several nights.
+
+Each night's terms are drawn from a population (means ``mu``, spreads ``tau`` learned from
+the nights; :mod:`isp_jax.selection.hierarchical`). Writes, replacing ``--out`` whole:
+``posterior.json`` (:func:`isp_jax.selection.hierarchical.posterior_json`), the unseen
+night's model as ``model.json`` and ``model.mod`` (terms ``E[mu]``, covariance
+``Cov(mu) + E[T]``: what ``isp-jax apply`` and ``isp-jax fit NIGHT --from`` read),
+``chain.npz``, ``nights.png`` (each night's terms with the population's band) and
+``report.md``. Exit 3 when the chain is not to be trusted (results written).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from isp_jax.errors import InputError, NotConvergedError
+
+__all__ = ["run_nights", "DEFAULT_STEPS"]
+
+DEFAULT_STEPS = 6000
+
+
+def _refuse(args) -> None:
+    """The one-run options that have no meaning for several nights: InputError."""
+    given = [opt for opt, value in (
+        ("--free", args.free), ("--fix", args.fix), ("--prior", args.prior),
+        ("--sigma-arcsec", args.sigma_arcsec), ("--resume", args.resume),
+        ("--netcdf", args.netcdf), ("--setup", getattr(args, "setup", None)),
+        ("--sampler nuts", args.sampler != "emcee"), ("--moves stretch", args.moves != "de"),
+    ) if value]  # fmt: skip
+    if given:
+        raise InputError(f"{', '.join(given)}: for one run; several nights take --terms, "
+                         "--walkers, --steps, --burn and --seed")  # fmt: skip
+    from isp_jax.kinds import get_kind
+
+    if args.model is not None and not get_kind(args.model).tpoint_names:
+        raise InputError("several nights are sampled with TPOINT's terms (--model tpoint)")
+    if args.terms and args.terms.strip().lower().startswith("auto"):
+        raise InputError("--terms auto selects terms for one night; name the terms")
+    for option in ("steps", "walkers"):
+        value = getattr(args, option)
+        if value is not None and value < 1:
+            raise InputError(f"--{option} must be at least 1, got {value}")
+    if args.seed < 0:
+        raise InputError(f"--seed must be an integer >= 0, got {args.seed}")
+    steps = args.steps or DEFAULT_STEPS
+    if args.burn is not None and not 0 <= args.burn < steps:
+        raise InputError(f"--burn must be from 0 to --steps - 1 = {steps - 1}, got {args.burn}")
+
+
+def _figure(result: dict, path: Path) -> None:
+    """Each night's terms (median, 68 % interval) beside the population's ``mu +- tau``."""
+    from isp_jax.report.plot_common import new_figure, save_png
+
+    terms = result["terms"]
+    cols = min(4, len(terms))
+    rows = -(-len(terms) // cols)
+    fig = new_figure(2.6 * cols, 2.2 * rows)
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    for ax, term in zip(axes, terms, strict=False):
+        pop = result["population"][term]
+        mu, tau = pop["mean"]["median"], pop["spread"]["median"]
+        ax.axhspan(mu - 2 * tau, mu + 2 * tau, color="tab:blue", alpha=0.12, lw=0)
+        ax.axhspan(mu - tau, mu + tau, color="tab:blue", alpha=0.22, lw=0)
+        ax.axhline(mu, color="tab:blue", lw=1)
+        for n, night in enumerate(result["nights"]):
+            t = night["terms"][term]
+            lo, hi = t["ci68"]
+            ax.errorbar([n + 1], [t["median"]], yerr=[[t["median"] - lo], [hi - t["median"]]],
+                        fmt="o", color="k", ms=3, capsize=2)  # fmt: skip
+        ax.set_title(term, fontsize=9)
+        ax.set_xlabel("night", fontsize=8)
+        ax.set_ylabel("arcsec", fontsize=8)
+        ax.set_xticks(range(1, len(result["nights"]) + 1))
+    for ax in axes[len(terms) :]:
+        ax.set_visible(False)
+    fig.suptitle("each night's terms (68 %) and the population: mean, +-1 and +-2 spreads",
+                 fontsize=9)  # fmt: skip
+    save_png(fig, path)
+
+
+def _report(result: dict, model_names: tuple[str, str]) -> str:
+    d = result["diagnostics"]
+    lines = [
+        "# Hierarchical model of several nights", "",
+        f"**Verdict: {'TRUSTED' if result['verdict']['trusted'] else 'NOT TRUSTED'}** "
+        f"({d['message']}).", "",
+        "Nights: " + ", ".join(f"`{n['source']}` ({n['n_stars']} stars)"
+                               for n in result["nights"]) + ".", "",
+        "Each night's terms are the population mean plus a deviation with spread tau "
+        f"(priors: mu {result['priors']['mu']}, tau {result['priors']['tau']}, noise "
+        f"{result['priors']['noise']}); noise model: {result['noise']['model']}.", "",
+        "| term | population mean | 95 % interval | spread tau | unseen night | sd |",
+        "|---|---:|---|---:|---:|---:|",
+    ]  # fmt: skip
+    for term in result["terms"]:
+        pop, new = result["population"][term], result["unseen_night"]["terms"][term]
+        lo, hi = pop["mean"]["ci95"]
+        lines.append(f"| {term} | {pop['mean']['median']:+.3f} | [{lo:+.3f}, {hi:+.3f}] | "
+                     f"{pop['spread']['median']:.3f} | {new['value']:+.3f} | "
+                     f"{new['stderr']:.3f} |")  # fmt: skip
+    noise = result["noise"]["new_night_arcsec"]
+    lines += [
+        "", f"Noise of an unseen night (per coordinate): median {noise['median']:.3f} arcsec, "
+        f"95 % [{noise['ci95'][0]:.3f}, {noise['ci95'][1]:.3f}].", "",
+        f"The unseen night's model (`{model_names[0]}`, `{model_names[1]}`): the population "
+        "means with the covariance Cov(mu) + E[T]; refresh it on a new night with "
+        f"`isp-jax fit NIGHT.dat --from {model_names[0]} --refit IA,IE --prior-from-model`.",
+        "", "![each night's terms](nights.png)", "",
+    ]  # fmt: skip
+    return "\n".join(lines)
+
+
+def run_nights(args) -> int:
+    """Sample ``args.input`` (several pointing runs) as one hierarchical model."""
+    from isp_jax.apply.calibration import Calibration
+    from isp_jax.apply.modelfile import write_model
+    from isp_jax.cli.options import print_summary
+    from isp_jax.data import Grid, load_input
+    from isp_jax.io.modfile import write_mod
+    from isp_jax.outputs import (
+        atomic_file,
+        atomic_write_json,
+        atomic_write_text,
+        check_output_dir,
+        staged_output_dir,
+    )
+    from isp_jax.report.summary import table_summary
+    from isp_jax.selection.hierarchical import posterior_json, sample_nights
+
+    _refuse(args)
+    out = check_output_dir(args.out)
+    runs = []
+    for path in args.input:
+        source = load_input(path, args.format, setup="altaz")
+        if isinstance(source, Grid):
+            raise InputError("several inputs are nights of pointing runs, not grids", path=path)
+        runs.append(source)
+    steps = args.steps or DEFAULT_STEPS
+    post = sample_nights(runs, args.terms, walkers=args.walkers, steps=steps, burn=args.burn,
+                         seed=args.seed, progress=not args.no_progress)  # fmt: skip
+    result = posterior_json(post, args.input)
+    value, cov = post.unseen_model()
+    names = ("model.json", "model.mod")
+    model = Calibration(
+        kind="tpoint", setup=None, names=post.terms, values=value, covariance=cov,
+        mount=post.mount, latitude_rad=post.latitude_rad,
+        statistics={"n_obs": int(sum(post.n_stars)), "unseen_night": True},
+        provenance={"source": ", ".join(map(str, args.input)),
+                    "from": "isp-jax sample (hierarchical model of several nights)"},
+    )  # fmt: skip
+    with staged_output_dir(out) as stage:
+        atomic_write_json(stage / "posterior.json", result)
+        write_model(stage / names[0], model)
+        write_mod(stage / names[1], list(post.terms), list(value), list(np.sqrt(np.diag(cov))),
+                  caption="unseen night: hierarchical model of " + ", ".join(
+                      Path(p).stem for p in args.input), n_obs=int(sum(post.n_stars)))  # fmt: skip
+        with atomic_file(stage / "chain.npz", "wb") as f:
+            np.savez(f, chain=post.chain, log_prob=post.log_prob, names=np.array(post.names[
+                len(post.terms):]), draws=post.draws, draw_names=np.array(post.names),
+                n_burn=post.n_burn)  # fmt: skip
+        _figure(result, stage / "nights.png")
+        atomic_write_text(stage / "report.md", _report(result, names))
+    headline = (f"hierarchical model of {len(runs)} nights ({sum(post.n_stars)} stars), "
+                f"terms {', '.join(post.terms)}; unseen night's model in {names[0]}")  # fmt: skip
+    stats = [{"label": f"{t} population mean", "value": p["mean"]["median"], "unit": "arcsec"}
+             for t, p in result["population"].items()]  # fmt: skip
+    stats += [{"label": f"{t} spread", "value": p["spread"]["median"], "unit": "arcsec"}
+              for t, p in result["population"].items()]  # fmt: skip
+    print_summary(args, table_summary("sample", headline, stats, out,
+                                      notes=[result["diagnostics"]["message"]]))  # fmt: skip
+    if not result["converged"]:
+        raise NotConvergedError(f"{result['diagnostics']['message']}; results written to {out}"
+                                " (converged false)")  # fmt: skip
+    return 0

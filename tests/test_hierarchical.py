@@ -1,0 +1,170 @@
+"""The hierarchical many-night model (``isp_jax.selection.hierarchical``): the JAX marginal
+likelihood against a dense independent one, the per-night conditioning against textbook
+Gaussian algebra, and recovery of simulated population means and spreads."""
+
+import dataclasses
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.linalg import block_diag
+from scipy.optimize import minimize
+from scipy.stats import multivariate_normal
+
+from isp_jax.data import load_input
+from isp_jax.selection import hierarchical as H
+from isp_jax.selection.selection import design
+from isp_jax.units import ARCSEC
+
+DATA = Path(__file__).parent / "data"
+
+
+def _random_nights(rng, sizes=(7, 4, 10), p=3):
+    return [(rng.normal(size=(m, p)), rng.normal(size=m) * 5.0) for m in sizes]
+
+
+def _dense(nights, mu, tau, s):
+    """``sum_n log N(y_n; X_n mu, X_n T X_n^T + s_n^2 I)`` with scipy, full covariances."""
+    return sum(
+        multivariate_normal.logpdf(y, x @ mu, x @ np.diag(tau**2) @ x.T + sn**2 * np.eye(y.size))
+        for (x, y), sn in zip(nights, s, strict=True)
+    )
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_marginal_likelihood_equals_dense_scipy_and_padding_changes_nothing(seed):
+    rng = np.random.default_rng(seed)
+    nights = _random_nights(rng)
+    mu, tau = rng.normal(size=3) * 3, np.exp(rng.normal(size=3))
+    tau[0] = 1e-6 * (seed == 0) + tau[0] * (seed != 0)  # a spread near 0 stays finite
+    s = np.exp(rng.normal(size=3) * 0.5)
+    padded = H.night_statistics(*H.pad_nights(nights))
+    got = float(H.log_marginal(jnp.asarray(mu), jnp.asarray(tau), jnp.asarray(s), padded))
+    assert got == pytest.approx(_dense(nights, mu, tau, s), rel=1e-10, abs=1e-8)
+    one_by_one = sum(
+        float(H.log_marginal(mu, tau, s[n : n + 1], H.night_statistics(x[None], y[None],
+                                                                        np.ones((1, y.size)))))
+        for n, (x, y) in enumerate(nights)
+    )  # fmt: skip
+    assert got == pytest.approx(one_by_one, rel=1e-12)
+    # padding to 30 rows with garbage under the mask changes nothing
+    x, y, mask = H.pad_nights(nights)
+    wide = [np.concatenate([a, rng.normal(size=(3, 30 - a.shape[1], *a.shape[2:]))], axis=1)
+            for a in (x, y)]  # fmt: skip
+    mask = np.concatenate([mask, np.zeros((3, 30 - mask.shape[1]))], axis=1)
+    again = float(H.log_marginal(mu, tau, s, H.night_statistics(*wide, mask)))
+    assert again == pytest.approx(got, rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_mean_integrated_out_equals_the_stacked_dense_gaussian(seed):
+    """``mu ~ N(0, M^2 I)`` integrated out: the stacked nights are one Gaussian with
+    covariance ``M^2 X X^T + blockdiag(S_n)``."""
+    rng = np.random.default_rng(10 + seed)
+    nights = _random_nights(rng, sizes=(6, 5, 8))
+    tau, s = np.exp(rng.normal(size=3)), np.exp(rng.normal(size=3) * 0.3)
+    stats = H.night_statistics(*H.pad_nights(nights))
+    got = float(H.collapsed_log_marginal(jnp.asarray(tau), jnp.asarray(s), stats))
+    x = np.concatenate([xn for xn, _ in nights])
+    y = np.concatenate([yn for _, yn in nights])
+    blocks = block_diag(*[xn @ np.diag(tau**2) @ xn.T + sn**2 * np.eye(yn.size)
+                          for (xn, yn), sn in zip(nights, s, strict=True)])  # fmt: skip
+    dense = multivariate_normal.logpdf(y, np.zeros(y.size), H.MU_SCALE**2 * x @ x.T + blocks)
+    assert got == pytest.approx(dense, rel=1e-7)
+    # and mu's conditional is the textbook posterior of the stacked linear model
+    mean, cov = (np.asarray(a) for a in H.mean_posterior(jnp.asarray(tau), jnp.asarray(s), stats))
+    inv = np.linalg.inv(blocks)
+    want_cov = np.linalg.inv(x.T @ inv @ x + np.eye(3) / H.MU_SCALE**2)
+    np.testing.assert_allclose(cov, want_cov, rtol=1e-8)
+    np.testing.assert_allclose(mean, want_cov @ x.T @ inv @ y, rtol=1e-7, atol=1e-9)
+
+
+def test_night_terms_are_the_gaussian_posterior_of_one_night():
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(size=(9, 3)), rng.normal(size=9)
+    mu, tau, s = rng.normal(size=3), np.array([0.5, 2.0, 7.0]), 0.8
+    mean, cov = H.night_terms(jnp.asarray(mu), jnp.asarray(tau), s, x.T @ x, x.T @ y)
+    prec = np.diag(tau**-2.0) + x.T @ x / s**2
+    want = np.linalg.inv(prec)
+    np.testing.assert_allclose(cov, want, rtol=1e-10)
+    np.testing.assert_allclose(mean, want @ (mu / tau**2 + x.T @ y / s**2), rtol=1e-10)
+
+
+# ---------------------------------------------------------------- simulated nights
+TERMS = ("IA", "IE", "CA", "AN", "AW")
+TRUE_MU = np.array([-280.0, -230.0, 20.0, 40.0, 65.0])
+TRUE_TAU = np.array([30.0, 25.0, 4.0, 2.0, 3.0])
+TRUE_S = 2.0
+
+
+def _simulated_night(base, rng, theta):
+    """``base``'s sky positions with offsets from ``theta`` (TERMS) plus noise ``TRUE_S``."""
+    x, _ = design(base, TERMS)
+    used = ~np.asarray(base.masked, bool)
+    n = int(used.sum())
+    y = x @ theta + rng.normal(size=2 * n) * TRUE_S
+    raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
+    raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
+    raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
+    return dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el)
+
+
+@pytest.fixture(scope="module")
+def simulated():
+    base = load_input(DATA / "auxtel_20220406.dat", None, setup="altaz")
+    rng = np.random.default_rng(7)
+    nights = [_simulated_night(base, rng, TRUE_MU + TRUE_TAU * rng.normal(size=5))
+              for _ in range(10)]  # fmt: skip
+    post = H.sample_nights(nights, TERMS, noise="shared", steps=3000, seed=1)
+    return base, rng, nights, post
+
+
+@pytest.mark.slow
+def test_simulated_population_means_and_spreads_inside_their_intervals(simulated):
+    _, _, _, post = simulated
+    assert post.diagnostics.converged, post.diagnostics.message
+    part = post.parts()
+    for j in range(len(TERMS)):
+        lo, hi = np.quantile(part["mu"][:, j], [0.005, 0.995])
+        assert lo <= TRUE_MU[j] <= hi, TERMS[j]
+        lo, hi = np.quantile(part["tau"][:, j], [0.005, 0.995])
+        assert lo <= TRUE_TAU[j] <= hi, TERMS[j]
+    lo, hi = np.quantile(part["s"][:, 0], [0.005, 0.995])
+    assert lo <= TRUE_S <= hi
+
+
+@pytest.mark.slow
+def test_empirical_bayes_optimum_of_the_dense_likelihood_lies_in_the_posterior(simulated):
+    """scipy's maximum of the dense marginal likelihood over (mu, log tau, log s)."""
+    _, _, nights, post = simulated
+    dense_nights = [design(n, TERMS) for n in nights]
+    p = len(TERMS)
+
+    def nll(v):
+        return -_dense(dense_nights, v[:p], np.exp(v[p : 2 * p]), np.full(10, np.exp(v[-1])))
+
+    start = np.concatenate([np.median(post.parts()["mu"], 0), post.mode])
+    bounds = [(None, None)] * p + [(-10.0, 10.0)] * (p + 1)
+    best = minimize(nll, start, method="L-BFGS-B", bounds=bounds)
+    assert best.success, best.message
+    draws = post.draws  # mu, log tau, log s
+    for j in range(2 * p + 1):
+        lo, hi = np.quantile(draws[:, j], [0.005, 0.995])
+        if j >= p and j < 2 * p and best.x[j] < lo:  # a spread's optimum may sit at 0
+            assert best.x[j] < np.log(TRUE_TAU[j - p]) + 1.0
+            continue
+        assert lo <= best.x[j] <= hi, post.names[j]
+
+
+@pytest.mark.slow
+def test_unseen_night_bands_cover_simulated_held_out_nights(simulated):
+    base, rng, _, post = simulated
+    inside = {"inside_68": [], "inside_95": []}
+    for _ in range(20):
+        night = _simulated_night(base, rng, TRUE_MU + TRUE_TAU * rng.normal(size=5))
+        got = H.predict_unseen(post, night)
+        for k in inside:
+            inside[k].append(got[k])
+    assert np.mean(inside["inside_68"]) == pytest.approx(0.68, abs=0.06)
+    assert np.mean(inside["inside_95"]) == pytest.approx(0.95, abs=0.03)
