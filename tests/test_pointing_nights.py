@@ -76,7 +76,8 @@ def test_leave_one_night_out_on_the_four_mmt_nights():
 
 def test_validate_cli_writes_the_table_and_refuses_bad_input(tmp_path):
     out = tmp_path / "v.json"
-    assert main(["validate", *map(str, MMT[:3]), "--refresh", "8", "--out", str(out)]) == 0
+    assert main(["validate", *map(str, MMT[:3]), "--refresh", "8", "--no-hierarchical", "--out",
+                 str(out)]) == 0  # fmt: skip
     result = json.loads(out.read_text())
     assert result["refresh_stars"] == 8 and len(result["rows"]) == 3 * 3
     assert {m["model"] for m in result["summary"]} >= {"pooled", "best single night"}

@@ -27,7 +27,7 @@ def _refuse(args) -> None:
     given = [opt for opt, value in (
         ("--free", args.free), ("--fix", args.fix), ("--prior", args.prior),
         ("--sigma-arcsec", args.sigma_arcsec), ("--resume", args.resume),
-        ("--netcdf", args.netcdf), ("--setup", getattr(args, "setup", None)),
+        ("--netcdf", args.netcdf),
         ("--sampler nuts", args.sampler != "emcee"), ("--moves stretch", args.moves != "de"),
     ) if value]  # fmt: skip
     if given:
@@ -48,6 +48,13 @@ def _refuse(args) -> None:
     steps = args.steps or DEFAULT_STEPS
     if args.burn is not None and not 0 <= args.burn < steps:
         raise InputError(f"--burn must be from 0 to --steps - 1 = {steps - 1}, got {args.burn}")
+
+
+def _progress(args) -> bool:
+    """emcee's progress lines: on a terminal only, not with --no-progress."""
+    from isp_jax._progress import showing
+
+    return not args.no_progress and showing()
 
 
 def _figure(result: dict, path: Path) -> None:
@@ -140,8 +147,11 @@ def run_nights(args) -> int:
         runs.append(source)
     steps = args.steps or DEFAULT_STEPS
     post = sample_nights(runs, args.terms, walkers=args.walkers, steps=steps, burn=args.burn,
-                         seed=args.seed, progress=not args.no_progress)  # fmt: skip
+                         seed=args.seed, progress=_progress(args))  # fmt: skip
     result = posterior_json(post, args.input)
+    message = result["diagnostics"]["message"].replace(" (--resume continues this chain)", "")
+    result["diagnostics"]["message"] = message
+    result["verdict"]["reasons"] = [] if result["converged"] else [message]
     value, cov = post.unseen_model()
     names = ("model.json", "model.mod")
     model = Calibration(

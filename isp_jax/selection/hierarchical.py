@@ -502,21 +502,16 @@ def predict_unseen(post: HierarchicalPosterior, run: PointingRun) -> dict:
 
 
 def predict_night(
-    others: Sequence[PointingRun], run: PointingRun, refresh: int, **options
+    others: Sequence[PointingRun], head: PointingRun, tail: PointingRun, **options
 ) -> tuple[HierarchicalPosterior, dict]:
-    """``run`` as a new night refreshed on its first ``refresh`` stars (file order) and
-    scored on the others: the hierarchical model is sampled on ``others`` plus those stars
-    as one more night (:func:`sample_nights` with ``options``), so the refresh updates all
-    the new night's terms with shrinkage, and the population, the spreads and the new
-    night's noise learn from its stars as from any night; the other stars are predicted by
-    the mixture over draws of ``N(x^T m, x^T V x + s^2)`` (``m``, ``V`` the new night's
-    conditional terms, ``s`` its noise). Returns the posterior and :func:`predict_unseen`'s
-    dictionary."""
-    from isp_jax.selection.nights import _split
-
-    if refresh < 1:
-        raise InputError(f"refresh must be at least 1 star, got {refresh}")
-    head, tail = _split(run, refresh)
+    """A new night refreshed on the stars of ``head`` and scored on those of ``tail`` (the
+    night's first K stars and the others, as the validation splits it):
+    the hierarchical model is sampled on ``others`` plus ``head`` as one more night
+    (:func:`sample_nights` with ``options``), so the refresh updates all the new night's
+    terms with shrinkage, and the population, the spreads and the noise learn from its
+    stars as from any night's; ``tail``'s residuals are predicted by the mixture over draws
+    of ``N(x^T m, x^T V x + s^2)`` (``m``, ``V`` the new night's conditional terms, ``s``
+    its noise). Returns the posterior and :func:`predict_unseen`'s dictionary."""
     post = sample_nights([*others, head], **options)
     xb, yb = design(tail, post.terms)
     part = post.parts()

@@ -39,6 +39,9 @@ __all__ = ["PooledFit", "fit_pooled", "fit_night", "validate_nights", "pooled_js
            "DEFAULT_PER_NIGHT"]  # fmt: skip
 
 DEFAULT_PER_NIGHT = ("IA", "IE")
+#: emcee steps of the hierarchical model per held-out night (50 autocorrelation times of
+#: the MMT and AuxTel nights' chains after a quarter burned)
+HIERARCHICAL_STEPS = 8000
 #: two-sided normal quantiles of the 68 % and 95 % bands
 Z68, Z95 = 0.9944578832097535, 1.959963984540054
 
@@ -204,8 +207,8 @@ def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed) -> dict:
     from isp_jax.selection.hierarchical import predict_night
 
     others = [r for i, r in enumerate(runs) if i != j]
-    post, got = predict_night(others, runs[j], refresh, terms=terms, per_night=per_night,
-                              seed=seed)  # fmt: skip
+    post, got = predict_night(others, *_split(runs[j], refresh), terms=terms,
+                              per_night=per_night, seed=seed, steps=HIERARCHICAL_STEPS)  # fmt: skip
     keep = ("rms_arcsec", "inside_68", "inside_95", "n_stars")
     return {"held_out": label, "model": "hierarchical", **{k: got[k] for k in keep},
             "converged": bool(post.diagnostics.converged)}  # fmt: skip

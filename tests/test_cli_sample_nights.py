@@ -1,0 +1,67 @@
+"""``isp-jax sample A.dat B.dat ...``: the hierarchical model of several real MMT nights,
+end to end, and its refusals of bad input."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from isp_jax.apply import load_model
+from isp_jax.cli import main
+from isp_jax.data import example_grid_path, load_input
+from isp_jax.selection.nights import fit_night
+
+DATA = Path(__file__).parent / "data"
+MMT = sorted(DATA.glob("mmt_raw_*.dat"))
+
+
+@pytest.mark.slow
+def test_sample_of_three_mmt_nights_writes_posterior_and_unseen_night_model(tmp_path):
+    out = tmp_path / "hier"
+    assert main(["sample", *map(str, MMT[:3]), "--steps", "8000", "--out", str(out)]) == 0
+    result = json.loads((out / "posterior.json").read_text())
+    assert result["kind"] == "tpoint_hierarchical" and result["verdict"]["trusted"]
+    assert {"population", "noise", "nights", "unseen_night", "diagnostics"} <= set(result)
+    for k, path in enumerate(MMT[:3]):  # 80+ stars a night: little shrinkage of IA, IE
+        own = fit_night(load_input(path, None, setup="altaz")).terms()
+        for term in ("IA", "IE"):
+            got = result["nights"][k]["terms"][term]
+            assert abs(got["median"] - own[term]) < 1.0, (path.name, term)
+            assert got["ci95"][0] < got["median"] < got["ci95"][1]
+    ia = result["population"]["IA"]["mean"]
+    assert ia["ci95"][0] < ia["median"] < ia["ci95"][1]
+    for name in ("model.json", "model.mod"):  # the unseen night's model, readable by apply
+        model = load_model(out / name)
+        assert model.names == tuple(result["terms"]) and model.covariance.shape == (8, 8)
+        stderr = [result["unseen_night"]["terms"][t]["stderr"] for t in model.names]
+        np.testing.assert_allclose(np.sqrt(np.diag(model.covariance)), stderr, rtol=1e-3)
+    chain = np.load(out / "chain.npz")
+    assert chain["draws"].shape[1] == len(chain["draw_names"]) == 8 + 8 + 3 + 2
+    for name in ("report.md", "nights.png"):
+        assert (out / name).stat().st_size > 0
+    refreshed = tmp_path / "refreshed"  # the unseen night's model refreshed on the fourth night
+    assert main(["fit", str(MMT[3]), "--from", str(out / "model.json"), "--refit", "IA,IE",
+                 "--out", str(refreshed)]) in (0, 3)  # fmt: skip
+    assert (refreshed / "fit.json").is_file()
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [["--fix", "NPAE=1"], ["--sampler", "nuts"], ["--walkers", "0"], ["--terms", "auto"],
+     ["--model", "kinematic"], ["--burn", "9000"], ["--sigma-arcsec", "1"]],
+)  # fmt: skip
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, extra):
+    out = tmp_path / "bad"
+    assert main(["sample", *map(str, MMT[:2]), *extra, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_a_grid_among_nights_is_refused(tmp_path, capsys):
+    out = tmp_path / "bad"
+    assert main(["sample", str(MMT[0]), str(example_grid_path()), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "paper_grid_simulated.csv" in err
+    assert not out.exists()
