@@ -157,14 +157,60 @@ def test_empirical_bayes_optimum_of_the_dense_likelihood_lies_in_the_posterior(s
         assert lo <= best.x[j] <= hi, post.names[j]
 
 
+def _at_truth(n_draws=500):
+    """A posterior whose every draw is the truth: the predictive is then exact."""
+    truth = np.concatenate([TRUE_MU, np.log(TRUE_TAU), [np.log(TRUE_S)]])
+    names = tuple(f"mu_{t}" for t in TERMS) + tuple(f"log_tau_{t}" for t in TERMS) + ("log_s",)
+    return H.HierarchicalPosterior(
+        terms=TERMS, names=names, noise="shared", per_night=("IA", "IE"), chain=None,
+        log_prob=None, n_burn=0, draws=np.tile(truth, (n_draws, 1)), diagnostics=None,
+        stats={}, spread_scales=np.ones(5), n_stars=(1,) * 10,
+    )  # fmt: skip
+
+
+def test_unseen_night_bands_at_the_true_population_cover_68_and_95_percent():
+    """Each held-out residual is ``N(x^T mu, x^T T x + s^2)`` at the truth: 300 simulated
+    nights' residuals (correlated within a night) fall in the bands at the nominal rates."""
+    base = load_input(DATA / "auxtel_20220406.dat", None, setup="altaz")
+    rng, post = np.random.default_rng(5), _at_truth()
+    found = [
+        H.predict_unseen(post, _simulated_night(base, rng, TRUE_MU + TRUE_TAU * rng.normal(size=5)))
+        for _ in range(300)
+    ]
+    assert np.mean([f["inside_68"] for f in found]) == pytest.approx(0.683, abs=0.03)
+    assert np.mean([f["inside_95"] for f in found]) == pytest.approx(0.954, abs=0.02)
+    rms = np.sqrt(np.mean([f["rms_arcsec"] ** 2 for f in found]))  # on-sky, two coordinates
+    x, _ = design(base, TERMS)
+    want = np.sqrt(2 * (np.mean(np.sum(x**2 * TRUE_TAU**2, axis=1)) + TRUE_S**2))
+    assert rms == pytest.approx(want, rel=0.1)
+
+
 @pytest.mark.slow
-def test_unseen_night_bands_cover_simulated_held_out_nights(simulated):
+def test_unseen_night_bands_of_the_posterior_cover_simulated_held_out_nights(simulated):
+    """With spreads learned from 10 nights (relative sd of a spread about 1 / sqrt(20)),
+    the coverage of 100 new nights is near nominal within what that uncertainty allows."""
     base, rng, _, post = simulated
-    inside = {"inside_68": [], "inside_95": []}
-    for _ in range(20):
-        night = _simulated_night(base, rng, TRUE_MU + TRUE_TAU * rng.normal(size=5))
-        got = H.predict_unseen(post, night)
-        for k in inside:
-            inside[k].append(got[k])
-    assert np.mean(inside["inside_68"]) == pytest.approx(0.68, abs=0.06)
-    assert np.mean(inside["inside_95"]) == pytest.approx(0.95, abs=0.03)
+    found = [
+        H.predict_unseen(post, _simulated_night(base, rng, TRUE_MU + TRUE_TAU * rng.normal(size=5)))
+        for _ in range(100)
+    ]
+    assert np.mean([f["inside_68"] for f in found]) == pytest.approx(0.683, abs=0.1)
+    assert np.mean([f["inside_95"] for f in found]) == pytest.approx(0.954, abs=0.05)
+
+
+@pytest.mark.slow
+def test_refreshed_hierarchical_model_beats_the_nights_carried_on_a_real_mmt_night():
+    """Held out: MMT 2023-07-02, refreshed on its first 5 stars. Measured: hierarchical
+    5.79" RMS, 95 % bands covering 84 % of its residuals; the three other nights carried
+    13.8-15.9" (9-20 %), their pooled model 13.98" (36 %)."""
+    from isp_jax.selection.nights import _split, carry, fit_night, fit_pooled
+
+    runs = [load_input(p, None, setup="altaz") for p in sorted(DATA.glob("mmt_raw_*.dat"))]
+    held, others = runs[1], [runs[0], *runs[2:]]
+    post, got = H.predict_night(others, *_split(held, 5), seed=0, steps=8000)
+    assert post.diagnostics.converged, post.diagnostics.message
+    single = [carry(fit_night(r), held, 5) for r in others]
+    pooled = carry(fit_pooled(others), held, 5)
+    assert got["rms_arcsec"] < 0.6 * min(s["rms_arcsec"] for s in single)
+    assert got["inside_95"] > max(pooled["inside_95"], *(s["inside_95"] for s in single)) + 0.3
+    assert got["n_stars"] == pooled["n_stars"]

@@ -5,9 +5,13 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
 
 - night n's terms ``theta_n = mu + delta_n``, ``delta_n ~ N(0, T)``, ``T = diag(tau^2)``
   (a spread ``tau_j`` per term, learned from the nights);
-- noise ``e_n ~ N(0, s_n^2 I)``: ``noise="per-night"`` (default) gives each night its
-  own ``s_n`` with ``log s_n ~ N(lambda, omega^2)`` (a noise population, so that an
-  unseen night's noise is predicted too); ``noise="shared"`` one ``s`` for all nights.
+- noise ``e_n ~ N(0, s_n^2 I)``: ``noise="shared"`` (default) one ``s`` for all nights;
+  ``noise="per-night"`` gives each night its own ``s_n`` with ``log s_n ~ N(lambda,
+  omega^2)`` (a noise population, so that an unseen night's noise is predicted too).
+  Shared is the default because it predicted the held-out nights better: leave one night
+  out with 5 refresh stars (docs, pointing guide), its 95 % bands covered 94.6 % (MMT) and
+  90.3 % (AuxTel) of the held-out residuals, per-night noise's 84 % and 93 % (RMS 4.96
+  against 4.32" on the MMT, 27.7 against 28.7" on AuxTel).
 
 **Marginal likelihood.** ``theta_n`` is integrated out analytically:
 ``y_n ~ N(X_n mu, S_n)``, ``S_n = X_n T X_n^T + s_n^2 I``. In information form (Woodbury,
@@ -409,7 +413,7 @@ def sample_nights(
     terms=None,
     per_night=None,
     *,
-    noise: str = "per-night",
+    noise: str = "shared",
     walkers: int | None = None,
     steps: int = 6000,
     burn: int | None = None,
