@@ -8,10 +8,11 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
 - noise ``e_n ~ N(0, s_n^2 I)``: ``noise="shared"`` (default) one ``s`` for all nights;
   ``noise="per-night"`` gives each night its own ``s_n`` with ``log s_n ~ N(lambda,
   omega^2)`` (a noise population, so that an unseen night's noise is predicted too).
-  Shared is the default because it predicted the held-out nights better: leave one night
-  out with 5 refresh stars (docs, pointing guide), its 95 % bands covered 94.6 % (MMT) and
-  90.3 % (AuxTel) of the held-out residuals, per-night noise's 84 % and 93 % (RMS 4.96
-  against 4.32" on the MMT, 27.7 against 28.7" on AuxTel).
+  Shared is the default because it predicted the held-out nights better: leaving one night
+  out with 5 refresh stars (the pointing guide's table), its 95 % bands covered 93.8 %
+  (MMT) and 90.3 % (AuxTel) of the held-out residuals, per-night noise's 84 % and 93 %
+  (mean RMS 4.96 against 4.32" on the MMT, 27.7 against 28.7" on AuxTel; the per-night
+  figures from chains of 5,000 steps, not all of them converged).
 
 **Marginal likelihood.** ``theta_n`` is integrated out analytically:
 ``y_n ~ N(X_n mu, S_n)``, ``S_n = X_n T X_n^T + s_n^2 I``. In information form (Woodbury,
