@@ -38,6 +38,9 @@ def test_sample_of_three_mmt_nights_writes_posterior_and_unseen_night_model(tmp_
         np.testing.assert_allclose(np.sqrt(np.diag(model.covariance)), stderr, rtol=1e-3)
     chain = np.load(out / "chain.npz")
     assert chain["draws"].shape[1] == len(chain["draw_names"]) == 8 + 8 + 1
+    unseen = json.loads((out / "unseen_night.json").read_text())
+    assert unseen["terms"]["TF"]["ci95"][0] < unseen["terms"]["TF"]["median"]
+    assert unseen["terms"]["IA"]["sd"] > result["population"]["IA"]["mean"]["sd"]
     for name in ("report.md", "nights.png"):
         assert (out / name).stat().st_size > 0
     refreshed = tmp_path / "refreshed"  # the unseen night's model refreshed on the fourth night

@@ -3,7 +3,9 @@
 Each night's terms are drawn from a population (means ``mu``, spreads ``tau`` learned from
 the nights; :mod:`isp_jax.selection.hierarchical`). Writes, replacing ``--out`` whole:
 ``posterior.json`` (:func:`isp_jax.selection.hierarchical.posterior_json`), the unseen
-night's model as ``model.json`` and ``model.mod`` (terms ``E[mu]``, covariance
+night's terms (``unseen_night.json``: per term the population mean, the spread, the
+predictive mean, sd, 68 and 95 % intervals; the covariance) and model, ``model.json`` and
+``model.mod`` (terms ``E[mu]``, covariance
 ``Cov(mu) + E[T]``: what ``isp-jax apply`` and ``isp-jax fit NIGHT --from`` read),
 ``chain.npz``, ``nights.png`` (each night's terms with the population's band) and
 ``report.md``. Exit 3 when the chain is not to be trusted (results written).
@@ -163,6 +165,8 @@ def run_nights(args) -> int:
     )  # fmt: skip
     with staged_output_dir(out) as stage:
         atomic_write_json(stage / "posterior.json", result)
+        atomic_write_json(stage / "unseen_night.json", {"sources": result["sources"],
+                          "mount": result["mount"], **result["unseen_night"]})  # fmt: skip
         write_model(stage / names[0], model)
         write_mod(stage / names[1], list(post.terms), list(value), list(np.sqrt(np.diag(cov))),
                   caption="unseen night: hierarchical model of " + ", ".join(

@@ -32,10 +32,19 @@ N(0, 3600^2)`` arcsec; ``tau_j ~ half-Cauchy(0, c_j)``, ``c_j = 60"`` for the in
 refreshed each night (``per_night``, default IA, IE), whose zero points move between
 nights by tens of arcseconds, and ``c_j = 10"`` for the physical terms; ``s`` (shared) or
 ``lambda`` flat in ``log s`` (log-uniform); ``omega ~ half-normal(0, 1)`` (a factor ``e``
-between nights' noise). Sampled over ``(mu, log tau, log s)`` (or ``log s_n, lambda,
-log omega``) with emcee's differential-evolution moves (:mod:`isp_jax.bayes.emcee_driver`,
-fixed seed), started from the posterior mode's Laplace approximation; the chain is judged
-by :func:`isp_jax.bayes.diagnostics.diagnose` (50 autocorrelation times, split R-hat).
+between nights' noise).
+
+**Sampling.** Given the spreads and the noise, ``mu`` is Gaussian too: with ``P_n =
+X_n^T S_n^-1 X_n`` and ``h_n = X_n^T S_n^-1 y_n`` (Woodbury again, :func:`mean_posterior`),
+``mu | tau, s ~ N(Q^-1 h, Q^-1)``, ``Q = sum_n P_n + I / 3600^2``, ``h = sum_n h_n``, and
+integrating it out (:func:`collapsed_log_marginal`) leaves a density of ``(log tau, log s)``
+alone (or ``log s_n, lambda, log omega``). emcee's differential-evolution moves
+(:mod:`isp_jax.bayes.emcee_driver`, fixed seed) sample it from the mode's Laplace
+approximation, and each kept draw gets its ``mu`` drawn from that exact conditional: the
+draws are of the joint posterior of ``(mu, log tau, log s)``. (Sampling ``mu`` with the
+spreads mixed three to five times slower per step on the MMT nights: autocorrelation times
+of 130-190 steps against 41.) The chain is judged by
+:func:`isp_jax.bayes.diagnostics.diagnose` (50 autocorrelation times, split R-hat).
 
 **Each night's terms**: per draw ``theta_n | y_n ~ N(mu + D A^-1 c, D A^-1 D)``.
 
@@ -431,6 +440,9 @@ def sample_nights(
         raise InputError(f"noise: {noise!r} is not one of {list(NOISE_MODELS)}")
     if steps < 4:
         raise InputError(f"steps must be at least 4, got {steps}")
+    burn = steps // 4 if burn is None else burn
+    if not 0 <= burn < steps:
+        raise InputError(f"burn must be from 0 to steps - 1 = {steps - 1}, got {burn}")
     mount, terms, wide, designs = _nights(runs, terms, per_night)
     scales = np.array([INDEX_SPREAD_SCALE if t in wide else PHYSICAL_SPREAD_SCALE for t in terms])
     layout = _Layout(terms, len(runs), noise)
@@ -447,9 +459,6 @@ def sample_nights(
     start = rng.multivariate_normal(centre, cov, size=walkers, method="cholesky")
     start = np.clip(start, lo + 1e-9, hi - 1e-9)
     chain = run_emcee(density, start, steps=steps, seed=seed, progress=progress)
-    burn = steps // 4 if burn is None else burn
-    if not 0 <= burn < steps:
-        raise InputError(f"burn must be from 0 to steps - 1 = {steps - 1}, got {burn}")
     kept = chain.chain[burn:]
     diagnostics = diagnose(kept, names=layout.names, acceptance=chain.acceptance,
                            sampler="emcee", n_burn=burn)  # fmt: skip
@@ -558,14 +567,20 @@ def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
     return {
         "kind": "tpoint_hierarchical", "sources": [str(s) for s in sources],
         "mount": post.mount, "terms": list(post.terms), "per_night": list(post.per_night),
-        "priors": {"mu": f"normal(0, {MU_SCALE:g}) arcsec", "tau": "half-Cauchy, scales per term",
+        "priors": {"mu": f"normal(0, {MU_SCALE:g}) arcsec",
+                   "tau": f"half-Cauchy(0, {INDEX_SPREAD_SCALE:g}) arcsec for "
+                   f"{', '.join(post.per_night)}, half-Cauchy(0, {PHYSICAL_SPREAD_SCALE:g}) "
+                   "arcsec for the others",
                    "noise": "log-uniform" if post.noise == "shared" else
                    "log s_n ~ normal(lambda, omega^2), lambda flat, omega half-normal(0, 1)"},
         "population": population, "noise": noise, "nights": nights,
         "unseen_night": {
-            "terms": {t: _summary(unseen[:, j]) | {"value": float(value[j]),
-                                                  "stderr": float(np.sqrt(cov[j, j]))}
-                      for j, t in enumerate(post.terms)},
+            "terms": {t: _summary(unseen[:, j]) | {
+                "value": float(value[j]), "stderr": float(np.sqrt(cov[j, j])),
+                "population_mean": float(np.mean(part["mu"][:, j])),
+                "spread": float(np.median(part["tau"][:, j]))}
+                for j, t in enumerate(post.terms)},
+            "noise_arcsec": noise["new_night_arcsec"],
             "covariance": {"names": list(post.terms), "unit": "arcsec^2", "matrix": cov.tolist()},
         },
         "diagnostics": d.to_json() | {"walkers": post.meta.get("walkers")},
