@@ -68,3 +68,17 @@ def test_a_grid_among_nights_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "paper_grid_simulated.csv" in err
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_validate_has_a_hierarchical_row_per_held_out_night(tmp_path):
+    out = tmp_path / "v.json"
+    assert main(["validate", *map(str, MMT[2:]), "--refresh", "5", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    rows = [r for r in result["rows"] if r["model"] == "hierarchical"]
+    assert [r["held_out"] for r in rows] == [p.stem for p in MMT[2:]]
+    assert all(r["converged"] and 0 <= r["inside_95"] <= 1 for r in rows)
+    single = {r["held_out"]: r for r in result["rows"] if r["model"].startswith("night ")}
+    for r in rows:  # each night's own fit carried knows nothing of the change between nights
+        assert r["inside_95"] > single[r["held_out"]]["inside_95"]
+    assert "hierarchical" in {m["model"] for m in result["summary"]}

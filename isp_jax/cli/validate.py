@@ -23,7 +23,9 @@ the K stars as one more night, so all the new night's terms are refreshed with s
 (--no-hierarchical skips it). Printed and written to --out (JSON): the
 on-sky RMS of those stars and the fraction of their residuals inside the predicted 68 % and
 95 % bands (noise plus the refreshed and carried terms' uncertainty), per night and model,
-and the means over held-out nights. Exit 2 on bad input (nothing written)."""
+and the means over held-out nights. Exit 2 on bad input (nothing written), 3 when a
+hierarchical chain did not converge (the table is written, its rows say "converged":
+false)."""
 
 
 def add_parser(subparsers):
@@ -128,5 +130,14 @@ def run(args) -> int:
                    "unit": ""}]  # fmt: skip
     headline = (f"leave-one-night-out over {len(runs)} nights, refreshed from the first "
                 f"{args.refresh} stars; mean over held-out nights:")  # fmt: skip
-    print_summary(args, table_summary("validate", headline, stats, notes=[f"written: {args.out}"]))
+    unsure = [r["held_out"] for r in rows if r.get("converged") is False]
+    notes = [f"written: {args.out}"]
+    if unsure:
+        notes.insert(0, "NOT TRUSTED: the hierarchical chain did not converge for "
+                        + ", ".join(unsure))  # fmt: skip
+    print_summary(args, table_summary("validate", headline, stats, notes=notes))
+    if unsure:
+        from isp_jax.errors import NotConvergedError
+
+        raise NotConvergedError(f"{notes[0]}; the table is written to {args.out}")
     return 0
