@@ -10,9 +10,9 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
   omega^2)`` (a noise population, so that an unseen night's noise is predicted too).
   Shared is the default because it predicted the held-out nights better: leaving one night
   out with 5 refresh stars (the pointing guide's table), its 95 % bands covered 93.8 %
-  (MMT) and 90.3 % (AuxTel) of the held-out residuals, per-night noise's 84 % and 93 %
-  (mean RMS 4.96 against 4.32" on the MMT, 27.7 against 28.7" on AuxTel; the per-night
-  figures from chains of 5,000 steps, not all of them converged).
+  (MMT) and 90.3 % (AuxTel) of the held-out residuals, per-night noise's 83 % and 93 %
+  (mean RMS 4.96 against 4.32" on the MMT, 27.7 against 28.6" on AuxTel; per-night noise
+  with chains of 12,000 steps, converged for 7 of the 8 held-out nights).
 
 **Marginal likelihood.** ``theta_n`` is integrated out analytically:
 ``y_n ~ N(X_n mu, S_n)``, ``S_n = X_n T X_n^T + s_n^2 I``. In information form (Woodbury,
