@@ -14,6 +14,7 @@ from scipy.stats import multivariate_normal
 
 from isp_jax.data import load_input
 from isp_jax.selection import hierarchical as H
+from isp_jax.selection import night_marginal as L
 from isp_jax.selection.selection import design
 from isp_jax.units import ARCSEC
 
@@ -39,21 +40,21 @@ def test_marginal_likelihood_equals_dense_scipy_and_padding_changes_nothing(seed
     mu, tau = rng.normal(size=3) * 3, np.exp(rng.normal(size=3))
     tau[0] = 1e-6 * (seed == 0) + tau[0] * (seed != 0)  # a spread near 0 stays finite
     s = np.exp(rng.normal(size=3) * 0.5)
-    padded = H.night_statistics(*H.pad_nights(nights))
-    got = float(H.log_marginal(jnp.asarray(mu), jnp.asarray(tau), jnp.asarray(s), padded))
+    padded = L.night_statistics(*L.pad_nights(nights))
+    got = float(L.log_marginal(jnp.asarray(mu), jnp.asarray(tau), jnp.asarray(s), padded))
     assert got == pytest.approx(_dense(nights, mu, tau, s), rel=1e-10, abs=1e-8)
     one_by_one = sum(
-        float(H.log_marginal(mu, tau, s[n : n + 1], H.night_statistics(x[None], y[None],
+        float(L.log_marginal(mu, tau, s[n : n + 1], L.night_statistics(x[None], y[None],
                                                                         np.ones((1, y.size)))))
         for n, (x, y) in enumerate(nights)
     )  # fmt: skip
     assert got == pytest.approx(one_by_one, rel=1e-12)
     # padding to 30 rows with garbage under the mask changes nothing
-    x, y, mask = H.pad_nights(nights)
+    x, y, mask = L.pad_nights(nights)
     wide = [np.concatenate([a, rng.normal(size=(3, 30 - a.shape[1], *a.shape[2:]))], axis=1)
             for a in (x, y)]  # fmt: skip
     mask = np.concatenate([mask, np.zeros((3, 30 - mask.shape[1]))], axis=1)
-    again = float(H.log_marginal(mu, tau, s, H.night_statistics(*wide, mask)))
+    again = float(L.log_marginal(mu, tau, s, L.night_statistics(*wide, mask)))
     assert again == pytest.approx(got, rel=1e-12)
 
 
@@ -64,18 +65,18 @@ def test_mean_integrated_out_equals_the_stacked_dense_gaussian(seed):
     rng = np.random.default_rng(10 + seed)
     nights = _random_nights(rng, sizes=(6, 5, 8))
     tau, s = np.exp(rng.normal(size=3)), np.exp(rng.normal(size=3) * 0.3)
-    stats = H.night_statistics(*H.pad_nights(nights))
-    got = float(H.collapsed_log_marginal(jnp.asarray(tau), jnp.asarray(s), stats))
+    stats = L.night_statistics(*L.pad_nights(nights))
+    got = float(L.collapsed_log_marginal(jnp.asarray(tau), jnp.asarray(s), stats))
     x = np.concatenate([xn for xn, _ in nights])
     y = np.concatenate([yn for _, yn in nights])
     blocks = block_diag(*[xn @ np.diag(tau**2) @ xn.T + sn**2 * np.eye(yn.size)
                           for (xn, yn), sn in zip(nights, s, strict=True)])  # fmt: skip
-    dense = multivariate_normal.logpdf(y, np.zeros(y.size), H.MU_SCALE**2 * x @ x.T + blocks)
+    dense = multivariate_normal.logpdf(y, np.zeros(y.size), L.MU_SCALE**2 * x @ x.T + blocks)
     assert got == pytest.approx(dense, rel=1e-7)
     # and mu's conditional is the textbook posterior of the stacked linear model
-    mean, cov = (np.asarray(a) for a in H.mean_posterior(jnp.asarray(tau), jnp.asarray(s), stats))
+    mean, cov = (np.asarray(a) for a in L.mean_posterior(jnp.asarray(tau), jnp.asarray(s), stats))
     inv = np.linalg.inv(blocks)
-    want_cov = np.linalg.inv(x.T @ inv @ x + np.eye(3) / H.MU_SCALE**2)
+    want_cov = np.linalg.inv(x.T @ inv @ x + np.eye(3) / L.MU_SCALE**2)
     np.testing.assert_allclose(cov, want_cov, rtol=1e-8)
     np.testing.assert_allclose(mean, want_cov @ x.T @ inv @ y, rtol=1e-7, atol=1e-9)
 
@@ -84,7 +85,7 @@ def test_night_terms_are_the_gaussian_posterior_of_one_night():
     rng = np.random.default_rng(3)
     x, y = rng.normal(size=(9, 3)), rng.normal(size=9)
     mu, tau, s = rng.normal(size=3), np.array([0.5, 2.0, 7.0]), 0.8
-    mean, cov = H.night_terms(jnp.asarray(mu), jnp.asarray(tau), s, x.T @ x, x.T @ y)
+    mean, cov = L.night_terms(jnp.asarray(mu), jnp.asarray(tau), s, x.T @ x, x.T @ y)
     prec = np.diag(tau**-2.0) + x.T @ x / s**2
     want = np.linalg.inv(prec)
     np.testing.assert_allclose(cov, want, rtol=1e-10)

@@ -14,18 +14,9 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
   (mean RMS 4.96 against 4.32" on the MMT, 27.7 against 28.6" on AuxTel; per-night noise
   with chains of 12,000 steps, converged for 7 of the 8 held-out nights).
 
-**Marginal likelihood.** ``theta_n`` is integrated out analytically:
-``y_n ~ N(X_n mu, S_n)``, ``S_n = X_n T X_n^T + s_n^2 I``. In information form (Woodbury,
-``Lambda_n = X_n^T X_n / s_n^2 + T^-1``) with ``D = diag(tau)``, ``r = y_n - X_n mu``,
-``A = I + D G D / s^2`` (``G = X_n^T X_n``, so ``det Lambda_n det T = det A``):
-
-    log p(y_n) = -1/2 [ r^T r / s^2 - c^T A^-1 c + log det A + M_n log s^2 + M_n log 2 pi ],
-    c = D X_n^T r / s^2,
-
-with ``M_n`` the night's residuals. It needs only ``G``, ``X^T y``, ``y^T y`` and ``M``
-(:func:`night_statistics`), computed from the nights padded to the largest star count with
-a mask (padded rows are zeros and add nothing), and is evaluated for all nights at once
-(``vmap``), in float64, stable when a spread ``tau_j`` tends to 0 (no ``T^-1``).
+**Marginal likelihood** (:mod:`isp_jax.selection.night_marginal`): ``theta_n`` is
+integrated out analytically, ``y_n ~ N(X_n mu, X_n T X_n^T + s_n^2 I)``, in information
+form, for all nights at once (padded to the largest star count with a mask).
 
 **Priors** (weakly informative, fixed before looking at any held-out score): ``mu_j ~
 N(0, 3600^2)`` arcsec; ``tau_j ~ half-Cauchy(0, c_j)``, ``c_j = 60"`` for the index terms
@@ -34,26 +25,26 @@ nights by tens of arcseconds, and ``c_j = 10"`` for the physical terms; ``s`` (s
 ``lambda`` flat in ``log s`` (log-uniform); ``omega ~ half-normal(0, 1)`` (a factor ``e``
 between nights' noise).
 
-**Sampling.** Given the spreads and the noise, ``mu`` is Gaussian too: with ``P_n =
-X_n^T S_n^-1 X_n`` and ``h_n = X_n^T S_n^-1 y_n`` (Woodbury again, :func:`mean_posterior`),
-``mu | tau, s ~ N(Q^-1 h, Q^-1)``, ``Q = sum_n P_n + I / 3600^2``, ``h = sum_n h_n``, and
-integrating it out (:func:`collapsed_log_marginal`) leaves a density of ``(log tau, log s)``
-alone (or ``log s_n, lambda, log omega``). emcee's differential-evolution moves
-(:mod:`isp_jax.bayes.emcee_driver`, fixed seed) sample it from the mode's Laplace
-approximation, and each kept draw gets its ``mu`` drawn from that exact conditional: the
+**Sampling.** Given the spreads and the noise, ``mu`` is Gaussian too, and integrating it
+out as well (:func:`isp_jax.selection.night_marginal.collapsed_log_marginal`) leaves a
+density of ``(log tau, log s)`` alone (or ``log tau, log s_n, lambda, log omega``).
+emcee's differential-evolution moves (:mod:`isp_jax.bayes.emcee_driver`, fixed seed)
+sample it from the mode's Laplace approximation, and each kept draw gets its ``mu`` drawn
+from its exact conditional (:func:`isp_jax.selection.night_marginal.mean_posterior`): the
 draws are of the joint posterior of ``(mu, log tau, log s)``. (Sampling ``mu`` with the
 spreads mixed three to five times slower per step on the MMT nights: autocorrelation times
 of 130-190 steps against 41.) The chain is judged by
 :func:`isp_jax.bayes.diagnostics.diagnose` (50 autocorrelation times, split R-hat).
 
-**Each night's terms**: per draw ``theta_n | y_n ~ N(mu + D A^-1 c, D A^-1 D)``.
+**Each night's terms**: per draw, Gaussian conditioning
+(:func:`isp_jax.selection.night_marginal.night_terms`).
 
 **An unseen night** (:func:`predict_unseen`): per draw ``theta ~ N(mu, T)`` and (per-night
 noise) ``log s ~ N(lambda, omega^2)``; its stars' residuals are predicted by the mixture
 over draws of ``N(x^T mu, x^T T x + s^2)``. **Refreshed** on its first K stars
 (:func:`predict_night`): those stars are one more night of the model, sampled with the
 others, so that all the new night's terms are conditioned on them (with shrinkage to the
-population: the formula above) and its noise ``s`` is that night's own; the other stars
+population) and its noise ``s`` is that night's own; the other stars
 are predicted by the mixture of ``N(x^T m, x^T V x + s^2)``. (Weighting the draws of the
 other nights by the K stars' likelihood instead is the same posterior in principle, but
 its effective sample size was 3 of 2,000 draws on the MMT nights.) A residual lies in the
@@ -71,119 +62,28 @@ import numpy as np
 
 from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.selection.night_marginal import (
+    MU_SCALE,
+    collapsed_log_marginal,
+    mean_posterior,
+    night_statistics,
+    night_terms,
+    pad_nights,
+)
 from isp_jax.selection.selection import design
 
 __all__ = ["HierarchicalPosterior", "sample_nights", "predict_night", "predict_unseen",
-           "posterior_json", "mean_posterior", "collapsed_log_marginal",
-           "pad_nights", "night_statistics", "night_log_marginal", "log_marginal",
-           "night_terms", "NOISE_MODELS", "MU_SCALE", "INDEX_SPREAD_SCALE",
+           "posterior_json", "NOISE_MODELS", "INDEX_SPREAD_SCALE",
            "PHYSICAL_SPREAD_SCALE"]  # fmt: skip
 
 NOISE_MODELS = ("per-night", "shared")
-MU_SCALE = 3600.0  # arcsec: sd of the population means' normal prior
 INDEX_SPREAD_SCALE = 60.0  # arcsec: half-Cauchy scale of the index terms' spreads
 PHYSICAL_SPREAD_SCALE = 10.0  # arcsec: half-Cauchy scale of the other terms' spreads
 OMEGA_SCALE = 1.0  # half-normal scale of the nights' log-noise spread
 LOG_BOX = (np.log(1e-4), np.log(1e5))  # support of every log scale (arcsec)
-LOG_2PI = float(np.log(2.0 * np.pi))
 #: half-widths of the central 68 % and 95 % bands on the CDF scale
 HALF_68, HALF_95 = 0.34, 0.475
 DRAWS = 2000  # posterior draws kept for the predictions
-
-
-# ---------------------------------------------------------------- marginal likelihood
-def pad_nights(designs: Sequence[tuple[np.ndarray, np.ndarray]]):
-    """``[(X_n, y_n), ...]`` -> ``X (N, M, p)``, ``y (N, M)``, ``mask (N, M)`` zero-padded to
-    the largest night ``M``."""
-    rows = max(x.shape[0] for x, _ in designs)
-    p = designs[0][0].shape[1]
-    x = np.zeros((len(designs), rows, p))
-    y = np.zeros((len(designs), rows))
-    mask = np.zeros((len(designs), rows))
-    for n, (xn, yn) in enumerate(designs):
-        x[n, : xn.shape[0]], y[n, : yn.size], mask[n, : yn.size] = xn, yn, 1.0
-    return x, y, mask
-
-
-def night_statistics(x, y, mask) -> dict:
-    """The sufficient statistics of padded nights: ``gram (N, p, p)``, ``xty (N, p)``,
-    ``yty (N,)``, ``rows (N,)`` (the residuals counted by ``mask``)."""
-    x = jnp.asarray(x) * jnp.asarray(mask)[..., None]
-    y = jnp.asarray(y) * jnp.asarray(mask)
-    return {
-        "gram": jnp.einsum("nmi,nmj->nij", x, x),
-        "xty": jnp.einsum("nmi,nm->ni", x, y),
-        "yty": jnp.einsum("nm,nm->n", y, y),
-        "rows": jnp.sum(jnp.asarray(mask), axis=1),
-    }
-
-
-def _posterior_factor(tau, s, gram, xty_r):
-    """Cholesky of ``A = I + D G D / s^2`` and ``c = D X^T r / s^2`` (module docstring)."""
-    a = jnp.eye(tau.size) + tau[:, None] * gram * tau[None, :] / s**2
-    return jnp.linalg.cholesky(a), tau * xty_r / s**2
-
-
-def night_log_marginal(mu, tau, s, gram, xty, yty, rows):
-    """``log N(y; X mu, X T X^T + s^2 I)`` of one night from its statistics (module
-    docstring)."""
-    xty_r = xty - gram @ mu
-    rtr = yty - 2.0 * mu @ xty + mu @ gram @ mu
-    chol, c = _posterior_factor(tau, s, gram, xty_r)
-    w = jax.scipy.linalg.solve_triangular(chol, c, lower=True)
-    logdet = 2.0 * jnp.sum(jnp.log(jnp.diag(chol))) + rows * jnp.log(s**2)
-    return -0.5 * (rtr / s**2 - w @ w + logdet + rows * LOG_2PI)
-
-
-def log_marginal(mu, tau, s, stats: dict):
-    """The nights' summed marginal log-likelihood; ``s`` one per night ``(N,)``."""
-    each = jax.vmap(night_log_marginal, in_axes=(None, None, 0, 0, 0, 0, 0))
-    return jnp.sum(each(mu, tau, s, stats["gram"], stats["xty"], stats["yty"], stats["rows"]))
-
-
-def night_terms(mu, tau, s, gram, xty):
-    """Mean and covariance of a night's terms given its statistics and one draw."""
-    chol, c = _posterior_factor(tau, s, gram, xty - gram @ mu)
-    inv = jax.scipy.linalg.cho_solve((chol, True), jnp.eye(tau.size))
-    cov = tau[:, None] * inv * tau[None, :]
-    return mu + tau * (inv @ c), cov
-
-
-def _night_mean_terms(tau, s, gram, xty, yty, rows):
-    """One night's ``log N(y; 0, S)`` and its information on ``mu``: ``X^T S^-1 X``,
-    ``X^T S^-1 y`` (Woodbury, one Cholesky factor of ``A``)."""
-    chol, c = _posterior_factor(tau, s, gram, xty)
-    dg = tau[:, None] * gram  # D G
-    solved = jax.scipy.linalg.cho_solve((chol, True), jnp.concatenate([dg, c[:, None]], 1))
-    precision = (gram - dg.T @ solved[:, :-1] / s**2) / s**2
-    information = xty / s**2 - dg.T @ solved[:, -1] / s**2
-    logdet = 2.0 * jnp.sum(jnp.log(jnp.diag(chol))) + rows * jnp.log(s**2)
-    at_zero = -0.5 * (yty / s**2 - c @ solved[:, -1] + logdet + rows * LOG_2PI)
-    return at_zero, precision, information
-
-
-def _mean_terms(tau, s, stats):
-    each = jax.vmap(_night_mean_terms, in_axes=(None, 0, 0, 0, 0, 0))
-    at_zero, prec, info = each(tau, s, stats["gram"], stats["xty"], stats["yty"], stats["rows"])
-    q = jnp.sum(prec, axis=0) + jnp.eye(tau.size) / MU_SCALE**2
-    return jnp.sum(at_zero), jnp.linalg.cholesky(q), jnp.sum(info, axis=0)
-
-
-def mean_posterior(tau, s, stats: dict):
-    """``mu | tau, s, nights ~ N(Q^-1 h, Q^-1)``, ``Q = sum_n X_n^T S_n^-1 X_n + I / M^2``,
-    ``h = sum_n X_n^T S_n^-1 y_n`` (``M`` = :data:`MU_SCALE`): ``(Q^-1 h, Q^-1)``."""
-    _, chol, h = _mean_terms(tau, s, stats)
-    cov = jax.scipy.linalg.cho_solve((chol, True), jnp.eye(tau.size))
-    return cov @ h, cov
-
-
-def collapsed_log_marginal(tau, s, stats: dict):
-    """``log p(nights | tau, s)`` with ``mu ~ N(0, M^2 I)`` integrated out as well:
-    ``sum_n log N(y_n; 0, S_n) + h^T Q^-1 h / 2 - log det Q / 2 - p log M``."""
-    at_zero, chol, h = _mean_terms(tau, s, stats)
-    w = jax.scipy.linalg.solve_triangular(chol, h, lower=True)
-    logdet = 2.0 * jnp.sum(jnp.log(jnp.diag(chol)))
-    return at_zero + 0.5 * w @ w - 0.5 * logdet - tau.size * jnp.log(MU_SCALE)
 
 
 # ---------------------------------------------------------------- the posterior
