@@ -40,6 +40,9 @@ __all__ = ["PooledFit", "fit_pooled", "fit_night", "validate_nights", "pooled_js
            "DEFAULT_PER_NIGHT"]  # fmt: skip
 
 DEFAULT_PER_NIGHT = ("IA", "IE")
+#: emcee steps of the hierarchical model per held-out night (50 autocorrelation times of
+#: the MMT and AuxTel nights' chains after a quarter burned)
+HIERARCHICAL_STEPS = 8000
 #: two-sided normal quantiles of the 68 % and 95 % bands
 Z68, Z95 = 0.9944578832097535, 1.959963984540054
 
@@ -177,10 +180,14 @@ def validate_nights(
     terms=None,
     per_night=DEFAULT_PER_NIGHT,
     labels: Sequence[str] | None = None,
+    hierarchical: bool = False,
+    seed: int = 0,
 ) -> list[dict]:
     """Leave-one-night-out validation (module docstring): one row per held-out night and
-    model (``"model"``: ``"night <label>"`` for each other night's own fit carried, or
-    ``"pooled"``), with :func:`carry`'s figures."""
+    model (``"model"``: ``"night <label>"`` for each other night's own fit carried,
+    ``"pooled"``, and with ``hierarchical`` ``"hierarchical"``:
+    :func:`isp_jax.selection.hierarchical.predict_night`, its chain's ``"converged"``
+    beside), with :func:`carry`'s figures."""
     if len(runs) < 2:
         raise InputError("leave-one-night-out validation needs at least two nights")
     labels = [str(k) for k in range(len(runs))] if labels is None else list(labels)
@@ -196,7 +203,20 @@ def validate_nights(
         if len(others) > 1:
             pooled = fit_pooled([runs[i] for i in others], terms, per_night)
             rows.append({"held_out": labels[j], "model": "pooled", **carry(pooled, held, refresh)})
+        if hierarchical:
+            rows.append(_hierarchical_row(runs, j, refresh, terms, per_night, labels[j], seed))
     return rows
+
+
+def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed) -> dict:
+    from isp_jax.selection.hierarchical import predict_night
+
+    others = [r for i, r in enumerate(runs) if i != j]
+    post, got = predict_night(others, *_split(runs[j], refresh), terms=terms,
+                              per_night=per_night, seed=seed, steps=HIERARCHICAL_STEPS)  # fmt: skip
+    keep = ("rms_arcsec", "inside_68", "inside_95", "n_stars")
+    return {"held_out": label, "model": "hierarchical", **{k: got[k] for k in keep},
+            "converged": bool(post.diagnostics.converged)}  # fmt: skip
 
 
 def pooled_json(pooled: PooledFit, sources: Sequence[str], *, require_arcsec: float = 60.0) -> dict:
