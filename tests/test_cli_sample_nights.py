@@ -41,7 +41,7 @@ def test_sample_of_three_mmt_nights_writes_posterior_and_unseen_night_model(tmp_
     unseen = json.loads((out / "unseen_night.json").read_text())
     assert unseen["terms"]["TF"]["ci95"][0] < unseen["terms"]["TF"]["median"]
     assert unseen["terms"]["IA"]["sd"] > result["population"]["IA"]["mean"]["sd"]
-    for name in ("report.md", "nights.png"):
+    for name in ("report.md", "report.html", "nights.png"):
         assert (out / name).stat().st_size > 0
     refreshed = tmp_path / "refreshed"  # the unseen night's model refreshed on the fourth night
     assert main(["fit", str(MMT[3]), "--from", str(out / "model.json"), "--refit", "IA,IE",

@@ -7,8 +7,9 @@ night's terms (``unseen_night.json``: per term the population mean, the spread, 
 predictive mean, sd, 68 and 95 % intervals; the covariance) and model, ``model.json`` and
 ``model.mod`` (terms ``E[mu]``, covariance
 ``Cov(mu) + E[T]``: what ``isp-jax apply`` and ``isp-jax fit NIGHT --from`` read),
-``chain.npz``, ``nights.png`` (each night's terms with the population's band) and
-``report.md``. Exit 3 when the chain is not to be trusted (results written).
+``chain.npz``, ``nights.png`` (each night's terms with the population's band),
+``report.md`` and ``report.html`` (:mod:`isp_jax.report.nights_report`). Exit 3 when the
+chain is not to be trusted (results written).
 """
 
 from __future__ import annotations
@@ -59,69 +60,6 @@ def _progress(args) -> bool:
     return not args.no_progress and showing()
 
 
-def _figure(result: dict, path: Path) -> None:
-    """Each night's terms (median, 68 % interval) beside the population's ``mu +- tau``."""
-    from isp_jax.report.plot_common import new_figure, save_png
-
-    terms = result["terms"]
-    cols = min(4, len(terms))
-    rows = -(-len(terms) // cols)
-    fig = new_figure(2.6 * cols, 2.2 * rows)
-    axes = fig.subplots(rows, cols, squeeze=False).ravel()
-    for ax, term in zip(axes, terms, strict=False):
-        pop = result["population"][term]
-        mu, tau = pop["mean"]["median"], pop["spread"]["median"]
-        ax.axhspan(mu - 2 * tau, mu + 2 * tau, color="tab:blue", alpha=0.12, lw=0)
-        ax.axhspan(mu - tau, mu + tau, color="tab:blue", alpha=0.22, lw=0)
-        ax.axhline(mu, color="tab:blue", lw=1)
-        for n, night in enumerate(result["nights"]):
-            t = night["terms"][term]
-            lo, hi = t["ci68"]
-            ax.errorbar([n + 1], [t["median"]], yerr=[[t["median"] - lo], [hi - t["median"]]],
-                        fmt="o", color="k", ms=3, capsize=2)  # fmt: skip
-        ax.set_title(term, fontsize=9)
-        ax.set_xlabel("night", fontsize=8)
-        ax.set_ylabel("arcsec", fontsize=8)
-        ax.set_xticks(range(1, len(result["nights"]) + 1))
-    for ax in axes[len(terms) :]:
-        ax.set_visible(False)
-    fig.suptitle("each night's terms (68 %) and the population: mean, +-1 and +-2 spreads",
-                 fontsize=9)  # fmt: skip
-    save_png(fig, path)
-
-
-def _report(result: dict, model_names: tuple[str, str]) -> str:
-    d = result["diagnostics"]
-    lines = [
-        "# Hierarchical model of several nights", "",
-        f"**Verdict: {'TRUSTED' if result['verdict']['trusted'] else 'NOT TRUSTED'}** "
-        f"({d['message']}).", "",
-        "Nights: " + ", ".join(f"`{n['source']}` ({n['n_stars']} stars)"
-                               for n in result["nights"]) + ".", "",
-        "Each night's terms are the population mean plus a deviation with spread tau "
-        f"(priors: mu {result['priors']['mu']}, tau {result['priors']['tau']}, noise "
-        f"{result['priors']['noise']}); noise model: {result['noise']['model']}.", "",
-        "| term | population mean | 95 % interval | spread tau | unseen night | sd |",
-        "|---|---:|---|---:|---:|---:|",
-    ]  # fmt: skip
-    for term in result["terms"]:
-        pop, new = result["population"][term], result["unseen_night"]["terms"][term]
-        lo, hi = pop["mean"]["ci95"]
-        lines.append(f"| {term} | {pop['mean']['median']:+.3f} | [{lo:+.3f}, {hi:+.3f}] | "
-                     f"{pop['spread']['median']:.3f} | {new['value']:+.3f} | "
-                     f"{new['stderr']:.3f} |")  # fmt: skip
-    noise = result["noise"]["new_night_arcsec"]
-    lines += [
-        "", f"Noise of an unseen night (per coordinate): median {noise['median']:.3f} arcsec, "
-        f"95 % [{noise['ci95'][0]:.3f}, {noise['ci95'][1]:.3f}].", "",
-        f"The unseen night's model (`{model_names[0]}`, `{model_names[1]}`): the population "
-        "means with the covariance Cov(mu) + E[T]; refresh it on a new night with "
-        f"`isp-jax fit NIGHT.dat --from {model_names[0]} --refit IA,IE --prior-from-model`.",
-        "", "![each night's terms](nights.png)", "",
-    ]  # fmt: skip
-    return "\n".join(lines)
-
-
 def run_nights(args) -> int:
     """Sample ``args.input`` (several pointing runs) as one hierarchical model."""
     from isp_jax.apply.calibration import Calibration
@@ -132,10 +70,10 @@ def run_nights(args) -> int:
     from isp_jax.outputs import (
         atomic_file,
         atomic_write_json,
-        atomic_write_text,
         check_output_dir,
         staged_output_dir,
     )
+    from isp_jax.report.nights_report import write_nights_report
     from isp_jax.report.summary import table_summary
     from isp_jax.selection.hierarchical import posterior_json, sample_nights
 
@@ -175,8 +113,7 @@ def run_nights(args) -> int:
             np.savez(f, chain=post.chain, log_prob=post.log_prob, names=np.array(post.names[
                 len(post.terms):]), draws=post.draws, draw_names=np.array(post.names),
                 n_burn=post.n_burn)  # fmt: skip
-        _figure(result, stage / "nights.png")
-        atomic_write_text(stage / "report.md", _report(result, names))
+        write_nights_report(stage, result, names)
     headline = (f"hierarchical model of {len(runs)} nights ({sum(post.n_stars)} stars), "
                 f"terms {', '.join(post.terms)}; unseen night's model in {names[0]}")  # fmt: skip
     stats = [{"label": f"{t} population mean", "value": p["mean"]["median"], "unit": "arcsec"}

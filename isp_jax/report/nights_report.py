@@ -1,0 +1,63 @@
+"""The report of a hierarchical model of several nights (``isp-jax sample A.dat B.dat ...``).
+
+:func:`nights_markdown` writes the verdict, the priors, the population's means and
+spreads beside the unseen night's terms, the unseen night's noise and how to refresh its
+model; :func:`write_nights_report` writes it as ``report.md`` and ``report.html`` with
+the figure of the nights (:func:`isp_jax.report.plot_pointing.plot_night_terms`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from isp_jax.outputs import atomic_write_text
+from isp_jax.report.html import markdown_to_html
+from isp_jax.report.plot_pointing import plot_night_terms
+
+__all__ = ["nights_markdown", "write_nights_report"]
+
+
+def nights_markdown(result: dict, model_names: tuple[str, str]) -> str:
+    """The Markdown report of a hierarchical model (``posterior.json``'s ``result``);
+    ``model_names``: the files of the unseen night's model."""
+    d = result["diagnostics"]
+    lines = [
+        "# Hierarchical model of several nights", "",
+        f"**Verdict: {'TRUSTED' if result['verdict']['trusted'] else 'NOT TRUSTED'}** "
+        f"({d['message']}).", "",
+        "Nights: " + ", ".join(f"`{n['source']}` ({n['n_stars']} stars)"
+                               for n in result["nights"]) + ".", "",
+        "Each night's terms are the population mean plus a deviation with spread tau "
+        f"(priors: mu {result['priors']['mu']}, tau {result['priors']['tau']}, noise "
+        f"{result['priors']['noise']}); noise model: {result['noise']['model']}.", "",
+        "| term | population mean | 95 % interval | spread tau | unseen night | sd |",
+        "|---|---:|---|---:|---:|---:|",
+    ]  # fmt: skip
+    for term in result["terms"]:
+        pop, new = result["population"][term], result["unseen_night"]["terms"][term]
+        lo, hi = pop["mean"]["ci95"]
+        lines.append(f"| {term} | {pop['mean']['median']:+.3f} | [{lo:+.3f}, {hi:+.3f}] | "
+                     f"{pop['spread']['median']:.3f} | {new['value']:+.3f} | "
+                     f"{new['stderr']:.3f} |")  # fmt: skip
+    noise = result["noise"]["new_night_arcsec"]
+    lines += [
+        "", f"Noise of an unseen night (per coordinate): median {noise['median']:.3f} arcsec, "
+        f"95 % [{noise['ci95'][0]:.3f}, {noise['ci95'][1]:.3f}].", "",
+        f"The unseen night's model (`{model_names[0]}`, `{model_names[1]}`): the population "
+        "means with the covariance Cov(mu) + E[T]; refresh it on a new night with "
+        f"`isp-jax fit NIGHT.dat --from {model_names[0]} --refit IA,IE --prior-from-model`.",
+        "", "![each night's terms](nights.png)", "",
+    ]  # fmt: skip
+    return "\n".join(lines)
+
+
+def write_nights_report(out_dir, result: dict, model_names: tuple[str, str]) -> dict[str, Path]:
+    """``nights.png``, ``report.md`` and ``report.html`` of ``result`` in ``out_dir``."""
+    out_dir = Path(out_dir)
+    plot_night_terms(result, out_dir / "nights.png")
+    markdown = nights_markdown(result, model_names)
+    atomic_write_text(out_dir / "report.md", markdown)
+    title = "isp-jax hierarchical model of several nights"
+    html = markdown_to_html(markdown, title=title, base_dir=out_dir)
+    atomic_write_text(out_dir / "report.html", html)
+    return {name: out_dir / name for name in ("nights.png", "report.md", "report.html")}
