@@ -13,6 +13,11 @@ worsens. Every candidate is used at most once (the written grid has no
 duplicate poses), and a candidate closer than ``min_spacing`` (degrees, in the
 plane of the two envelope commands) to another design or given pose is not allowed.
 
+With a prior (``draw_rows``, the candidates' rows at the prior's draws), the D and A
+criteria are averaged over the draws and each swap is evaluated for every draw at once
+by rank updates (:mod:`isp_jax.design.bayesian`); ``info`` is then the mean information,
+on which the starts (and E and G) work.
+
 A start that is singular is replaced by a greedy forward selection (the
 candidate that most improves a slightly regularised criterion, one at a time:
 the sequential construction of Wynn and Mitchell's DETMAX).
@@ -22,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from isp_jax.design import criteria
+from isp_jax.design import bayesian, criteria
 
 __all__ = ["Candidates", "exchange", "greedy_start", "random_start"]
 
@@ -33,7 +38,14 @@ G_SCREEN = 48
 
 
 class Candidates:
-    """A candidate set: poses (rad), their information ``F`` and pairwise distances (deg)."""
+    """A candidate set: poses (rad), their information ``F`` and pairwise distances (deg).
+
+    ``draw_rows`` (``(S, K, c, p)``) and ``given_draws`` (``(S, p, p)``) are set for a
+    prior: the rows and the given poses' information at each of its draws.
+    """
+
+    draw_rows = None
+    given_draws = None
 
     def __init__(self, first, second, rows, *, given_first=(), given_second=(), given_rows=None):
         self.first = np.asarray(first, dtype=np.float64)
@@ -136,10 +148,20 @@ def exchange(
 ):
     """Improve the design ``start`` (candidate indices) by exchange; see the module docstring.
 
-    Returns ``(design, value, history)``: the indices, the criterion value and the
-    value after each pass (non-increasing).
+    Returns ``(design, value, history)``: the indices, the criterion value (averaged over
+    the prior's draws, for D and A with a prior) and the value after each pass
+    (non-increasing).
     """
     design = np.asarray(start, dtype=np.int64).copy()
+    if cand.draw_rows is not None and name in bayesian.NAMES:
+        state = bayesian.DrawState(name, cand.draw_rows, cand.given_draws, design)
+        if not np.isfinite(state.value):  # singular at a draw: first the mean information's
+            design = _exchange(cand, design, name, sens, min_spacing, max_passes)[0]
+        return _exchange_draws(cand, design, name, min_spacing, max_passes)
+    return _exchange(cand, design, name, sens, min_spacing, max_passes)
+
+
+def _exchange(cand, design, name, sens, min_spacing, max_passes):
     info = cand.given_info + cand.info[design].sum(axis=0)
     value = float(_value(name, info, sens))
     history = [value]
@@ -156,3 +178,32 @@ def exchange(
         if not changed:
             break
     return design, value, history
+
+
+def _exchange_draws(cand, design, name, min_spacing, max_passes):
+    """The exchange on the criterion averaged over the prior's draws; each accepted swap
+    is re-evaluated exactly (:func:`isp_jax.design.bayesian.objective`) before it is kept."""
+    state = bayesian.DrawState(name, cand.draw_rows, cand.given_draws, design)
+    history = [state.value]
+    for _ in range(max_passes):
+        changed = False
+        for i in range(len(design)):
+            if not np.isfinite(state.value):
+                break
+            vals = state.swaps(i, cand.allowed(state.design, i, min_spacing))
+            k = int(np.argmin(vals))
+            bar = state.value - IMPROVE_RTOL * abs(state.value)
+            if k == state.design[i] or not (vals[k] < bar):
+                continue
+            kept = state.design.copy()
+            trial = kept.copy()
+            trial[i] = k
+            state.set(trial)
+            if state.value < bar:
+                changed = True
+            else:  # the update's rounding: not better when evaluated exactly
+                state.set(kept)
+        history.append(state.value)
+        if not changed:
+            break
+    return state.design, state.value, history

@@ -139,6 +139,17 @@ class Design:
     history: list = field(default_factory=list)
     constraints: object = None
     prior_value: float | None = None
+    prior_value_check: float | None = None
+
+    @property
+    def prior_objective(self) -> str | None:
+        """What the exchange minimised with a prior: the criterion's mean over the prior's
+        draws (D, A) or the criterion of the mean information (E, G)."""
+        if self.prior_value is None:
+            return None
+        from isp_jax.design.bayesian import NAMES
+
+        return "mean_criterion" if self.criterion in NAMES else "criterion_of_mean_information"
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -196,6 +207,10 @@ class Design:
             "prior_criterion_value": None
             if self.prior_value is None
             else _number(self.prior_value),
+            "prior_criterion_value_check": None
+            if self.prior_value_check is None
+            else _number(self.prior_value_check),
+            "prior_objective": self.prior_objective,
             "poses_deg": {
                 self.dm.setup.envelope[0]: np.degrees(self.first_rad).tolist(),
                 self.dm.setup.envelope[1]: np.degrees(self.second_rad).tolist(),
@@ -433,12 +448,46 @@ def _prepare(setup, model, free, noise_arcsec, envelope, given, constraints=None
         given_rows=g_rows,
     )
     if constraints is not None and constraints.prior is not None:
-        from isp_jax.design.robust import expected_rows
-
-        # the criterion averaged over the prior through each candidate's mean information
-        draws = expected_rows(dm, constraints.prior, cand_f, cand_s)
-        cand.info = np.einsum("dkcp,dkcq->kpq", draws, draws) / draws.shape[0]
+        _with_prior_draws(cand, dm, constraints.prior, (g_first, g_second), given)
     return dm, env, cand, (g_first, g_second, g_rows), constraints
+
+
+def _with_prior_draws(cand: Candidates, dm: DesignModel, prior, given_poses, given) -> None:
+    """Set the candidates' (and given poses') rows at the prior's draws, and their mean
+    information for the starts (the Bayesian criterion, :mod:`isp_jax.design.bayesian`)."""
+    from isp_jax.design.robust import prior_rows
+
+    thetas = prior.draw_set()
+    draws = prior_rows(dm, thetas, cand.first, cand.second)
+    cand.draw_rows = draws
+    cand.info = np.einsum("skcp,skcq->kpq", draws, draws) / draws.shape[0]
+    cand.given_draws = _given_draws(dm, thetas, given_poses, given)
+    cand.given_info = cand.given_draws.mean(axis=0)
+
+
+def _given_draws(dm: DesignModel, thetas, given_poses, given) -> np.ndarray:
+    """The given poses' information at each truth ``thetas``: ``(S, p, p)``."""
+    p = len(dm.names)
+    first, second = given_poses
+    if not np.size(first):
+        return np.zeros((len(thetas), p, p))
+    from isp_jax.design.robust import prior_rows
+
+    rows = prior_rows(dm, thetas, first, second) * _given_mask(dm, given)[None, ..., None]
+    return np.einsum("skcp,skcq->spq", rows, rows)
+
+
+def _given_mask(dm: DesignModel, given) -> np.ndarray:
+    """``(n, channels)``: the measured readouts of ``given``'s used poses."""
+    from isp_jax.data import Grid
+
+    if given is None:
+        return np.ones((0, len(dm.channels)), dtype=bool)
+    if isinstance(given, Grid):
+        mask = np.stack([given.mask(c) for c in dm.channels], axis=1)
+    else:
+        mask = np.repeat(~given.masked[:, None], len(dm.channels), axis=1)
+    return mask[mask.any(axis=1)]
 
 
 def _given(dm: DesignModel, given):
@@ -454,8 +503,8 @@ def _given(dm: DesignModel, given):
         first, second = given.obs_az, given.obs_el
         mask = np.repeat(~given.masked[:, None], len(dm.channels), axis=1)
     used = mask.any(axis=1)
-    first, second, mask = first[used], second[used], mask[used]
-    rows = dm.numpy_rows(first, second) * mask[..., None] if first.size else None
+    first, second = first[used], second[used]
+    rows = dm.numpy_rows(first, second) * _given_mask(dm, given)[..., None] if first.size else None
     return first, second, rows
 
 
@@ -522,7 +571,7 @@ def design(
     d = _finish(
         dm, env, cand, name, sens, x, ex_value, refined, spacing, g_first, g_second, g_rows, history
     )
-    return _with_constraints(_separated(d, g_rows), constraints, cand, name, sens)
+    return _with_constraints(_separated(d, g_rows), constraints, cand, name, sens, given)
 
 
 def _not_separable(jac, names) -> str | None:
@@ -556,16 +605,27 @@ def _separated(d: Design, g_rows) -> Design:
     raise InputError(f"{d.result.n_poses} poses cannot separate the free terms: {said}; plan more")
 
 
-def _with_constraints(d: Design, constraints, cand, name, sens) -> Design:
+def _with_constraints(d: Design, constraints, cand, name, sens, given=None) -> Design:
     if constraints is None:
         return d
-    value = None
+    value = check = None
     if constraints.prior is not None:
-        from isp_jax.design.robust import expected_rows, prior_criterion
+        from isp_jax.design.robust import N_CHECK_DRAWS, prior_criterion, prior_rows
 
-        draws = expected_rows(d.dm, constraints.prior, d.first_rad, d.second_rad, seed=1)
-        value = prior_criterion(name, draws, cand.given_info, sens)
-    return replace(d, constraints=constraints, prior_value=value)
+        rows = cand.draw_rows[:, _indices(cand, d.first_rad, d.second_rad)]
+        value = prior_criterion(name, rows, cand.given_draws, sens)
+        thetas = constraints.prior.draws(N_CHECK_DRAWS, seed=1)
+        rows = prior_rows(d.dm, thetas, d.first_rad, d.second_rad)
+        poses = (d.given_first_rad, d.given_second_rad)
+        check = prior_criterion(name, rows, _given_draws(d.dm, thetas, poses, given), sens)
+    return replace(d, constraints=constraints, prior_value=value, prior_value_check=check)
+
+
+def _indices(cand: Candidates, first, second) -> np.ndarray:
+    """The candidate index of each pose (the design's poses are candidates)."""
+    gap = np.abs(cand.first[None, :] - np.asarray(first)[:, None])
+    gap += np.abs(cand.second[None, :] - np.asarray(second)[:, None])
+    return np.argmin(gap, axis=1)
 
 
 def _finish(

@@ -21,11 +21,14 @@ holds what a real rig imposes, and :func:`allowed` applies it to candidate poses
   (the written angles are those), and the refinement, which moves poses off the
   lattice, is not run; azimuth-like ``-180°`` and ``+180°`` are one pose.
 
-The criterion is averaged over the prior through the information: each candidate's
-``F_k`` is replaced by its mean over :data:`N_PRIOR_DRAWS` draws of the prior
-(:func:`expected_rows`), ``M = Σ E[F_k]`` (a first-order Bayesian design, since
-``log det E[M] >= E[log det M]``); :func:`prior_criterion` reports ``E[criterion]``
-over the draws for the result.
+The criterion is averaged over the prior (a Bayesian design, :mod:`isp_jax.design.bayesian`):
+the candidates' whitened rows are evaluated at a fixed set of :data:`N_PRIOR_DRAWS` truths
+(:func:`prior_rows`, on :meth:`Prior.draw_set`: antithetic pairs ``θ`` and ``2μ - θ`` of
+pseudo-random draws, seed 0), and the exchange minimises the mean of the D or A criterion
+over them, ``E[φ(M(θ))]``; for E and G it minimises the criterion of the mean information
+``φ(E[M])`` (the first-order approximation, since ``log det E[M] >= E[log det M]``).
+:func:`prior_criterion` is that mean for a design: the optimised objective on the same
+draws, and a check on :data:`N_CHECK_DRAWS` independent draws (seed 1).
 
 :func:`slew_order` orders the poses for measuring: nearest neighbour then 2-opt on the
 slew time, the largest change of any joint's command (all joints move at once).
@@ -44,13 +47,16 @@ from isp_jax.data import MAX_READOUT_DEG
 from isp_jax.errors import InputError
 
 __all__ = ["Prior", "Constraints", "prior_from_arcsec", "prior_from_model", "parse_exclude",
-           "allowed", "dedupe_azimuth", "expected_rows", "prior_criterion", "slew_order",
+           "allowed", "dedupe_azimuth", "prior_rows", "prior_criterion", "slew_order",
            "path_length", "snap",
-           "Z_GAUSSIAN", "P_GAUSSIAN", "N_PRIOR_DRAWS"]  # fmt: skip
+           "Z_GAUSSIAN", "P_GAUSSIAN", "N_PRIOR_DRAWS", "N_CHECK_DRAWS"]  # fmt: skip
 
 Z_GAUSSIAN = 3.0
 P_GAUSSIAN = 0.9973
-N_PRIOR_DRAWS = 16
+#: truths of the prior the exchange averages the criterion over (antithetic pairs)
+N_PRIOR_DRAWS = 32
+#: independent truths on which the averaged criterion of the result is checked
+N_CHECK_DRAWS = 256
 
 
 @dataclass(frozen=True)
@@ -70,6 +76,12 @@ class Prior:
         if self.kind == "box":
             return self.mean + rng.uniform(-1.0, 1.0, (n, self.mean.size)) * self.half
         return rng.multivariate_normal(self.mean, self.covariance, size=n)
+
+    def draw_set(self, n: int = N_PRIOR_DRAWS, seed: int = 0) -> np.ndarray:
+        """``(n, p)``: :meth:`draws` of ``n // 2`` truths and their mirror images ``2μ - θ``
+        (antithetic pairs: the set's mean is the prior's, odd-order terms cancel)."""
+        half = self.draws(n // 2, seed)
+        return np.concatenate([half, 2.0 * self.mean - half])
 
     def to_json(self) -> dict:
         out = {"kind": self.kind, "source": self.source,
@@ -211,12 +223,12 @@ def dedupe_azimuth(first, second) -> np.ndarray:
     return np.sort(keep)
 
 
-def expected_rows(dm, prior: Prior, first, second, seed: int = 0) -> np.ndarray:
-    """``(N_PRIOR_DRAWS, n, channels, p)``: the whitened rows at truths drawn from the prior."""
-    thetas = prior.draws(N_PRIOR_DRAWS, seed)
+def prior_rows(dm, thetas, first, second) -> np.ndarray:
+    """``(len(thetas), n, channels, p)``: the whitened rows of poses ``first, second`` at
+    each truth ``thetas`` (arcsec, ``(S, p)``)."""
     data = dm._data(jnp.asarray(first), jnp.asarray(second))
     jac = _jac_at(dm)
-    out = [np.asarray(jac(jnp.asarray(theta), data)) for theta in thetas]
+    out = [np.asarray(jac(jnp.asarray(theta), data)) for theta in np.asarray(thetas)]
     k, n = len(dm.channels), np.size(first)
     return np.stack([np.transpose(j.reshape(k, n, -1), (1, 0, 2)) for j in out])
 
@@ -228,13 +240,13 @@ def _jac_at(dm):
     return jax.jit(lambda theta, data: jac(theta, data, data["mask"]))
 
 
-def prior_criterion(name: str, rows_draws: np.ndarray, given_info, sens) -> float:
-    """``E[criterion]`` over the prior draws of a design's rows ``(draws, n, c, p)``."""
-    from isp_jax.design import criteria
+def prior_criterion(name: str, rows_draws: np.ndarray, given_draws, sens) -> float:
+    """``E[criterion]`` over the draws of a design's rows ``(S, n, c, p)``, the given poses'
+    information at the same draws ``(S, p, p)`` (or one ``(p, p)`` for all) added."""
+    from isp_jax.design.bayesian import objective
 
-    values = [criteria.values(name, given_info + np.einsum("kcp,kcq->pq", r, r), sens)
-              for r in rows_draws]  # fmt: skip
-    return float(np.mean(values))
+    info = np.asarray(given_draws) + np.einsum("skcp,skcq->spq", rows_draws, rows_draws)
+    return objective(name, info, sens)
 
 
 def slew_order(setup, first, second) -> np.ndarray:
