@@ -5,6 +5,7 @@ import csv
 
 import numpy as np
 import pytest
+from helpers import run_cli
 
 from isp_jax import build_problem, fit
 from isp_jax.apply.extent import ENVELOPE_KEY
@@ -126,3 +127,51 @@ def test_correct_output_is_a_valid_predict_input_and_the_loop_closes(narrow, tmp
     np.testing.assert_allclose([float(r["predicted_el_deg"]) for r in back], [0, -0.1, 0.3],
                                atol=1e-8)  # fmt: skip
     assert [r["extrapolated"] for r in back] == ["false", "false", "true"]
+
+
+def test_predict_passes_corrects_unsolved_rows_through_with_their_status(narrow, tmp_path, capsys):
+    """correct's whole output to predict: every row back, the unsolved ones (no_solution,
+    invalid_target: empty commands) with their status, empty predictions and a count."""
+    folder, _ = narrow
+    targets = tmp_path / "targets.csv"
+    text = "target_az_deg,target_el_deg,turntable_az_deg,turntable_el_deg\n"
+    targets.write_text(text + "0,0,10,-10\n100,89.9,0.1,0.1\n0.1,0.3,5,0\n,0.3,5,0\n",
+                       encoding="utf-8")  # fmt: skip
+    corrected = tmp_path / "corrected.csv"
+    assert main(["correct", str(folder / "model.json"), "--targets", str(targets),
+                 "--out", str(corrected)]) == 3  # fmt: skip
+    status = [r["status"] for r in _rows(corrected)]
+    assert status == ["ok", "no_solution", "ok", "invalid_target"]
+    predicted = tmp_path / "predicted.csv"
+    capsys.readouterr()
+    code, err, out = run_cli(["predict", str(folder / "model.json"), "--grid", str(corrected),
+                              "--out", str(predicted)], capsys)  # fmt: skip
+    assert code == 0
+    assert "2 of 4 rows passed through without a prediction" in out + err
+    back = _rows(predicted)
+    assert [r["status"] for r in back] == status
+    assert [r["turntable_az_deg"] != "" for r in back] == [True, True, True, True]
+    for r, solved in zip(back, (True, False, True, False), strict=True):
+        cells = [r[k] for k in ("platform_az_deg", "predicted_az_deg", "error_el_arcsec",
+                                "error_az_hi95", "extrapolated", "in_field")]  # fmt: skip
+        assert all(c != "" for c in cells) if solved else all(c == "" for c in cells)
+    np.testing.assert_allclose([float(back[i]["predicted_az_deg"]) for i in (0, 2)], [0, 0.1],
+                               atol=1e-8)  # fmt: skip
+
+
+@pytest.mark.parametrize("status", [None, "ok"])
+def test_predict_refuses_an_empty_command_cell_elsewhere(narrow, tmp_path, capsys, status):
+    """An empty cell in a table that is not correct's output, or in a row correct solved,
+    is an error: exit 2, one line naming the line and column, nothing written."""
+    folder, _ = narrow
+    head = "turntable_az_deg,turntable_el_deg" + (",status" if status else "")
+    tail = f",{status}" if status else ""
+    poses = tmp_path / "poses.csv"
+    poses.write_text(f"{head}\n10,-10{tail}\n,5{tail}\n", encoding="utf-8")
+    out = tmp_path / "predicted.csv"
+    code, err, _ = run_cli(["predict", str(folder / "model.json"), "--grid", str(poses),
+                            "--out", str(out)], capsys)  # fmt: skip
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1
+    assert "line 3" in err and "turntable_az_deg" in err and "empty" in err
+    assert not out.exists()

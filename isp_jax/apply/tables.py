@@ -9,12 +9,16 @@ into the model's commands.
 The columns ``predict`` and ``correct`` write besides angles (:data:`KNOWN_EXTRA`: the
 per-row flags and the bands' columns) are skipped, so that either command's output is
 a valid input of the other: the loop ``correct -> predict`` needs no hand edits.
+:func:`pose_table` reads such a table for ``predict``: the rows ``correct`` could not
+solve (status ``no_solution`` or ``invalid_target``, empty command cells) are kept, to be
+passed through without a prediction; an empty cell elsewhere is an InputError.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,13 +27,17 @@ from isp_jax._textfile import read_user_text
 from isp_jax.apply.calibration import Calibration
 from isp_jax.errors import InputError
 
-__all__ = ["read_angle_table", "poses_from_spec", "poses_for", "KNOWN_EXTRA"]
+__all__ = ["read_angle_table", "poses_from_spec", "poses_for", "pose_table", "PoseTable",
+           "KNOWN_EXTRA", "UNSOLVED"]  # fmt: skip
 
 #: the non-angle columns of predict's and correct's outputs, skipped when read back
 KNOWN_EXTRA = ("status", "extrapolated", "in_field") + tuple(
     f"error_{ch}_{side}{level}" for ch in ("az", "el") for side in ("lo", "hi")
     for level in ("95", "68")
 )  # fmt: skip
+
+#: correct's statuses of rows without solved commands (their command cells are empty)
+UNSOLVED = ("no_solution", "invalid_target")
 
 _UNITS = {"deg": math.pi / 180.0, "rad": 1.0, "arcsec": math.pi / 648000.0}
 
@@ -107,3 +115,73 @@ def poses_for(model: Calibration, spec_or_path: str) -> dict[str, np.ndarray]:
             raise InputError(f"empty or non-finite cells in {bad[0]}_deg", path=spec_or_path)
         return model.complete(wanted)
     return poses_from_spec(model, spec_or_path)
+
+
+@dataclass(frozen=True)
+class PoseTable:
+    """The poses of a table or spec for ``predict`` (:func:`pose_table`).
+
+    Attributes:
+        commands: every command of the model, radians, one value per row (NaN in the
+            rows not predicted).
+        predicted: boolean per row: the rows with every command given.
+        status: ``correct``'s status per row when the table is its output, else None.
+    """
+
+    commands: dict[str, np.ndarray]
+    predicted: np.ndarray
+    status: np.ndarray | None = None
+
+
+def _rows(path) -> list[tuple[int, str]]:
+    """``(line number, text)`` of the header and data lines of a table."""
+    text = read_user_text(Path(path), "a CSV table", latin1_fallback=False)
+    return [(k, line) for k, line in enumerate(text.splitlines(), 1)
+            if line.strip() and not line.lstrip().startswith("#")]  # fmt: skip
+
+
+def read_status(path: str | os.PathLike) -> np.ndarray | None:
+    """The ``status`` column of a table (the output of ``correct``), None without one."""
+    rows = _rows(path)
+    head = [c.strip() for c in rows[0][1].split(",")]
+    if "status" not in head:
+        return None
+    i = head.index("status")
+    return np.asarray([line.split(",")[i].strip() for _, line in rows[1:]], dtype=object)
+
+
+def pose_table(model: Calibration, spec_or_path: str) -> PoseTable:
+    """The poses of ``spec_or_path`` for ``predict`` (module docstring): a grid spec, or a
+    CSV file with <command>_deg columns, where the rows of ``correct``'s output that it
+    could not solve (:data:`UNSOLVED`, empty command cells) are kept but not predicted."""
+    if not Path(spec_or_path).is_file():
+        commands = poses_from_spec(model, spec_or_path)
+        n = np.size(next(iter(commands.values())))
+        return PoseTable(commands, np.ones(n, dtype=bool))
+    table = read_angle_table(spec_or_path)
+    wanted = {k: v for k, v in table.items() if k in model.commands}
+    if not wanted:
+        raise InputError(f"no command columns; this model reads "
+                         f"{', '.join(c + '_deg' for c in model.commands)}",
+                         path=spec_or_path)  # fmt: skip
+    given = np.all([np.isfinite(v) for v in wanted.values()], axis=0)
+    status = read_status(spec_or_path)
+    passed = np.zeros_like(given) if status is None else np.isin(status, UNSOLVED)
+    bad = ~given & ~passed
+    if np.any(bad):
+        row = int(np.flatnonzero(bad)[0])
+        column = next(k for k, v in wanted.items() if not np.isfinite(v[row]))
+        line = _rows(spec_or_path)[row + 1][0]
+        why = "" if status is None else f" (status {status[row]!r}, not one of correct's "
+        why += "" if status is None else f"unsolved {', '.join(UNSOLVED)})"
+        raise InputError(f"empty or non-finite cell{why}", path=spec_or_path, line=line,
+                         column=f"{column}_deg")  # fmt: skip
+    predicted = given & ~passed
+    commands = {c: np.full(given.shape, np.nan) for c in model.commands}
+    if np.any(predicted):
+        done = model.complete({k: v[predicted] for k, v in wanted.items()})
+        for c, v in done.items():
+            commands[c][predicted] = v
+    for c, v in wanted.items():  # the unsolved rows keep the commands they were given
+        commands[c][~predicted] = v[~predicted]
+    return PoseTable(commands, predicted, status)

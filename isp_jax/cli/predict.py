@@ -1,8 +1,9 @@
 """``isp-jax predict``: a saved calibration's predicted error, with 68/95 % bands, at any poses.
 
 A thin shell: :func:`isp_jax.apply.load_model` -> poses from a grid spec or a CSV
-(:func:`isp_jax.apply.tables.poses_for`) -> :func:`isp_jax.apply.predict` -> one CSV row
-per pose, written atomically.
+(:func:`isp_jax.apply.tables.pose_table`) -> :func:`isp_jax.apply.predict` -> one CSV row
+per pose, written atomically. The rows of ``correct``'s output that it could not solve
+come back with their status and empty predictions.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 
 from isp_jax.cli.options import print_summary
 
-__all__ = ["add_parser", "run", "prediction_table", "flag_column"]
+__all__ = ["add_parser", "run", "prediction_table", "flag_column", "with_passed_rows"]
 
 DESCRIPTION = """\
 Predict the readout and the readout error of a saved calibration (DIR/model.json of
@@ -28,7 +29,9 @@ the envelope the model was measured over; empty when the model records none) and
 in_field (true where the predicted readout lies in the instrument's field: the
 autocollimator's +-5 deg, a telescope's sky above the horizon). The bands are those of
 the calibration, not of a new measurement (add the readout noise for that). The output
-of isp-jax correct is a valid --grid CSV."""
+of isp-jax correct is a valid --grid CSV: every row comes back with correct's status,
+the rows it could not solve (no_solution, invalid_target: empty commands) with empty
+predictions."""
 
 
 def add_parser(subparsers):
@@ -94,13 +97,33 @@ def prediction_table(model, commands, *, method="auto") -> tuple[dict, str | Non
     return table, note
 
 
-def _summary(args, model, table: dict, notes: list[str]) -> None:
+def with_passed_rows(table: dict, poses) -> dict:
+    """``table`` (of the predicted rows of ``poses``, a
+    :class:`~isp_jax.apply.tables.PoseTable`) over every row: the commands as given, the
+    other cells empty in the rows not predicted; ``status`` last when the input had one."""
+    rows = poses.predicted
+    out = {}
+    for name, values in table.items():
+        command = name.removesuffix("_deg")
+        if name.endswith("_deg") and command in poses.commands:
+            out[name] = np.degrees(poses.commands[command])
+            continue
+        values = np.asarray(values)
+        full = np.full(rows.shape, "" if values.dtype == object else np.nan, dtype=values.dtype)
+        full[rows] = values
+        out[name] = full
+    if poses.status is not None:
+        out["status"] = poses.status
+    return out
+
+
+def _summary(args, model, table: dict, notes: list[str], rows) -> None:
     from isp_jax.report.summary import table_summary
 
-    n = int(np.size(table["error_az_arcsec"]))
-    worst = float(np.max(np.hypot(table["error_az_arcsec"], table["error_el_arcsec"])))
+    n = int(np.sum(rows))
+    worst = float(np.max(np.hypot(table["error_az_arcsec"], table["error_el_arcsec"])[rows]))
     bands = ("error_az_lo95", "error_az_hi95", "error_el_lo95", "error_el_hi95")
-    edges = np.abs([np.ravel(table[name]) for name in bands])
+    edges = np.abs([np.ravel(table[name])[rows] for name in bands])
     widest = float(np.max(edges)) if np.all(np.isfinite(edges)) else None
     stats = [
         {"label": "poses", "value": n, "unit": ""},
@@ -114,23 +137,35 @@ def _summary(args, model, table: dict, notes: list[str]) -> None:
 def run(args) -> int:
     from isp_jax.apply.model import load_model
     from isp_jax.apply.residuals import write_residuals
-    from isp_jax.apply.tables import poses_for
+    from isp_jax.apply.tables import pose_table
+    from isp_jax.errors import InputError
 
     model = load_model(args.model, latitude_deg=args.latitude_deg)
-    commands = poses_for(model, args.grid)
+    poses = pose_table(model, args.grid)
+    rows = poses.predicted
+    if not np.any(rows):
+        raise InputError(f"no row has solved commands to predict at (every status is one of "
+                         f"correct's unsolved: {', '.join(sorted(set(poses.status)))})",
+                         path=args.grid)  # fmt: skip
+    commands = {k: v[rows] for k, v in poses.commands.items()}
     table, note = prediction_table(model, commands, method=args.method)
+    table = with_passed_rows(table, poses)
     if note:
         print(f"isp-jax predict: {note}", file=sys.stderr)
     comments = (f"isp-jax predict {args.model} --grid {args.grid}",
                 "errors and bands in arcsec; angles in degrees")  # fmt: skip
     write_residuals(args.out, {k: np.ravel(v) for k, v in table.items()}, comments)
-    n = np.size(table["error_az_arcsec"])
+    n = int(np.sum(rows))
     flags = {"outside the measured envelope": np.ravel(table["extrapolated"]) == "true",
              "outside the instrument's field": np.ravel(table["in_field"]) == "false"}  # fmt: skip
     notes = [note] if note else []
-    notes += [f"{int(rows.sum())} of {n} poses {what} (see the 'extrapolated' and 'in_field' "
-              "columns)" for what, rows in flags.items() if rows.any()]  # fmt: skip
-    if not np.any(np.ravel(table["extrapolated"]) != ""):
+    if not np.all(rows):
+        kinds = ", ".join(sorted(set(poses.status[~rows])))
+        notes.append(f"{int(np.sum(~rows))} of {rows.size} rows passed through without a "
+                     f"prediction: correct did not solve them (status {kinds})")  # fmt: skip
+    notes += [f"{int(hit.sum())} of {n} poses {what} (see the 'extrapolated' and "
+              "'in_field' columns)" for what, hit in flags.items() if hit.any()]  # fmt: skip
+    if not np.any(np.ravel(table["extrapolated"])[rows] != ""):
         notes.append("the model records no measured envelope: 'extrapolated' is empty")
-    _summary(args, model, table, notes)
+    _summary(args, model, table, notes, rows)
     return 0
