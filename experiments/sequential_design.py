@@ -11,14 +11,21 @@ term of the paper setup's kinematic model, 1 arcsec readout noise, poses on a 1Â
   the prior (``isp-jax design --given measured.csv --from model.json``), until the
   predicted standard errors of all poses so far reach ``TARGET``.
 
-Prints, and with ``--json FILE`` writes, the pose counts of each campaign. Run:
-``python experiments/sequential_design.py --campaigns 3 --json results/sequential.json``.
+Both plans are judged by the same rule, the predicted standard errors of the poses (at
+zero errors, the fixed plan's rule), so the fixed plan's count is one number; the
+sequential count varies with the truth and the noise. Prints, and with ``--json FILE``
+writes, the pose counts of each campaign and their mean, sd, min and max; ``--workers``
+runs campaigns in parallel processes. Run:
+``python experiments/sequential_design.py --campaigns 24 --workers 2 --json
+experiments/results/sequential_design.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
+import time
 
 import numpy as np
 
@@ -71,9 +78,38 @@ def sequential(truth_of, seed: int) -> dict:
     return {"n_poses": None, "rounds": rounds}
 
 
+def campaign(c: int) -> dict:
+    """Campaign ``c``: truth from seed ``100 + c``, the sequential plan's pose count."""
+    rng = np.random.default_rng(100 + c)
+
+    def truth_of(names):
+        return dict(zip(names, rng.uniform(-PRIOR, PRIOR, len(names)), strict=True))
+
+    start = time.perf_counter()
+    seq = sequential(truth_of, seed=c)
+    seq |= {"campaign": c, "seconds": round(time.perf_counter() - start, 1)}
+    print(f"campaign {c}: sequential {seq['n_poses']} poses", flush=True)
+    return seq
+
+
+def summary(counts, n_fixed: int) -> dict:
+    """Mean, sd, min and max of the sequential counts, and of the poses saved."""
+    counts = np.asarray(counts, dtype=float)
+    saved = n_fixed - counts
+    return {"n_campaigns_reached": int(counts.size),
+            "sequential_mean_n_poses": float(np.mean(counts)),
+            "sequential_sd_n_poses": float(np.std(counts, ddof=1)) if counts.size > 1 else None,
+            "sequential_min_n_poses": int(counts.min()),
+            "sequential_max_n_poses": int(counts.max()),
+            "saved_poses_mean": float(np.mean(saved)),
+            "saved_poses_sd": float(np.std(saved, ddof=1)) if counts.size > 1 else None,
+            "saved_poses_min": int(saved.min()), "saved_poses_max": int(saved.max())}  # fmt: skip
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--campaigns", type=int, default=3)
+    parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--json", default=None)
     parser.add_argument("--fixed-n-poses", type=int, default=None,
                         help="the fixed plan's count of an earlier run")  # fmt: skip
@@ -82,25 +118,25 @@ def main(argv=None) -> int:
     if n_fixed is None:
         fixed = smallest_design(TARGET, constraints=_box, restarts=3, noise_arcsec=NOISE)
         n_fixed = fixed.result.n_poses
-    print(f"fixed robust plan: {n_fixed} poses reach {TARGET:g} arcsec")
+    print(f"fixed robust plan: {n_fixed} poses reach {TARGET:g} arcsec", flush=True)
     out = {"target_arcsec": TARGET, "prior_arcsec": PRIOR, "noise_arcsec": NOISE,
            "resolution_deg": RESOLUTION, "start": START, "batch": BATCH,
            "fixed_n_poses": n_fixed, "campaigns": []}  # fmt: skip
-    for c in range(args.campaigns):
-        rng = np.random.default_rng(100 + c)
-
-        def truth_of(names, rng=rng):
-            return dict(zip(names, rng.uniform(-PRIOR, PRIOR, len(names)), strict=True))
-
-        seq = sequential(truth_of, seed=c)
-        out["campaigns"].append(seq)
-        print(f"campaign {c}: sequential {seq['n_poses']} poses (fixed {n_fixed})")
+    if args.workers > 1:
+        with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
+            out["campaigns"] = pool.map(campaign, range(args.campaigns), chunksize=1)
+    else:
+        out["campaigns"] = [campaign(c) for c in range(args.campaigns)]
     counts = [s["n_poses"] for s in out["campaigns"] if s["n_poses"] is not None]
+    out["n_campaigns"] = args.campaigns
+    out["largest_readout_deg"] = max(r["largest_readout_deg"] for s in out["campaigns"]
+                                     for r in s["rounds"])  # fmt: skip
     if counts:
-        out["sequential_mean_n_poses"] = float(np.mean(counts))
-        out["saved_poses_mean"] = float(n_fixed - np.mean(counts))
-        print(f"sequential mean {np.mean(counts):.1f} poses: {n_fixed - np.mean(counts):+.1f} "
-              "poses saved against the fixed plan")  # fmt: skip
+        out |= summary(counts, n_fixed)
+        print(f"sequential {out['sequential_mean_n_poses']:.1f} +- "
+              f"{out['sequential_sd_n_poses'] or 0:.1f} poses (min {min(counts)}, max "
+              f"{max(counts)}) over {len(counts)} of {args.campaigns} campaigns against "
+              f"{n_fixed} fixed: {out['saved_poses_mean']:+.1f} poses saved")  # fmt: skip
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
             json.dump(out, f, indent=2)

@@ -43,9 +43,13 @@ def _random_problem(seed, draws=5, k=30, c=2, p=5):
 
 @pytest.mark.parametrize("name", bayesian.NAMES)
 @pytest.mark.parametrize("seed", [0, 1])
-def test_rank_update_swaps_equal_brute_force_per_draw(name, seed):
+@pytest.mark.parametrize("n", [3, 4])
+def test_rank_update_swaps_equal_brute_force_per_draw(name, seed, n):
+    """5 terms, 2 readouts a pose: with 4 poses through the design without the leaving
+    pose, with 3 (that design singular) through the 4 x 4 update of the whole design."""
     rows, given, rng = _random_problem(seed)
-    design = rng.choice(rows.shape[1], 4, replace=False)
+    given[:] = 0.0
+    design = rng.choice(rows.shape[1], n, replace=False)
     state = bayesian.DrawState(name, rows, given, design)
     np.testing.assert_allclose(state.value, _brute(name, rows[:, design], given), rtol=1e-12)
     for i in range(len(design)):

@@ -17,9 +17,12 @@ candidate ``k`` at every draw at once: ``M' = M + Vᵀ S V`` with ``V = [R_k; R_
 - ``det M' = det M · det(I + S Q)`` (the matrix determinant lemma);
 - ``trace M'⁻¹ = trace M⁻¹ - trace(T⁻¹ V M⁻² Vᵀ)`` (Woodbury),
 
-``2c x 2c`` matrices for all draws and candidates (:meth:`DrawState.swaps`), never a
-``p x p`` factorisation per swap. A swap the exchange accepts is checked by
-:func:`objective` on the new design before it is kept.
+``2c x 2c`` matrices for all draws and candidates (:meth:`DrawState.swaps`; the
+determinant by its ``c x c`` Schur complement), never a ``p x p`` factorisation per
+swap. Where the design without the leaving pose, ``W = M - F_o``, is regular at every draw
+(the usual case) the same is done in two steps through ``W⁻¹``, with ``c x c``
+matrices only. A swap the exchange accepts is checked by :func:`objective` on the new
+design before it is kept.
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ __all__ = ["NAMES", "objective", "DrawState"]
 NAMES = ("D", "A")
 #: a swap whose ``det M' / det M`` (any draw) is below this is singular there
 _RATIO_FLOOR = 1e-12
+#: below this ``det(M - F_o) / det(M)`` (any draw) a swap is not evaluated through ``M - F_o``
+_REST_FLOOR = 1e-6
 
 
 def objective(name: str, info_draws, sens=None) -> float:
@@ -61,36 +66,112 @@ class DrawState:
         self.design = np.asarray(design, dtype=np.int64).copy()
         self.m = self.given + self.info[:, self.design].sum(axis=1)
         self.value = objective(self.name, self.m)
+        self._in = None  # the candidates' products with M⁻¹, made on first use
         if np.isfinite(self.value):
             self.inv = np.linalg.inv(self.m)
             self.logdet = np.linalg.slogdet(self.m)[1]
+
+    def _candidates(self):
+        """``R_k M⁻¹`` ``(S, K, c, p)`` and ``R_k M⁻¹ R_kᵀ`` ``(S, K, c, c)``, kept until the
+        design changes (the passes of the exchange reuse them while no swap is taken)."""
+        if self._in is None:
+            s_count, k_count, c, p = self.rows.shape
+            flat = self.rows.reshape(s_count, k_count * c, p)
+            u = np.matmul(flat, self.inv).reshape(self.rows.shape)
+            self._in = u, np.sum(u[:, :, :, None, :] * self.rows[:, :, None, :, :], axis=-1)
+        return self._in
 
     def swaps(self, position: int, ok) -> np.ndarray:
         """``Φ`` after replacing the pose at ``position`` by each candidate ``(K,)``
         (``inf`` where not ``ok`` or singular at a draw; module docstring)."""
         s_count, k_count, c, p = self.rows.shape
-        r_in = self.rows  # (S, K, c, p)
         r_out = self.rows[:, self.design[position]]  # (S, c, p)
-        u_in = np.einsum("skcp,spq->skcq", r_in, self.inv)
-        u_out = np.einsum("scp,spq->scq", r_out, self.inv)
-        q = np.empty((s_count, k_count, 2 * c, 2 * c))
-        q[:, :, :c, :c] = np.einsum("skcq,skdq->skcd", u_in, r_in)
-        q[:, :, :c, c:] = np.einsum("skcq,sdq->skcd", u_in, r_out)
-        q[:, :, c:, :c] = np.swapaxes(q[:, :, :c, c:], -1, -2)
-        q[:, :, c:, c:] = np.einsum("scq,sdq->scd", u_out, r_out)[:, None]
-        sign = np.concatenate([np.ones(c), -np.ones(c)])
-        ratio = np.linalg.det(np.eye(2 * c) + sign[:, None] * q)  # det(I + S Q)
+        u_out = np.matmul(r_out, self.inv)  # (S, c, p), M symmetric
+        rest = np.eye(c) - np.matmul(u_out, np.swapaxes(r_out, 1, 2))  # det(W) / det(M)
+        if np.min(np.abs(_det(rest))) > _REST_FLOOR:
+            return self._swaps_downdated(r_out, u_out, rest, ok)
+        u_in, q_in = self._candidates()
+        flat_in = u_in.reshape(s_count, k_count * c, p)
+        q_io = np.matmul(flat_in, np.swapaxes(r_out, 1, 2)).reshape(s_count, k_count, c, c)
+        q_oo = np.matmul(u_out, np.swapaxes(r_out, 1, 2))  # (S, c, c)
+        ratio = _swap_ratio(q_in, q_io, q_oo)
         singular = np.any(ratio <= _RATIO_FLOOR, axis=0)
         if self.name == "D":
             with np.errstate(invalid="ignore", divide="ignore"):
                 vals = -(self.logdet[:, None] + np.log(ratio)) / p
         else:
-            t = q + np.diag(sign)
-            # V M⁻² Vᵀ = (V M⁻¹)(V M⁻¹)ᵀ
-            w = np.concatenate([u_in, np.broadcast_to(u_out[:, None], u_in.shape)], axis=2)
-            pm = np.einsum("skaq,skbq->skab", w, w)
+            sign = np.concatenate([np.ones(c), -np.ones(c)])
+            t = np.empty((s_count, k_count, 2 * c, 2 * c))
+            t[:, :, :c, :c], t[:, :, :c, c:] = q_in, q_io
+            t[:, :, c:, :c], t[:, :, c:, c:] = np.swapaxes(q_io, -1, -2), q_oo[:, None]
+            t += np.diag(sign)
+            # V M⁻² Vᵀ = (V M⁻¹)(V M⁻¹)ᵀ, blocks: in-in, in-out, out-out
+            pm = np.empty_like(t)
+            pm[:, :, :c, :c] = np.sum(u_in[:, :, :, None, :] * u_in[:, :, None, :, :], axis=-1)
+            cross = np.matmul(flat_in, np.swapaxes(u_out, 1, 2))
+            pm[:, :, :c, c:] = cross.reshape(s_count, k_count, c, c)
+            pm[:, :, c:, :c] = np.swapaxes(pm[:, :, :c, c:], -1, -2)
+            pm[:, :, c:, c:] = np.matmul(u_out, np.swapaxes(u_out, 1, 2))[:, None]
             t = np.where(singular[None, :, None, None], np.eye(2 * c), t)
             drop = np.trace(np.linalg.solve(t, pm), axis1=-2, axis2=-1)
             vals = np.trace(self.inv, axis1=-2, axis2=-1)[:, None] - drop
         out = np.mean(vals, axis=0)
         return np.where(np.asarray(ok) & ~singular & np.isfinite(out), out, np.inf)
+
+    def _swaps_downdated(self, r_out, u_out, rest, ok) -> np.ndarray:
+        """:meth:`swaps` through the design without the leaving pose, ``W = M - F_o``
+        (regular at every draw): ``W⁻¹`` by Woodbury, then for each candidate the ``c x c``
+        ``I + R_k W⁻¹ R_kᵀ`` (its determinant; for A also ``R_k W⁻² R_kᵀ``)."""
+        s_count, k_count, c, p = self.rows.shape
+        w_inv = self.inv + np.swapaxes(u_out, 1, 2) @ np.linalg.inv(rest) @ u_out
+        w_logdet = self.logdet + np.log(np.abs(_det(rest)))
+        flat = self.rows.reshape(s_count, k_count * c, p)
+        u = np.matmul(flat, w_inv).reshape(self.rows.shape)
+        g = np.eye(c) + np.matmul(u, np.swapaxes(self.rows, -1, -2))  # (S, K, c, c)
+        ratio = _det(g)
+        singular = np.any(ratio <= _RATIO_FLOOR, axis=0)
+        if self.name == "D":
+            with np.errstate(invalid="ignore", divide="ignore"):
+                vals = -(w_logdet[:, None] + np.log(ratio)) / p
+        else:
+            pm = np.matmul(u, np.swapaxes(u, -1, -2))  # R_k W⁻² R_kᵀ
+            g = np.where(singular[None, :, None, None], np.eye(c), g)
+            drop = np.sum(_inv(g) * np.swapaxes(pm, -1, -2), axis=(-2, -1))
+            vals = np.trace(w_inv, axis1=-2, axis2=-1)[:, None] - drop
+        out = np.mean(vals, axis=0)
+        return np.where(np.asarray(ok) & ~singular & np.isfinite(out), out, np.inf)
+
+
+def _inv(a):
+    """Inverses of ``(..., c, c)`` matrices (2 x 2 written out)."""
+    if a.shape[-1] != 2:
+        return np.linalg.inv(a)
+    out = np.empty_like(a)
+    out[..., 0, 0], out[..., 1, 1] = a[..., 1, 1], a[..., 0, 0]
+    out[..., 0, 1], out[..., 1, 0] = -a[..., 0, 1], -a[..., 1, 0]
+    return out / _det(a)[..., None, None]
+
+
+def _det(a):
+    """Determinants of ``(..., c, c)`` matrices (2 x 2 written out)."""
+    if a.shape[-1] == 2:
+        return a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+    return np.linalg.det(a)
+
+
+def _swap_ratio(q_in, q_io, q_oo):
+    """``det(I + S Q)`` ``(S, K)`` by blocks: with ``I + S Q = [[I + Q_ii, Q_io],
+    [-Q_oi, I - Q_oo]]``, ``det = det(I - Q_oo) det(I + Q_ii + Q_io (I - Q_oo)⁻¹ Q_oi)``
+    (a Schur complement); the full ``2c x 2c`` determinant where ``I - Q_oo`` is singular
+    (the design without the pose leaving is)."""
+    c = q_oo.shape[-1]
+    eye = np.eye(c)
+    rest = eye - q_oo  # (S, c, c): the same for every candidate
+    d_rest = _det(rest)
+    q_oi = np.swapaxes(q_io, -1, -2)
+    if np.min(np.abs(d_rest)) <= 1e-8:
+        top = np.concatenate([eye + q_in, q_io], axis=-1)
+        bottom = np.concatenate([-q_oi, np.broadcast_to(rest[:, None], q_in.shape)], axis=-1)
+        return np.linalg.det(np.concatenate([top, bottom], axis=-2))
+    schur = eye + q_in + q_io @ np.linalg.inv(rest)[:, None] @ q_oi
+    return d_rest[:, None] * _det(schur)

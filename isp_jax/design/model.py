@@ -33,7 +33,11 @@ from isp_jax.models.setups import Setup
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.units import DEG
 
-__all__ = ["Envelope", "parse_envelope", "default_envelope", "DesignModel", "design_model"]
+__all__ = ["Envelope", "parse_envelope", "default_envelope", "DesignModel", "design_model",
+           "THETA_BATCH"]  # fmt: skip
+
+#: truths of the prior evaluated in one vmapped call (:meth:`DesignModel.numpy_rows_at`)
+THETA_BATCH = 32
 
 
 @dataclass(frozen=True)
@@ -127,9 +131,13 @@ class DesignModel:
         Traceable; differentiable in the angles. The sign (observed minus model)
         does not matter to any criterion.
         """
+        return self.rows_at(self.problem.theta0, first, second)
+
+    def rows_at(self, theta, first, second):
+        """:meth:`rows` at the error terms ``theta`` (arcsec, ``(n_free,)``) instead of zero."""
         first, second = jnp.broadcast_arrays(jnp.asarray(first), jnp.asarray(second))
         data = self._data(first, second)
-        jac = _jac(self.problem.residual_fn)(self.problem.theta0, data, data["mask"])
+        jac = _jac(self.problem.residual_fn)(theta, data, data["mask"])
         k = len(self.channels)
         return jnp.transpose(jac.reshape(k, first.shape[0], len(self.names)), (1, 0, 2))
 
@@ -156,6 +164,20 @@ class DesignModel:
         second = jnp.asarray(np.atleast_1d(second), dtype=jnp.float64)
         return np.asarray(_rows(self)(first, second))
 
+    def numpy_rows_at(self, thetas, first, second) -> np.ndarray:
+        """:meth:`rows_at` of every truth of ``thetas`` (``(S, n_free)``): ``(S, n, c, p)``
+        as numpy, vmapped over batches of :data:`THETA_BATCH` truths (one compile per
+        number of poses)."""
+        first = jnp.asarray(np.atleast_1d(first), dtype=jnp.float64)
+        second = jnp.asarray(np.atleast_1d(second), dtype=jnp.float64)
+        thetas = np.asarray(thetas, dtype=np.float64).reshape(-1, len(self.names))
+        out = []
+        for start in range(0, len(thetas), THETA_BATCH):
+            batch = thetas[start : start + THETA_BATCH]
+            padded = np.concatenate([batch, np.repeat(batch[-1:], THETA_BATCH - len(batch), 0)])
+            out.append(np.asarray(_rows_at(self)(jnp.asarray(padded), first, second))[: len(batch)])
+        return np.concatenate(out)
+
 
 @bounded_cache(64)
 def _jac(residual_fn):
@@ -165,6 +187,11 @@ def _jac(residual_fn):
 @bounded_cache(64)
 def _rows(dm: DesignModel):
     return jax.jit(dm.rows)
+
+
+@bounded_cache(64)
+def _rows_at(dm: DesignModel):
+    return jax.jit(jax.vmap(dm.rows_at, in_axes=(0, None, None)))
 
 
 @bounded_cache(64)

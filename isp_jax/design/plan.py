@@ -281,15 +281,17 @@ def candidate_poses(dm: DesignModel, env: Envelope, steps: int = CANDIDATE_STEPS
 
 def farthest_points(first, second, n: int, start: int | None = None) -> np.ndarray:
     """Indices of ``n`` points chosen by farthest-point sampling (a maximin spread)."""
-    pts = np.degrees(np.stack([first, second], axis=1))
-    center = pts.mean(axis=0)
-    k = int(np.argmin(np.sum((pts - center) ** 2, axis=1))) if start is None else start
+    x, y = np.degrees(np.asarray(first, float)), np.degrees(np.asarray(second, float))
+    k = int(np.argmin((x - x.mean()) ** 2 + (y - y.mean()) ** 2)) if start is None else start
     chosen = [k]
-    gap = np.sqrt(np.sum((pts - pts[k]) ** 2, axis=1))
-    for _ in range(min(n, len(pts)) - 1):
+    gap = np.sqrt((x - x[k]) ** 2 + (y - y[k]) ** 2)
+    d, e = np.empty_like(gap), np.empty_like(gap)
+    for _ in range(min(n, x.size) - 1):
         k = int(np.argmax(gap))
         chosen.append(k)
-        gap = np.minimum(gap, np.sqrt(np.sum((pts - pts[k]) ** 2, axis=1)))
+        np.square(np.subtract(x, x[k], out=d), out=d)
+        d += np.square(np.subtract(y, y[k], out=e), out=e)
+        np.minimum(gap, np.sqrt(d, out=d), out=gap)
     return np.asarray(chosen)
 
 

@@ -39,8 +39,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from isp_jax.data import MAX_READOUT_DEG
@@ -226,18 +224,7 @@ def dedupe_azimuth(first, second) -> np.ndarray:
 def prior_rows(dm, thetas, first, second) -> np.ndarray:
     """``(len(thetas), n, channels, p)``: the whitened rows of poses ``first, second`` at
     each truth ``thetas`` (arcsec, ``(S, p)``)."""
-    data = dm._data(jnp.asarray(first), jnp.asarray(second))
-    jac = _jac_at(dm)
-    out = [np.asarray(jac(jnp.asarray(theta), data)) for theta in np.asarray(thetas)]
-    k, n = len(dm.channels), np.size(first)
-    return np.stack([np.transpose(j.reshape(k, n, -1), (1, 0, 2)) for j in out])
-
-
-def _jac_at(dm):
-    from isp_jax.information.jacobian import traced_jacobian
-
-    jac = traced_jacobian(dm.problem.residual_fn)
-    return jax.jit(lambda theta, data: jac(theta, data, data["mask"]))
+    return dm.numpy_rows_at(thetas, first, second)
 
 
 def prior_criterion(name: str, rows_draws: np.ndarray, given_draws, sens) -> float:
