@@ -106,6 +106,19 @@ def summary(counts, n_fixed: int) -> dict:
             "saved_poses_min": int(saved.min()), "saved_poses_max": int(saved.max())}  # fmt: skip
 
 
+def _finish(out: dict, n_fixed: int, path) -> None:
+    """The summary of the campaigns so far into ``out``, written to ``path`` if given."""
+    counts = [s["n_poses"] for s in out["campaigns"] if s["n_poses"] is not None]
+    out["n_campaigns"] = len(out["campaigns"])
+    out["largest_readout_deg"] = max(r["largest_readout_deg"] for s in out["campaigns"]
+                                     for r in s["rounds"])  # fmt: skip
+    if counts:
+        out |= summary(counts, n_fixed)
+    if path:
+        with open(path, "w", encoding="utf-8") as f:
+            json.dump(out, f, indent=2)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--campaigns", type=int, default=3)
@@ -114,6 +127,9 @@ def main(argv=None) -> int:
     parser.add_argument("--fixed-n-poses", type=int, default=None,
                         help="the fixed plan's count of an earlier run")  # fmt: skip
     args = parser.parse_args(argv)
+    # the campaigns start in the workers while this process plans the fixed design
+    pool = multiprocessing.get_context("spawn").Pool(args.workers) if args.workers > 1 else None
+    done = pool.imap_unordered(campaign, range(args.campaigns)) if pool else None
     n_fixed = args.fixed_n_poses
     if n_fixed is None:
         fixed = smallest_design(TARGET, constraints=_box, restarts=3, noise_arcsec=NOISE)
@@ -122,24 +138,19 @@ def main(argv=None) -> int:
     out = {"target_arcsec": TARGET, "prior_arcsec": PRIOR, "noise_arcsec": NOISE,
            "resolution_deg": RESOLUTION, "start": START, "batch": BATCH,
            "fixed_n_poses": n_fixed, "campaigns": []}  # fmt: skip
-    if args.workers > 1:
-        with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
-            out["campaigns"] = pool.map(campaign, range(args.campaigns), chunksize=1)
-    else:
-        out["campaigns"] = [campaign(c) for c in range(args.campaigns)]
+    for seq in done or map(
+        campaign, range(args.campaigns)
+    ):  # the file is rewritten after each campaign: a stopped run keeps them
+        out["campaigns"] = sorted([*out["campaigns"], seq], key=lambda s: s["campaign"])
+        _finish(out, n_fixed, args.json)
+    if pool:
+        pool.close()
     counts = [s["n_poses"] for s in out["campaigns"] if s["n_poses"] is not None]
-    out["n_campaigns"] = args.campaigns
-    out["largest_readout_deg"] = max(r["largest_readout_deg"] for s in out["campaigns"]
-                                     for r in s["rounds"])  # fmt: skip
     if counts:
-        out |= summary(counts, n_fixed)
         print(f"sequential {out['sequential_mean_n_poses']:.1f} +- "
               f"{out['sequential_sd_n_poses'] or 0:.1f} poses (min {min(counts)}, max "
-              f"{max(counts)}) over {len(counts)} of {args.campaigns} campaigns against "
+              f"{max(counts)}) over {len(counts)} of {len(out['campaigns'])} campaigns against "
               f"{n_fixed} fixed: {out['saved_poses_mean']:+.1f} poses saved")  # fmt: skip
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
-            json.dump(out, f, indent=2)
     return 0
 
 

@@ -55,3 +55,26 @@ def test_next_poses_are_readable_for_the_fitted_gimbal_and_add_to_the_measured(t
     # the measured poses' information is counted: the combined plan beats the measured one
     before = np.max(result.stderr) / np.sqrt(result.residual_variance)
     assert max(js["predicted_stderr_arcsec"].values()) < before
+
+
+@pytest.mark.slow  # one campaign of experiments/sequential_design.py: minutes
+def test_a_sequential_campaign_reaches_the_target_with_fewer_poses_than_the_fixed_plan():
+    """The experiment's campaign 0 (truth within +-820 arcsec, 1 arcsec noise, 1 deg
+    lattice, target 1 arcsec): every measured pose readable by the true gimbal, the
+    target reached, and with fewer poses than the fixed robust plan needs."""
+    import importlib.util
+    from pathlib import Path
+
+    from isp_jax.design.plan import smallest_design
+
+    script = Path(__file__).resolve().parents[1] / "experiments" / "sequential_design.py"
+    spec = importlib.util.spec_from_file_location("sequential_design_experiment", script)
+    exp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(exp)
+    fixed = smallest_design(exp.TARGET, constraints=exp._box, restarts=3,
+                            noise_arcsec=exp.NOISE)  # fmt: skip
+    assert max(fixed.result.stderr_arcsec.values()) <= exp.TARGET
+    seq = exp.campaign(0)
+    assert seq["n_poses"] is not None and seq["n_poses"] < fixed.result.n_poses
+    assert seq["rounds"][-1]["worst_stderr_arcsec"] <= exp.TARGET
+    assert max(r["largest_readout_deg"] for r in seq["rounds"]) <= MAX_READOUT_DEG

@@ -22,8 +22,9 @@ noise S, by exchange over a fine candidate set (modified Fedorov) then gradient
 refinement of the angles through the exact model, vmapped over restarts. For a mirror
 read by an autocollimator only poses whose readout stays within 5 deg are used, within
 every joint's range. --prior MODEL or --prior-arcsec S keep every pose readable for the
-errors of the prior and average the criterion over it (a Bayesian design);
---resolution-deg and --exclude are the rig's practical limits.
+errors of the prior and average the criterion over it (a Bayesian design: for D and A
+the mean of the criterion over 32 draws of the prior, for E and G the criterion of the
+mean information); --resolution-deg and --exclude are the rig's practical limits.
 
 Writes OUT/design.csv (the grid CSV with empty readout columns, ready to measure; for
 TPOINT the star positions) with an 'order' column (the measurement order that

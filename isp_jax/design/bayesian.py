@@ -31,7 +31,7 @@ import numpy as np
 
 from isp_jax.design import criteria
 
-__all__ = ["NAMES", "objective", "DrawState"]
+__all__ = ["NAMES", "objective", "information", "DrawState"]
 
 #: criteria whose prior average the exchange optimises by rank updates
 NAMES = ("D", "A")
@@ -47,17 +47,23 @@ def objective(name: str, info_draws, sens=None) -> float:
     return float(np.mean(vals)) if np.all(np.isfinite(vals)) else float("inf")
 
 
+def information(rows) -> np.ndarray:
+    """``F_k = R_kᵀ R_k`` at every draw: ``(S, K, p, p)`` of rows ``(S, K, c, p)``."""
+    return np.einsum("skcp,skcq->skpq", rows, rows)
+
+
 class DrawState:
     """A design's information ``M_s`` at every draw, with ``M_s⁻¹`` for the swaps.
 
     ``rows`` are the candidates' whitened rows at every draw ``(S, K, c, p)``,
-    ``given`` the given poses' information at every draw ``(S, p, p)``.
+    ``given`` the given poses' information at every draw ``(S, p, p)``; ``info`` the
+    candidates' ``F_k`` at every draw (:func:`information`), when already formed.
     """
 
-    def __init__(self, name: str, rows, given, design):
+    def __init__(self, name: str, rows, given, design, info=None):
         self.name = name
         self.rows = np.asarray(rows, dtype=np.float64)
-        self.info = np.einsum("skcp,skcq->skpq", self.rows, self.rows)
+        self.info = information(self.rows) if info is None else info
         self.given = np.asarray(given, dtype=np.float64)
         self.set(np.asarray(design, dtype=np.int64))
 

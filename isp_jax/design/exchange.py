@@ -40,11 +40,13 @@ G_SCREEN = 48
 class Candidates:
     """A candidate set: poses (rad), their information ``F`` and pairwise distances (deg).
 
-    ``draw_rows`` (``(S, K, c, p)``) and ``given_draws`` (``(S, p, p)``) are set for a
-    prior: the rows and the given poses' information at each of its draws.
+    ``draw_rows`` (``(S, K, c, p)``), ``draw_info`` (``(S, K, p, p)``) and ``given_draws``
+    (``(S, p, p)``) are set for a prior: the rows, their information and the given
+    poses' information at each of its draws.
     """
 
     draw_rows = None
+    draw_info = None
     given_draws = None
 
     def __init__(self, first, second, rows, *, given_first=(), given_second=(), given_rows=None):
@@ -154,7 +156,8 @@ def exchange(
     """
     design = np.asarray(start, dtype=np.int64).copy()
     if cand.draw_rows is not None and name in bayesian.NAMES:
-        state = bayesian.DrawState(name, cand.draw_rows, cand.given_draws, design)
+        state = bayesian.DrawState(name, cand.draw_rows, cand.given_draws, design,
+                                   cand.draw_info)  # fmt: skip
         if not np.isfinite(state.value):  # singular at a draw: first the mean information's
             design = _exchange(cand, design, name, sens, min_spacing, max_passes)[0]
         return _exchange_draws(cand, design, name, min_spacing, max_passes)
@@ -183,7 +186,7 @@ def _exchange(cand, design, name, sens, min_spacing, max_passes):
 def _exchange_draws(cand, design, name, min_spacing, max_passes):
     """The exchange on the criterion averaged over the prior's draws; each accepted swap
     is re-evaluated exactly (:func:`isp_jax.design.bayesian.objective`) before it is kept."""
-    state = bayesian.DrawState(name, cand.draw_rows, cand.given_draws, design)
+    state = bayesian.DrawState(name, cand.draw_rows, cand.given_draws, design, cand.draw_info)
     history = [state.value]
     for _ in range(max_passes):
         changed = False

@@ -457,11 +457,12 @@ def _prepare(setup, model, free, noise_arcsec, envelope, given, constraints=None
 def _with_prior_draws(cand: Candidates, dm: DesignModel, prior, given_poses, given) -> None:
     """Set the candidates' (and given poses') rows at the prior's draws, and their mean
     information for the starts (the Bayesian criterion, :mod:`isp_jax.design.bayesian`)."""
+    from isp_jax.design.bayesian import information
     from isp_jax.design.robust import prior_rows
 
     thetas = prior.draw_set()
     draws = prior_rows(dm, thetas, cand.first, cand.second)
-    cand.draw_rows = draws
+    cand.draw_rows, cand.draw_info = draws, information(draws)
     cand.info = np.einsum("skcp,skcq->kpq", draws, draws) / draws.shape[0]
     cand.given_draws = _given_draws(dm, thetas, given_poses, given)
     cand.given_info = cand.given_draws.mean(axis=0)
