@@ -3,6 +3,8 @@
 - :mod:`~isp_jax.design.criteria`: D, A, E, G and the observability indices O1 to O5;
 - :mod:`~isp_jax.design.model`: the model's Jacobian rows at any pose, the envelope;
 - :mod:`~isp_jax.design.exchange`: the modified Fedorov exchange over a candidate set;
+- :mod:`~isp_jax.design.bayesian`: the criterion averaged over a prior's draws, its swaps;
+- :mod:`~isp_jax.design.robust`: a prior on the errors, the rig's limits, a measuring order;
 - :mod:`~isp_jax.design.refine`: gradient refinement of the pose angles, vmapped;
 - :mod:`~isp_jax.design.plan`: ``design(...) -> Design``, baselines, the smallest N.
 

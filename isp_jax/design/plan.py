@@ -21,7 +21,8 @@ Steps (each module says how):
 most the target (:func:`smallest_design`). ``constraints``
 (:class:`isp_jax.design.robust.Constraints`: a prior on the errors, a resolution,
 excluded boxes; every joint's range always) cut the candidates to the poses that stay
-measurable, average the information over the prior, and leave out the refinement.
+measurable, average the criterion over the prior's draws (D and A; E and G: the
+information, :mod:`isp_jax.design.bayesian`), and leave out the refinement.
 """
 
 from __future__ import annotations
