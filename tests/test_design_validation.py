@@ -15,7 +15,9 @@ def test_empirical_spread_at_a_design_matches_the_prediction():
     (the sampling error of an sd from 400 draws is 3.5 %)."""
     noise, n = 4.0, 400
     d = design(n_poses=21, noise_arcsec=noise, restarts=1, refine_steps=0)
-    grid = ij.simulate_grid(noise_arcsec=noise, seed=3, poses=(d.first_rad, d.second_rad))
+    # the grid is only the problem's template (its poses: the readouts are drawn below);
+    # noise-free, since the plan's poses may read within a few noise sd of the field's edge
+    grid = ij.simulate_grid(noise_arcsec=0.0, seed=3, poses=(d.first_rad, d.second_rad))
     problem = ij.build_problem(grid, free=list(d.names), sigma_arcsec=noise)
     rng = np.random.default_rng(21)
     truth = rng.normal(0.0, 40.0, (n, len(d.names)))
