@@ -27,7 +27,7 @@ from isp_jax._textfile import read_user_text
 from isp_jax.apply.calibration import Calibration
 from isp_jax.errors import InputError
 
-__all__ = ["read_angle_table", "poses_from_spec", "poses_for", "pose_table", "PoseTable",
+__all__ = ["read_angle_table", "poses_from_spec", "pose_table", "PoseTable",
            "KNOWN_EXTRA", "UNSOLVED"]  # fmt: skip
 
 #: the non-angle columns of predict's and correct's outputs, skipped when read back
@@ -99,22 +99,6 @@ def poses_from_spec(model: Calibration, spec: str) -> dict[str, np.ndarray]:
         return dict(zip(model.commands, (first, second), strict=True))
     commands = model.setup.pose_commands(first, second)
     return {k: np.asarray(v, dtype=np.float64) for k, v in commands.items()}
-
-
-def poses_for(model: Calibration, spec_or_path: str) -> dict[str, np.ndarray]:
-    """Poses from a CSV file (when ``spec_or_path`` is a file) or a grid spec."""
-    if Path(spec_or_path).is_file():
-        table = read_angle_table(spec_or_path)
-        wanted = {k: v for k, v in table.items() if k in model.commands}
-        if not wanted:
-            raise InputError(f"no command columns; this model reads "
-                             f"{', '.join(c + '_deg' for c in model.commands)}",
-                             path=spec_or_path)  # fmt: skip
-        bad = [k for k, v in wanted.items() if not np.all(np.isfinite(v))]
-        if bad:
-            raise InputError(f"empty or non-finite cells in {bad[0]}_deg", path=spec_or_path)
-        return model.complete(wanted)
-    return poses_from_spec(model, spec_or_path)
 
 
 @dataclass(frozen=True)

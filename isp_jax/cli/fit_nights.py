@@ -27,17 +27,14 @@ def _refuse(args) -> None:
     if given:
         raise InputError(f"{', '.join(given)}: for one night; several nights take --terms and"
                          " --per-night")  # fmt: skip
-    from isp_jax.kinds import get_kind
+    from isp_jax.cli.validation import check_several_nights
 
-    if args.model is not None and not get_kind(args.model).tpoint_names:
-        raise InputError("several nights are fitted with TPOINT's terms (--model tpoint)")
-    if args.terms and args.terms.strip().lower().startswith("auto"):
-        raise InputError("--terms auto selects terms for one night; name the terms")
+    check_several_nights(args, "fitted")
 
 
 def run_nights(args) -> int:
     """Fit ``args.input`` (several pointing runs) as one model (module docstring)."""
-    from isp_jax.data import Grid, load_input
+    from isp_jax.cli.validation import read_nights
     from isp_jax.io.modfile import tpoint_sigmas, write_mod
     from isp_jax.models.tpoint.drift import split_drift
     from isp_jax.outputs import atomic_write_json, check_output_dir, staged_output_dir
@@ -45,12 +42,7 @@ def run_nights(args) -> int:
 
     _refuse(args)
     check_output_dir(args.out)
-    runs = []
-    for path in args.input:
-        source = load_input(path, args.format, setup="altaz")
-        if isinstance(source, Grid):
-            raise InputError("several inputs are nights of pointing runs, not grids", path=path)
-        runs.append(source)
+    runs = read_nights(args)
     pooled = fit_pooled(runs, args.terms, getattr(args, "per_night", None) or "IA,IE")
     result = pooled_json(pooled, args.input, require_arcsec=args.require_arcsec or 60.0)
     n_total = sum(pooled.n_stars)

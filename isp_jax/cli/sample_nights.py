@@ -36,12 +36,9 @@ def _refuse(args) -> None:
     if given:
         raise InputError(f"{', '.join(given)}: for one run; several nights take --terms, "
                          "--walkers, --steps, --burn and --seed")  # fmt: skip
-    from isp_jax.kinds import get_kind
+    from isp_jax.cli.validation import check_several_nights
 
-    if args.model is not None and not get_kind(args.model).tpoint_names:
-        raise InputError("several nights are sampled with TPOINT's terms (--model tpoint)")
-    if args.terms and args.terms.strip().lower().startswith("auto"):
-        raise InputError("--terms auto selects terms for one night; name the terms")
+    check_several_nights(args, "sampled")
     for option in ("steps", "walkers"):
         value = getattr(args, option)
         if value is not None and value < 1:
@@ -65,7 +62,7 @@ def run_nights(args) -> int:
     from isp_jax.apply.calibration import Calibration
     from isp_jax.apply.modelfile import write_model
     from isp_jax.cli.options import print_summary
-    from isp_jax.data import Grid, load_input
+    from isp_jax.cli.validation import read_nights
     from isp_jax.io.modfile import write_mod
     from isp_jax.outputs import (
         atomic_file,
@@ -79,12 +76,7 @@ def run_nights(args) -> int:
 
     _refuse(args)
     out = check_output_dir(args.out)
-    runs = []
-    for path in args.input:
-        source = load_input(path, args.format, setup="altaz")
-        if isinstance(source, Grid):
-            raise InputError("several inputs are nights of pointing runs, not grids", path=path)
-        runs.append(source)
+    runs = read_nights(args)
     steps = args.steps or DEFAULT_STEPS
     post = sample_nights(runs, args.terms, walkers=args.walkers, steps=steps, burn=args.burn,
                          seed=args.seed, progress=_progress(args))  # fmt: skip

@@ -154,3 +154,28 @@ def check_arguments(args: argparse.Namespace, parser: argparse.ArgumentParser) -
     if out is not None:
         check = check_output_file if args.command in FILE_OUTPUTS else check_output_dir
         check(out)
+
+
+def check_several_nights(args: argparse.Namespace, verb: str) -> None:
+    """Several nights are modelled with TPOINT's named terms (``verb``: "fitted",
+    "sampled"): InputError for another ``--model`` or for ``--terms auto``."""
+    from isp_jax.kinds import get_kind
+
+    if args.model is not None and not get_kind(args.model).tpoint_names:
+        raise InputError(f"several nights are {verb} with TPOINT's terms (--model tpoint)")
+    if args.terms and args.terms.strip().lower().startswith("auto"):
+        raise InputError("--terms auto selects terms for one night; name the terms")
+
+
+def read_nights(args: argparse.Namespace) -> list:
+    """The pointing runs ``args.input`` (one night each; ``args.format`` or by content):
+    InputError naming the file when one is a grid."""
+    from isp_jax.data import Grid, load_input
+
+    runs = []
+    for path in args.input:
+        source = load_input(path, args.format, setup="altaz")
+        if isinstance(source, Grid):
+            raise InputError("several inputs are nights of pointing runs, not grids", path=path)
+        runs.append(source)
+    return runs
