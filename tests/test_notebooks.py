@@ -141,3 +141,12 @@ def test_notebook_runs(name):
     nb = _execute(name)
     CHECKS[name](_stream_text(nb))
     assert _figures(nb) >= 1
+
+
+@pytest.mark.parametrize("path", sorted(NOTEBOOKS.glob("*.ipynb")), ids=lambda p: p.name)
+def test_stored_outputs_name_no_path_of_the_machine_that_ran_them(path):
+    """A reader's checkout has no /tmp/isp_jax_..., /work/... or /root/... of ours."""
+    import re
+
+    found = re.findall(r"(?:/tmp/|/work/|/root/|/home/)\S*", path.read_text(encoding="utf-8"))
+    assert not found, found[:3]
