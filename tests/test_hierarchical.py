@@ -173,7 +173,7 @@ def test_unseen_night_bands_at_the_true_population_cover_68_and_95_percent():
     """Each held-out residual is ``N(x^T mu, x^T T x + s^2)`` at the truth: 300 simulated
     nights' residuals (correlated within a night) fall in the bands at the nominal rates."""
     base = load_input(DATA / "auxtel_20220406.dat", None, setup="altaz")
-    rng, post = np.random.default_rng(5), _at_truth()
+    rng, post = np.random.default_rng(5), _at_truth(8)  # identical draws: one Gaussian
     found = [
         H.predict_unseen(post, _simulated_night(base, rng, TRUE_MU + TRUE_TAU * rng.normal(size=5)))
         for _ in range(300)

@@ -102,13 +102,15 @@ class _Layout:
             return (*out, "log_s")
         return (*out, *(f"log_s_{n + 1}" for n in range(self.n_nights)), "lambda", "log_omega")
 
-    def split(self, x):
-        """``tau, s (N,), lambda, omega`` of a sampled vector (``omega`` 0 if shared)."""
+    def split(self, x, xp=jnp):
+        """``tau, s (N,), lambda, omega`` of a sampled vector (``omega`` 0 if shared); ``x``
+        may hold a leading batch axis (draws), ``xp`` is ``jax.numpy`` or ``numpy``."""
         p, n = len(self.terms), self.n_nights
-        tau = jnp.exp(x[:p])
+        tau = xp.exp(x[..., :p])
         if self.noise == "shared":
-            return tau, jnp.full(n, jnp.exp(x[p])), x[p], 0.0 * x[p]
-        return tau, jnp.exp(x[p : p + n]), x[p + n], jnp.exp(x[p + n + 1])
+            s = xp.broadcast_to(xp.exp(x[..., p : p + 1]), (*x.shape[:-1], n))
+            return tau, s, x[..., p], 0.0 * x[..., p]
+        return tau, xp.exp(x[..., p : p + n]), x[..., p + n], xp.exp(x[..., p + n + 1])
 
 
 def _log_prior(layout: _Layout, x, scales):
@@ -207,7 +209,7 @@ class HierarchicalPosterior:
         """The draws as ``mu, tau (n, p)``, ``s (n, N)``, ``lambda, omega (n,)`` (numpy)."""
         draws = self.draws if draws is None else draws
         p = len(self.terms)
-        tau, s, lam, omega = jax.jit(jax.vmap(self.layout.split))(jnp.asarray(draws[:, p:]))
+        tau, s, lam, omega = self.layout.split(np.asarray(draws[:, p:]), np)
         mu = draws[:, :p]
         return {k: np.asarray(v) for k, v in
                 dict(mu=mu, tau=tau, s=s, lam=lam, omega=omega).items()}  # fmt: skip
@@ -225,9 +227,8 @@ class HierarchicalPosterior:
         """Each night's terms: draws ``(n_draws, N, p)`` (Gaussian conditioning per draw plus
         a normal draw of the conditional) and their means ``(N, p)``."""
         part = self.parts()
-        per = jax.vmap(night_terms, in_axes=(None, None, 0, 0, 0))
-        per = jax.jit(jax.vmap(per, in_axes=(0, 0, 0, None, None)))
-        mean, cov = per(part["mu"], part["tau"], part["s"], self.stats["gram"], self.stats["xty"])
+        mean, cov = _night_terms_draws(part["mu"], part["tau"], part["s"], self.stats["gram"],
+                                       self.stats["xty"])  # fmt: skip
         mean, cov = np.asarray(mean), np.asarray(cov)
         chol = np.linalg.cholesky(cov + 1e-12 * np.eye(cov.shape[-1]))
         z = np.random.default_rng(self.seed + 2).standard_normal(mean.shape)
@@ -383,6 +384,9 @@ def _predictive(mu, tau, s, gram_a, xty_a, xb):
     return xb @ mean, jnp.einsum("ij,jk,ik->i", xb, cov, xb) + s**2
 
 
+#: each night's conditional terms at every draw: draws x nights
+_night_terms_draws = jax.jit(jax.vmap(jax.vmap(night_terms, in_axes=(None, None, 0, 0, 0)),
+                                      in_axes=(0, 0, 0, None, None)))  # fmt: skip
 _predictive_draws = jax.jit(jax.vmap(_predictive, in_axes=(0, 0, 0, None, None, None)))
 
 
