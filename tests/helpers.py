@@ -153,3 +153,11 @@ def run_cli(argv, capsys) -> tuple[int, str, str]:
         code = exc.code
     captured = capsys.readouterr()
     return code, captured.err, captured.out
+
+
+def csv_rows(path) -> list[dict[str, str]]:
+    """The data rows of a CSV table the commands write (``#`` comment lines skipped)."""
+    import csv
+
+    with open(path, encoding="utf-8") as f:
+        return list(csv.DictReader(line for line in f if not line.startswith("#")))

@@ -1,11 +1,9 @@
 """The correction loop closes: correct -> predict without hand edits, every row flagged for
 extrapolation and the instrument's field, corrected commands with their uncertainty."""
 
-import csv
-
 import numpy as np
 import pytest
-from helpers import run_cli
+from helpers import csv_rows, run_cli
 
 from isp_jax import build_problem, fit
 from isp_jax.apply.extent import ENVELOPE_KEY
@@ -22,11 +20,6 @@ TRUTH = {"ac_zero_az": -300.0, "ac_zero_el": 40.0, "platform_az_zero": 60.0,
 @pytest.fixture(autouse=True)
 def _no_persistent_cache(monkeypatch):
     monkeypatch.setenv("ISP_JAX_CACHE_DIR", "off")
-
-
-def _rows(path):
-    with open(path, encoding="utf-8") as f:
-        return list(csv.DictReader(line for line in f if not line.startswith("#")))
 
 
 @pytest.fixture(scope="module")
@@ -113,14 +106,14 @@ def test_correct_output_is_a_valid_predict_input_and_the_loop_closes(narrow, tmp
     code = main(["correct", str(folder / "model.json"), "--targets", str(targets),
                  "--out", str(corrected)])  # fmt: skip
     assert code == 3  # row 3 is extrapolated: not presented as fine
-    rows = _rows(corrected)
+    rows = csv_rows(corrected)
     assert [r["status"] for r in rows] == ["ok", "ok", "extrapolated"]
     assert [r["extrapolated"] for r in rows] == ["false", "false", "true"]
     assert all(float(r["platform_az_sd_arcsec"]) > 0 for r in rows)
     predicted = tmp_path / "predicted.csv"
     assert main(["predict", str(folder / "model.json"), "--grid", str(corrected),
                  "--out", str(predicted)]) == 0  # fmt: skip
-    back = _rows(predicted)
+    back = csv_rows(predicted)
     # the CSV keeps 10 decimals of a degree (3.6e-7 arcsec)
     np.testing.assert_allclose([float(r["predicted_az_deg"]) for r in back], [0, 0.2, 0.1],
                                atol=1e-8)  # fmt: skip
@@ -140,7 +133,7 @@ def test_predict_passes_corrects_unsolved_rows_through_with_their_status(narrow,
     corrected = tmp_path / "corrected.csv"
     assert main(["correct", str(folder / "model.json"), "--targets", str(targets),
                  "--out", str(corrected)]) == 3  # fmt: skip
-    status = [r["status"] for r in _rows(corrected)]
+    status = [r["status"] for r in csv_rows(corrected)]
     assert status == ["ok", "no_solution", "ok", "invalid_target"]
     predicted = tmp_path / "predicted.csv"
     capsys.readouterr()
@@ -148,7 +141,7 @@ def test_predict_passes_corrects_unsolved_rows_through_with_their_status(narrow,
                               "--out", str(predicted)], capsys)  # fmt: skip
     assert code == 0
     assert "2 of 4 rows passed through without a prediction" in out + err
-    back = _rows(predicted)
+    back = csv_rows(predicted)
     assert [r["status"] for r in back] == status
     assert [r["turntable_az_deg"] != "" for r in back] == [True, True, True, True]
     for r, solved in zip(back, (True, False, True, False), strict=True):

@@ -1,11 +1,11 @@
 """``isp-jax predict``, ``correct`` and ``apply`` end to end, in process, on saved models."""
 
-import csv
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import csv_rows
 
 from isp_jax import build_problem, fit
 from isp_jax.apply.model import CalibrationModel, load_model
@@ -28,11 +28,6 @@ def _no_persistent_cache(monkeypatch):
     monkeypatch.setenv("ISP_JAX_CACHE_DIR", "off")
 
 
-def _rows(path):
-    with open(path, encoding="utf-8") as f:
-        return list(csv.DictReader(line for line in f if not line.startswith("#")))
-
-
 @pytest.fixture(scope="module")
 def grid_fit(tmp_path_factory):
     folder = tmp_path_factory.mktemp("grid")
@@ -48,7 +43,7 @@ def test_predict_csv_has_the_contract_columns_and_bands(grid_fit):
     out = folder / "pred.csv"
     assert main(["predict", str(folder / "model.json"), "--grid=-20:20:20,-10:10:10",
                  "--out", str(out)]) == 0  # fmt: skip
-    rows = _rows(out)
+    rows = csv_rows(out)
     assert len(rows) == 9
     columns = ["turntable_az_deg", "turntable_el_deg", "platform_az_deg", "platform_el_deg",
                "predicted_az_deg", "predicted_el_deg", "error_az_arcsec",
@@ -76,7 +71,7 @@ def test_correct_round_trip_through_the_cli(grid_fit, tmp_path):
         main(["correct", str(folder / "model.json"), "--targets", str(targets), "--out", str(out)])
         == 3
     )  # fmt: skip  (row 2 lies outside the measured turntable azimuths, row 3 is unreachable)
-    rows = _rows(out)
+    rows = csv_rows(out)
     assert [r["status"] for r in rows] == ["ok", "extrapolated", "invalid_target"]
     assert [r["extrapolated"] for r in rows[:2]] == ["false", "true"]
     assert rows[2]["platform_az_deg"] == ""
@@ -100,7 +95,7 @@ def test_apply_on_its_own_data_reproduces_the_fit_statistics(grid_fit, tmp_path)
             for stat in ("mean", "rms", "max", "min"):
                 got, want = applied["residuals"][ch][stage][stat], fitted[ch][stage][stat]
                 np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
-    rows = _rows(out / "residuals.csv")
+    rows = csv_rows(out / "residuals.csv")
     r = np.array([float(row["residual_az_arcsec"]) for row in rows])
     np.testing.assert_allclose(r, np.asarray(result.residuals)[:63], atol=1e-6)
     assert {row["flagged"] for row in rows} == {"false"}
@@ -122,7 +117,7 @@ def test_mod_file_round_trip_through_load_model_and_apply(tmp_path):
     applied = json.loads((out / "apply.json").read_text(encoding="utf-8"))
     fitted = json.loads((folder / "fit.json").read_text(encoding="utf-8"))
     np.testing.assert_allclose(applied["sky_rms_arcsec"], fitted["sky_rms_arcsec"], rtol=1e-4)
-    rows = _rows(out / "residuals.csv")
+    rows = csv_rows(out / "residuals.csv")
     assert "residual_az_sky_arcsec" in rows[0] and len(rows) == run.n_obs
     # the telescope's inverse: both axes, from the .mod file
     pred = model.predict({"az": np.deg2rad([30.0]), "el": np.deg2rad([45.0])})
@@ -160,5 +155,5 @@ def test_predict_grid_from_a_csv_of_commands(grid_fit, tmp_path):
     out = tmp_path / "pred.csv"
     assert main(["predict", str(folder / "model.json"), "--grid", str(poses),
                  "--out", str(out)]) == 0  # fmt: skip
-    rows = _rows(out)
+    rows = csv_rows(out)
     assert [float(r["platform_az_deg"]) for r in rows] == [-5.0, 5.0]
