@@ -2,6 +2,7 @@ site_name: isp_jax
 site_description: Differentiable calibration of two-axis gimbals in JAX
 docs_dir: docs
 site_dir: site
+use_directory_urls: false  # the site works opened from the file system (file://)
 strict: true
 exclude_docs: |
   hooks.py

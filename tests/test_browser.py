@@ -39,6 +39,20 @@ _IMAGES_JS = (
     "tail: i.src.slice(-80)})), "
     "overflow: document.documentElement.scrollWidth - document.documentElement.clientWidth})"
 )
+# Every word of every table cell whose letters the browser laid out on more than one line
+# (a number or a unit cut mid-word: "-815.<br>30", "arcs<br>ec").
+_BROKEN_WORDS_JS = r"""JSON.stringify(Array.from(document.querySelectorAll('td,th')).flatMap(cell => {
+  const out = [], walk = document.createTreeWalker(cell, NodeFilter.SHOW_TEXT);
+  for (let node = walk.nextNode(); node; node = walk.nextNode()) {
+    for (const m of node.data.matchAll(/\S+/g)) {
+      const range = document.createRange();
+      range.setStart(node, m.index); range.setEnd(node, m.index + m[0].length);
+      const tops = new Set(Array.from(range.getClientRects(), r => Math.round(r.top)));
+      if (tops.size > 1) out.push(m[0]);
+    }
+  }
+  return out;
+}))"""
 
 
 def _chromium() -> str | None:
@@ -144,8 +158,9 @@ def _errors(events: list[dict]) -> list[str]:
     return out
 
 
-def render(binary: str, page: Path) -> tuple[dict, list[str]]:
-    """Load ``page`` in a fresh headless browser: (images and overflow, errors logged)."""
+def render(binary: str, page: Path, expression: str = _IMAGES_JS) -> tuple[dict, list[str]]:
+    """Load ``page`` in a fresh headless browser: (the JSON value of ``expression``, by
+    default its images and overflow; errors logged)."""
     with tempfile.TemporaryDirectory(prefix="isp-jax-chromium-") as profile:
         browser = _DevTools(binary, Path(profile))
         try:
@@ -159,7 +174,7 @@ def render(binary: str, page: Path) -> tuple[dict, list[str]]:
             browser.wait_for("Page.loadEventFired")
             browser.drain(0.5)
             result = browser.call(
-                "Runtime.evaluate", {"expression": _IMAGES_JS, "returnByValue": True},
+                "Runtime.evaluate", {"expression": expression, "returnByValue": True},
                 session=session,
             )  # fmt: skip
             state = json.loads(result["result"]["value"])
@@ -211,6 +226,19 @@ def test_fit_report_renders_in_chromium_with_every_image_decoded(chromium, tmp_p
         assert img["complete"] and img["width"] > 300 and img["height"] > 200, img
         assert img["src"].startswith("data:image/png;base64,")
     assert state["overflow"] <= 0  # long provenance lines wrap: no horizontal scrolling
+    broken, _ = render(chromium, alone / "report.html", _BROKEN_WORDS_JS)
+    assert broken == []  # no number, unit or header of a table cut mid-word
+
+
+def test_the_word_checker_sees_a_cell_cut_mid_word(chromium, tmp_path):
+    """The control of the check above: a narrow cell that may break anywhere is caught."""
+    page = tmp_path / "narrow.html"
+    page.write_text(
+        '<!DOCTYPE html><html><body><table><tr><td style="width:2em;overflow-wrap:anywhere">'
+        "-815.30 arcsec</td></tr></table></body></html>"
+    )
+    broken, _ = render(chromium, page, _BROKEN_WORDS_JS)
+    assert "-815.30" in broken or "arcsec" in broken
 
 
 def _docs_home(tmp_path: Path) -> Path:

@@ -55,3 +55,23 @@ def test_the_python_example_runs_as_written(tmp_path):
     lines = proc.stdout.splitlines()
     assert lines[0].startswith("trusted: True")
     assert any(line.startswith("ac_zero_az") and "arcsec" in line for line in lines[1:])
+
+
+def test_the_readme_says_where_the_command_lives_and_how_long_make_takes():
+    """After ``make demo`` the command is in ``.venv/bin/``: the README says so (activation
+    or the path) before its first command-line example, and gives ``make test``/``make docs``
+    a time hint."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    before_cli = readme.split("\n## From the command line\n", 1)[0]
+    assert "source .venv/bin/activate" in before_cli and ".venv/bin/isp-jax" in before_cli
+    assert re.search(r"make test .*minutes", before_cli)
+    assert re.search(r"`make docs`[^.]*minutes", readme)
+
+
+def test_isp_jax_version_prints_the_package_version():
+    from isp_jax import __version__
+
+    proc = subprocess.run([sys.executable, "-m", "isp_jax", "--version"], env=_env(),
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == f"isp-jax {__version__}"

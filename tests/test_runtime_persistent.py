@@ -110,3 +110,21 @@ def test_an_unwritable_folder_that_was_asked_for_warns_and_runs(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "cannot be written" in proc.stderr and "ISP_JAX_CACHE_DIR=off" in proc.stderr
     assert proc.stdout.split()[-1] == "None"
+
+
+def test_the_default_folder_follows_xdg_cache_home(monkeypatch, tmp_path):
+    """No ``$ISP_JAX_CACHE_DIR``: the platform's cache folder, ``$XDG_CACHE_HOME`` (a
+    relative one is invalid by the XDG rules and ignored), else ``~/.cache``."""
+    from pathlib import Path
+
+    from isp_jax.runtime.persistent import cache_folder
+
+    monkeypatch.delenv("ISP_JAX_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert cache_folder() == tmp_path / "isp_jax" / "jax"
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/cache")
+    assert cache_folder() == Path.home() / ".cache" / "isp_jax" / "jax"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert cache_folder() == Path.home() / ".cache" / "isp_jax" / "jax"
+    monkeypatch.setenv("ISP_JAX_CACHE_DIR", "off")
+    assert cache_folder() is None

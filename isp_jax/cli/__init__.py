@@ -64,6 +64,7 @@ def _build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         description="Calibration and parameter identification of two-axis gimbals "
         "(turntable + autocollimator ISP grids, alt-az pointing runs).",
     )
+    parser.add_argument("--version", action="version", version=f"isp-jax {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in _wanted(argv):
         try:
@@ -74,6 +75,12 @@ def _build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
             continue
         add_summary_options(module.add_parser(sub))  # --quiet, --json on every command
     return parser
+
+
+def _version() -> str:
+    from isp_jax import __version__
+
+    return __version__
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -47,7 +47,8 @@ Exit codes: 0 success (verdict trusted), 2 bad input (nothing written), 3 the
 fit did not converge or its result is NOT TRUSTED (results written, with the
 reasons). --out DIR is replaced whole; a non-empty DIR that is not an isp-jax
 result (no isp-jax.json) is refused. Compiled and traced programs are kept across runs in
-$ISP_JAX_CACHE_DIR (default ~/.cache/isp_jax/jax; set it to "off" to disable)."""
+$ISP_JAX_CACHE_DIR (default $XDG_CACHE_HOME/isp_jax/jax, else ~/.cache/isp_jax/jax; set
+it to "off" to disable)."""
 
 
 def _add_model_options(parser) -> None:

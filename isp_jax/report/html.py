@@ -30,7 +30,10 @@ _CSS = (
     "padding:0.2em 0.6em;text-align:right}td:first-child,th:first-child{text-align:left}"
     "pre{background:#f4f4f4;padding:0.6em;white-space:pre-wrap;overflow-wrap:anywhere}"
     "img{max-width:100%;height:auto}code{background:#f4f4f4;overflow-wrap:anywhere}"
-    "p,li,td,th,figcaption{overflow-wrap:anywhere}"
+    "p,li,figcaption{overflow-wrap:anywhere}"
+    # A table is sized to its cells' whole words (a number or a unit is never cut); one
+    # wider than the page scrolls in its own box instead of the page.
+    ".table{overflow-x:auto}td,th{overflow-wrap:normal}"
 )
 # Only inline styles and embedded images: a report that tried to fetch anything
 # (a script, a font, a linked file) would show it as a console error.
@@ -60,7 +63,8 @@ def _table_html(rows: list[str]) -> str:
     body = "".join(
         "<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in cells(r)) + "</tr>" for r in rows[2:]
     )
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    table = f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    return f'<div class="table">{table}</div>'
 
 
 def _data_uri(path: Path) -> str | None:

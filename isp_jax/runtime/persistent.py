@@ -1,7 +1,8 @@
 """The caches kept across processes, on by default: JAX's persistent compilation cache and
 this package's exported programs (:mod:`isp_jax.runtime.kept`), in one folder.
 
-The folder is ``$ISP_JAX_CACHE_DIR``, else ``~/.cache/isp_jax/jax``. ``import isp_jax``
+The folder is ``$ISP_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/isp_jax/jax`` (the XDG base
+directory convention: ``~/.cache`` when that variable is unset or relative). ``import isp_jax``
 turns both caches on there (:func:`enable_default_cache`) when the folder can be created
 and written, so that a second Python process, like a second ``isp-jax`` run, loads its
 compiled programs instead of compiling them. The switch:
@@ -39,9 +40,14 @@ _OFF = ("", "off", "0", "no", "false")
 
 
 def cache_folder() -> Path | None:
-    """The folder the environment asks for (``$ISP_JAX_CACHE_DIR`` or the default), or None
-    when it says ``off``."""
-    folder = os.environ.get(CACHE_ENV, str(Path.home() / ".cache" / "isp_jax" / "jax"))
+    """The folder the environment asks for (``$ISP_JAX_CACHE_DIR``, else under the user's
+    cache folder ``$XDG_CACHE_HOME``), or None when it says ``off``."""
+    folder = os.environ.get(CACHE_ENV)
+    if folder is None:
+        # XDG: a relative $XDG_CACHE_HOME is invalid and is ignored
+        xdg = os.environ.get("XDG_CACHE_HOME", "")
+        base = Path(xdg) if os.path.isabs(xdg) else Path.home() / ".cache"
+        return base / "isp_jax" / "jax"
     return None if folder.strip().lower() in _OFF else Path(folder).expanduser()
 
 
