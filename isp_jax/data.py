@@ -615,6 +615,18 @@ def _parse_range(part: str, axis: str, limit: float, spec: str) -> np.ndarray:
     return start + step * np.arange(n)
 
 
+def grid_spec_axes(spec: str) -> tuple[np.ndarray, np.ndarray]:
+    """``"AZ0:AZ1:STEP,EL0:EL1:STEP"`` -> the two axes' values (degrees, inclusive)."""
+    parts = spec.replace(" ", "").split(",")
+    if len(parts) != 2:
+        raise InputError(f"grid spec {spec!r} must be 'paper' or AZ0:AZ1:STEP,EL0:EL1:STEP")
+    az_deg = _parse_range(parts[0], "azimuth", 360.0, spec)
+    el_deg = _parse_range(parts[1], "elevation", 90.0, spec)
+    if az_deg.size * el_deg.size > MAX_SPEC_POSES:
+        raise InputError(f"grid spec {spec!r}: {az_deg.size * el_deg.size} poses is too many")
+    return az_deg, el_deg
+
+
 def parse_grid_spec(spec: str) -> tuple[np.ndarray, np.ndarray]:
     """``"AZ0:AZ1:STEP,EL0:EL1:STEP"`` (degrees, inclusive) or ``"paper"`` -> poses, radians.
 
@@ -625,13 +637,7 @@ def parse_grid_spec(spec: str) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"spec must be a str, got {type(spec).__name__}")
     if spec.strip().lower() == "paper":
         return paper_poses()
-    parts = spec.replace(" ", "").split(",")
-    if len(parts) != 2:
-        raise InputError(f"grid spec {spec!r} must be 'paper' or AZ0:AZ1:STEP,EL0:EL1:STEP")
-    az_deg = _parse_range(parts[0], "azimuth", 360.0, spec)
-    el_deg = _parse_range(parts[1], "elevation", 90.0, spec)
-    if az_deg.size * el_deg.size > MAX_SPEC_POSES:
-        raise InputError(f"grid spec {spec!r}: {az_deg.size * el_deg.size} poses is too many")
+    az_deg, el_deg = grid_spec_axes(spec)
     el_grid, az_grid = np.meshgrid(el_deg, az_deg, indexing="ij")
     return _deg_to_rad(az_grid.ravel()), _deg_to_rad(el_grid.ravel())
 

@@ -45,6 +45,11 @@ def test_predict_csv_has_the_contract_columns_and_bands(grid_fit):
                  "--out", str(out)]) == 0  # fmt: skip
     rows = csv_rows(out)
     assert len(rows) == 9
+    # the same spec after a space, as a user types it: a value, not an unknown option
+    spaced = folder / "pred_spaced.csv"
+    assert main(["predict", str(folder / "model.json"), "--grid", "-20:20:20,-10:10:10",
+                 "--out", str(spaced)]) == 0  # fmt: skip
+    assert csv_rows(spaced) == rows
     columns = ["turntable_az_deg", "turntable_el_deg", "platform_az_deg", "platform_el_deg",
                "predicted_az_deg", "predicted_el_deg", "error_az_arcsec",
                "error_el_arcsec"]  # fmt: skip

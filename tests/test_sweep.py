@@ -233,3 +233,21 @@ def test_same_code_under_jax_distributed_two_processes(tmp_path):
     ref = pose_surface("gap_az", np.linspace(-40, 40, 13), np.linspace(-20, 20, 7), chunk_size=10)
     for out in outs:
         np.testing.assert_array_equal(np.load(out), ref)
+
+
+def test_cli_sweep_grid_spec_is_the_grid_syntax_of_every_command(tmp_path):
+    """``--grid A:B:STEP,C:D:STEP`` (steps, negative values written plainly, as predict's
+    and simulate's) gives the same axes as the count form it replaces."""
+    out = tmp_path / "s"
+    rc = main(["sweep", "--quantity", "eta", "--grid", "-10:10:5,-5:5:5", "--out", str(out)])
+    assert rc == 0
+    data = np.load(out / "sweep.npz")
+    np.testing.assert_allclose(data["omega_deg"], np.arange(-10.0, 10.1, 5.0))
+    np.testing.assert_allclose(data["alpha_deg"], [-5.0, 0.0, 5.0])
+    assert data["surface"].shape == (3, 5)
+
+
+def test_cli_sweep_grid_and_counts_together_are_refused(tmp_path, capsys):
+    argv = ["sweep", "--grid", "-10:10:5,-5:5:5", "--omega", "-10:10:5", "--out", str(tmp_path / "x")]
+    assert main(argv) == 2
+    assert "--grid gives both axes" in capsys.readouterr().err

@@ -37,8 +37,8 @@ def add_parser(subparsers):
     parser.add_argument("model", metavar="MODEL", help="model.json or a TPOINT .mod file")
     parser.add_argument(
         "--grid", metavar="A0:A1:STEP,B0:B1:STEP", default=None,
-        help="the grid of the two envelope commands (degrees; write --grid=SPEC when it "
-        "starts with '-'); default the measured envelope",
+        help="the grid of the two envelope commands (degrees, negative values as written: "
+        "-40:40:20,-20:10:15); default the measured envelope",
     )  # fmt: skip
     parser.add_argument(
         "--step-deg", type=float, default=1.0,

@@ -41,8 +41,8 @@ def add_parser(subparsers):
     )  # fmt: skip
     parser.add_argument("model", metavar="MODEL", help="model.json or a TPOINT .mod file")
     parser.add_argument("--grid", required=True, metavar="SPEC|CSV",
-                        help="grid spec AZ0:AZ1:STEP,EL0:EL1:STEP (deg; write --grid=SPEC when "
-                        "it starts with '-') or 'paper', or a CSV file with <command>_deg "
+                        help="grid spec AZ0:AZ1:STEP,EL0:EL1:STEP (deg, negative values as written: "
+                        "-40:40:20,-20:10:15) or 'paper', or a CSV file with <command>_deg "
                         "columns")  # fmt: skip
     parser.add_argument("--method", choices=("auto", "linear", "draws"), default="auto",
                         help="bands by linear propagation of the covariance or from the "

@@ -25,7 +25,9 @@ The pose is the paper's calibration: turntable at (Ω, α), platform commanded t
 (-Ω, -α); for another setup (--setup) Ω and α are its two envelope commands (for
 'altaz' the commanded azimuth and elevation), and the figure's axes name them.
 The evaluation is vmapped, chunked and sharded over all local JAX devices.
-Write a range that starts with a minus sign with '=': --omega=-30:30:61.
+The poses: --grid OMEGA0:OMEGA1:STEP,ALPHA0:ALPHA1:STEP (degrees, a step, as the grid
+specs of simulate, predict and export), or --omega/--alpha DEG0:DEG1:N (a count of
+points, the older spelling), not both.
 
 quantities (unit):
   eta         η of eq. 34 (deg)
@@ -50,12 +52,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="what to evaluate (see the list above for units; default eta)",
     )  # fmt: skip
     parser.add_argument(
-        "--omega", default="-40:40:161", metavar="DEG0:DEG1:N",
+        "--grid", default=None, metavar="OMEGA0:OMEGA1:STEP,ALPHA0:ALPHA1:STEP",
+        help="the poses as a grid spec, a step per axis as every other command's --grid "
+        "(degrees, e.g. -40:40:0.5,-20:20:0.5); instead of --omega and --alpha",
+    )  # fmt: skip
+    parser.add_argument(
+        "--omega", default=None, metavar="DEG0:DEG1:N",
         help="turntable azimuth Ω axis: N points from DEG0 to DEG1 inclusive, degrees "
         "(default -40:40:161, Figure 7's range)",
     )  # fmt: skip
     parser.add_argument(
-        "--alpha", default="-20:20:81", metavar="DEG0:DEG1:N",
+        "--alpha", default=None, metavar="DEG0:DEG1:N",
         help="turntable elevation α axis: N points from DEG0 to DEG1 inclusive, degrees "
         "(default -20:20:81)",
     )  # fmt: skip
@@ -92,6 +99,18 @@ def parse_range(text: str, option: str) -> np.ndarray:
     return np.linspace(start, stop, n)
 
 
+def _axes(args) -> tuple[np.ndarray, np.ndarray]:
+    """Ω and α (degrees) from --grid (steps) or --omega/--alpha (counts)."""
+    if args.grid is not None:
+        if args.omega is not None or args.alpha is not None:
+            raise InputError("--grid gives both axes: leave out --omega and --alpha")
+        from isp_jax.data import grid_spec_axes
+
+        return grid_spec_axes(args.grid)
+    return (parse_range(args.omega or "-40:40:161", "--omega"),
+            parse_range(args.alpha or "-20:20:81", "--alpha"))  # fmt: skip
+
+
 def run(args) -> int:
     from isp_jax.data import MAX_SPEC_POSES
     from isp_jax.models.setups import load_setup
@@ -101,7 +120,7 @@ def run(args) -> int:
     from isp_jax.sweep import QUANTITIES, pose_surface
 
     check_output_dir(args.out)
-    omega, alpha = parse_range(args.omega, "--omega"), parse_range(args.alpha, "--alpha")
+    omega, alpha = _axes(args)
     if omega.size * alpha.size > MAX_SPEC_POSES:
         raise InputError(
             f"--omega x --alpha: {omega.size} x {alpha.size} = {omega.size * alpha.size} poses "

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 from dataclasses import dataclass
 
 from isp_jax.errors import InputError
@@ -88,9 +89,19 @@ MAX_DRAWS = 50_000_000
 FILE_OUTPUTS = ("simulate", "predict", "correct")
 
 
+_NEGATIVE_VALUE = re.compile(r"^-\.?\d")
+
+
 class OneLineParser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose errors (an unknown option, ``--seed inf``) are one line
     on stderr and exit 2, as every other bad input (the usage is in ``--help``)."""
+
+    def _parse_optional(self, arg_string: str):
+        # A value that starts with a minus and a digit (``-40:40:20,-20:10:15``, ``-5``) is
+        # a value, never an option: no option of isp-jax is spelled that way.
+        if _NEGATIVE_VALUE.match(arg_string):
+            return None
+        return super()._parse_optional(arg_string)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
