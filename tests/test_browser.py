@@ -41,8 +41,8 @@ _IMAGES_JS = (
 )
 # Every word of every table cell whose letters the browser laid out on more than one line
 # (a number or a unit cut mid-word: "-815.<br>30", "arcs<br>ec").
-_BROKEN_WORDS_JS = r"""JSON.stringify(Array.from(document.querySelectorAll('td,th')).flatMap(cell => {
-  const out = [], walk = document.createTreeWalker(cell, NodeFilter.SHOW_TEXT);
+_BROKEN_WORDS_JS = r"""JSON.stringify(Array.from(document.querySelectorAll('td,th')).flatMap(c => {
+  const out = [], walk = document.createTreeWalker(c, NodeFilter.SHOW_TEXT);
   for (let node = walk.nextNode(); node; node = walk.nextNode()) {
     for (const m of node.data.matchAll(/\S+/g)) {
       const range = document.createRange();

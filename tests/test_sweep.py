@@ -248,6 +248,7 @@ def test_cli_sweep_grid_spec_is_the_grid_syntax_of_every_command(tmp_path):
 
 
 def test_cli_sweep_grid_and_counts_together_are_refused(tmp_path, capsys):
-    argv = ["sweep", "--grid", "-10:10:5,-5:5:5", "--omega", "-10:10:5", "--out", str(tmp_path / "x")]
+    both = ["--grid", "-10:10:5,-5:5:5", "--omega", "-10:10:5"]
+    argv = ["sweep", *both, "--out", str(tmp_path / "x")]
     assert main(argv) == 2
     assert "--grid gives both axes" in capsys.readouterr().err

@@ -367,6 +367,26 @@ def fields_from_mod(path, *, latitude_deg: float | None = None) -> dict:
     )  # fmt: skip
 
 
+def fields_from_katpoint(path) -> dict:
+    """A TPOINT alt-az model's fields from katpoint's ``PointingModel`` file (config file or
+    description line; :mod:`isp_jax.io.katpoint`): the nonzero parameters as TPOINT terms,
+    no covariance (katpoint's files carry none). InputError for a parameter without one."""
+    from isp_jax.io.katpoint import katpoint_to_tpoint, read_katpoint
+
+    params, header = read_katpoint(path)
+    try:
+        names, values = katpoint_to_tpoint(params)
+    except InputError as exc:
+        raise InputError(str(exc), path=path) from None
+    if not names:
+        raise InputError("every katpoint parameter is zero: no model", path=path)
+    return dict(
+        kind="tpoint", setup=None, names=names, values=np.array(values), fixed={},
+        covariance=None, mount="altaz", latitude_rad=0.0, statistics={},
+        provenance={"source": str(path), "from": "katpoint PointingModel", "header": header},
+    )  # fmt: skip
+
+
 def _is_json(text: str) -> bool:
     try:
         json.loads(text)
@@ -376,7 +396,8 @@ def _is_json(text: str) -> bool:
 
 
 def read_model_fields(path: str | os.PathLike, *, latitude_deg: float | None = None) -> dict:
-    """The fields of a saved calibration: ``model.json`` (JSON content) or a ``.mod`` file.
+    """The fields of a saved calibration: ``model.json`` (JSON content), a ``.mod`` file or
+    katpoint's ``PointingModel`` (a ``[params]`` section, or a ``.katpoint`` file).
 
     ``latitude_deg`` is used by equatorial ``.mod`` files only (``model.json`` stores it);
     they need it.
@@ -385,6 +406,10 @@ def read_model_fields(path: str | os.PathLike, *, latitude_deg: float | None = N
 
     path = Path(path)
     text = read_user_text(path, "a model (model.json or TPOINT .mod)", latin1_fallback=True)
+    from isp_jax.io.katpoint import is_katpoint_text
+
+    if path.suffix.lower() == ".katpoint" or is_katpoint_text(text):
+        return fields_from_katpoint(path)
     if text.lstrip()[:1] in ("{", "[") or (path.suffix.lower() == ".json" and _is_json(text)):
         try:
             obj = json.loads(text)

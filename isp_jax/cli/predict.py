@@ -41,9 +41,9 @@ def add_parser(subparsers):
     )  # fmt: skip
     parser.add_argument("model", metavar="MODEL", help="model.json or a TPOINT .mod file")
     parser.add_argument("--grid", required=True, metavar="SPEC|CSV",
-                        help="grid spec AZ0:AZ1:STEP,EL0:EL1:STEP (deg, negative values as written: "
-                        "-40:40:20,-20:10:15) or 'paper', or a CSV file with <command>_deg "
-                        "columns")  # fmt: skip
+                        help="grid spec AZ0:AZ1:STEP,EL0:EL1:STEP (deg, negative values as "
+                        "written: -40:40:20,-20:10:15) or 'paper', or a CSV file with "
+                        "<command>_deg columns")  # fmt: skip
     parser.add_argument("--method", choices=("auto", "linear", "draws"), default="auto",
                         help="bands by linear propagation of the covariance or from the "
                         "posterior draws (auto: draws when the model has them)")  # fmt: skip

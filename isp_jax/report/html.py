@@ -33,7 +33,7 @@ _CSS = (
     "p,li,figcaption{overflow-wrap:anywhere}"
     # A table is sized to its cells' whole words (a number or a unit is never cut); one
     # wider than the page scrolls in its own box instead of the page.
-    ".table{overflow-x:auto}td,th{overflow-wrap:normal}"
+    ".table{overflow-x:auto}td,th,td code,th code{overflow-wrap:normal}"
 )
 # Only inline styles and embedded images: a report that tried to fetch anything
 # (a script, a font, a linked file) would show it as a console error.

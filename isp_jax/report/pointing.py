@@ -235,6 +235,23 @@ def _tpoint_values(result) -> tuple[list[str], list[float], list[float] | None]:
     return list(values), [float(v) for v in values.values()], sig
 
 
+def _write_katpoint(out_dir, names, values, fixed, run, mount, drifts) -> str | None:
+    """``model.katpoint`` (katpoint's ``PointingModel``, :mod:`isp_jax.io.katpoint`) of an
+    alt-az model whose every term has a katpoint parameter; the report's line about it."""
+    from isp_jax.io.katpoint import TERMS, write_katpoint
+
+    if mount.equatorial or drifts:
+        return None
+    every = {**dict(zip(names, values, strict=True)), **dict(fixed)}
+    missing = [n for n in every if n.upper() not in TERMS]
+    if missing:
+        return (f"No `model.katpoint`: katpoint's PointingModel has no parameter for "
+                f"{', '.join(missing)}.")  # fmt: skip
+    header = {"source": Path(str(run.source)).name, "caption": run.caption}
+    write_katpoint(out_dir / "model.katpoint", list(every), list(every.values()), header)
+    return "The model is also written as katpoint's PointingModel (P1...P22): `model.katpoint`."
+
+
 def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str], dict]:
     """Figures, report sections, fit.json additions and ``model.mod`` of a pointing-run fit.
 
@@ -298,6 +315,7 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
             rms_arcsec=stats["sky_rms_arcsec"],
             order=order,
         )
+    katpoint_note = _write_katpoint(out_dir, names, values, problem.fixed, run, mount, drifts)
     loo = _loo(run, result)
     title = "TPOINT-style coefficients" + (
         ""
@@ -318,6 +336,8 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
                   f" ({', '.join(drifts)}); `model.json` holds the model.", ""]  # fmt: skip
     else:
         lines += ["", "The model is also written as a TPOINT model file: `model.mod`.", ""]
+    if katpoint_note:
+        lines += [katpoint_note, ""]
     lines += [*outliers_markdown(outliers).splitlines(), ""]
     extra = {
         k: (int(v) if isinstance(v, int) else (float(v) if np.isfinite(v) else None))
@@ -326,6 +346,8 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo}
     if not drifts:  # else model.json stays the model file
         extra["model_file"] = "model.mod"
+    if (out_dir / "model.katpoint").is_file():
+        extra["katpoint_file"] = "model.katpoint"
     selection = problem.meta.get("selection")
     if selection:
         extra |= selection
