@@ -10,7 +10,11 @@
   (``notebooks/make_notebooks.py`` runs them); a notebook with a code cell that was
   not run, or that stored an error, fails the build.
 - The guides' shell blocks call ``isp-jax``: the interpreter's ``bin`` folder is put
-  first on ``PATH``, and JAX's persistent compilation cache is turned on.
+  first on ``PATH``, and JAX's persistent compilation cache is turned on (in
+  :func:`isp_jax.runtime.persistent.cache_folder`, which follows ``XDG_CACHE_HOME``).
+- The guides' temporary files (``tempfile``, in the build process and in the shell
+  blocks) go to ``out/docs-tmp`` of the checkout, removed after the build: nothing is
+  left in the system's temporary folder.
 - The build shows its progress (pages built, the time left) on standard error when that
   is a terminal (:func:`isp_jax._progress.progress`): executing the guides takes minutes.
 """
@@ -22,7 +26,9 @@ import html
 import json
 import os
 import re
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 from mkdocs.structure.files import File
@@ -60,6 +66,8 @@ SUBPACKAGES = {
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ROOT / "notebooks"
 TUTORIALS = "tutorials"
+#: the build's temporary folder (module docstring)
+TMP = ROOT / "out" / "docs-tmp"
 
 
 # Sphinx roles in docstrings (:class:`~isp_jax.Problem`) as they render in Markdown
@@ -73,9 +81,14 @@ def on_config(config):
     os.environ.setdefault("MPLBACKEND", "Agg")  # the guides draw figures, no screen
     bin_dir = str(Path(sys.executable).parent)  # isp-jax of this interpreter, for sh blocks
     os.environ["PATH"] = os.pathsep.join([bin_dir, os.environ.get("PATH", "")])
-    folder = os.environ.get("ISP_JAX_CACHE_DIR", str(Path.home() / ".cache" / "isp_jax" / "jax"))
-    if folder.strip().lower() not in ("", "off", "0", "no"):
-        jax.config.update("jax_compilation_cache_dir", folder)
+    from isp_jax.runtime.persistent import cache_folder
+
+    TMP.mkdir(parents=True, exist_ok=True)
+    os.environ["TMPDIR"] = str(TMP)  # the shell blocks' and this process's temporary files
+    tempfile.tempdir = None  # tempfile reads TMPDIR again
+    folder = cache_folder()
+    if folder is not None:
+        jax.config.update("jax_compilation_cache_dir", str(folder))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return config
@@ -197,6 +210,7 @@ _BAR: list = []
 
 
 def on_post_build(config):
+    shutil.rmtree(TMP, ignore_errors=True)
     for bar in _BAR:
         bar.close()
     _BAR.clear()

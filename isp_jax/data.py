@@ -16,6 +16,11 @@ opposite of the turntable angles. The unit is part of each column name (``_deg``
 Either readout column may be absent, and an empty readout cell means "not
 measured" (NaN in the :class:`Grid`, masked out of fits).
 
+A joint with backlash (its setup's ``encoder = ["backlash", ...]``) needs the direction it
+last moved in at each pose: the column ``<command>_dir`` (``+1`` or ``-1``, ``0`` unknown;
+no unit), or, without that column, the command history in file order (the measurement order,
+:func:`directions_from_history`).
+
 Inside the library every angle is float64 radians. Decimal text is converted
 to radians with one correctly rounded step (exact decimal arithmetic with a
 50-digit pi), and :func:`write_grid` writes the shortest decimal that converts
@@ -53,6 +58,7 @@ __all__ = [
     "sniff_format",
     "require_enough",
     "READOUT_COLUMNS",
+    "directions_from_history",
 ]
 
 READOUT_COLUMNS = ("readout_az", "readout_el")
@@ -94,6 +100,8 @@ class Grid:
         source: where the grid came from (file path or a description).
         comments: the file's ``#`` comment lines, without the ``#``.
         lines: the file line of each pose (1-based), for messages.
+        directions: ``<command>_dir`` -> the direction of the joint's last motion at each
+            pose (+1, -1; 0 unknown), for the joints with backlash; empty otherwise.
 
     Two grids are equal (``==``) when they hold the same commands, readouts (bit for
     bit, NaN equal to NaN) and comments; ``source`` and ``lines`` are not compared.
@@ -105,6 +113,7 @@ class Grid:
     source: str = "<memory>"
     comments: tuple[str, ...] = ()
     lines: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    directions: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self):
         if not isinstance(self.commands, Mapping) or not self.commands:
@@ -133,6 +142,13 @@ class Grid:
             lines = np.arange(1, n[0] + 1, dtype=np.int64)
         object.__setattr__(self, "lines", lines)
         object.__setattr__(self, "comments", tuple(self.comments))
+        directions = {str(k): _as_column(v, f"directions[{k!r}]")
+                      for k, v in dict(self.directions).items()}  # fmt: skip
+        for name, value in directions.items():
+            if value.shape != n or not np.all(np.isin(value, (-1.0, 0.0, 1.0))):
+                raise InputError(f"Grid.directions[{name!r}] must be +1, -1 or 0 at each of "
+                                 f"the {n[0]} poses")  # fmt: skip
+        object.__setattr__(self, "directions", directions)
 
     @classmethod
     def from_poses(
@@ -195,6 +211,10 @@ class Grid:
         if self.comments != other.comments or list(self.commands) != list(other.commands):
             return False
         if not all(_same(self.commands[k], other.commands[k]) for k in self.commands):
+            return False
+        if list(self.directions) != list(other.directions) or not all(
+            _same(v, other.directions[k]) for k, v in self.directions.items()
+        ):
             return False
         return all(_same(getattr(self, n), getattr(other, n)) for n in READOUT_COLUMNS)
 
@@ -328,6 +348,9 @@ def _parse_header(cells: list[str], setup: Setup, *, path, line: int):
         if name == ORDER_COLUMN:  # a design's measurement order: read, not used
             columns.append((name, name, None))
             continue
+        if name in setup.direction_commands:  # a backlash joint's direction: +1 or -1
+            columns.append((name, name, "dir"))
+            continue
         base, unit = _split_column(name, known, path=path, line=line)
         if base in seen:
             raise InputError(
@@ -430,6 +453,12 @@ def _parse_rows(columns, rows, path) -> dict[str, np.ndarray]:
         if len(cells) != len(columns):
             raise InputError(f"{len(cells)} cells for {len(columns)} columns", path=path, line=line)
         for cell, (name, base, unit) in zip(cells, columns, strict=True):
+            if unit == "dir":
+                if cell.strip() not in ("1", "+1", "-1", "0"):
+                    raise InputError(f"{cell!r} is not a direction: +1, -1 (0: unknown)",
+                                     path=path, line=line, column=name)  # fmt: skip
+                values[base][i] = float(cell)
+                continue
             if unit is None:  # the order column: a number or empty
                 try:
                     values[base][i] = float(cell) if cell.strip() else math.nan
@@ -518,14 +547,36 @@ def read_grid(path: str | os.PathLike, setup: Setup | str = "paper") -> Grid:
     names = {base: name for name, base, _ in columns}
     _check_ranges(values, names, lines, path, setup)
     commands = setup.complete_commands({c: values[c] for c in setup.commands if c in values})
-    _check_duplicates(np.stack(list(commands.values()), axis=1), lines, path)
+    directions = {
+        j.direction_command: values.get(j.direction_command,
+                                        directions_from_history(commands[j.command]))
+        for j in setup.joints if j.direction_command
+    }  # fmt: skip
+    _check_duplicates(np.stack([*commands.values(), *directions.values()], axis=1), lines, path)
     return Grid(
         commands,
         *(values.get(b) for b in READOUT_COLUMNS),
         source=str(path),
         comments=comments,
         lines=lines,
+        directions=directions,
     )
+
+
+def directions_from_history(command: np.ndarray) -> np.ndarray:
+    """The direction a joint last moved in to reach each pose, from its commands in the
+    order measured: the sign of the change from the pose before; where it did not move,
+    the direction before; the first pose takes the direction of the first move (a joint
+    that never moves: 0, the middle of its dead band)."""
+    step = np.sign(np.diff(np.asarray(command, dtype=np.float64)))
+    moves = np.flatnonzero(step)
+    if moves.size == 0:
+        return np.zeros(len(command))
+    out = np.empty(len(command))
+    out[0] = step[moves[0]]
+    for i, s in enumerate(step, start=1):
+        out[i] = s if s != 0 else out[i - 1]
+    return out
 
 
 # ---------------------------------------------------------------- writing
@@ -551,13 +602,19 @@ def _column(grid: Grid, base: str) -> np.ndarray:
     return getattr(grid, base) if base in READOUT_COLUMNS else grid.commands[base]
 
 
+def _direction_text(value: float) -> str:
+    return {1.0: "+1", -1.0: "-1"}.get(float(value), "0")
+
+
 def format_grid(grid: Grid, *, comments: tuple[str, ...] | list[str] = (), setup=None) -> str:
     """The text :func:`write_grid` writes: comments, header, one row per pose."""
     out = [f"# {c}" if c else "#" for c in (*grid.comments, *comments)]
     bases = _columns_to_write(grid, _setup_of(grid, setup))
-    out.append(",".join(f"{b}_{_canonical_unit(b)}" for b in bases))
+    dirs = list(grid.directions)
+    out.append(",".join([*(f"{b}_{_canonical_unit(b)}" for b in bases), *dirs]))
     for i in range(grid.n_poses):
-        cells = (_from_radians(float(_column(grid, b)[i]), _canonical_unit(b)) for b in bases)
+        cells = [_from_radians(float(_column(grid, b)[i]), _canonical_unit(b)) for b in bases]
+        cells += [_direction_text(grid.directions[d][i]) for d in dirs]
         out.append(",".join(cells))
     return "\n".join(out) + "\n"
 

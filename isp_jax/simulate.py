@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from isp_jax._float64 import float64
-from isp_jax.data import MAX_READOUT_DEG, Grid, paper_poses
+from isp_jax.data import MAX_READOUT_DEG, Grid, directions_from_history, paper_poses
 from isp_jax.errors import InputError
 from isp_jax.models import chain
 from isp_jax.models.setups import Setup, load_setup
@@ -198,7 +198,11 @@ def simulate_grid(
     }
     commands = setup.pose_commands(jnp.asarray(omega), jnp.asarray(alpha))
     _check_reach(setup, commands, omega, alpha)
-    az, el = (np.asarray(r, dtype=np.float64) for r in _readout(setup, errors_rad, commands))
+    # a joint with backlash moved to each pose from the one before (the poses' order)
+    directions = {j.direction_command: directions_from_history(np.asarray(commands[j.command]))
+                  for j in setup.joints if j.direction_command}  # fmt: skip
+    moved = {**commands, **{k: jnp.asarray(v) for k, v in directions.items()}}
+    az, el = (np.asarray(r, dtype=np.float64) for r in _readout(setup, errors_rad, moved))
     draws = np.random.default_rng(int(seed)).standard_normal((2, omega.size))
     az, el = az + noise * ARCSEC * draws[0], el + noise * ARCSEC * draws[1]
     _check_field(setup, az, el, omega, alpha)
@@ -211,4 +215,5 @@ def simulate_grid(
         readout_el=el,
         source="simulated",
         comments=comments,
+        directions=directions,
     )

@@ -163,3 +163,29 @@ def test_what_simulate_writes_fit_reads(tmp_path, first, second, truth, noise):
             from isp_jax.data import parse_grid_spec
 
             simulate_grid(truth_arcsec=truth, noise_arcsec=noise, poses=parse_grid_spec(spec))
+
+
+def test_simulate_reads_the_poses_of_a_design_csv(tmp_path):
+    """``--grid design.csv``: the rows of a plan (its envelope columns, empty readouts and
+    the ``order`` column) in their order, simulated as a grid spec of the same poses is."""
+    plan = tmp_path / "design.csv"
+    plan.write_text("# a plan\nturntable_az_deg,turntable_el_deg,readout_az_arcsec,"
+                    "readout_el_arcsec,order\n10,-5,,,1\n-15,0,,,2\n0,5,,,3\n")  # fmt: skip
+    out = tmp_path / "sim.csv"
+    truth = tmp_path / "truth.json"
+    truth.write_text(json.dumps({"ac_zero_az": -300.0}))
+    assert main(["simulate", "--grid", str(plan), "--truth", str(truth), "--out", str(out)]) == 0
+    grid = read_grid(out)
+    np.testing.assert_allclose(np.degrees(grid.commands["turntable_az"]), [10, -15, 0])
+    np.testing.assert_allclose(np.degrees(grid.commands["platform_el"]), [5, 0, -5])
+    poses = (np.radians([10.0, -15.0, 0.0]), np.radians([-5.0, 0.0, 5.0]))
+    expected = simulate_grid(truth_arcsec={"ac_zero_az": -300.0}, poses=poses)
+    np.testing.assert_allclose(grid.readout_az, expected.readout_az, atol=1e-12)
+
+
+def test_simulate_refuses_a_table_without_the_envelope_columns(tmp_path, capsys):
+    plan = tmp_path / "poses.csv"
+    plan.write_text("turntable_az_deg,readout_az_arcsec\n10,\n")
+    assert main(["simulate", "--grid", str(plan), "--out", str(tmp_path / "s.csv")]) == 2
+    assert "turntable_el_deg" in capsys.readouterr().err
+    assert not (tmp_path / "s.csv").exists()

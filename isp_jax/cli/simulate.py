@@ -49,14 +49,37 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="seed of the noise (integer >= 0; the same seed gives the same file; default 0)",
     )  # fmt: skip
     parser.add_argument(
-        "--grid", default="paper", metavar="paper|AZ0:AZ1:STEP,EL0:EL1:STEP",
+        "--grid", default="paper", metavar="paper|AZ0:AZ1:STEP,EL0:EL1:STEP|CSV",
         help="the poses of the setup's two envelope commands (the paper setup: the turntable): "
         "'paper' (the paper's 63 poses, azimuth -20..20 step 5 deg, elevation -20..10 step "
-        "5 deg) or ranges in degrees, inclusive (default paper)",
+        "5 deg), ranges in degrees, inclusive, or a CSV file with their <command>_deg "
+        "columns in the order measured (a design.csv of isp-jax design; default paper)",
     )  # fmt: skip
     add_setup_option(parser)
     parser.set_defaults(func=run)
     return parser
+
+
+def _table_poses(args):
+    """The envelope commands of a CSV of poses (a design.csv), radians, rows in order."""
+    import numpy as np
+
+    from isp_jax.apply.tables import read_angle_table
+    from isp_jax.models.setups import load_setup
+
+    setup = load_setup(args.setup)
+    ignore = ("order", "readout_az_arcsec", "readout_el_arcsec", "readout_az_deg",
+              "readout_el_deg", "readout_az_rad", "readout_el_rad")  # fmt: skip
+    table = read_angle_table(args.grid, ignore=ignore)
+    missing = [c for c in setup.envelope if c not in table]
+    if missing:
+        raise InputError(f"no column {', '.join(f'{c}_deg' for c in missing)}: a table of "
+                         f"poses gives {' and '.join(setup.envelope)}", path=args.grid)  # fmt: skip
+    first, second = (table[c] for c in setup.envelope)
+    if not (np.all(np.isfinite(first)) and np.all(np.isfinite(second))):
+        raise InputError("an empty or non-finite angle: every pose needs both commands",
+                         path=args.grid)  # fmt: skip
+    return first, second
 
 
 def run(args) -> int:
@@ -66,7 +89,7 @@ def run(args) -> int:
     if Path(args.out).is_dir():
         raise InputError("--out must be a file name; this is a folder", path=args.out)
     truth = read_truth(args.truth) if args.truth else None
-    poses = parse_grid_spec(args.grid)
+    poses = _table_poses(args) if Path(args.grid).is_file() else parse_grid_spec(args.grid)
     grid = simulate_grid(
         setup=args.setup,
         truth_arcsec=truth,

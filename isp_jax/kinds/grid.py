@@ -22,7 +22,7 @@ from isp_jax.problem import Problem
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.units import ARCSEC
 
-__all__ = ["grid_problem", "as_names", "sigmas", "grid_data", "grid_commands",
+__all__ = ["grid_problem", "as_names", "sigmas", "grid_data", "grid_commands", "grid_directions",
            "grid_template", "grid_design_data", "PAPER_MODEL_COMMANDS"]  # fmt: skip
 
 #: the commands the paper model (eq. 34) reads: the paper setup's
@@ -106,6 +106,13 @@ def grid_commands(grid, wanted: tuple[str, ...], what: str) -> dict[str, np.ndar
             path=grid.source,
         )
     return {c: grid.commands[c] for c in wanted}
+
+
+def grid_directions(grid, setup) -> dict[str, np.ndarray]:
+    """The directions of motion (``<command>_dir``) of the setup's joints with backlash that
+    the grid gives (:attr:`isp_jax.data.Grid.directions`)."""
+    wanted = getattr(setup, "direction_commands", ())
+    return {k: v for k, v in grid.directions.items() if k in wanted}
 
 
 def grid_data(grid, channels, sigma, held_values, commands) -> dict:
@@ -195,7 +202,7 @@ def grid_problem(
         raise InputError(f"terms both free and fixed: {both}")
     used = channels(free, fixed)
     fn = kind.grid_residual_fn(setup, free, tuple(fixed), used)
-    commands = grid_commands(grid, kind.commands(setup), what)
+    commands = grid_commands(grid, kind.commands(setup), what) | grid_directions(grid, setup)
     sigma = sigmas(sigma_arcsec, used)
     data = grid_data(grid, used, sigma, list(fixed.values()), commands)
     n_used = int(np.sum(data["mask"]))

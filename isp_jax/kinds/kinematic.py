@@ -176,7 +176,7 @@ class KinematicKind(ModelKind):
             dropped_terms,
             select_independent,
         )
-        from isp_jax.kinds.grid import grid_commands, grid_data, sigmas
+        from isp_jax.kinds.grid import grid_commands, grid_data, grid_directions, sigmas
         from isp_jax.models.setups import load_setup
         from isp_jax.runtime.kept import kept_value
 
@@ -189,6 +189,7 @@ class KinematicKind(ModelKind):
         held = tuple(fixed)
         channels = tuple(grid.channels)
         commands = grid_commands(grid, setup.commands, f"setup {setup.name!r}")
+        commands |= grid_directions(grid, setup)
         sigma = sigmas(sigma_arcsec, channels)
         data = grid_data(grid, channels, sigma, list(fixed.values()), commands)
         fn = self.grid_residual_fn(setup, cands, held, channels)

@@ -97,6 +97,7 @@ def error_names(setup: Setup | str) -> tuple[str, ...]:
     names = []
     for j in setup.joints:
         names += [f"{j.name}_zero"] + [f"{j.name}_tilt_{a}" for a in j.tilt_axes]
+        names += j.encoder_terms
     if setup.mount_after is not None:
         names += ["mount_x", "mount_y", "mount_z"]
     names += [f"{setup.collim_prefix}_collim_x", f"{setup.collim_prefix}_collim_z"]
@@ -162,13 +163,45 @@ def _joint_rotation(joint: Joint, factors: tuple, command: Array) -> tuple:
     return from_axis_cos_sin_parts(axis, cos_half, sin_half)
 
 
-def _chain(setup: Setup, factors: dict, commands: Mapping[str, Array]) -> tuple:
-    """``q_lab_target``: the product of the joints (and the mount) from the lab outward."""
+def _encoder_error(joint: Joint, errors: Mapping[str, Array], commands) -> Array | None:
+    """``e(c)``, the joint's encoder error at its command ``c`` (rad), or None if it has none:
+    scale ``p c``, eccentricity ``p_cos cos c + p_sin sin c`` (and of ``2c``), backlash
+    ``p d / 2`` with ``d`` the direction of the last motion (+1, -1; 0, the middle of the
+    dead band, where no direction is given)."""
+    c = commands[joint.command]
+    parts = []
+    for suffix, fn in _ENCODER_FUNCTIONS.items():
+        value = errors.get(f"{joint.name}_{suffix}")
+        if value is not None:
+            parts.append(value * fn(c))
+    value = errors.get(f"{joint.name}_backlash")
+    direction = commands.get(joint.direction_command) if joint.direction_command else None
+    if value is not None and direction is not None:
+        parts.append(0.5 * value * direction)
+    return sum(parts[1:], parts[0]) if parts else None
+
+
+_ENCODER_FUNCTIONS = {
+    "scale": lambda c: c,
+    "ecc_cos": jnp.cos,
+    "ecc_sin": jnp.sin,
+    "ecc2_cos": lambda c: jnp.cos(2.0 * c),
+    "ecc2_sin": lambda c: jnp.sin(2.0 * c),
+}
+
+
+def _chain(setup: Setup, factors: dict, commands: Mapping[str, Array], errors=None) -> tuple:
+    """``q_lab_target``: the product of the joints (and the mount) from the lab outward
+    (``errors``: the encoder errors' values, :func:`_encoder_error`)."""
     q = None
     for k, joint in enumerate(setup.joints):
         if k == setup.mount_after and factors["mount"] is not None:
             q = qmul_parts(q, factors["mount"])
-        r = _joint_rotation(joint, factors["joints"][k], commands[joint.command])
+        command = commands[joint.command]
+        encoder = _encoder_error(joint, errors or {}, commands) if joint.encoder else None
+        if encoder is not None:  # s c + z + e(c) = s (c + s e(c)) + z
+            command = command + joint.sign * encoder
+        r = _joint_rotation(joint, factors["joints"][k], command)
         q = r if q is None else qmul_parts(q, r)
     return q
 
@@ -198,15 +231,16 @@ def _checked(
             f"errors: unknown names {unknown} for setup {setup.name!r}; valid: {valid}"
         )
     missing = [c for c in setup.commands if c not in commands]
-    extra = sorted(set(commands) - set(setup.commands))
+    extra = sorted(set(commands) - set(setup.commands) - set(setup.direction_commands))
     if missing or extra:
         raise InputError(
             f"commands: setup {setup.name!r} needs exactly {setup.commands}; "
             f"missing {missing}, unknown {extra}"
         )
+    keys = (*setup.commands, *(d for d in setup.direction_commands if d in commands))
     return (
         {k: _as_float(v) for k, v in errors.items()},
-        {k: _as_float(commands[k]) for k in setup.commands},
+        {k: _as_float(commands[k]) for k in keys},
     )
 
 
@@ -225,9 +259,11 @@ def readout(
 
     ``errors``: name -> radians (see :func:`error_names`; missing names are zero,
     unknown names raise). ``commands``: command key -> radians, broadcast with each
-    other and with the errors. Pure and jittable with ``setup`` static, vmappable
-    over poses and parameter sets, differentiable in the errors. Azimuth in
-    ``(-pi, pi]`` before ``ac_zero_az`` is added: wrap residuals with :func:`wrap_angle`.
+    other and with the errors; a joint with backlash may also have its direction of
+    motion ``<command>_dir`` (+1 or -1; without it the middle of the dead band). Pure and
+    jittable with ``setup`` static, vmappable over poses and parameter sets,
+    differentiable in the errors. Azimuth in ``(-pi, pi]`` before ``ac_zero_az`` is
+    added: wrap residuals with :func:`wrap_angle`.
     """
     setup = _as_setup(setup)
     errors, commands = _checked(setup, errors, commands)
@@ -239,7 +275,7 @@ def _readout(setup: Setup, errors: dict[str, Array], commands: dict[str, Array])
     # Jitted so that eager calls compile once per (setup, error names, shapes)
     # instead of dispatching each small op; inside a caller's jit it is inlined.
     factors = _error_factors(setup, errors)
-    q = _chain(setup, factors, commands)
+    q = _chain(setup, factors, commands, errors)
     n = qrotate_parts(q, factors["boresight"])
     shape = jnp.broadcast_shapes(*(jnp.shape(c) for c in (*q, *n) if c is not ZERO))
     n = tuple(jnp.zeros(shape) if c is ZERO else jnp.broadcast_to(c, shape) for c in n)
@@ -295,6 +331,24 @@ def _joint_terms(setup: Setup, k: int) -> dict[str, tuple[str, str]]:
             f"w = p {p} {j.axis}^; {_G_RULE}",
         )
     }
+    axis_rule = f"w = e(c) {p} {j.axis}^, c = {j.command}; {_G_RULE}"
+    encoder = {
+        "scale": ("encoder scale-factor error of {j}: e = p c (rad per rad of command)",
+                  "e = p c"),
+        "ecc_cos": ("encoder eccentricity of {j}, once per revolution: e = p cos c (rad)",
+                    "e = p cos c"),
+        "ecc_sin": ("encoder eccentricity of {j}, once per revolution: e = p sin c (rad)",
+                    "e = p sin c"),
+        "ecc2_cos": ("encoder error of {j} twice per revolution: e = p cos 2c (rad)",
+                     "e = p cos 2c"),
+        "ecc2_sin": ("encoder error of {j} twice per revolution: e = p sin 2c (rad)",
+                     "e = p sin 2c"),
+        "backlash": ("backlash of {j}: e = +-p/2 by the direction of its last motion (rad)",
+                     "e = p d / 2, d = " + (j.direction_command or "") + " (+1, -1)"),
+    }  # fmt: skip
+    for name in j.encoder_terms:
+        meaning, effect = encoder[name.removeprefix(f"{j.name}_")]
+        terms[name] = (meaning.format(j=j.name), f"{effect}; {axis_rule}")
     for a in j.tilt_axes:
         terms[f"{j.name}_tilt_{a}"] = (
             f"tilt of the {j.name} axis about the previous body's {a} axis (rad)",

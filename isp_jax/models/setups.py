@@ -15,6 +15,7 @@ The built-in setups (``paper``, ``elevation_outer``, ``altaz``) are TOML files s
     sign = 1                     # optional, +1 or -1
     # range_deg = [-90, 90]      # optional, default [-360, 360]
     # default = "-other_command" # optional: the command when its column is absent
+    # encoder = ["scale", "eccentricity", "eccentricity2", "backlash"]  # optional terms
     [[joints]]
     name = "pitch"
     axis = "x"
@@ -23,7 +24,12 @@ The built-in setups (``paper``, ``elevation_outer``, ``altaz``) are TOML files s
 Error-term names follow from the joints (see :func:`isp_jax.models.chain.error_names`):
 ``<joint>_zero``, ``<joint>_tilt_<a>`` for the two lab axes other than the joint's,
 ``mount_x|y|z`` when ``mount_after`` is set, ``mirror_collim_x|z`` (or ``los_collim_*``),
-and ``ac_zero_az``, ``ac_zero_el`` for a mirror read by an autocollimator.
+and ``ac_zero_az``, ``ac_zero_el`` for a mirror read by an autocollimator. A joint's
+``encoder`` list adds its encoder's error terms (:data:`ENCODER_TERMS`): ``<joint>_scale``
+(scale-factor error), ``<joint>_ecc_cos|sin`` (eccentricity, once per revolution),
+``<joint>_ecc2_cos|sin`` (twice per revolution) and ``<joint>_backlash`` (an offset of
++-half the value by the direction the joint last moved in: the grid's ``<command>_dir``
+column, else the command history, :func:`isp_jax.data.directions_from_history`).
 
 The paper's counter-rotation (platform commanded to ``(-Ω, -α)``) is the ``default`` of the
 paper setup's platform joints, not a rule of the code.
@@ -44,21 +50,30 @@ import numpy as np
 from isp_jax.errors import InputError
 from isp_jax.runtime.caches import bounded_cache
 
-__all__ = ["Joint", "Setup", "SETUPS", "TARGETS", "AXES", "load_setup", "setup_from_dict"]
+__all__ = ["Joint", "Setup", "SETUPS", "TARGETS", "AXES", "ENCODER_TERMS", "load_setup",
+           "setup_from_dict"]  # fmt: skip
 
 AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 TARGETS = ("mirror", "line_of_sight")
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _DEFAULT = re.compile(r"^\s*(-?)\s*([A-Za-z][A-Za-z0-9_]*)\s*$")
 _SETUP_KEYS = {"name", "description", "target", "mount_after", "envelope", "joints"}
-_JOINT_KEYS = {"name", "axis", "command", "sign", "range_deg", "default"}
+_JOINT_KEYS = {"name", "axis", "command", "sign", "range_deg", "default", "encoder"}
+#: a joint's optional encoder errors (its ``encoder`` key) -> the error terms they add
+ENCODER_TERMS = {
+    "scale": ("scale",),
+    "eccentricity": ("ecc_cos", "ecc_sin"),
+    "eccentricity2": ("ecc2_cos", "ecc2_sin"),
+    "backlash": ("backlash",),
+}
 
 
 @dataclasses.dataclass(frozen=True)
 class Joint:
     """One revolute joint: nominal lab ``axis`` at zero pose, its ``command`` and ``sign``.
 
-    The joint turns by ``sign * commands[command] + <name>_zero`` about its (tilted) axis.
+    The joint turns by ``sign * c + <name>_zero + e(c)`` about its (tilted) axis, ``c``
+    its command and ``e`` its ``encoder`` errors (:data:`ENCODER_TERMS`; none by default).
     ``range_deg`` bounds the command; ``default`` is ``"name"`` or ``"-name"`` of another
     command, used when a grid gives no column for this one.
     """
@@ -69,13 +84,30 @@ class Joint:
     sign: int = 1
     range_deg: tuple[float, float] = (-360.0, 360.0)
     default: str | None = None
+    encoder: tuple[str, ...] = ()
 
     def __post_init__(self):
+        object.__setattr__(self, "encoder", tuple(self.encoder))
+        unknown = [e for e in self.encoder if e not in ENCODER_TERMS]
+        if unknown or len(set(self.encoder)) != len(self.encoder):
+            raise ValueError(f"Joint {self.name!r}: encoder must list distinct terms of "
+                             f"{', '.join(ENCODER_TERMS)}, got {list(self.encoder)}")  # fmt: skip
         if self.axis not in AXES:
             raise ValueError(f"Joint {self.name!r}: axis must be one of 'x', 'y', 'z'")
         if self.sign not in (1, -1):
             raise ValueError(f"Joint {self.name!r}: sign must be +1 or -1, got {self.sign!r}")
         object.__setattr__(self, "range_deg", tuple(float(r) for r in self.range_deg))
+
+    @property
+    def encoder_terms(self) -> tuple[str, ...]:
+        """The names of the joint's encoder error terms (``<name>_scale``, ...)."""
+        return tuple(f"{self.name}_{t}" for e in self.encoder for t in ENCODER_TERMS[e])
+
+    @property
+    def direction_command(self) -> str | None:
+        """The key of the joint's direction of motion (``<command>_dir``, +1 or -1) when it
+        has backlash, else None."""
+        return f"{self.command}_dir" if "backlash" in self.encoder else None
 
     @property
     def tilt_axes(self) -> tuple[str, str]:
@@ -87,6 +119,8 @@ class Joint:
         out["range_deg"] = list(self.range_deg)
         if self.default is not None:
             out["default"] = self.default
+        if self.encoder:
+            out["encoder"] = list(self.encoder)
         return out
 
 
@@ -134,6 +168,11 @@ class Setup:
     def commands(self) -> tuple[str, ...]:
         """The command keys of the joints, in chain order (grid columns ``<command>_deg``)."""
         return tuple(j.command for j in self.joints)
+
+    @property
+    def direction_commands(self) -> tuple[str, ...]:
+        """The direction keys (``<command>_dir``) of the joints with backlash."""
+        return tuple(j.direction_command for j in self.joints if j.direction_command)
 
     @property
     def required_commands(self) -> tuple[str, ...]:
@@ -256,7 +295,12 @@ def _joint(obj, k: int, where) -> Joint:
     default = obj.get("default")
     if default is not None and not isinstance(default, str):
         _fail(where, f"{key}.default", f"must be 'name' or '-name' of a command, got {default!r}")
-    return Joint(name, axis, command, int(sign), tuple(rng), default)
+    encoder = obj.get("encoder", [])
+    if (not isinstance(encoder, list) or any(e not in ENCODER_TERMS for e in encoder)
+            or len(set(encoder)) != len(encoder)):  # fmt: skip
+        terms = ", ".join(ENCODER_TERMS)
+        _fail(where, f"{key}.encoder", f"must list distinct terms of {terms}, got {encoder!r}")
+    return Joint(name, axis, command, int(sign), tuple(rng), default, tuple(encoder))
 
 
 def _is_number(x) -> bool:
