@@ -16,6 +16,15 @@ opposite of the turntable angles. The unit is part of each column name (``_deg``
 Either readout column may be absent, and an empty readout cell means "not
 measured" (NaN in the :class:`Grid`, masked out of fits).
 
+A per-pose readout standard deviation may be given in ``sigma_az_<unit>`` and
+``sigma_el_<unit>`` columns (each measured readout then needs its σ; it weights the fit
+in place of ``--sigma-arcsec``). Rows with the same commanded pose are **repeated
+readings** of it: they are averaged into one pose (weighted by ``1/σ²`` when σ is given,
+the mean's σ then ``(Σ 1/σ²)^-1/2``; else the plain mean, weighted ``k`` times a single
+reading), and their scatter about the mean is kept (:class:`Repeats`): it estimates the
+readout noise independently of any model, and the fit's lack-of-fit test
+(:mod:`isp_jax.fitting.lack_of_fit`) sets the residuals against it.
+
 A joint with backlash (its setup's ``encoder = ["backlash", ...]``) needs the direction it
 last moved in at each pose: the column ``<command>_dir`` (``+1`` or ``-1``, ``0`` unknown;
 no unit), or, without that column, the command history in file order (the measurement order,
@@ -58,10 +67,14 @@ __all__ = [
     "sniff_format",
     "require_enough",
     "READOUT_COLUMNS",
+    "SIGMA_COLUMNS",
+    "Repeats",
     "directions_from_history",
 ]
 
 READOUT_COLUMNS = ("readout_az", "readout_el")
+#: the per-pose standard deviations of the readouts (optional columns)
+SIGMA_COLUMNS = ("sigma_az", "sigma_el")
 #: the input formats :func:`load_input` reads, name -> what it is
 INPUT_FORMATS = {
     "grid": "measured grid CSV",
@@ -72,7 +85,7 @@ INPUT_FORMATS = {
 
 def _canonical_unit(base: str) -> str:
     """The unit :func:`write_grid` writes a column in: arcsec for readouts, deg for commands."""
-    return "arcsec" if base in READOUT_COLUMNS else "deg"
+    return "arcsec" if base in (*READOUT_COLUMNS, *SIGMA_COLUMNS) else "deg"
 
 
 _PI = Decimal("3.14159265358979323846264338327950288419716939937510582097494")
@@ -85,6 +98,34 @@ MAX_READOUT_DEG = 5.0
 ORDER_COLUMN = "order"
 #: the most poses parse_grid_spec builds (a sweep of a million poses is already large)
 MAX_SPEC_POSES = 1_000_000
+
+
+@dataclass(frozen=True)
+class Repeats:
+    """The repeated readings of a grid's poses (module docstring), per channel.
+
+    Attributes:
+        count: channel -> the number of readings averaged into each pose (0: none).
+        within: channel -> each pose's ``Σ w (y - ȳ)²`` about its mean: ``w = 1/σ²`` from
+            the σ columns when ``weighted`` (then a pure number), else ``w = 1`` (rad²).
+        weighted: whether the readings were weighted by their σ columns.
+        lines: the file lines of each pose's readings.
+    """
+
+    count: dict[str, np.ndarray]
+    within: dict[str, np.ndarray]
+    weighted: bool
+    lines: tuple[tuple[int, ...], ...] = ()
+
+    def pure_error(self, channel: str, sigma_rad: float = 1.0) -> tuple[float, int]:
+        """``(χ², dof)`` of the readings of ``channel`` about their poses' means, in units of
+        the reading's σ (``sigma_rad`` when the file gave none): the pure error."""
+        count = self.count.get(channel)
+        if count is None:
+            return 0.0, 0
+        chi2 = float(np.sum(self.within[channel]))
+        dof = int(np.sum(np.maximum(count - 1, 0)))
+        return (chi2 if self.weighted else chi2 / sigma_rad**2), dof
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,6 +143,9 @@ class Grid:
         lines: the file line of each pose (1-based), for messages.
         directions: ``<command>_dir`` -> the direction of the joint's last motion at each
             pose (+1, -1; 0 unknown), for the joints with backlash; empty otherwise.
+        sigma_az, sigma_el: each pose's readout standard deviation (radians; of the mean
+            of repeated readings), or None (the fit's ``sigma_arcsec``).
+        repeats: the repeated readings averaged into the poses, or None (:class:`Repeats`).
 
     Two grids are equal (``==``) when they hold the same commands, readouts (bit for
     bit, NaN equal to NaN) and comments; ``source`` and ``lines`` are not compared.
@@ -114,6 +158,9 @@ class Grid:
     comments: tuple[str, ...] = ()
     lines: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     directions: Mapping[str, np.ndarray] = field(default_factory=dict)
+    sigma_az: np.ndarray | None = None
+    sigma_el: np.ndarray | None = None
+    repeats: Repeats | None = None
 
     def __post_init__(self):
         if not isinstance(self.commands, Mapping) or not self.commands:
@@ -149,6 +196,17 @@ class Grid:
                 raise InputError(f"Grid.directions[{name!r}] must be +1, -1 or 0 at each of "
                                  f"the {n[0]} poses")  # fmt: skip
         object.__setattr__(self, "directions", directions)
+        for name in SIGMA_COLUMNS:
+            value = getattr(self, name)
+            if value is None:
+                continue
+            value = _as_column(value, f"Grid.{name}")
+            readout = getattr(self, f"readout_{name[-2:]}")
+            measured = np.zeros(n, bool) if readout is None else ~np.isnan(readout)
+            if value.shape != n or not np.all((value[measured] > 0) & np.isfinite(value[measured])):
+                raise InputError(f"Grid.{name} must be positive and finite at every measured "
+                                 "readout")  # fmt: skip
+            object.__setattr__(self, name, value)
 
     @classmethod
     def from_poses(
@@ -191,6 +249,10 @@ class Grid:
             raise InputError(f"the grid has no readout_{channel} column", path=self.source)
         return value
 
+    def sigma(self, channel: str) -> np.ndarray | None:
+        """The per-pose σ of ``channel`` (radians), or None when the grid has none."""
+        return getattr(self, f"sigma_{channel}")
+
     def mask(self, channel: str) -> np.ndarray:
         """Boolean, True where ``channel`` was measured (all False if the column is absent)."""
         if channel not in ("az", "el"):
@@ -216,7 +278,8 @@ class Grid:
             _same(v, other.directions[k]) for k, v in self.directions.items()
         ):
             return False
-        return all(_same(getattr(self, n), getattr(other, n)) for n in READOUT_COLUMNS)
+        return all(_same(getattr(self, n), getattr(other, n))
+                   for n in (*READOUT_COLUMNS, *SIGMA_COLUMNS))  # fmt: skip
 
     __hash__ = None
 
@@ -339,7 +402,7 @@ def _split_column(name: str, known: tuple[str, ...], *, path, line: int) -> tupl
 
 def _parse_header(cells: list[str], setup: Setup, *, path, line: int):
     """Header cells -> ``[(column_name, base, unit), ...]`` with the required columns checked."""
-    known = (*setup.commands, *READOUT_COLUMNS)
+    known = (*setup.commands, *READOUT_COLUMNS, *SIGMA_COLUMNS)
     columns, seen = [], {}
     for cell in cells:
         name = cell.strip()
@@ -473,7 +536,7 @@ def _parse_rows(columns, rows, path) -> dict[str, np.ndarray]:
 def _parse_cell(cell: str, name: str, base: str, unit: str, *, path, line: int) -> float:
     if cell.strip():
         return _parse_number(cell, unit, path=path, line=line, column=name)
-    if base in READOUT_COLUMNS:
+    if base in (*READOUT_COLUMNS, *SIGMA_COLUMNS):
         return math.nan
     raise InputError(
         "empty angle cell: every pose needs its commanded angles",
@@ -514,19 +577,6 @@ def _check_limit(rad, limits_deg, column, lines, path, hint) -> None:
         )
 
 
-def _check_duplicates(poses: np.ndarray, lines: np.ndarray, path) -> None:
-    """Two rows with the same commanded angles are an error."""
-    _, first, counts = np.unique(poses, axis=0, return_index=True, return_counts=True)
-    if np.any(counts > 1):
-        dup = np.flatnonzero(np.all(poses == poses[first[np.argmax(counts > 1)]], axis=1))
-        raise InputError(
-            f"duplicate pose: lines {', '.join(str(int(lines[j])) for j in dup)}"
-            " have the same commanded angles",
-            path=path,
-            line=int(lines[dup[1]]),
-        )
-
-
 def read_grid(path: str | os.PathLike, setup: Setup | str = "paper") -> Grid:
     """Read and validate a measured grid of ``setup`` (module docstring).
 
@@ -552,15 +602,98 @@ def read_grid(path: str | os.PathLike, setup: Setup | str = "paper") -> Grid:
                                         directions_from_history(commands[j.command]))
         for j in setup.joints if j.direction_command
     }  # fmt: skip
-    _check_duplicates(np.stack([*commands.values(), *directions.values()], axis=1), lines, path)
-    return Grid(
+    sigmas = _checked_sigmas(values, names, lines, path)
+    grid = Grid(
         commands,
         *(values.get(b) for b in READOUT_COLUMNS),
         source=str(path),
         comments=comments,
         lines=lines,
         directions=directions,
+        **sigmas,
     )
+    return average_repeats(grid)
+
+
+def _checked_sigmas(values, names, lines, path) -> dict[str, np.ndarray]:
+    """The σ columns: each beside its readout column, positive and finite where it was
+    measured (an InputError naming the line and column otherwise)."""
+    out = {}
+    for base in SIGMA_COLUMNS:
+        if base not in values:
+            continue
+        readout = values.get(f"readout_{base[-2:]}")
+        if readout is None:
+            raise InputError(f"a sigma column without its readout column readout_{base[-2:]}"
+                             "_arcsec", path=path, column=names[base])  # fmt: skip
+        sigma = values[base]
+        bad = np.flatnonzero(~np.isnan(readout) & ~(np.isfinite(sigma) & (sigma > 0)))
+        if bad.size:
+            raise InputError("a measured readout needs its sigma, positive and finite",
+                             path=path, line=int(lines[bad[0]]), column=names[base])  # fmt: skip
+        out[base] = sigma
+    return out
+
+
+def _pose_groups(grid: Grid) -> list[np.ndarray]:
+    """The rows of each distinct commanded pose (with its directions), first seen first."""
+    poses = np.stack([*grid.commands.values(), *grid.directions.values()], axis=1)
+    _, index, inverse = np.unique(poses, axis=0, return_index=True, return_inverse=True)
+    inverse = np.asarray(inverse).reshape(-1)
+    order = np.argsort(index, kind="stable")
+    return [np.flatnonzero(inverse == g) for g in order]
+
+
+def average_repeats(grid: Grid) -> Grid:
+    """``grid`` with the repeated readings of each pose (rows with the same commands)
+    averaged into one pose, the scatter kept in :attr:`Grid.repeats` (module docstring);
+    ``grid`` itself when no pose repeats."""
+    groups = _pose_groups(grid)
+    if len(groups) == grid.n_poses:
+        return grid
+    weighted = any(grid.sigma(c) is not None for c in grid.channels)
+    if weighted and not all(grid.sigma(c) is not None for c in grid.channels):
+        raise InputError("repeated poses with a sigma column for one readout only: give "
+                         "sigma_az and sigma_el, or neither", path=grid.source)  # fmt: skip
+    first = np.array([g[0] for g in groups])
+    readouts, sigmas, count, within = {}, {}, {}, {}
+    for c in grid.channels:
+        y, s = grid.readout(c), grid.sigma(c)
+        mean, sig = np.full(len(groups), np.nan), np.full(len(groups), np.nan)
+        count[c], within[c] = np.zeros(len(groups), np.int64), np.zeros(len(groups))
+        for k, rows in enumerate(groups):
+            rows = rows[~np.isnan(y[rows])]
+            if rows.size == 0:
+                continue
+            # azimuths about the first reading: a line of sight near +-180 deg averages right
+            values = y[rows[0]] + _wrap(y[rows] - y[rows[0]]) if c == "az" else y[rows]
+            w = 1.0 / s[rows] ** 2 if weighted else np.ones(rows.size)
+            mean[k] = np.sum(w * values) / np.sum(w)
+            sig[k] = np.sum(w) ** -0.5 if weighted else np.nan
+            count[c][k], within[c][k] = rows.size, np.sum(w * (values - mean[k]) ** 2)
+        readouts[f"readout_{c}"], sigmas[f"sigma_{c}"] = mean, (sig if weighted else None)
+    lines = tuple(tuple(int(grid.lines[r]) for r in rows) for rows in groups)
+    repeats = Repeats(count, within, weighted, lines)
+    n_readings = grid.n_poses
+    return Grid(
+        {k: v[first] for k, v in grid.commands.items()},
+        readouts.get("readout_az"),
+        readouts.get("readout_el"),
+        source=grid.source,
+        comments=(
+            *grid.comments,
+            f"{n_readings} rows averaged into {len(groups)} poses (repeated readings)",
+        ),  # fmt: skip
+        lines=grid.lines[first],
+        directions={k: v[first] for k, v in grid.directions.items()},
+        sigma_az=sigmas.get("sigma_az"),
+        sigma_el=sigmas.get("sigma_el"),
+        repeats=repeats,
+    )
+
+
+def _wrap(x):
+    return (x + np.pi) % (2 * np.pi) - np.pi
 
 
 def directions_from_history(command: np.ndarray) -> np.ndarray:
@@ -595,11 +728,12 @@ def _columns_to_write(grid: Grid, setup: Setup | None) -> list[str]:
         optional = [c for c in setup.commands if c not in setup.required_commands]
         if optional and all(setup.is_default(c, grid.commands) for c in optional):
             bases = [c for c in bases if c not in optional]
-    return bases + [b for b in READOUT_COLUMNS if getattr(grid, b) is not None]
+    return bases + [b for b in (*READOUT_COLUMNS, *SIGMA_COLUMNS) if getattr(grid, b) is not None]
 
 
 def _column(grid: Grid, base: str) -> np.ndarray:
-    return getattr(grid, base) if base in READOUT_COLUMNS else grid.commands[base]
+    measured = (*READOUT_COLUMNS, *SIGMA_COLUMNS)
+    return getattr(grid, base) if base in measured else grid.commands[base]
 
 
 def _direction_text(value: float) -> str:

@@ -209,7 +209,14 @@ HEAD = "turntable_az_deg,turntable_el_deg,readout_az_arcsec,readout_el_arcsec\n"
             "readout_az_mrad",
         ),
         ("turntable_az_deg,turntable_el_deg\n0,0\n", "no readout column", 1, None),
-        (HEAD + "0,0,1,2\n5,5,1,2\n0,0,3,4\n", "duplicate pose: lines 2, 4", 4, None),
+        # a repeated pose is a repeated reading (tests/test_lack_of_fit.py); a σ column
+        # needs a σ beside every measured readout
+        (
+            HEAD.replace("\n", ",sigma_az_arcsec\n") + "0,0,1,2,\n",
+            "needs its sigma",
+            2,
+            "sigma_az_arcsec",
+        ),
         (HEAD + "0,95,1,2\n", r"outside \[-90, 90\] deg", 2, "turntable_el_deg"),
         (HEAD + "400,0,1,2\n", r"outside \[-360, 360\]", 2, "turntable_az_deg"),
         (

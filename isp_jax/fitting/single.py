@@ -342,6 +342,7 @@ def _finite(x):
 
 def fit_to_json(result: FitResult) -> dict:
     """The ``fit.json`` dict of ``result`` (see :meth:`FitResult.to_json`)."""
+    from isp_jax.fitting.lack_of_fit import lack_of_fit
     from isp_jax.stats import compensation_table
 
     problem = result.problem
@@ -377,4 +378,5 @@ def fit_to_json(result: FitResult) -> dict:
         "verdict": verdict.to_json(),
         "dropped_terms": [dict(d) for d in problem.meta.get("dropped_terms") or ()],
         "downweighted": [dict(d) for d in result.downweighted],
+        "lack_of_fit": None if (test := lack_of_fit(result)) is None else test.to_json(),
     }

@@ -40,6 +40,10 @@ result is not trusted, with a reason a user can act on, when:
   each term ``1/sqrt(1-ρ²)`` (70 and more) times as far as it moves the combination.
   (The paper's own 63-pose grid has ``|ρ|`` = 0.9998 between ``ac_zero_el`` and
   ``platform_el_zero`` and recovers both within their standard errors.)
+- a grid with repeated readings fails the lack-of-fit test
+  (:mod:`isp_jax.fitting.lack_of_fit`: the residuals scatter more than repeated readings
+  of one pose, ``p <`` :data:`~isp_jax.fitting.lack_of_fit.ALPHA`); when it passes, the
+  test's line is a note.
 
 Units hint: when the readouts' RMS is about 1/3600 (or 1/206265) of what the
 nominal model predicts (e.g. eq. 34's η), the reason says the readout columns
@@ -54,6 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from isp_jax.fitting.lack_of_fit import ALPHA, lack_of_fit
 from isp_jax.information.identifiability import Determination, determined
 from isp_jax.units import ARCSEC_PER_DEG, ARCSEC_PER_RAD
 
@@ -287,4 +292,12 @@ def plausibility(result, *, require_arcsec: float | None = None) -> Verdict:
             reasons.append(reason + hint)
             hint = ""
     reasons += list(result.problem.meta.get("verdict_reasons", ()))  # e.g. --terms auto's
-    return Verdict(not reasons, tuple(reasons), det, dropped_notes(_dropped(result)))
+    notes = dropped_notes(_dropped(result))
+    test = lack_of_fit(result)
+    if test is not None and not test.adequate:
+        reasons.append(f"the model misses a systematic error: {test.text()}, below "
+                       f"{ALPHA:g}: the residuals scatter more than repeated readings of one "
+                       "pose do. Free the missing terms, or check the setup")  # fmt: skip
+    elif test is not None:
+        notes = (*notes, test.text())
+    return Verdict(not reasons, tuple(reasons), det, notes)

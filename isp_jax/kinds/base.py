@@ -256,8 +256,9 @@ class ModelKind(abc.ABC):
             problem = self.run_problem(source, setup, free, sigma, fixed=fixed or None)
         else:
             raise InputError(f"source must be a Grid or a PointingRun, got {type(source).__name__}")
-        # the plausibility verdict checks a stated sigma only
-        return replace(problem, meta={**problem.meta, "sigma_stated": sigma_arcsec is not None})
+        # the plausibility verdict checks a stated sigma only (an argument or a grid's σ column)
+        stated = sigma_arcsec is not None or bool(problem.meta.get("sigma_from_grid"))
+        return replace(problem, meta={**problem.meta, "sigma_stated": stated})
 
     def term_names(self, setup=None) -> tuple[str, ...]:
         """The names of :meth:`catalog`'s terms."""

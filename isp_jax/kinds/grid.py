@@ -3,7 +3,10 @@
 Residuals are observed minus model, in arcseconds, channel ``az`` for every pose then
 channel ``el`` for every pose (the channels the grid has and the model predicts); not
 measured (NaN) readouts have mask 0. Azimuth residuals are wrapped into [-180°, 180°).
-Each channel has its own σ (default 1 arcsec).
+Each channel has its own σ (default 1 arcsec), or each pose its own: the grid's σ
+columns, and the mean of ``k`` repeated readings is weighted as ``k`` readings
+(:mod:`isp_jax.data`); their scatter is the pure error of ``meta["pure_error"]``, which
+the lack-of-fit test uses (:mod:`isp_jax.fitting.lack_of_fit`).
 
 Free and fixed terms (``free=``, ``fixed=``, by catalog name): ``theta`` holds the free
 terms (arcsec); a ``fixed`` term is held at its given value (arcsec, ``data["held"]``);
@@ -115,6 +118,38 @@ def grid_directions(grid, setup) -> dict[str, np.ndarray]:
     return {k: v for k, v in grid.directions.items() if k in wanted}
 
 
+def pose_sigmas(grid, channel: str, sigma_arcsec: float) -> np.ndarray:
+    """Each pose's σ of ``channel`` (arcsec): the grid's σ column, else ``sigma_arcsec``
+    over the square root of the readings averaged into the pose (1 where none)."""
+    column = getattr(grid, "sigma", lambda c: None)(channel)
+    if column is not None:
+        return np.where(np.isnan(column), 1.0, column / ARCSEC)
+    repeats = getattr(grid, "repeats", None)
+    if repeats is None or channel not in repeats.count:
+        return np.full(grid.n_poses, sigma_arcsec)
+    return sigma_arcsec / np.sqrt(np.maximum(repeats.count[channel], 1))
+
+
+def pure_error(grid, channels, sigma) -> dict | None:
+    """The repeated readings' scatter about their poses' means in the fit's units of σ:
+    ``{"chi2", "dof", "noise_arcsec"}`` (``noise_arcsec``: the readout noise it estimates,
+    or, with σ columns, ``None``), or None when no pose was read twice."""
+    repeats = getattr(grid, "repeats", None)
+    if repeats is None:
+        return None
+    chi2, dof, raw = 0.0, 0, 0.0
+    for c in channels:
+        part, n = repeats.pure_error(c, sigma[c] * ARCSEC)
+        chi2, dof = chi2 + part, dof + n
+        raw += 0.0 if repeats.weighted else float(np.sum(repeats.within.get(c, 0.0)))
+    if dof == 0:
+        return None
+    noise = None if repeats.weighted else float(np.sqrt(raw / dof)) / ARCSEC
+    counts = [repeats.count[c] for c in channels if c in repeats.count]
+    poses = int(np.sum(np.any(np.stack(counts) > 1, axis=0)))
+    return {"chi2": chi2, "dof": dof, "noise_arcsec": noise, "n_repeated_poses": poses}
+
+
 def grid_data(grid, channels, sigma, held_values, commands) -> dict:
     """The ``data`` of a grid problem: commands, held values, readouts, mask and σ."""
     data = {"commands": commands, "held": np.asarray(held_values, dtype=np.float64)}
@@ -123,7 +158,7 @@ def grid_data(grid, channels, sigma, held_values, commands) -> dict:
         value = grid.readout(c)
         data[f"readout_{c}"] = np.where(np.isnan(value), 0.0, value)
         masks.append(grid.mask(c).astype(np.float64))
-        sig.append(np.full(grid.n_poses, sigma[c]))
+        sig.append(pose_sigmas(grid, c, sigma[c]))
     data["mask"] = np.concatenate(masks)
     data["sigma"] = np.concatenate(sig)
     return data
@@ -215,6 +250,8 @@ def grid_problem(
     meta = _meta(grid, used, setup, sigma, data)
     meta |= {"default_free": is_default, "units": dict.fromkeys(valid, "arcsec")}
     meta["dropped_terms"] = tuple(d.to_json() for d in dropped)
+    meta["pure_error"] = pure_error(grid, used, sigma)
+    meta["sigma_from_grid"] = any(grid.sigma(c) is not None for c in used)
     return Problem(
         names=free,
         units=("arcsec",) * len(free),

@@ -144,6 +144,13 @@ def _fit_notes(fit_json: dict) -> list[str]:
         notes.append("held fixed (not fitted): " + "; ".join(held))
     notes += [f"dropped from the default free set (held at 0): {d['reason']}"
               for d in fit_json.get("dropped_terms") or ()]  # fmt: skip
+    test = fit_json.get("lack_of_fit")
+    if test is not None:  # repeated readings (isp_jax.fitting.lack_of_fit)
+        noise = test.get("pure_error_noise_arcsec")
+        said = f", their scatter estimates the noise at {noise:.3g} arcsec" if noise else ""
+        notes.append(f"lack-of-fit test: F = {test['f']:.3g} on ({test['dof_lack_of_fit']}, "
+                     f"{test['dof_pure_error']}) dof, p = {test['p_value']:.3g} "
+                     f"({test['n_repeated_poses']} poses read repeatedly{said})")  # fmt: skip
     if fit_json.get("nested_loo_rms_arcsec") is not None:
         standard = fit_json.get("standard_loo_rms_arcsec")
         notes.append(
