@@ -38,6 +38,8 @@ __all__ = [
     "coefficient_table",
     "stats_markdown",
     "outlier_candidates",
+    "worst_stars",
+    "slist_markdown",
     "outliers_markdown",
 ]
 
@@ -117,6 +119,38 @@ def outlier_candidates(
 
     return flag_outliers(residual_az_arcsec, residual_el_arcsec, popn_sd_arcsec, threshold,
                          masked=masked, lines=lines)  # fmt: skip
+
+
+#: the stars the report's SLIST-style table lists (fit.json keeps the first SLIST_JSON)
+SLIST_REPORT, SLIST_JSON = 20, 10
+
+
+def worst_stars(run, residual_x, residual_y) -> list[dict]:
+    """TPOINT's ``SLIST``, worst first: each fitted star's on-sky residuals (arcsec) and
+    ``dR = sqrt(dX² + dY²)``, its position (degrees: azimuth and elevation, or hour angle
+    and declination) and the file line it was read from."""
+    masked = np.asarray(run.masked, bool)
+    lines = np.asarray(run.lines) if len(run.lines) == run.n_obs else None
+    r_x, r_y = np.asarray(residual_x, float), np.asarray(residual_y, float)
+    d_r = np.hypot(r_x, r_y)
+    order = [int(i) for i in np.argsort(-d_r, kind="stable") if not masked[i]]
+    return [{"star": i + 1, "line": None if lines is None else int(lines[i]),
+             "x_deg": float(np.degrees(run.obs_az[i])), "y_deg": float(np.degrees(run.obs_el[i])),
+             "dx_arcsec": float(r_x[i]), "dy_arcsec": float(r_y[i]),
+             "dr_arcsec": float(d_r[i])} for i in order]  # fmt: skip
+
+
+def slist_markdown(stars: list[dict], labels: tuple[str, str], *, n: int = SLIST_REPORT) -> str:
+    """The worst ``n`` stars as a Markdown table (TPOINT's ``SLIST``, sorted)."""
+    x, y = (label[0].upper() for label in labels)
+    head = [f"## Worst stars (TPOINT's SLIST, sorted by dR; {min(n, len(stars))} of "
+            f"{len(stars)}, all in residuals.csv)", "",
+            f"| star | line | {labels[0]} (deg) | {labels[1]} (deg) | d{x} cos {y} (arcsec) | "
+            f"d{y} (arcsec) | dR (arcsec) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    rows = [f"| {s['star']} | {'' if s['line'] is None else s['line']} | {s['x_deg']:.3f} | "
+            f"{s['y_deg']:.3f} | {s['dx_arcsec']:+.2f} | {s['dy_arcsec']:+.2f} | "
+            f"{s['dr_arcsec']:.2f} |" for s in stars[:n]]  # fmt: skip
+    return "\n".join([*head, *rows]) + "\n"
 
 
 def outliers_markdown(candidates: list[dict], *, threshold: float = 3.0) -> str:
@@ -339,11 +373,14 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     if katpoint_note:
         lines += [katpoint_note, ""]
     lines += [*outliers_markdown(outliers).splitlines(), ""]
+    stars = worst_stars(run, *after)
+    lines += [*slist_markdown(stars, labels).splitlines(), ""]
     extra = {
         k: (int(v) if isinstance(v, int) else (float(v) if np.isfinite(v) else None))
         for k, v in stats.items()
     }
-    extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo}
+    extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo,
+              "worst_stars": stars[:SLIST_JSON]}  # fmt: skip
     if not drifts:  # else model.json stays the model file
         extra["model_file"] = "model.mod"
     if (out_dir / "model.katpoint").is_file():

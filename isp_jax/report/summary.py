@@ -163,6 +163,11 @@ def _fit_notes(fit_json: dict) -> list[str]:
         lines = ", ".join(str(s.get("line")) for s in rejected["stars"])
         which = f"{len(rejected['stars'])} star(s) (file lines {lines})" if lines else "no star"
         notes.append(f"rejected {which} beyond {rejected['k_sigma']:g} popn SD, then refitted")
+    worst = (fit_json.get("worst_stars") or [])[:5]
+    if worst:  # TPOINT's SLIST, the worst first (the report lists more)
+        listed = ", ".join(f"star {s['star']}" + (f" (line {s['line']})" if s["line"] else "")
+                           + f" {s['dr_arcsec']:.2f}" for s in worst)  # fmt: skip
+        notes.append(f"worst stars (SLIST, dR arcsec): {listed}")
     candidates = fit_json.get("outlier_candidates") or []
     if candidates:
         notes.append(f"{len(candidates)} outlier candidate(s) beyond 3 popn SD (see the report)")
