@@ -587,9 +587,13 @@ def read_grid(path: str | os.PathLike, setup: Setup | str = "paper") -> Grid:
     path = Path(path)
     text = read_user_text(path, "a CSV grid")
     if sniff_format(text) == "mmtlog":
-        raise InputError("this looks like an MMT raw pointing log; use --format mmtlog", path=path)
+        raise InputError("this looks like an MMT raw pointing log; read it with "
+                         "load_input(path, format='mmtlog') (the command line's --format "
+                         "mmtlog)", path=path)  # fmt: skip
     if sniff_format(text) == "tpoint":
-        raise InputError("this looks like a TPOINT file; use --format tpoint", path=path)
+        raise InputError("this looks like a TPOINT file; read it with load_input(path, "
+                         "format='tpoint') (the command line's --format tpoint)",
+                         path=path)  # fmt: skip
     comments, (header_line, header_cells), rows = _data_lines(text, path)
     columns = _parse_header(header_cells, setup, path=path, line=header_line)
     values = _parse_rows(columns, rows, path)

@@ -269,7 +269,7 @@ def test_binary_missing_and_tpoint_files_are_refused(tmp_path):
         read_grid(latin)
     with pytest.raises(InputError, match="no such file"):
         read_grid(tmp_path / "absent.csv")
-    with pytest.raises(InputError, match="use --format tpoint"):
+    with pytest.raises(InputError, match="the command line's --format tpoint"):
         read_grid(MMT)
 
 

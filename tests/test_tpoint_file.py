@@ -132,7 +132,7 @@ def test_empty_incomplete_and_wrong_files(tmp_path):
     assert "no site record" in str(_err(tmp_path, "caption\n: ALTAZ\n"))
     assert "no observations" in str(_err(tmp_path, "caption\n: ALTAZ\n+31 41 19.6\nEND\n"))
     grid = "turntable_az_deg,turntable_el_deg,readout_az_arcsec\n0,0,1\n"
-    assert "use --format grid" in str(_err(tmp_path, grid))
+    assert "the command line's --format grid" in str(_err(tmp_path, grid))
     binary = tmp_path / "run.bin"
     binary.write_bytes(b"\x00\x01\x02")
     with pytest.raises(InputError, match="binary"):
@@ -149,5 +149,5 @@ def test_a_missing_caption_is_tolerated(tmp_path):
 def test_load_input_detects_tpoint_runs(tmp_path):
     assert isinstance(load_input(MMT), PointingRun)
     assert isinstance(load_input(_write(tmp_path, SMALL), format="tpoint"), PointingRun)
-    with pytest.raises(InputError, match="use --format tpoint"):
+    with pytest.raises(InputError, match="the command line's --format tpoint"):
         load_input(MMT, format="grid")

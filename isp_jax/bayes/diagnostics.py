@@ -132,7 +132,8 @@ def _verdict(sampler, n_draws, n_burn, tau, rhat, acceptance):
         more = ""
         if np.isfinite(tau_max):
             need = int(np.ceil(1.2 * MIN_TAU_MULTIPLE * tau_max)) + n_burn
-            more = f"; rerun with --steps {need} or more (--resume continues this chain)"
+            more = (f"; rerun with steps={need} or more (the command line's --steps; "
+                    "resume=True, --resume, continues this chain)")  # fmt: skip
         reasons.append(
             f"the chain after burn-in ({n_draws} steps) is shorter than {MIN_TAU_MULTIPLE} "
             f"autocorrelation times ({MIN_TAU_MULTIPLE} x tau_max = "

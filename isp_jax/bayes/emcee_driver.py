@@ -127,7 +127,8 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         )
     except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as exc:
         raise InputError(
-            f"cannot read the chain checkpoint ({exc}); delete it or run without --resume",
+            f"cannot read the chain checkpoint ({exc}); delete it or run without resume=True "
+            "(the command line's --resume)",
             path=path,
         ) from None
     return out
@@ -135,13 +136,15 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
 
 def _resume_from(path: Path, meta: dict) -> dict:
     if not path.is_file():
-        raise InputError("resume: no chain checkpoint to continue; run without --resume", path=path)
+        raise InputError("resume: no chain checkpoint to continue; run without resume=True "
+                         "(the command line's --resume)", path=path)  # fmt: skip
     saved = load_checkpoint(path)
     for key in ("names", "n_walkers", "moves", "seed", "fingerprint"):
         if saved["meta"].get(key) != meta.get(key):
             raise InputError(
                 f"resume: the checkpoint was drawn with another {key} "
-                f"({saved['meta'].get(key)!r}, now {meta.get(key)!r}); run without --resume",
+                f"({saved['meta'].get(key)!r}, now {meta.get(key)!r}); run without resume=True "
+                "(the command line's --resume)",
                 path=path,
             )
     return saved

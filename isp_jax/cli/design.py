@@ -8,9 +8,10 @@ A thin shell over :func:`isp_jax.design.design` (or
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 from isp_jax.cli.options import add_model_option, add_setup_option, print_summary
-from isp_jax.errors import InputError
+from isp_jax.errors import InputError, NotTrustedError
 
 __all__ = ["add_parser", "run"]
 
@@ -67,8 +68,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--envelope",
         metavar="AZ0:AZ1,EL0:EL1",
         help="the box of the two envelope commands, degrees (default: the joints' ranges, "
-        "azimuth within -180..180; tpoint: -180:180,15:85, stars above the horizon); write "
-        "--envelope=-30:30,-20:20 when it starts with a minus",
+        "azimuth within -180..180; tpoint: -180:180,15:85, stars above the horizon), e.g. "
+        "-30:30,-20:20",
     )
     parser.add_argument(
         "--noise-arcsec",
@@ -93,6 +94,22 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="DEG",
         help="the least distance between two poses in the plane of the envelope commands, "
         "degrees (default 0: distinct poses)",
+    )
+    parser.add_argument(
+        "--require-arcsec",
+        type=float,
+        metavar="S",
+        help="the standard error a term must not exceed to count as determined, as fit's "
+        "(default 60): a plan that would leave a term above it is NOT TRUSTED (exit 3)",
+    )
+    parser.add_argument(
+        "--check-poses",
+        type=int,
+        default=0,
+        metavar="K",
+        help="add K poses spread over the envelope, each the farthest from the plan's, for "
+        "the lack-of-fit test (an optimal plan clusters its poses and leaves nothing to test "
+        "the model with); read every pose twice and the fit tests the model (default 0)",
     )
     parser.add_argument(
         "--given",
@@ -220,14 +237,20 @@ def run(args) -> int:
         restarts=args.restarts,
         seed=args.seed,
         constraints=_constraints(args),
+        check_poses=args.check_poses,
     )
     if args.target_arcsec is not None:
         d = smallest_design(args.target_arcsec, max_poses=args.n_poses or 200, **kwargs)
     else:
         d = design(n_poses=args.n_poses, **kwargs)
+    d = replace(d, require_arcsec=args.require_arcsec)
     candidates = candidate_poses(d.dm, d.envelope, constraints=d.constraints)
     write_design(d, args.out, candidates=candidates)
     from isp_jax.report.summary import design_summary
 
-    print_summary(args, design_summary(d.to_json(), args.out))
+    design_json = d.to_json()
+    print_summary(args, design_summary(design_json, args.out))
+    if not design_json["verdict"]["trusted"]:
+        raise NotTrustedError(f"the plan is NOT TRUSTED (the reason above); it is written to "
+                              f"{args.out}")  # fmt: skip
     return 0

@@ -76,6 +76,7 @@ BOUNDS: dict = {
     "noise_arcsec": Bound(0.0, _ARCSEC_10_DEG),
     ("design", "noise_arcsec"): Bound(0.0, _ARCSEC_10_DEG, above=True),
     "n_poses": Bound(1, 100_000, integer=True),
+    "check_poses": Bound(0, 100_000, integer=True),
     "min_spacing": Bound(0.0, 360.0),
     "target_arcsec": Bound(0.0, 3_600_000.0, above=True),
     "restarts": Bound(1, 1_000, integer=True),

@@ -123,6 +123,9 @@ class Design:
         given_first_rad, given_second_rad: the poses already measured.
         n_candidates: size of the candidate set.
         target_arcsec: the target of :func:`smallest_design`, if any.
+        check_first_rad, check_second_rad: the check poses among the plan's
+            (``check_poses``: spread over the envelope away from the optimal ones, for the
+            lack-of-fit test; empty by default).
     """
 
     dm: DesignModel
@@ -141,6 +144,30 @@ class Design:
     constraints: object = None
     prior_value: float | None = None
     prior_value_check: float | None = None
+    #: the determined rule's scale of the verdict (None: the fit's default, 60 arcsec)
+    require_arcsec: float | None = None
+    check_first_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    check_second_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def verdict(self) -> dict:
+        """Whether the plan will determine every free term by the fit's own rule
+        (:func:`isp_jax.information.identifiability.determined`, 60 arcsec): ``{"trusted",
+        "reasons", "text"}``, as a fit's."""
+        from isp_jax.information.identifiability import determined
+
+        names = list(self.result.stderr_arcsec)
+        errors = [self.result.stderr_arcsec[n] for n in names]
+        det = determined(names, ["arcsec"] * len(names), errors,
+                         require_arcsec=self.require_arcsec)  # fmt: skip
+        if det.all_determined:
+            return {"trusted": True, "reasons": [], "text": det.text()}
+        terms = ", ".join(f"{n} ± {e:.3g} arcsec" if np.isfinite(e) else f"{n} (no error)"
+                          for n, e in det.undetermined.items())  # fmt: skip
+        reason = (f"measured with {self.dm.noise_arcsec:g} arcsec of noise, the plan leaves "
+                  f"{len(det.undetermined)} of {len(det.judged)} free terms undetermined by "
+                  f"the fit's rule ({det.scale_text()}): {terms}; plan more poses, a wider "
+                  "envelope, or free fewer terms")  # fmt: skip
+        return {"trusted": False, "reasons": [reason], "text": det.text()}
 
     @property
     def prior_objective(self) -> str | None:
@@ -215,6 +242,12 @@ class Design:
             "poses_deg": {
                 self.dm.setup.envelope[0]: np.degrees(self.first_rad).tolist(),
                 self.dm.setup.envelope[1]: np.degrees(self.second_rad).tolist(),
+            },
+            "verdict": self.verdict(),
+            "n_check_poses": int(self.check_first_rad.size),
+            "check_poses_deg": {
+                self.dm.setup.envelope[0]: np.degrees(self.check_first_rad).tolist(),
+                self.dm.setup.envelope[1]: np.degrees(self.check_second_rad).tolist(),
             },
         }
 
@@ -410,7 +443,9 @@ def _search(dm, cand, env, n, name, sens, min_spacing, restarts, rng, refine_ste
             sens,
             lo,
             hi,
-            min_spacing=min_spacing,
+            # distinct poses at least: an optimal plan pulls poses onto the same point,
+            # which the exact check below refuses (it kept no refinement at spacing 0)
+            min_spacing=max(min_spacing, 10 * DISTINCT_DEG),
             steps=refine_steps,
         ):
             rows = dm.numpy_rows(x[:, 0], x[:, 1])
@@ -527,6 +562,7 @@ def design(
     seed: int = 0,
     refine_steps: int | None = None,
     constraints=None,
+    check_poses: int = 0,
     _prepared=None,
 ) -> Design:
     """The measurement plan of ``n_poses`` poses for ``model`` on ``setup`` (module docstring).
@@ -549,6 +585,11 @@ def design(
             active ``constraints``, whose lattice and prior the refinement does not know).
         constraints: a :class:`isp_jax.design.robust.Constraints`, or a function of the
             free terms' names returning one (a prior needs them).
+        check_poses: poses added beyond ``n_poses`` for the lack-of-fit test
+            (:mod:`isp_jax.fitting.lack_of_fit`): an optimal plan puts its poses where the
+            model is most sensitive, often on a few clusters, and leaves no freedom to test
+            whether the model is adequate; the check poses are the candidates farthest from
+            every planned (and given) pose, one after another (maximin, degrees).
         _prepared: the model, envelope and candidates of an earlier call with the same
             setup, model, free, noise, envelope and given (:func:`smallest_design`).
     """
@@ -572,10 +613,39 @@ def design(
     x, ex_value, refined, history = _search(
         dm, cand, env, n, name, sens, spacing, restarts, rng, steps, given_pts
     )
-    d = _finish(
-        dm, env, cand, name, sens, x, ex_value, refined, spacing, g_first, g_second, g_rows, history
-    )
+    check = _check_poses(cand, np.concatenate([given_pts, x]), _check_number(check_poses))
+    d = _finish(dm, env, cand, name, sens, np.concatenate([x, check]), ex_value, refined,
+                spacing, g_first, g_second, g_rows, history)  # fmt: skip
+    d = replace(d, check_first_rad=check[:, 0], check_second_rad=check[:, 1])
     return _with_constraints(_separated(d, g_rows), constraints, cand, name, sens, given)
+
+
+def _check_number(value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+        raise InputError(f"check_poses={value!r} must be an integer >= 0")
+    return int(value)
+
+
+def _check_poses(cand: Candidates, taken: np.ndarray, k: int) -> np.ndarray:
+    """``k`` candidates (rad, ``(k, 2)``), each the farthest (degrees) from every pose taken
+    so far: the planned ones, the given ones and the check poses already chosen."""
+    if k == 0:
+        return np.zeros((0, 2))
+    points = np.degrees(np.stack([cand.first, cand.second], axis=1))
+    taken = np.degrees(np.asarray(taken, dtype=np.float64).reshape(-1, 2))
+    nearest = np.full(len(points), np.inf)
+    for pose in taken:
+        nearest = np.minimum(nearest, np.hypot(*(points - pose).T))
+    chosen = []
+    for _ in range(min(k, len(points))):
+        i = int(np.argmax(nearest))
+        if not nearest[i] > 0:
+            break  # every candidate is taken
+        chosen.append(i)
+        nearest = np.minimum(nearest, np.hypot(*(points - points[i]).T))
+    if len(chosen) < k:
+        raise InputError(f"{k} check poses asked but only {len(chosen)} candidates are left")
+    return np.stack([cand.first[chosen], cand.second[chosen]], axis=1)
 
 
 def _not_separable(jac, names) -> str | None:

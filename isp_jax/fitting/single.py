@@ -368,6 +368,7 @@ def fit_to_json(result: FitResult) -> dict:
         "cost": _finite(result.cost),
         "dof": int(result.dof),
         "residual_variance": _finite(result.residual_variance),
+        "sigma_stated": bool(problem.meta.get("sigma_stated")),
         "stderr_method": (
             "sqrt(diag(s2 (J^T J)^-1)), J the Jacobian of the whitened residuals at the "
             "solution, scaled by the residual variance s2 = chi2/dof"

@@ -404,7 +404,9 @@ def read_tpoint(path: str | os.PathLike) -> PointingRun:
     text = read_user_text(path, "a TPOINT run", latin1_fallback=True)
     first = next((ln.strip() for ln in text.splitlines() if ln.strip()), "")
     if "," in first and first.startswith(("#", "turntable_")):
-        raise InputError("this looks like a CSV grid; use --format grid", path=path)
+        raise InputError("this looks like a CSV grid; read it with load_input(path, "
+                         "format='grid') (the command line's --format grid)",
+                         path=path)  # fmt: skip
     state = _State()
     for number, raw in enumerate(text.splitlines(), start=1):
         if not _take_line(number, raw, state, path):

@@ -227,10 +227,15 @@ def _stderr_note(fit_json: dict) -> str:
         "Standard errors are from the Jacobian of the whitened residuals at the solution, "
         "scaled by the residual variance χ²/dof"
     )
-    if variance:
+    if variance and fit_json.get("sigma_stated"):
         note += (
             f" = {fmt_sig(variance)}: the residuals scatter {math.sqrt(variance):.3g} times "
-            "the assumed σ."
+            "the stated σ."
+        )
+    elif variance:  # no σ given: the weights are 1 arcsec, the scatter is the data's own
+        note += (
+            f" = {fmt_sig(variance)} (no σ was stated: each readout weighs as 1 arcsec, so the "
+            "residuals' own scatter sets the standard errors)."
         )
     else:
         note += "."

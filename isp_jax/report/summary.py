@@ -227,15 +227,32 @@ def design_summary(design_json: dict, out=None) -> dict:
     """The summary of ``isp-jax design`` from its ``design.json``."""
     errors = design_json.get("predicted_stderr_arcsec") or {}
     terms = [{"name": n, "stderr": e, "unit": "arcsec"} for n, e in errors.items()]
-    stats = [{"label": "largest predicted error", "unit": "arcsec",
-              "value": design_json.get("max_predicted_error_arcsec")}]  # fmt: skip
-    for name, base in (design_json.get("baselines") or {}).items():
-        if base:
-            worst = max((v for v in base["predicted_stderr_arcsec"].values() if v is not None),
-                        default=None)  # fmt: skip
-            stats.append({"label": f"largest predicted stderr, {name} ({base['n_poses']} poses)",
-                          "value": worst, "unit": "arcsec"})  # fmt: skip
+    # like with like: each plan's largest term standard error, then each plan's largest
+    # predicted error over the envelope
+    plans = [("this plan", design_json)]
+    plans += [(name, base) for name, base in (design_json.get("baselines") or {}).items() if base]
+    stats = []
+    rows = (
+        ("largest term stderr", "predicted_stderr_arcsec"),
+        ("largest predicted error over the envelope", "max_predicted_error_arcsec"),
+    )
+    for what, key in rows:
+        for name, plan in plans:
+            value = plan.get(key)
+            if isinstance(value, dict):
+                finite = [v for v in value.values() if v is not None]
+                value = max(finite) if len(finite) == len(value) and finite else None
+            stats.append({"label": f"{what}, {name} ({plan['n_poses']} poses)", "value": value,
+                          "unit": "arcsec"})  # fmt: skip
+    notes = []
+    if design_json.get("n_check_poses"):
+        notes.append(
+            f"{design_json['n_check_poses']} of the poses are check poses, spread "
+            "away from the others for the lack-of-fit test: read every pose twice"
+        )
     return {
+        "verdict": design_json.get("verdict"),
+        "notes": notes,
         "command": "design",
         "headline": f"{design_json.get('criterion')}-optimal plan of {design_json.get('n_poses')} "
         f"poses, {design_json.get('model')} model, setup {design_json.get('setup')} "
