@@ -72,6 +72,8 @@ def test_no_covariance_or_another_model_is_undetermined():
 def test_the_same_gimbal_holds_and_a_moved_axis_needs_recalibrating(campaigns, capsys):
     first, again, moved = (str(campaigns / f"{n}.json") for n in ("first", "again", "moved"))
     assert main(["compare", first, again, "--out", str(campaigns / "same.json")]) == 0
+    printed = capsys.readouterr().out.splitlines()  # the drift table is printed once
+    assert sum(line.lstrip().startswith("platform_el_tilt_y") for line in printed) == 1
     same = json.loads((campaigns / "same.json").read_text(encoding="utf-8"))
     assert same["verdict"] == "holds" and same["p_value"] >= LEVEL
     assert main(["compare", first, moved, "--out", str(campaigns / "moved_cmp.json")]) == 3

@@ -7,7 +7,7 @@ verdict is not ``holds``.
 
 from __future__ import annotations
 
-from isp_jax.cli.options import print_summary, say
+from isp_jax.cli.options import print_summary
 from isp_jax.errors import NotTrustedError
 
 __all__ = ["add_parser", "run"]
@@ -40,13 +40,12 @@ def run(args) -> int:
     from isp_jax.report.summary import table_summary
 
     drift = compare(load_model(args.baseline), load_model(args.current))
-    say(args, f"{'term':<24s}{'A':>11s}{'B':>11s}{'drift':>10s}{'sigma':>9s}{'z':>7s}")
-    stats = []
+    stats = []  # the one drift table: a row per term (A, B and sigma in its label)
     for n, b, c, d, s, z in zip(drift.names, drift.baseline, drift.current, drift.drift,
                                 drift.sigma, drift.z, strict=True):  # fmt: skip
         if b or c:
-            say(args, f"{n:<24s}{b:>11.3f}{c:>11.3f}{d:>+10.3f}{s:>9.3f}{z:>+7.2f}")
-            stats.append({"label": f"{n} drift (z {z:+.2f})", "value": float(d), "unit": "arcsec"})
+            label = f"{n} drift (A {b:.3f}, B {c:.3f}, sigma {s:.3f}, z {z:+.2f})"
+            stats.append({"label": label, "value": float(d), "unit": "arcsec"})
     if args.out is not None:
         atomic_write_json(args.out, {"baseline": args.baseline, "current": args.current}
                           | drift.to_json())  # fmt: skip
