@@ -28,7 +28,18 @@ def test_fit_of_several_nights_writes_shared_and_per_night_terms(tmp_path):
                                    pooled.night_values[k], atol=1e-9)  # fmt: skip
         model = load_model(out / night["model_file"])  # each night's whole model, TPOINT's file
         assert model.names[-2:] == ("IA", "IE") and len(model.names) == 8
+        # and as model.json, with its covariance: the pooled fit's, shared then the night's
+        saved = load_model(out / night["model_json"])
+        assert saved.names == model.names
+        np.testing.assert_allclose(saved.values, model.values, atol=1e-4)
+        np.testing.assert_allclose(np.sqrt(np.diag(saved.covariance))[-2:],
+                                   pooled.night_stderr[k], rtol=1e-9)  # fmt: skip
     assert result["verdict"]["trusted"]
+    # a report with the standard errors; the terminal shows them too
+    report = (out / "report.md").read_text()
+    shared = result["shared_terms"]["NPAE"]
+    assert f"| NPAE | {shared['value']:+.4f} | {shared['stderr']:.4f} |" in report
+    assert (out / "report.html").read_text().count("<table>") == 2
 
 
 def test_per_night_takes_any_list_and_single_night_options_exit_2(tmp_path):

@@ -2,9 +2,12 @@
 
 The terms are shared by every night except ``--per-night`` (default IA, IE), fitted per
 night (:func:`isp_jax.selection.nights.fit_pooled`). Writes, replacing ``--out`` whole:
-``fit.json`` (:func:`isp_jax.selection.nights.pooled_json`) and, for each night, the
-night's whole model as a TPOINT file ``model_<k>_<name>.mod`` (shared terms, then the
-night's own; TPOINT's sigma convention). Exit 3 when a term is not determined.
+``fit.json`` (:func:`isp_jax.selection.nights.pooled_json`), ``report.md`` and a
+self-contained ``report.html`` (the terms with their standard errors, each night, the
+verdict) and, for each night, the night's whole model (shared terms, then the night's
+own) as ``model_<k>_<name>.json`` (with its covariance: ``isp-jax apply`` and
+``predict`` read it) and as a TPOINT file ``model_<k>_<name>.mod`` (TPOINT's sigma
+convention). Exit 3 when a term is not determined.
 """
 
 from __future__ import annotations
@@ -32,6 +35,66 @@ def _refuse(args) -> None:
     check_several_nights(args, "fitted")
 
 
+def _term_rows(result: dict) -> list[dict]:
+    """The summary's terms: the shared ones, then each night's own (``IA (night 2)``)."""
+    rows = [{"name": n, "value": t["value"], "stderr": t["stderr"], "unit": t["unit"]}
+            for n, t in result["shared_terms"].items()]  # fmt: skip
+    for k, night in enumerate(result["nights"]):
+        rows += [{"name": f"{n} (night {k + 1})", "value": t["value"], "stderr": t["stderr"],
+                  "unit": t["unit"]} for n, t in night["terms"].items()]  # fmt: skip
+    return rows
+
+
+def _night_model(stage: Path, k: int, path, run, pooled, names) -> str:
+    """Night ``k``'s whole model as ``model.json`` (its covariance included); the name."""
+    from isp_jax.apply.calibration import Calibration
+    from isp_jax.apply.modelfile import write_model
+
+    terms = pooled.terms(k)
+    calibration = Calibration(
+        kind="tpoint", setup=None, names=tuple(names), values=[terms[n] for n in names],
+        covariance=pooled.night_covariance(k), mount=getattr(run, "mount", "altaz"),
+        latitude_rad=float(getattr(run, "latitude_rad", 0.0)),
+        statistics={"sigma_arcsec": pooled.sigma_arcsec, "sky_rms_arcsec": pooled.sky_rms_arcsec,
+                    "n_obs": pooled.n_stars[k]},
+        provenance={"source": str(path), "from": "isp-jax fit (several nights, pooled)",
+                    "centres": dict(pooled.centres)},
+    )  # fmt: skip
+    name = f"model_{k + 1}_{Path(path).stem}.json"
+    write_model(stage / name, calibration)
+    return name
+
+
+def _write_report(stage: Path, result: dict) -> None:
+    """``report.md`` and ``report.html`` of a pooled fit: verdict, terms, nights, files."""
+    from isp_jax.outputs import atomic_write_text
+    from isp_jax.report.html import markdown_to_html
+
+    verdict = result["verdict"]
+    lines = ["# Pooled fit of several nights", "",
+             "**Verdict: TRUSTED**" if verdict["trusted"] else "**Verdict: NOT TRUSTED**", ""]
+    lines += [f"- {r}" for r in verdict["reasons"]] + ([""] if verdict["reasons"] else [])
+    lines += [f"{len(result['sources'])} nights, {result['n_stars']} stars; sky RMS "
+              f"{result['sky_rms_arcsec']:.3f} arcsec, per-coordinate scatter "
+              f"{result['sigma_arcsec']:.3f} arcsec.", "", "## Shared terms", "",
+              "| term | value | stderr | unit |", "|---|---|---|---|"]  # fmt: skip
+    lines += [f"| {n} | {t['value']:+.4f} | {t['stderr']:.4f} | {t['unit']} |"
+              for n, t in result["shared_terms"].items()]  # fmt: skip
+    lines += ["", "## Each night", "", "| night | source | stars | term | value | stderr | "
+              "model |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for k, night in enumerate(result["nights"]):
+        for n, t in night["terms"].items():
+            lines.append(f"| {k + 1} | `{Path(night['source']).name}` | {night['n_stars']} | "
+                         f"{n} | {t['value']:+.4f} | {t['stderr']:.4f} | "
+                         f"`{night['model_json']}` |")  # fmt: skip
+    lines += ["", "Standard errors from the pooled least squares, scaled by its residual "
+              "variance; the `.mod` files carry TPOINT's sigma convention.", ""]  # fmt: skip
+    markdown = "\n".join(lines) + "\n"
+    atomic_write_text(stage / "report.md", markdown)
+    atomic_write_text(stage / "report.html", markdown_to_html(markdown, title="isp-jax fit "
+                                                               "(several nights)"))  # fmt: skip
+
+
 def run_nights(args) -> int:
     """Fit ``args.input`` (several pointing runs) as one model (module docstring)."""
     from isp_jax.cli.validation import read_nights
@@ -51,6 +114,7 @@ def run_nights(args) -> int:
         for k, (path, night) in enumerate(zip(args.input, result["nights"], strict=True)):
             terms = {**result["shared_terms"], **night["terms"]}
             names = list(terms)
+            night["model_json"] = _night_model(stage, k, path, runs[k], pooled, names)
             if any(split_drift(n) for n in names):  # TPOINT's files have no drift terms
                 night["model_file"] = None
                 continue
@@ -61,14 +125,17 @@ def run_nights(args) -> int:
                       rms_arcsec=pooled.sky_rms_arcsec)  # fmt: skip
             night["model_file"] = name
         atomic_write_json(stage / "fit.json", result)
-    shared = ", ".join(f"{n} {t['value']:+.3f}" for n, t in result["shared_terms"].items())
+        _write_report(stage, result)
     from isp_jax.cli.options import print_summary
     from isp_jax.report.summary import table_summary
 
-    headline = (f"fit of {len(runs)} nights ({n_total} stars): shared {shared}; per night "
-                f"{', '.join(pooled.per_night)}")  # fmt: skip
+    headline = (f"fit of {len(runs)} nights ({n_total} stars): {len(pooled.shared)} shared "
+                f"terms, per night {', '.join(pooled.per_night)}")  # fmt: skip
     stats = [{"label": "sky RMS", "value": pooled.sky_rms_arcsec, "unit": "arcsec"}]
-    print_summary(args, table_summary("fit", headline, stats, args.out))
+    summary = table_summary("fit", headline, stats, args.out) | {
+        "terms": _term_rows(result), "verdict": result["verdict"],
+        "report": str(Path(args.out) / "report.md")}  # fmt: skip
+    print_summary(args, summary)
     if not result["verdict"]["trusted"]:
         raise NotTrustedError(f"NOT TRUSTED: {result['verdict']['reasons'][0]}; results "
                               f"written to {args.out}")  # fmt: skip

@@ -73,6 +73,16 @@ class PooledFit:
     n_stars: tuple[int, ...]
     night_stderr: np.ndarray | None = None
     centres: dict = field(default_factory=dict)
+    #: the covariance of every term, shared first then each night's block (arcsec^2)
+    full_covariance: np.ndarray | None = None
+
+    def night_covariance(self, night: int) -> np.ndarray | None:
+        """The covariance of :meth:`terms` of ``night`` (shared, then the night's own)."""
+        if self.full_covariance is None:
+            return None
+        n, p = len(self.shared), len(self.per_night)
+        index = np.r_[np.arange(n), n + night * p + np.arange(p)]
+        return self.full_covariance[np.ix_(index, index)]
 
     def terms(self, night: int = 0) -> dict[str, float]:
         """Every term's value (arcsec) as seen from night ``night``."""
@@ -126,6 +136,7 @@ def fit_pooled(runs: Sequence[PointingRun], terms=None, per_night=DEFAULT_PER_NI
         covariance=cov[: len(shared), : len(shared)], sigma_arcsec=float(np.sqrt(s2)),
         sky_rms_arcsec=float(np.sqrt(np.sum(residual**2) / sum(n_stars))), n_stars=n_stars,
         night_stderr=np.sqrt(np.diag(cov)[len(shared):]).reshape(k, p), centres=centres,
+        full_covariance=cov,
     )  # fmt: skip
 
 
