@@ -71,8 +71,12 @@ def _write_report(stage: Path, result: dict) -> None:
     from isp_jax.report.html import markdown_to_html
 
     verdict = result["verdict"]
-    lines = ["# Pooled fit of several nights", "",
-             "**Verdict: TRUSTED**" if verdict["trusted"] else "**Verdict: NOT TRUSTED**", ""]
+    lines = [
+        "# Pooled fit of several nights",
+        "",
+        "**Verdict: TRUSTED**" if verdict["trusted"] else "**Verdict: NOT TRUSTED**",
+        "",
+    ]
     lines += [f"- {r}" for r in verdict["reasons"]] + ([""] if verdict["reasons"] else [])
     lines += [f"{len(result['sources'])} nights, {result['n_stars']} stars; sky RMS "
               f"{result['sky_rms_arcsec']:.3f} arcsec, per-coordinate scatter "
