@@ -108,6 +108,16 @@ def test_the_exported_evaluator_runs_without_jax_and_matches_the_full_model(expo
     assert np.max(np.abs(pred.readout_el - ideal_el) / ARCSEC) < BOUND_2DEG_ARCSEC
 
 
+def test_the_exported_evaluator_without_numpy_says_it_needs_numpy(exported):
+    folder, _ = exported
+    script = ("import sys; sys.modules['numpy'] = None; sys.path.insert(0, sys.argv[1]); "
+              "import evaluate_correction")  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", script, str(folder / "export")],
+                          capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert proc.returncode != 0
+    assert "evaluate_correction.py needs numpy (and nothing else): pip install numpy" in proc.stderr
+
+
 def test_export_refuses_a_bad_grid_and_keeps_the_previous_folder(exported, tmp_path):
     folder, _ = exported
     before = (folder / "export" / "coefficients.json").read_text(encoding="utf-8")

@@ -36,6 +36,11 @@ def test_sample_of_three_mmt_nights_writes_posterior_and_unseen_night_model(tmp_
         assert model.names == tuple(result["terms"]) and model.covariance.shape == (8, 8)
         stderr = [result["unseen_night"]["terms"][t]["stderr"] for t in model.names]
         np.testing.assert_allclose(np.sqrt(np.diag(model.covariance)), stderr, rtol=1e-3)
+    # the sky RMS of model.mod: an unseen night's expected one, sqrt(2) x its noise, not 0
+    from isp_jax.io.modfile import read_mod
+
+    noise = result["unseen_night"]["noise_arcsec"]["median"]
+    assert read_mod(out / "model.mod").rms_arcsec == pytest.approx(np.sqrt(2) * noise, abs=1e-4)
     chain = np.load(out / "chain.npz")
     assert chain["draws"].shape[1] == len(chain["draw_names"]) == 8 + 8 + 1
     unseen = json.loads((out / "unseen_night.json").read_text())

@@ -14,6 +14,7 @@ chain is not to be trusted (results written).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -86,10 +87,14 @@ def run_nights(args) -> int:
     result["verdict"]["reasons"] = [] if result["converged"] else [message]
     value, cov = post.unseen_model()
     names = ("model.json", "model.mod")
+    # the sky RMS an unseen night is expected to show: sqrt(2) times its per-coordinate noise
+    # (the posterior median), as TPOINT's sky RMS counts both coordinates of every star
+    sky_rms = math.sqrt(2.0) * result["unseen_night"]["noise_arcsec"]["median"]
     model = Calibration(
         kind="tpoint", setup=None, names=post.terms, values=value, covariance=cov,
         mount=post.mount, latitude_rad=post.latitude_rad,
-        statistics={"n_obs": int(sum(post.n_stars)), "unseen_night": True},
+        statistics={"n_obs": int(sum(post.n_stars)), "unseen_night": True,
+                    "sky_rms_arcsec": sky_rms},
         provenance={"source": ", ".join(map(str, args.input)),
                     "from": "isp-jax sample (hierarchical model of several nights)"},
     )  # fmt: skip
@@ -100,7 +105,8 @@ def run_nights(args) -> int:
         write_model(stage / names[0], model)
         write_mod(stage / names[1], list(post.terms), list(value), list(np.sqrt(np.diag(cov))),
                   caption="unseen night: hierarchical model of " + ", ".join(
-                      Path(p).stem for p in args.input), n_obs=int(sum(post.n_stars)))  # fmt: skip
+                      Path(p).stem for p in args.input), n_obs=int(sum(post.n_stars)),
+                  rms_arcsec=sky_rms)  # fmt: skip
         with atomic_file(stage / "chain.npz", "wb") as f:
             np.savez(f, chain=post.chain, log_prob=post.log_prob, names=np.array(post.names[
                 len(post.terms):]), draws=post.draws, draw_names=np.array(post.names),

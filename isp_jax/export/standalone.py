@@ -1,4 +1,5 @@
-"""Evaluate an isp-jax correction table without JAX: numpy and the standard library only.
+"""Evaluate an isp-jax correction table without JAX: numpy and the standard library only
+(``pip install numpy``: without it, importing this file says so in one line).
 
 ``isp-jax export`` copies this file into its folder as ``evaluate_correction.py``, next to
 ``correction_table.csv`` (the corrections on a regular grid of the nominal pose's two
@@ -22,7 +23,12 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
+try:
+    import numpy as np
+except ImportError:  # the one dependency: say it, instead of a bare traceback
+    raise ImportError(
+        "evaluate_correction.py needs numpy (and nothing else): pip install numpy"
+    ) from None
 
 __all__ = ["CorrectionTable", "load", "COEFFICIENTS", "TABLE"]
 
