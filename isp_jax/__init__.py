@@ -47,6 +47,7 @@ _LAZY = {
     "paper_poses": "isp_jax.data",
     "parse_grid_spec": "isp_jax.data",
     "example_grid_path": "isp_jax.data",
+    "example_run_path": "isp_jax.data",
     "simulate_grid": "isp_jax.simulate",
     "PointingRun": "isp_jax.io",
     "read_tpoint": "isp_jax.io",

@@ -62,6 +62,7 @@ __all__ = [
     "parse_grid_spec",
     "example_grid_path",
     "example_truth_path",
+    "example_run_path",
     "EXAMPLES",
     "load_input",
     "sniff_format",
@@ -862,6 +863,15 @@ def example_grid_path(name: str = "paper_grid") -> Path:
     if name not in EXAMPLES:
         raise InputError(f"example: expected one of {sorted(EXAMPLES)}, got {name!r}")
     return Path(isp_jax.__file__).parent / "examples" / f"{name}_simulated.csv"
+
+
+def example_run_path() -> Path:
+    """The real TPOINT run shipped with the package: the MMT's run of 2021-08-21
+    (``mmt_k_and_e_20210821.dat``, from MMTObservatory/pytelpoint, BSD licence beside it),
+    the one the pointing guide and tutorial fit; it is found wherever isp_jax is installed."""
+    import isp_jax
+
+    return Path(isp_jax.__file__).parent / "examples" / "mmt_k_and_e_20210821.dat"
 
 
 def example_truth_path(grid_path: str | os.PathLike | None = None) -> Path:

@@ -50,7 +50,9 @@ name.""",
     (
         "code",
         """\
-os.chdir(tempfile.mkdtemp(prefix="isp_jax_tutorial_"))  # a scratch folder to work in
+# a scratch folder to work in, removed when the kernel stops
+SCRATCH = tempfile.TemporaryDirectory(prefix="isp_jax_tutorial_")
+os.chdir(SCRATCH.name)
 folder = Path(".")
 truth = {"ac_zero_az": -820.0, "ac_zero_el": 60.0, "platform_az_zero": -180.0,
          "platform_el_zero": -300.0, "platform_az_tilt_x": 420.0,
@@ -344,10 +346,11 @@ import numpy as np
 
 import isp_jax as ij
 
-# the run shipped in the repository's docs/data, found from the package (not from the
-# folder the notebook was started in)
-SHIPPED = Path(ij.__file__).resolve().parents[1] / "docs" / "data" / "mmt_k_and_e_20210821.dat"
-os.chdir(tempfile.mkdtemp(prefix="isp_jax_pointing_"))  # a scratch folder to work in
+# the run shipped with the package, found wherever isp_jax is installed
+SHIPPED = ij.example_run_path()
+# a scratch folder to work in, removed when the kernel stops
+SCRATCH = tempfile.TemporaryDirectory(prefix="isp_jax_pointing_")
+os.chdir(SCRATCH.name)
 RUN_FILE = Path(shutil.copy(SHIPPED, "mmt_k_and_e_20210821.dat"))
 folder = Path(".")""",
     ),

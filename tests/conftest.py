@@ -5,6 +5,11 @@ JAX's persistent compilation cache is on for the suite (folder
 it; the kept programs of isp_jax.runtime.kept only where a test asks for them): most
 of the suite's time is XLA compiling the same kinematic chain in both xdist workers,
 and a second run skips it.
+
+Nothing lands outside the checkout: IPython and Jupyter (the notebooks' kernels) keep
+their profile and runtime files in ``.pytest_cache/ipython`` and
+``.pytest_cache/jupyter-runtime`` (not ``~/.ipython``), unless the environment names
+other folders.
 """
 
 import os
@@ -15,6 +20,9 @@ _cache = os.environ.get(
 )
 # read by `import isp_jax` (the library's default compile cache) and by the CLI under test
 os.environ["ISP_JAX_CACHE_DIR"] = _cache
+_scratch = Path(__file__).parent.parent / ".pytest_cache"
+os.environ.setdefault("IPYTHONDIR", str(_scratch / "ipython"))
+os.environ.setdefault("JUPYTER_RUNTIME_DIR", str(_scratch / "jupyter-runtime"))
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
