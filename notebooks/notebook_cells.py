@@ -469,7 +469,8 @@ print((out / "model.mod").read_text())""",
 On 80 stars the rule keeps few terms, and the selection redone without each star predicts
 it about as well as the eight standard terms (the two figures printed above): the data of
 one night do not ask for more. Carried to other nights of the same telescope, harmonics
-buy nothing either (README: the terms themselves change between nights). The `.mod`
+buy nothing either (the terms themselves change between nights: the documentation's
+"What was verified" page). The `.mod`
 file is a model like any other:""",
     ),
     (
@@ -489,8 +490,9 @@ print(applied.stdout)""",
 
 The mount as a chain of two joints (azimuth, elevation) with zero offsets and axis
 tilts, fitted on the same stars. Its azimuth zero offset is TPOINT's IA with the
-opposite sign (the two models count the offset from opposite sides); the README
-states the full mapping to TPOINT names, which agrees with the linear fit to 0.001″.""",
+opposite sign (the two models count the offset from opposite sides); the
+documentation's "What was verified" page states the full mapping to TPOINT names, which
+agrees with the linear fit to 0.001″.""",
     ),
     (
         "code",

@@ -75,3 +75,15 @@ def test_isp_jax_version_prints_the_package_version():
                           capture_output=True, text=True, timeout=120)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == f"isp-jax {__version__}"
+
+
+def test_no_page_points_to_a_readme_section_that_does_not_exist():
+    """Pages once cited README sections ("TPOINT terms: what was verified") that moved to
+    the documentation: every citation of a README section names one of its headings."""
+    headings = set(re.findall(r"^#+ (.+)$", (ROOT / "README.md").read_text(), re.MULTILINE))
+    pages = [*ROOT.glob("docs/**/*.md"), ROOT / "notebooks" / "notebook_cells.py"]
+    cited = [(p.name, m) for p in pages
+             for m in re.findall(r"README(?:'s)?[,:]? \"([^\"]+)\"", p.read_text())]  # fmt: skip
+    assert [c for c in cited if c[1] not in headings] == []
+    tables = [p.name for p in pages if "the README's table" in p.read_text()]
+    assert tables == []
