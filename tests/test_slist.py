@@ -12,7 +12,13 @@ import numpy as np
 import pytest
 
 from isp_jax.cli import main
-from isp_jax.report.pointing import SLIST_JSON, SLIST_REPORT, slist_markdown, worst_stars
+from isp_jax.report.pointing import (
+    SLIST_JSON,
+    SLIST_REPORT,
+    coefficient_table,
+    slist_markdown,
+    worst_stars,
+)
 
 MMT_RUN = Path(__file__).parent / "data" / "mmt_k_and_e_20210821.dat"
 
@@ -68,3 +74,29 @@ def test_the_terminal_names_the_worst_stars_with_their_lines(mmt, capsys):
     line = next(n for n in notes if n.startswith("worst stars (SLIST"))
     first = fit_json["worst_stars"][0]
     assert f"star {first['star']} (line {first['line']}) {first['dr_arcsec']:.2f}" in line
+
+
+def test_the_coefficient_table_names_both_sigma_conventions():
+    table = coefficient_table(["IA", "IE"], [1.0, 2.0], [0.5, 0.25], tpoint=[0.69, 0.345])
+    head, _, first, second = table.splitlines()
+    assert "| sigma (arcsec) | TPOINT sigma (arcsec) |" in head
+    assert first.startswith("| 1 | IA | +1.0000 | 0.5000 | 0.6900 |")
+    assert second.startswith("| 2 | IE | +2.0000 | 0.2500 | 0.3450 |")
+
+
+@pytest.mark.slow
+def test_the_report_and_terminal_give_the_mod_files_sigmas_beside_ours(mmt):
+    """The report's TPOINT column is model.mod's sigmas; the terminal names the factor."""
+    from isp_jax.io.modfile import read_mod
+    from isp_jax.report.summary import fit_summary
+
+    out, _ = mmt
+    mod = read_mod(out / "model.mod")
+    report = (out / "report.md").read_text()
+    rows = [line.split("|") for line in report.splitlines() if line.startswith("| 1 | IA |")]
+    assert float(rows[0][5]) == pytest.approx(mod.sigmas[mod.names.index("IA")], abs=1e-4)
+    fit_json = json.loads((out / "fit.json").read_text())
+    ours = fit_json["parameters"]["IA"]["stderr"]
+    assert fit_json["tpoint_sigma_factor"] * ours == pytest.approx(float(rows[0][5]), abs=1e-4)
+    notes = fit_summary(fit_json, out)["notes"]
+    assert any("TPOINT's sigmas (model.mod" in n for n in notes)

@@ -55,21 +55,28 @@ def coefficient_table(
     *,
     meanings: dict[str, str] | None = None,
     unit: str = "arcsec",
+    tpoint: Sequence[float] | None = None,
 ) -> str:
     """A Markdown table ``| # | term | value | sigma | meaning |`` (TPOINT ``FIT`` layout).
 
     ``sigmas`` may be ``None`` (not identifiable: no meaningful standard
-    errors), then the column reads ``n/a``.
+    errors), then the column reads ``n/a``. ``tpoint``: TPOINT's sigmas of the same terms
+    (the convention of ``model.mod``), a column beside this library's.
     """
     if meanings is None:
         meanings = {}
     meanings = {**_lookup_meanings(names), **meanings}
     sig = [None] * len(names) if sigmas is None else list(sigmas)
+    tp = None if tpoint is None else list(tpoint)
     rows = [
-        f"| {k + 1} | {name} | {_cell(v, '+.4f')} | {_cell(s, '.4f')} | {meanings.get(name, '')} |"
+        f"| {k + 1} | {name} | {_cell(v, '+.4f')} | {_cell(s, '.4f')} | "
+        + ("" if tp is None else f"{_cell(tp[k], '.4f')} | ")
+        + f"{meanings.get(name, '')} |"
         for k, (name, v, s) in enumerate(zip(names, values, sig, strict=True))
     ]
-    head = [f"| # | term | value ({unit}) | sigma ({unit}) | meaning |", "|---|---|---:|---:|---|"]
+    extra = "" if tp is None else f" TPOINT sigma ({unit}) |"
+    head = [f"| # | term | value ({unit}) | sigma ({unit}) |{extra} meaning |",
+            "|---|---|---:|---:|" + ("---:|" if tp is not None else "") + "---|"]  # fmt: skip
     return "\n".join(head + rows) + "\n"
 
 
@@ -356,7 +363,13 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
         if get_kind(problem.model).tpoint_names
         else " (kinematic model mapped to TPOINT names, first order)"
     )
-    lines = [f"## {title}", "", *coefficient_table(names, values, sigmas).splitlines(), ""]
+    tpoint = None if sigmas is None else tpoint_sigmas(sigmas, stats["n_stars"], problem.n_params)
+    factor = tpoint_sigmas([1.0], stats["n_stars"], problem.n_params)[0]
+    lines = [f"## {title}", "",
+             *coefficient_table(names, values, sigmas, tpoint=tpoint).splitlines(), "",
+             f"sigma: this library's standard error (s² = χ²/dof, as fit.json and the "
+             f"terminal); TPOINT sigma: TPOINT's convention (s² = χ²/n, {factor:.3g} times "
+             f"larger here), as model.mod carries.", ""]  # fmt: skip
     if problem.fixed:
         lines += [
             "Fixed: " + ", ".join(f"{k} = {v:g} arcsec" for k, v in problem.fixed.items()),
@@ -380,6 +393,7 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
         for k, v in stats.items()
     }
     extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo,
+              "tpoint_sigma_factor": factor,
               "worst_stars": stars[:SLIST_JSON]}  # fmt: skip
     if not drifts:  # else model.json stays the model file
         extra["model_file"] = "model.mod"

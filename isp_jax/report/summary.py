@@ -163,6 +163,10 @@ def _fit_notes(fit_json: dict) -> list[str]:
         lines = ", ".join(str(s.get("line")) for s in rejected["stars"])
         which = f"{len(rejected['stars'])} star(s) (file lines {lines})" if lines else "no star"
         notes.append(f"rejected {which} beyond {rejected['k_sigma']:g} popn SD, then refitted")
+    factor = fit_json.get("tpoint_sigma_factor")
+    if factor:  # the one convention printed, the other named beside it
+        notes.append(f"stderr: s² = χ²/dof (fit.json); TPOINT's sigmas (model.mod, s² = χ²/n) "
+                     f"are {factor:.3g} times these")  # fmt: skip
     worst = (fit_json.get("worst_stars") or [])[:5]
     if worst:  # TPOINT's SLIST, the worst first (the report lists more)
         listed = ", ".join(f"star {s['star']}" + (f" (line {s['line']})" if s["line"] else "")
