@@ -96,3 +96,18 @@ def test_a_sweep_of_a_custom_setup_labels_its_own_commands(tmp_path, drawn):
     (fig,) = drawn
     assert _labels(fig) >= {"yaw command (°)", "pitch command (°)"}
     assert not any("Ω" in t for t in _labels(fig))
+
+
+def test_equatorial_residuals_against_hour_angle_and_declination(tmp_path, drawn):
+    """TPOINT's plots of an equatorial run: the residuals against hour angle (hours) and
+    declination, the on-sky channel named dH cos D."""
+    from isp_jax.report.plot_pointing import plot_residuals_vs_axes
+
+    ha, dec = np.radians([-45.0, 0.0, 30.0]), np.radians([10.0, 20.0, 40.0])
+    plot_residuals_vs_axes(ha, dec, np.ones(3), np.zeros(3), tmp_path / "r.png",
+                           labels=("hour angle", "declination"))  # fmt: skip
+    (fig,) = [f for f in drawn if f is not None]
+    assert _labels(fig) == {"hour angle (h)", "declination (deg)", "dH cos D (arcsec)",
+                            "dD (arcsec)"}  # fmt: skip
+    first = fig.axes[0].lines[1].get_xdata()  # the fitted stars, against the hour angle
+    np.testing.assert_allclose(first, [-3.0, 0.0, 2.0])

@@ -113,20 +113,25 @@ def plot_residuals_vs_axes(x_rad, y_rad, r_x, r_y, path, *, masked=None,
     """Residuals (on sky, arcsec) of both channels against both coordinates: a 2 x 2 grid.
 
     ``labels`` name the coordinates (``("hour angle", "declination")`` for an
-    equatorial run); the first coordinate is plotted in degrees as given.
+    equatorial run, whose hour angle is plotted in hours, as TPOINT shows it; every other
+    coordinate in degrees).
     """
     skip = np.zeros(np.shape(x_rad), bool) if masked is None else np.asarray(masked, bool)
     x_deg, y_deg = np.degrees(x_rad), np.degrees(y_rad)
+    hours = labels[0] == "hour angle"
+    x_unit = "h" if hours else "deg"
+    x_deg = x_deg / 15.0 if hours else x_deg
     fig = new_figure(10, 7)
     axes = fig.subplots(2, 2, sharey="row")
     for row, (res, name) in enumerate(((r_x, f"d{labels[0][0].upper()} cos {labels[1][0].upper()}"),
                                        (r_y, f"d{labels[1][0].upper()}"))):  # fmt: skip
-        for col, (coord, label) in enumerate(((x_deg, labels[0]), (y_deg, labels[1]))):
+        for col, (coord, label, unit) in enumerate(((x_deg, labels[0], x_unit),
+                                                    (y_deg, labels[1], "deg"))):  # fmt: skip
             ax = axes[row, col]
             ax.axhline(0.0, color="0.7", lw=0.8)
             ax.plot(coord[~skip], np.asarray(res)[~skip], ".", ms=5)
             ax.plot(coord[skip], np.asarray(res)[skip], "x", color="0.6", ms=4)
-            ax.set_xlabel(f"{label} (deg)")
+            ax.set_xlabel(f"{label} ({unit})")
             ax.set_ylabel(f"{name} (arcsec)")
     return save_png(fig, path)
 
