@@ -115,3 +115,16 @@ def test_the_refinement_improves_a_plan_without_a_minimum_spacing():
     check refuses: it now keeps them distinct and improves on the exchange."""
     d = design(n_poses=21, envelope="-30:30,-20:20", noise_arcsec=2.0, restarts=3)
     assert d.refined and d.result.criterion_value < d.exchange_value
+
+
+@pytest.mark.parametrize(("command", "argv", "dest", "value"), [
+    ("design", ["--n-poses", "3", "--envelope", "-30:30,-20:20"], "envelope", "-30:30,-20:20"),
+    ("sweep", ["--omega", "-10:10:5", "--alpha", "-5:5:3"], "omega", "-10:10:5"),
+    ("predict", ["m.json", "--grid", "-40:40:20,-20:10:15"], "grid", "-40:40:20,-20:10:15"),
+    ("design", ["--n-poses", "3", "--check-poses", "2"], "check_poses", 2),
+])  # fmt: skip
+def test_values_starting_with_a_minus_are_values_on_every_command(command, argv, dest, value):
+    from isp_jax.cli import _build_parser
+
+    args = _build_parser([command]).parse_args([command, *argv, "--out", "x"])
+    assert getattr(args, dest) == value
