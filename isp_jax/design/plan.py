@@ -268,7 +268,8 @@ def _lattice(env: Envelope, resolution_deg: float):
         for lo, hi in (env.first_deg, env.second_deg)
     ]
     if axes[0].size * axes[1].size > 400_000:
-        raise InputError(f"--resolution-deg {resolution_deg:g} gives too many candidate poses "
+        raise InputError(f"resolution_deg {resolution_deg:g} (the command line's "
+                         f"--resolution-deg) gives too many candidate poses "
                          f"over {env.text()}: choose a coarser resolution")  # fmt: skip
     first, second = np.meshgrid(*axes, indexing="xy")
     return np.deg2rad(np.round(first.ravel(), 10)), np.deg2rad(np.round(second.ravel(), 10))

@@ -113,7 +113,8 @@ def refresh_problem(
         problem = tpoint_problem(run, refit, fixed=held or None, sigma_arcsec=sigma_arcsec)
         return dataclasses.replace(problem, meta={**problem.meta, **meta, "term_order": order})
     if covariance is None or covariance_names is None:
-        raise InputError("--prior-from-model: the model has no covariance (sigmas) to use")
+        raise InputError("prior=True (the command line's --prior-from-model): the model has no "
+                         "covariance (sigmas) to use")  # fmt: skip
     cov_names = [n.upper() for n in covariance_names]
     cov = np.asarray(covariance, dtype=np.float64)
     keep = [k for k, n in enumerate(cov_names) if n not in refit]
@@ -148,12 +149,13 @@ def refresh_from_model(
     kind = KINDS.get(getattr(model, "kind", None))
     if kind is None or not kind.tpoint_names:
         raise InputError(
-            "--from: a model of TPOINT terms is needed (model.json of a --model tpoint fit, or"
-            f" a .mod file), not a {getattr(model, 'kind', '?')} model"
+            "the model to refresh (the command line's --from) must be of TPOINT terms (model.json"
+            f" of a --model tpoint fit, or a .mod file), not a {getattr(model, 'kind', '?')} model"
         )
     mount = getattr(run, "mount", "altaz")
     if model.mount != mount:
-        raise InputError(f"--from: an {model.mount} model cannot refresh an {mount} run")
+        raise InputError(f"the model to refresh (--from): an {model.mount} model cannot refresh "
+                         f"an {mount} run")  # fmt: skip
     terms = {**dict(zip(model.names, np.asarray(model.values, dtype=float), strict=True)),
              **dict(model.fixed)}  # fmt: skip
     over = {k.strip().upper(): float(v) for k, v in (fixed or {}).items()}

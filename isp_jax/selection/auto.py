@@ -44,7 +44,8 @@ def parse_lines(text: str | None) -> list[int]:
     try:
         return [int(w) for w in text.split(",") if w.strip()]
     except ValueError:
-        raise InputError(f"--mask: expected comma-separated line numbers, got {text!r}") from None
+        raise InputError(f"mask (the command line's --mask): expected comma-separated line "
+                         f"numbers, got {text!r}") from None  # fmt: skip
 
 
 def plan(run: PointingRun, terms: str | None, *, mask: str | None = None, score: str = "loo",
@@ -93,7 +94,8 @@ def reject(run: PointingRun, problem, theta, k: float) -> tuple[PointingRun, lis
     from isp_jax.pointing.sky_stats import sky_stats
 
     if not (np.isfinite(k) and k > 0):
-        raise InputError(f"--reject: K must be a positive number of popn SDs, got {k!r}")
+        raise InputError(f"reject (the command line's --reject K): K must be a positive number "
+                         f"of popn SDs, got {k!r}")  # fmt: skip
     residuals = np.asarray(problem.residuals(np.asarray(theta, dtype=np.float64)))
     channels = np.asarray(problem.channels)  # stars' az and el (a prior's rows follow)
     stats = sky_stats(problem, theta)
