@@ -53,6 +53,8 @@ def _wanted(argv: list[str] | None) -> tuple[str, ...]:
     """
     args = sys.argv[1:] if argv is None else argv
     first = next((a for a in args if not a.startswith("-")), None)
+    if first is None and "--version" in args:
+        return ()  # the version needs no subcommand's parser
     return (first,) if first in SUBCOMMANDS else SUBCOMMANDS
 
 
