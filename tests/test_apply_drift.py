@@ -125,4 +125,4 @@ def test_apply_alone_checks_the_residuals_against_the_calibrations_own_level(cam
                  "--out", str(out)]) == 0  # fmt: skip
     check = json.loads((out / "apply.json").read_text(encoding="utf-8"))["check"]
     assert check["verdict"] == "holds"
-    assert all(c["p_value"] >= LEVEL for c in check["channels"].values())
+    assert check["test"]["p_value"] >= check["alpha"] == LEVEL

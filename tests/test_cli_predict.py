@@ -109,9 +109,11 @@ def test_mod_file_round_trip_through_load_model_and_apply(tmp_path):
     model = load_model(folder / "model.mod")
     assert model.kind == "tpoint" and model.names == result.names
     np.testing.assert_allclose(model.values, result.value, atol=5e-5)  # 4 decimals written
-    # the file's sigmas are TPOINT's, ours * sqrt((2n - m) / n) (docs/formats/mod.md)
+    # the file's sigmas are TPOINT's, ours * sqrt((2n - m) / n) (docs/formats/mod.md);
+    # the model read from it converts them back to our standard errors
     scale = np.sqrt((2 * run.n_used - len(result.names)) / run.n_used)
-    np.testing.assert_allclose(model.stderr, np.asarray(result.stderr) * scale, atol=5e-5)
+    np.testing.assert_allclose(model.stderr * scale, np.asarray(result.stderr) * scale,
+                               atol=5e-5)  # fmt: skip
     out = tmp_path / "applied"
     assert main(["apply", str(folder / "model.mod"), str(MMT_RUN), "--out", str(out)]) == 0
     applied = json.loads((out / "apply.json").read_text(encoding="utf-8"))

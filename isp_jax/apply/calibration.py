@@ -53,6 +53,7 @@ class Calibration:
         latitude_rad: the site latitude (equatorial TPOINT terms).
         statistics: what the fit reported (residual variance, dof, sigma, ...).
         provenance: where the calibration came from (source, command, version).
+        noise: the noise the model carries (:mod:`isp_jax.apply.noise`), or None: unknown.
     """
 
     kind: str
@@ -66,6 +67,7 @@ class Calibration:
     latitude_rad: float = 0.0
     statistics: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
+    noise: dict[str, Any] | None = None
 
     def __post_init__(self):
         if self.kind not in MODEL_KINDS:
@@ -168,20 +170,25 @@ class Calibration:
     @classmethod
     def from_fit(cls, result, *, provenance=None):
         """The calibration a :class:`~isp_jax.fitting.FitResult` found."""
+        from isp_jax.apply.noise import noise_of_fit
+
         problem = result.problem
+        sigma = problem.meta.get("sigma_arcsec")
+        if sigma is None and "mount" in problem.meta:  # a run: one sigma on the sky
+            sigma = float(np.max(np.asarray(problem.sigma)))
         statistics = {
             "converged": bool(result.converged),
             "residual_variance": _finite(result.residual_variance),
             "dof": int(result.dof),
             "n_used": int(problem.n_used),
-            "sigma_arcsec": problem.meta.get("sigma_arcsec"),
+            "sigma_arcsec": sigma,
             "robust": result.robust,
             "channels": list(dict.fromkeys(np.asarray(problem.channels).tolist())),
         }
         prov = {"source": str(problem.meta.get("source")), "from": "fit"} | dict(provenance or {})
         return cls.from_problem(
             problem, result.value, covariance=result.covariance,
-            statistics=statistics, provenance=prov,
+            statistics=statistics, provenance=prov, noise=noise_of_fit(result),
         )  # fmt: skip
 
     @classmethod

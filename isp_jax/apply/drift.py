@@ -17,12 +17,8 @@ its :data:`LEVEL` upper quantile:
 A term drifting by less than its uncertainty is not evidence of a change: the verdict
 does not look at the size of ``d`` alone.
 
-:func:`residual_check` is the check of one calibration on new data (``isp-jax apply``):
-per channel ``chi2 = n rms² / s²`` of the residuals after the saved model, ``s`` the
-calibration's own residual level (``sigma * sqrt(residual_variance)`` of its fit), against
-the chi-square law with ``n`` degrees of freedom at :data:`LEVEL` (the calibration's own
-uncertainty, a fraction ``n_free / n`` of the variance, is neglected: the test errs
-toward ``holds``); ``undetermined`` when the model records no residual level.
+:func:`isp_jax.apply.forecast.forecast_check` is the check of one calibration on new
+data (``isp-jax apply``).
 """
 
 from __future__ import annotations
@@ -33,7 +29,7 @@ import numpy as np
 
 from isp_jax.apply.calibration import Calibration
 
-__all__ = ["Drift", "compare", "residual_check", "LEVEL", "Z_FLAG", "VERDICTS"]
+__all__ = ["Drift", "compare", "LEVEL", "Z_FLAG", "VERDICTS"]
 
 LEVEL = 0.01
 Z_FLAG = 3.0
@@ -149,47 +145,3 @@ def compare(baseline: Calibration, current: Calibration) -> Drift:
                   f"dof, p = {p:.2g} >= {LEVEL:g}")  # fmt: skip
         verdict = "holds"
     return Drift(names, b, c, d, sigma, z, chi2, dof, p, verdict, reason, flagged)
-
-
-def _noise_level(model: Calibration, channel: str) -> float | None:
-    stats = model.statistics
-    sigma, variance = stats.get("sigma_arcsec"), stats.get("residual_variance")
-    if isinstance(sigma, dict):
-        sigma = sigma.get(channel)
-    if not isinstance(sigma, int | float) or not isinstance(variance, int | float):
-        return None
-    level = float(sigma) * float(np.sqrt(variance))
-    return level if np.isfinite(level) and level > 0 else None
-
-
-def residual_check(model: Calibration, residual_stats: dict) -> dict:
-    """Do the residuals after ``model`` on new data stay at its own level? (module docstring)
-
-    ``residual_stats``: ``{channel: {"after": {"rms", "n", ...}}}`` (``apply.json``'s
-    ``residuals``). Returns ``{"verdict", "reason", "level", "channels": {...}}``.
-    """
-    from scipy import stats
-
-    channels, bad, unknown = {}, [], []
-    for ch, stages in residual_stats.items():
-        after = stages.get("after") or {}
-        s, n, rms = _noise_level(model, ch), int(after.get("n") or 0), after.get("rms")
-        if s is None or not n or rms is None:
-            unknown.append(ch)
-            channels[ch] = {"reference_arcsec": s, "rms_arcsec": rms, "n": n, "p_value": None}
-            continue
-        chi2 = n * float(rms) ** 2 / s**2
-        p = float(stats.chi2.sf(chi2, n))
-        channels[ch] = {"reference_arcsec": s, "rms_arcsec": float(rms), "n": n,
-                        "chi2": chi2, "p_value": p}  # fmt: skip
-        if p < LEVEL:
-            bad.append(f"{ch} rms {float(rms):.3g} against {s:.3g} arcsec (p = {p:.2g})")
-    if bad:
-        verdict, reason = "recalibrate", "residuals beyond the calibration's own level: " + (
-            "; ".join(bad))  # fmt: skip
-    elif unknown:
-        verdict = "undetermined"
-        reason = f"the model records no residual level for {', '.join(unknown)}"
-    else:
-        verdict, reason = "holds", "residuals at the calibration's own level"
-    return {"verdict": verdict, "reason": reason, "level": LEVEL, "channels": channels}

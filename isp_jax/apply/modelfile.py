@@ -12,11 +12,16 @@ Layout (strict JSON, angles of the setup in degrees, terms in arcsec)::
      "free": ["NAME", ...],                          # covariance order
      "covariance": {"names": [...], "unit": "arcsec^2", "matrix": [[...]]} | null,
      "posterior": {"names": [...], "draws": [[...]], ...} | null,
-     "statistics": {...}, "provenance": {...}}
+     "statistics": {...}, "provenance": {...},
+     "sigma_arcsec": s | null,                      # the noise per residual coordinate
+     "noise": {...} | null}                          # isp_jax.apply.noise; null: unknown
 
 :func:`read_model_fields` reads ``model.json`` or a TPOINT ``.mod`` file
-(:func:`isp_jax.io.modfile.read_mod`): a ``.mod`` gives the terms with their
-sigmas and no correlations, so its bands are the diagonal-covariance ones.
+(:func:`isp_jax.io.modfile.read_mod`): a ``.mod`` gives the terms with TPOINT's sigmas,
+converted to standard errors (``x sqrt(n / (2n - m))``, :func:`standard_error_factor`),
+and no correlations, so its bands are the diagonal-covariance ones and the model says so
+(``statistics["correlations"] = "missing"`` and a ``covariance_note``); its ``T`` record
+gives the noise (:func:`isp_jax.apply.noise.noise_of_mod`).
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from isp_jax.apply.calibration import Calibration
+from isp_jax.apply.noise import noise_of_mod, read_noise
 from isp_jax.errors import InputError
 from isp_jax.io.modfile import MAX_TERM_ARCSEC
 from isp_jax.kinds import MOUNTS
@@ -88,6 +94,8 @@ def model_to_json(model: Calibration) -> dict:
         "covariance": None if cov is None else
         {"names": list(model.names), "unit": "arcsec^2", "matrix": cov.tolist()},
         "posterior": posterior, "statistics": dict(model.statistics), "provenance": provenance,
+        "sigma_arcsec": None if model.noise is None else model.noise["sigma_arcsec"],
+        "noise": model.noise,
     })  # fmt: skip
 
 
@@ -290,6 +298,7 @@ def fields_from_json(obj: dict, *, path="<model.json>") -> dict:
         latitude_rad=_latitude(obj, path, mount),
         statistics=_optional_object(obj, "statistics", path),
         provenance=_optional_object(obj, "provenance", path),
+        noise=read_noise(obj.get("noise"), path),
     )
 
 
@@ -355,16 +364,36 @@ def fields_from_mod(path, *, latitude_deg: float | None = None) -> dict:
         raise InputError(f"latitude_deg must be a number from -90 to 90, got {latitude!r}")
     free = [i for i, f in enumerate(mod.fixed) if not f]
     names = tuple(mod.names[i] for i in free)
-    sigmas = np.array([mod.sigmas[i] for i in free])
+    factor = standard_error_factor(mod.n_obs, len(free))
+    sigmas = np.array([mod.sigmas[i] for i in free]) * (1.0 if factor is None else factor)
     cov = np.diag(sigmas**2) if np.all(np.isfinite(sigmas)) and np.all(sigmas > 0) else None
+    note = MOD_NOTE if cov is None or factor is not None else MOD_NOTE_UNSCALED
     return dict(
         kind="tpoint", setup=None, names=names, values=np.array([mod.values[i] for i in free]),
         fixed={n: v for n, v, f in zip(mod.names, mod.values, mod.fixed, strict=True) if f},
         covariance=cov, mount=mount, latitude_rad=math.radians(latitude),
         statistics={"n_obs": mod.n_obs, "sky_rms_arcsec": mod.rms_arcsec,
-                    "popn_sd_arcsec": mod.popn_sd_arcsec},
+                    "popn_sd_arcsec": mod.popn_sd_arcsec, "correlations": "missing",
+                    "covariance_note": note},
         provenance={"source": str(path), "from": "TPOINT .mod file", "caption": mod.caption},
+        noise=noise_of_mod(mod.n_obs, mod.rms_arcsec, len(free)),
     )  # fmt: skip
+
+
+#: what a model read from a ``.mod`` file says of its covariance (shown by predict and apply)
+MOD_NOTE = ("TPOINT .mod: the sigmas are converted to standard errors (x sqrt(n / (2n - m))); "
+            "the file gives no correlations, so the covariance is diagonal and bands ignore "
+            "the terms' correlations")  # fmt: skip
+MOD_NOTE_UNSCALED = ("TPOINT .mod without a star count (T record): the sigmas are used as "
+                     "written (TPOINT's are larger than standard errors by sqrt((2n - m) / n)); "
+                     "the file gives no correlations, so the covariance is diagonal")  # fmt: skip
+
+
+def standard_error_factor(n_stars: int, n_free: int) -> float | None:
+    """The factor from a TPOINT sigma to a standard error, ``sqrt(n / (2n - m))`` (the
+    inverse of :func:`isp_jax.io.modfile.tpoint_sigmas`); None without a star count."""
+    dof = 2 * int(n_stars) - int(n_free)
+    return math.sqrt(n_stars / dof) if n_stars > 0 and dof > 0 else None
 
 
 def _is_json(text: str) -> bool:

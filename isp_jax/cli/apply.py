@@ -24,8 +24,13 @@ file) on a measured grid or a TPOINT run without refitting. Writes DIR/residuals
 arcsec, weight, flags), DIR/apply.json (the 'residuals' statistics block of fit.json,
 before and after the correction; for runs also sky_rms_arcsec and popn_sd_arcsec), the
 figures (the residual maps of the saved model and of the ideal gimbal) and
-DIR/report.md and report.html, with a check (apply.json 'check': holds, recalibrate or
-undetermined) of the residuals against the calibration's own residual level. With
+DIR/report.md and report.html, with the forecast check (apply.json 'check'): the night's
+residuals against the model's predictive distribution, C = J Sigma J^T + sigma^2 I (its
+terms' covariance and the noise it carries), by Q = r^T C^-1 r against chi2(n) (noise
+given), F(n, dof) (noise estimated with dof degrees of freedom) or the mixture over a
+many-night model's lognormal noise; one-sided at false-alarm rate --alpha (default
+0.01): holds, recalibrate (the night scatters more than forecast: observed against
+predicted RMS and the p-value) or undetermined (the model carries no noise). With
 --baseline MODEL (an earlier calibration) it adds the drift of every term in sigma and
 a verdict, holds, recalibrate or undetermined (apply.json 'drift'). Exit 3 when the
 check says recalibrate or the drift verdict is not holds (the folder is written)."""
@@ -42,6 +47,10 @@ def add_parser(subparsers):
     parser.add_argument("--baseline", metavar="MODEL", default=None,
                         help="an earlier calibration of the same instrument: the drift of "
                         "each term in sigma and a recalibration verdict")  # fmt: skip
+    parser.add_argument("--alpha", type=float, default=None, metavar="P",
+                        help="false-alarm rate of the forecast check: the probability that "
+                        "a night as good as the model claims is called recalibrate "
+                        "(default 0.01)")  # fmt: skip
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     parser.set_defaults(func=run)
     return parser
@@ -61,6 +70,17 @@ def _run_latitude(args) -> float | None:
     return None if isinstance(source, Grid) else source.site.get("latitude_deg")
 
 
+def check_alpha(alpha: float | None) -> float:
+    """``--alpha``: a false-alarm rate strictly between 0 and 1 (default 0.01)."""
+    from isp_jax.apply.forecast import ALPHA
+
+    if alpha is None:
+        return ALPHA
+    if not 0.0 < alpha < 1.0:
+        raise InputError(f"--alpha must be a false-alarm rate between 0 and 1, got {alpha:g}")
+    return float(alpha)
+
+
 def run(args) -> int:
     from isp_jax.apply.drift import compare
     from isp_jax.apply.model import load_model
@@ -71,6 +91,7 @@ def run(args) -> int:
 
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError("--out must be a folder; this is a file", path=args.out)
+    alpha = check_alpha(args.alpha)
     model = load_model(args.model, latitude_deg=_run_latitude(args))
     baseline = None if args.baseline is None else load_model(args.baseline)
     setup = model.setup if model.setup is not None else "paper"
@@ -83,7 +104,7 @@ def run(args) -> int:
         header["baseline"] = str(args.baseline)
     with staged_output_dir(args.out) as stage:
         out = write_apply_outputs(stage, model=model, source=source, evaluation=evaluation,
-                                  header=header, drift=drift)  # fmt: skip
+                                  header=header, drift=drift, alpha=alpha)  # fmt: skip
     if "constant_offset" in evaluation.statistics:
         from isp_jax.pointing.offsets import offset_warning
 
@@ -95,9 +116,12 @@ def run(args) -> int:
     print_summary(args, apply_summary(out, args.out))
     check = out["check"]
     say(args, f"check: {check['verdict']} ({check['reason']})")
+    note = model.statistics.get("covariance_note")
+    if note:
+        say(args, f"note: {note}")
     if drift is not None:
         say(args, f"drift against {args.baseline}: {drift.verdict} ({drift.reason})")
-    failed = [f"check {check['verdict']}"] if check["verdict"] == "recalibrate" else []
+    failed = [f"check recalibrate, {check['reason']}"] if check["verdict"] == "recalibrate" else []
     failed += [f"drift {drift.verdict}"] if drift is not None and drift.verdict != "holds" else []
     if failed:
         raise NotTrustedError(f"the calibration does not hold: {'; '.join(failed)}; see "

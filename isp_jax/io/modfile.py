@@ -24,7 +24,8 @@ real AuxTel runs (``tests/test_pointing_published_auxtel.py``), TPOINT's sigma i
 library's standard error times ``sqrt((2n - m) / n)`` within 1% (n stars, m free terms):
 the covariance scaled by ``chi^2 / n`` (the sky RMS^2) instead of ``chi^2 / (2n - m)``
 (1.38 for the MMT run's 80 stars and 8 terms). ``model.mod`` carries TPOINT's
-(:func:`tpoint_sigmas`); ours stay in ``fit.json``. A file read gives its sigmas as written.
+(:func:`tpoint_sigmas`); ours stay in ``fit.json``. :func:`read_mod` gives the sigmas as
+written; a model read from the file (:func:`isp_jax.apply.load_model`) converts them back.
 
 :func:`write_mod` and :func:`read_mod` are the public entry points (the
 ``apply``/``predict`` commands read models with :func:`read_mod`).

@@ -4,8 +4,9 @@
 (grids: the residual maps of the saved model and, before it, of the ideal gimbal; runs:
 the residuals against both coordinates), ``apply.json`` and ``report.md`` /
 ``report.html``: the before/after statistics (before: observed minus the ideal gimbal,
-no correction; after: observed minus the saved model), the model's own residual level at
-calibration for comparison and, with a baseline, the drift of every term in sigma and
+no correction; after: observed minus the saved model), the forecast check of the night
+against the model's predictive distribution (:mod:`isp_jax.apply.forecast`) and, with a
+baseline, the drift of every term in sigma and
 the verdict (:func:`isp_jax.apply.drift.compare`).
 """
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from isp_jax.report.fit_report import fmt
 
-__all__ = ["write_apply_outputs", "drift_lines", "AFTER_TITLE", "BEFORE_TITLE"]
+__all__ = ["write_apply_outputs", "drift_lines", "forecast_lines", "AFTER_TITLE", "BEFORE_TITLE"]
 
 AFTER_TITLE = "residual of the saved model (not refitted)"
 BEFORE_TITLE = "readout minus the ideal gimbal (no correction)"
@@ -75,10 +76,31 @@ def _statistics_lines(statistics: dict, model) -> list[str]:
     lines += _table(["channel", "stage", "mean", "rms", "max", "min"], rows) + [""]
     check = statistics.get("check")
     if check is not None:
-        lines += [f"**Check: {check['verdict']}**: {check['reason']} (each channel's residual "
-                  f"RMS after against the calibration's own residual level, chi-square at "
-                  f"{check['level']:g}).", ""]  # fmt: skip
+        lines += forecast_lines(check)
+    note = model.statistics.get("covariance_note")
+    if note:
+        lines += [f"Note: {note}.", ""]
     return lines
+
+
+def forecast_lines(check: dict) -> list[str]:
+    """The report section of the new-night check (:func:`isp_jax.apply.forecast.forecast_check`)."""
+    lines = ["## Forecast check", "", f"**Check: {check['verdict']}**: {check['reason']}.", ""]
+    test = check.get("test")
+    if test is None:
+        return lines
+    lines += ["The model forecasts the night's residuals as Gaussian with covariance "
+              "C = J Σθ Jᵀ + σ² I (its terms' covariance through the Jacobian, and the noise "
+              f"it carries: {check['noise']['statistic']}, σ = "
+              f"{check['noise']['sigma_arcsec']:.4g} arcsec, dof {check['noise']['dof']}). "
+              f"Test: Q = rᵀ C⁻¹ r over the {test['n']} measured residuals, null law "
+              f"{test['null']}; one-sided, false-alarm rate α = {check['alpha']:g}.",
+              ""]  # fmt: skip
+    rows = [[ch, str(c["n"]), fmt(c["rms_arcsec"], 3), fmt(c["predicted_rms_arcsec"], 3)]
+            for ch, c in check["channels"].items()]  # fmt: skip
+    rows.append(["all", str(test["n"]), fmt(check["observed_rms_arcsec"], 3),
+                 fmt(check["predicted_rms_arcsec"], 3)])  # fmt: skip
+    return lines + _table(["channel", "n", "observed RMS", "predicted RMS"], rows) + [""]
 
 
 def drift_lines(drift) -> list[str]:
@@ -94,8 +116,13 @@ def drift_lines(drift) -> list[str]:
     return lines + _table(header, rows) + [""]
 
 
-def write_apply_outputs(stage, *, model, source, evaluation, header: dict, drift=None) -> dict:
-    """``residuals.csv``, figures, ``apply.json``, ``report.md`` and ``report.html``; the json."""
+def write_apply_outputs(
+    stage, *, model, source, evaluation, header: dict, drift=None, alpha: float | None = None
+) -> dict:
+    """``residuals.csv``, figures, ``apply.json``, ``report.md`` and ``report.html``; the json.
+
+    ``alpha``: the false-alarm rate of the forecast check (default
+    :data:`isp_jax.apply.forecast.ALPHA`)."""
     from isp_jax.apply.residuals import write_residuals
     from isp_jax.outputs import atomic_write_json, atomic_write_text
     from isp_jax.report.html import markdown_to_html
@@ -104,9 +131,10 @@ def write_apply_outputs(stage, *, model, source, evaluation, header: dict, drift
     write_residuals(stage / "residuals.csv", evaluation.table,
                     (f"isp-jax apply {header['model']} {header['source']}",))  # fmt: skip
     files = _figures(evaluation, source, stage)
-    from isp_jax.apply.drift import residual_check
+    from isp_jax.apply.forecast import ALPHA, forecast_check
 
-    check = residual_check(model, evaluation.statistics["residuals"])
+    check = forecast_check(model, evaluation.problem, evaluation.residuals,
+                           alpha=ALPHA if alpha is None else alpha)  # fmt: skip
     out = dict(header) | dict(evaluation.statistics) | {"check": check}
     out["figures"] = files
     lines = ["# isp-jax apply report", "",
