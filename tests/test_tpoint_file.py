@@ -151,3 +151,43 @@ def test_load_input_detects_tpoint_runs(tmp_path):
     assert isinstance(load_input(_write(tmp_path, SMALL), format="tpoint"), PointingRun)
     with pytest.raises(InputError, match="use --format tpoint"):
         load_input(MMT, format="grid")
+
+
+def test_a_masked_line_of_nan_values_stays_masked_and_is_listed(tmp_path):
+    """An observatory writes ``nan`` for a star it lost, on a masked line: the run reads,
+    the line is counted and listed; an unmasked ``nan`` is still refused, and so is a
+    masked line without its four columns (test_malformed_runs_get_one_message_with_the_line)."""
+    text = SMALL.replace("; 270.0 60.0 270.1 60.05",
+                         "; 270.0 60.0 00000000nan nan\n;  10.0 20.0 nan nan 1.0")  # fmt: skip
+    run = read_tpoint(_write(tmp_path, text))
+    assert run.n_obs == 3 and not run.masked.any()
+    assert [line for line, _ in run.unread_masked] == [9, 10]
+    assert "00000000nan" in run.unread_masked[0][1]
+    bad = SMALL.replace("; 270.0 60.0 270.1 60.05", "270.0 60.0 nan 60.05")
+    assert "not a finite number" in str(_err(tmp_path, bad))
+    from isp_jax.report.pointing import masked_lines, masked_lines_markdown
+
+    block = masked_lines(run)
+    assert block == {"n": 2, "lines": [], "unread": [
+        {"line": 9, "text": "270.0 60.0 00000000nan nan"},
+        {"line": 10, "text": "10.0 20.0 nan nan 1.0"}]}  # fmt: skip
+    assert "Masked lines (not fitted): 2; lines 9, 10 masked" in masked_lines_markdown(block)[0]
+
+
+@pytest.mark.slow
+def test_a_fit_lists_its_masked_lines_in_fit_json_and_the_report(tmp_path):
+    import json
+
+    from isp_jax.cli import main
+
+    source = Path(__file__).parent / "data" / "auxtel_20220406.dat"
+    lines = source.read_text().splitlines()
+    lines[5] = "; " + lines[5]  # a masked star
+    lines.insert(7, "; 010.5 37.4 00000000nan 00000000nan 000.44 ; [0030] lost")
+    path = _write(tmp_path, "\n".join(lines) + "\n")
+    assert main(["fit", str(path), "--out", str(tmp_path / "out")]) == 0
+    block = json.loads((tmp_path / "out" / "fit.json").read_text())["masked_lines"]
+    assert block["n"] == 2 and block["lines"] == [6]
+    assert [u["line"] for u in block["unread"]] == [8]
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "Masked lines (not fitted): 2; stars on lines 6; lines 8 masked" in report

@@ -22,8 +22,10 @@ A TPOINT input file (TPOINT manual, "input data"; described in
   ``time`` covariate (hours since the first star, :mod:`isp_jax.models.tpoint.drift`).
   Further columns (e.g. a rotator angle) are kept as text;
 - an observation line that starts with ``;`` is masked (read, kept, not
-  fitted), text after a ``;`` elsewhere on a line is a comment, and ``END``
-  ends the data (later lines are ignored).
+  fitted; one whose values are not finite angles, as ``nan`` for a lost star, is
+  counted and listed, ``PointingRun.unread_masked``, and not read further), text
+  after a ``;`` elsewhere on a line is a comment, and ``END`` ends the data (later
+  lines are ignored).
 
 ``END`` is optional here: TPOINT stops at the end of the file as well, and
 real exported runs (such as the MMT run beside the README) end without it;
@@ -97,6 +99,8 @@ class PointingRun:
             since the first star; :mod:`isp_jax.models.tpoint.drift`), where the file gives
             them: the sidereal time of an equatorial run, the ``LST:`` of an MMT log; and
             the site record's ``"temperature"`` and ``"pressure"``, the same for every star.
+        unread_masked: the masked (``;``) lines that hold no observation (a value ``nan``,
+            text): ``(file line, text)``, masked whatever they hold and not in the arrays.
     """
 
     obs_az: np.ndarray
@@ -115,6 +119,7 @@ class PointingRun:
     mount: str = "altaz"
     rotator: np.ndarray | None = None
     covariates: dict = field(default_factory=dict)
+    unread_masked: tuple[tuple[int, str], ...] = ()
 
     @property
     def n_obs(self) -> int:
@@ -291,6 +296,7 @@ class _State:
     extra: list = field(default_factory=list)
     lines: list = field(default_factory=list)
     sidereal: list = field(default_factory=list)
+    unread: list = field(default_factory=list)
     has_end: bool = False
 
 
@@ -328,6 +334,8 @@ def _take_line(number: int, raw: str, state: _State, path) -> bool:
     elif state.site is None:
         _check_options(state.options, path=path)
         state.site = _parse_site(body, path=path, line=number)
+    elif masked and not _readable(body, state.options):
+        state.unread.append((number, body))  # masked whatever it holds: never fitted
     elif _equatorial(state.options):
         values, extra, sidereal_hours = _parse_equatorial(body, path=path, line=number)
         state.sidereal.append(sidereal_hours)
@@ -341,6 +349,22 @@ def _take_line(number: int, raw: str, state: _State, path) -> bool:
         state.masked.append(masked)
         state.extra.append(extra)
         state.lines.append(number)
+    return True
+
+
+def _readable(body: str, options) -> bool:
+    """Whether a masked line's values are an observation (finite numbers, in range); an
+    observatory writes ``nan`` (or ``00000000nan``) for a star it lost. A line without
+    the columns of an observation is not judged here: the parser refuses it."""
+    if len(body.split()) < (14 if _equatorial(options) else 4):
+        return True
+    try:
+        if _equatorial(options):
+            _parse_equatorial(body, path=None, line=0)
+        else:
+            _parse_observation(body, path=None, line=0)
+    except InputError:
+        return False
     return True
 
 
@@ -372,6 +396,7 @@ def _to_run(state: _State, path: Path) -> PointingRun:
         comments=tuple(state.comments),
         has_end=state.has_end,
         covariates=_covariates(state, len(state.values)),
+        unread_masked=tuple(state.unread),
     )
 
 

@@ -39,6 +39,8 @@ __all__ = [
     "stats_markdown",
     "outlier_candidates",
     "outliers_markdown",
+    "masked_lines",
+    "masked_lines_markdown",
 ]
 
 
@@ -188,6 +190,28 @@ def selection_markdown(selection: dict) -> str:
     return "\n".join(head + rows) + "\n"
 
 
+def masked_lines(run) -> dict:
+    """fit.json's ``masked_lines``: the stars not fitted (``;`` in the file, ``--mask``,
+    ``--reject``) and the masked lines that held no observation (``nan`` values, text)."""
+    lines = np.asarray(run.lines)[np.asarray(run.masked, bool)]
+    unread = [{"line": int(n), "text": text} for n, text in getattr(run, "unread_masked", ())]
+    return {"n": int(lines.size) + len(unread), "lines": [int(n) for n in lines],
+            "unread": unread}  # fmt: skip
+
+
+def masked_lines_markdown(block: dict) -> list[str]:
+    """The report's line on the masked lines (:func:`masked_lines`), empty when none."""
+    if not block["n"]:
+        return []
+    text = f"Masked lines (not fitted): {block['n']}"
+    if block["lines"]:
+        text += f"; stars on lines {', '.join(map(str, block['lines']))}"
+    if block["unread"]:
+        text += (f"; lines {', '.join(str(u['line']) for u in block['unread'])} masked with "
+                 "no observation in them (values not finite numbers), not read")  # fmt: skip
+    return [text + ".", ""]
+
+
 def _residuals(problem, theta):
     residuals = np.asarray(problem.residuals(np.asarray(theta, dtype=np.float64)))
     channels = np.asarray(problem.channels)
@@ -319,11 +343,14 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     else:
         lines += ["", "The model is also written as a TPOINT model file: `model.mod`.", ""]
     lines += [*outliers_markdown(outliers).splitlines(), ""]
+    masked_block = masked_lines(run)
+    lines += masked_lines_markdown(masked_block)
     extra = {
         k: (int(v) if isinstance(v, int) else (float(v) if np.isfinite(v) else None))
         for k, v in stats.items()
     }
-    extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo}
+    extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo,
+              "masked_lines": masked_block}  # fmt: skip
     if not drifts:  # else model.json stays the model file
         extra["model_file"] = "model.mod"
     selection = problem.meta.get("selection")
