@@ -97,7 +97,7 @@ def test_predict_flags_extrapolation_and_readouts_outside_the_field(narrow):
     assert list(table["in_field"]) == ["true", "true", "false"]
 
 
-def test_correct_output_is_a_valid_predict_input_and_the_loop_closes(narrow, tmp_path):
+def test_correct_output_is_a_valid_predict_input_and_the_loop_closes(narrow, tmp_path, capsys):
     folder, model = narrow
     targets = tmp_path / "targets.csv"
     text = "target_az_deg,target_el_deg,turntable_az_deg,turntable_el_deg\n"
@@ -105,7 +105,8 @@ def test_correct_output_is_a_valid_predict_input_and_the_loop_closes(narrow, tmp
     corrected = tmp_path / "corrected.csv"
     code = main(["correct", str(folder / "model.json"), "--targets", str(targets),
                  "--out", str(corrected)])  # fmt: skip
-    assert code == 3  # row 3 is extrapolated: not presented as fine
+    assert code == 0  # every target reached; row 3 extrapolated: a warning, not a failure
+    assert "warning: 1 solved targets outside the measured envelope" in capsys.readouterr().err
     rows = csv_rows(corrected)
     assert [r["status"] for r in rows] == ["ok", "ok", "extrapolated"]
     assert [r["extrapolated"] for r in rows] == ["false", "false", "true"]
@@ -120,6 +121,35 @@ def test_correct_output_is_a_valid_predict_input_and_the_loop_closes(narrow, tmp
     np.testing.assert_allclose([float(r["predicted_el_deg"]) for r in back], [0, -0.1, 0.3],
                                atol=1e-8)  # fmt: skip
     assert [r["extrapolated"] for r in back] == ["false", "false", "true"]
+
+
+@pytest.mark.slow
+def test_the_readme_grids_targets_inside_the_measured_range_are_all_reached(tmp_path, capsys):
+    """Issue 29: the README's example grid (its truth, 2 arcsec noise, seed 1) and 12 targets
+    inside the measured turntable range: every target reached, none extrapolated although
+    the solved platform commands leave the measured box by up to 1.3 deg (the correction),
+    exit 0. The envelope is judged on the nominal commands, the space the grid was measured
+    in; a target beyond it is still flagged."""
+    truth = {"ac_zero_az": -820.0, "platform_az_zero": -180.0, "platform_el_tilt_y": 300.0}
+    grid = simulate_grid(truth_arcsec=truth, noise_arcsec=2.0, seed=1)
+    path = CalibrationModel.from_fit(fit(build_problem(grid))).save(tmp_path / "model.json")
+    model = load_model(path)
+    box = model.provenance[ENVELOPE_KEY]
+    az, el = np.meshgrid(np.linspace(*box["turntable_az"], 4), np.linspace(*box["turntable_el"], 3))
+    targets = tmp_path / "targets.csv"
+    lines = [f"0,0,{a},{e}" for a, e in zip(az.ravel(), el.ravel(), strict=True)]
+    targets.write_text("target_az_deg,target_el_deg,turntable_az_deg,turntable_el_deg\n"
+                       + "\n".join([*lines, "0,0,25,0"]) + "\n", encoding="utf-8")  # fmt: skip
+    out = tmp_path / "commands.csv"
+    assert main(["correct", str(path), "--targets", str(targets), "--out", str(out)]) == 0
+    rows = csv_rows(out)
+    assert [r["status"] for r in rows] == ["ok"] * 12 + ["extrapolated"]
+    assert max(abs(float(r["miss_az_arcsec"])) for r in rows) < 1e-7
+    # the solved commands of the corners leave the measured platform box by the correction
+    platform_az = [float(r["platform_az_deg"]) for r in rows[:12]]
+    lo, hi = box["platform_az"]
+    assert min(platform_az) < lo - 0.5 and max(platform_az) > hi + 0.5
+    assert "rows 13" in capsys.readouterr().err
 
 
 def test_predict_passes_corrects_unsolved_rows_through_with_their_status(narrow, tmp_path, capsys):

@@ -70,7 +70,7 @@ def test_correct_round_trip_through_the_cli(grid_fit, tmp_path):
     assert (
         main(["correct", str(folder / "model.json"), "--targets", str(targets), "--out", str(out)])
         == 3
-    )  # fmt: skip  (row 2 lies outside the measured turntable azimuths, row 3 is unreachable)
+    )  # fmt: skip  (row 3 is unreachable; row 2 outside the measured turntable azimuths: a warning)
     rows = csv_rows(out)
     assert [r["status"] for r in rows] == ["ok", "extrapolated", "invalid_target"]
     assert [r["extrapolated"] for r in rows[:2]] == ["false", "true"]

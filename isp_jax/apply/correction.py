@@ -23,7 +23,15 @@ Every target gets a status, never a silent failure (:data:`STATUSES`):
   (:mod:`isp_jax.apply.extent`);
 - ``extrapolated``: solved and in range, but the pose leaves the envelope the
   calibration was measured over, or the target the instrument's field: the model is
-  not known there (a model without a recorded envelope is not judged on it);
+  not known there (a model without a recorded envelope is not judged on it). A warning,
+  not a failure: the target is reached. The envelope is judged in the space the poses
+  were measured in, the *nominal* commands: the given ones and, for each solved joint,
+  the command an ideal gimbal would take (the start below: its default from the given
+  commands, the paper platform's ``-turntable_*``; else the target), against the
+  measured box widened by :data:`isp_jax.apply.extent.MARGIN_DEG` (0.5°) on each side.
+  The solved commands themselves differ from the nominal ones by the correction (up to
+  a degree for the README's example grid), which is what the model was fitted to
+  describe, so they are not judged against the box;
 - ``out_of_range``: solved, but a command lies outside its joint's ``range_deg``;
 - ``no_solution``: Newton did not converge to the target (singular Jacobian, e.g.
   at the zenith, or a direction the joints cannot reach);
@@ -205,7 +213,9 @@ def correct(model: Calibration, target_az, target_el, given=None) -> Correction:
     in_range = np.all([_in_range(model, n, solution[:, k]) for k, n in enumerate(names)], axis=0)
     solved = {n: np.where(reached, solution[:, k], np.nan) for k, n in enumerate(names)}
     every = flat | solved
-    outside = extent.extrapolated(model, every)
+    # the envelope in the space the poses were measured in: the nominal commands (module
+    # docstring), not the solved ones, which differ from them by the correction itself
+    outside = extent.extrapolated(model, flat | {n: start[:, k] for k, n in enumerate(names)})
     field = extent.in_field(model, safe_az, safe_el) & valid
     doubtful = ~field | (False if outside is None else outside)
     status = np.where(~valid, "invalid_target", np.where(

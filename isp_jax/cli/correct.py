@@ -3,7 +3,8 @@
 A thin shell: :func:`isp_jax.apply.load_model` -> the targets CSV
 (:func:`isp_jax.apply.tables.read_angle_table`) -> :func:`isp_jax.apply.correct` -> the
 targets with the solved commands, the miss and a status per row. Exit 3 when a target
-could not be reached (the table is written; those rows say why).
+could not be reached (the table is written; those rows say why); ``extrapolated`` rows are
+reached, a warning.
 """
 
 from __future__ import annotations
@@ -28,8 +29,13 @@ pose leaves the envelope the model was measured over; empty when the model recor
 none) and in_field (the target lies in the instrument's field), and a status per row:
 ok, extrapolated (outside the measured envelope or the field: the model is not known
 there), out_of_range (outside the joint's range), no_solution (Newton did not converge:
-singular or unreachable) or invalid_target. Exit 3 when any row is not ok (the table is
-written). The output is a valid --grid CSV of isp-jax predict."""
+singular or unreachable) or invalid_target. The envelope is judged on the nominal
+commands (the given ones and the solved joints' ideal-gimbal commands: the paper
+platform's -turntable), the space the grid was measured in, with a 0.5 deg margin.
+extrapolated is a warning: the target is reached. Exit 0 when every target is reached
+(ok or extrapolated; the extrapolated rows are named on stderr), 3 when a row is
+out_of_range, no_solution or invalid_target (the table is written). The output is a
+valid --grid CSV of isp-jax predict."""
 
 
 def add_parser(subparsers):
@@ -51,9 +57,11 @@ def add_parser(subparsers):
 def _summary(args, corr, bad: int) -> None:
     from isp_jax.report.summary import table_summary
 
-    ok = corr.status == "ok"
+    ok = np.isin(corr.status, REACHED)
     miss = np.hypot(corr.miss_az, corr.miss_el)[ok]
     stats = [{"label": "targets solved", "value": int(corr.status.size - bad), "unit": ""},
+             {"label": "of which extrapolated (a warning)",
+              "value": int(np.sum(corr.status == "extrapolated")), "unit": ""},
              {"label": "targets not reached", "value": bad, "unit": ""},
              {"label": "largest miss of a solved target",
               "value": float(np.max(miss)) if miss.size else None, "unit": "arcsec"}]  # fmt: skip
@@ -91,11 +99,25 @@ def run(args) -> int:
         "status": corr.status,
     }
     write_residuals(args.out, text_table, comments)
-    bad = int(np.sum(corr.status != "ok"))
+    failed = ~np.isin(corr.status, REACHED)
+    bad = int(np.sum(failed))
     _summary(args, corr, bad)
+    warned = np.flatnonzero(corr.status == "extrapolated")
+    if warned.size:
+        print(f"isp-jax correct: warning: {warned.size} solved targets outside the measured "
+              f"envelope or the field (rows {_rows(warned)}): the model is not known there; "
+              "see 'extrapolated' and 'in_field'", file=sys.stderr)  # fmt: skip
     if bad:
-        rows = ", ".join(str(i + 1) for i in np.flatnonzero(corr.status != "ok")[:10])
-        print(f"isp-jax correct: {bad} targets not reached (rows {rows}); see 'status'",
-              file=sys.stderr)  # fmt: skip
+        print(f"isp-jax correct: {bad} targets not reached (rows {_rows(np.flatnonzero(failed))});"
+              " see 'status'", file=sys.stderr)  # fmt: skip
         raise NotConvergedError(f"{bad} targets not reached; table written to {args.out}")
     return 0
+
+
+#: the statuses of a reached target: exit 0
+REACHED = ("ok", "extrapolated")
+
+
+def _rows(index) -> str:
+    shown = ", ".join(str(i + 1) for i in index[:10])
+    return shown + (f", ... ({len(index)} in all)" if len(index) > 10 else "")
