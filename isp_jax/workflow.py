@@ -120,6 +120,7 @@ def calibrate(
     from_model=None,
     refit: str | Sequence[str] | None = None,
     prior_from_model: bool = False,
+    refit_prior: str | None = None,
     out: str | os.PathLike | None = None,
     compile_cache: bool = True,
 ) -> CalibrationResult:
@@ -148,10 +149,11 @@ def calibrate(
         from_model, refit, prior_from_model: refresh a saved TPOINT-term model (a path
             to a ``model.json`` or ``.mod``, or a loaded model) on a pointing run: the
             ``refit`` terms (default IA, IE; IH, ID equatorial) are fitted, every other term
-            is held at the model's value, or, with ``prior_from_model``, fitted with the
-            model's covariance as a Gaussian prior
-            (:func:`isp_jax.pointing.refresh.refresh_from_model`); ``fixed`` holds further
-            terms.
+            is held at the model's value, or fitted with the model's covariance as a
+            Gaussian prior (:func:`isp_jax.pointing.refresh.refresh_from_model`), the
+            default when the model carries a covariance; ``refit_prior``: ``"model"`` (the
+            prior; ``prior_from_model=True`` says the same), ``"none"`` (hold), or None
+            (``"auto"``: the default); ``fixed`` holds further terms.
         out: the result folder to write (replaced whole; see :mod:`isp_jax.outputs`).
         compile_cache: turn on JAX's persistent compilation cache first.
 
@@ -180,7 +182,8 @@ def calibrate(
     source = source if plan is None else plan.run
     options = _problem_options(kind, model, setup, free, fixed, sigma_arcsec,
                                None if plan is None else plan.terms)  # fmt: skip
-    refresh = _refresh(source, kind, model, from_model, refit, prior_from_model, terms, free,
+    prior = _refit_prior(refit_prior, prior_from_model)
+    refresh = _refresh(source, kind, model, from_model, refit, prior, terms, free,
                        fixed, sigma_arcsec)  # fmt: skip
     fit_options = {"solver": solver, "robust": robust, "require_arcsec": require_arcsec}
     if max_steps is not None:
@@ -346,12 +349,30 @@ def _problem_options(kind, model, setup, free, fixed, sigma_arcsec, terms) -> di
     return options
 
 
+#: ``refit_prior`` (``--refit-prior``): the refresh's shrinkage toward the carried model
+REFIT_PRIORS = ("auto", "model", "none")
+
+
+def _refit_prior(refit_prior, prior_from_model) -> bool | None:
+    """True (the prior refresh), False (held) or None (auto: the prior when the model has a
+    covariance); InputError for an unknown choice or a contradiction."""
+    choice = "auto" if refit_prior is None else str(refit_prior)
+    if choice not in REFIT_PRIORS:
+        raise InputError(f"{_arg('refit_prior')} must be one of {', '.join(REFIT_PRIORS)}, "
+                         f"not {choice!r}")  # fmt: skip
+    if prior_from_model and choice == "none":
+        raise InputError(f"{_arg('prior_from_model')} and {_arg('refit_prior')} none contradict")
+    if prior_from_model or choice == "model":
+        return True
+    return None if choice == "auto" else False
+
+
 def _refresh(source, kind, model, from_model, refit, prior, terms, free, fixed, sigma_arcsec):
     """``from_model``'s refresh: a function of the run giving its Problem; None without it."""
     if from_model is None:
-        if refit is not None or prior:
-            raise InputError(f"{_arg('refit')} and {_arg('prior_from_model')} need "
-                             f"{_arg('from_model')}")  # fmt: skip
+        if refit is not None or prior is not None:
+            raise InputError(f"{_arg('refit')}, {_arg('prior_from_model')} and "
+                             f"{_arg('refit_prior')} need {_arg('from_model')}")  # fmt: skip
         return None
     if kind == "grid":
         raise InputError(f"{_arg('from_model')} refreshes a TPOINT model on a pointing run "

@@ -55,8 +55,12 @@ def _channel_sigmas(problem) -> dict[str, float]:
 
 def noise_of_fit(result) -> dict | None:
     """The noise block of a :class:`~isp_jax.fitting.FitResult` (module docstring); None
-    when the fit has no residual variance (no degrees of freedom) and was told no sigma."""
+    when the fit has no residual variance (no degrees of freedom) and was told no sigma. A
+    refresh (``fit --from MODEL``) carries the model's noise, which its check passed."""
     problem = result.problem
+    refresh = problem.meta.get("refresh") or {}
+    if refresh.get("model_noise") is not None:
+        return dict(refresh["model_noise"])  # a few refresh stars: the carried noise holds
     stated = bool(problem.meta.get("sigma_stated"))
     weighted = _channel_sigmas(problem)
     n = int(problem.n_used)

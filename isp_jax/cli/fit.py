@@ -107,7 +107,10 @@ def _add_model_options(parser) -> None:
     parser.add_argument(
         "--from", dest="from_model", metavar="MODEL",
         help="TPOINT run: refresh a saved model (model.json of a tpoint fit, or a TPOINT .mod "
-        "file): refit the --refit terms, hold every other term at the model's value",
+        "file): refit the --refit terms; the model's other terms are shrunk toward its values "
+        "by its covariance (--refit-prior, default) or held. The verdict checks the refresh "
+        "scatter against the model's noise (chi-square / F with the degrees of freedom) and "
+        "warns when the stars cover little of the sky",
     )  # fmt: skip
     parser.add_argument(
         "--refit", metavar="IA,IE,...",
@@ -116,7 +119,14 @@ def _add_model_options(parser) -> None:
     parser.add_argument(
         "--prior-from-model", action="store_true",
         help="with --from: fit the model's other terms too, with the model's covariance as a "
-        "Gaussian prior (they move only as far as the new stars justify)",
+        "Gaussian prior (they move only as far as the new stars justify); --refit-prior model",
+    )  # fmt: skip
+    parser.add_argument(
+        "--refit-prior", choices=("auto", "model", "none"), default=None,
+        help="with --from: 'model' fits every term of the model with its covariance as a "
+        "Gaussian prior (shrinkage toward the carried model), 'none' holds the terms not "
+        "refitted at the model's values; default 'auto': 'model' when the model carries a "
+        "covariance, else 'none'",
     )  # fmt: skip
 
 
@@ -201,6 +211,7 @@ def calibrate_options(args) -> dict:
         "from_model": args.from_model,
         "refit": args.refit,
         "prior_from_model": args.prior_from_model,
+        "refit_prior": args.refit_prior,
         "out": args.out,
     }
 

@@ -21,6 +21,7 @@ def _refuse(args) -> None:
     given = [opt for opt, value in (
         ("--from", getattr(args, "from_model", None)), ("--refit", getattr(args, "refit", None)),
         ("--prior-from-model", getattr(args, "prior_from_model", False)),
+        ("--refit-prior", getattr(args, "refit_prior", None)),
         ("--fix", args.fix), ("--free", args.free), ("--reject", args.reject),
         ("--mask", args.mask), ("--robust", args.robust),
     ) if value]  # fmt: skip

@@ -41,6 +41,11 @@ result is not trusted, with a reason a user can act on, when:
   (The paper's own 63-pose grid has ``|ρ|`` = 0.9998 between ``ac_zero_el`` and
   ``platform_el_zero`` and recovers both within their standard errors.)
 
+A fit with no degrees of freedom left (as many free terms as residuals) is not trusted
+and said to be *exactly determined*, not unidentifiable. A refresh (``fit --from MODEL``)
+is checked against the carried model's noise (:func:`refresh_check`): a scatter beyond
+it is a reason; the check's numbers, a small dof and a sky coverage warning are notes.
+
 Units hint: when the readouts' RMS is about 1/3600 (or 1/206265) of what the
 nominal model predicts (e.g. eq. 34's η), the reason says the readout columns
 likely hold degrees (radians) instead of arcsec; degree-size terms get a
@@ -60,6 +65,9 @@ from isp_jax.units import ARCSEC_PER_DEG, ARCSEC_PER_RAD
 __all__ = [
     "Verdict",
     "plausibility",
+    "refresh_check",
+    "REFRESH_ALPHA",
+    "SMALL_DOF",
     "SMALL_ANGLE_LIMIT_ARCSEC",
     "EXPLAINS_LITTLE",
     "SIGMA_FACTOR",
@@ -270,6 +278,13 @@ def plausibility(result, *, require_arcsec: float | None = None) -> Verdict:
     if not ident.identifiable:
         tip = f" Suggestion: {ident.suggestion}." if ident.suggestion else ""
         reasons.append(f"the free set is {ident.verdict.rstrip('.')}.{tip}")
+    elif result.dof == 0 and result.converged:
+        if not result.problem.meta.get("refresh"):  # a refresh says it in its own words
+            reasons.append(
+                f"exactly determined: {len(result.names)} free terms from as many residuals (0 "
+                "degrees of freedom), so the data fit exactly and nothing is left to estimate "
+                "the terms' errors or to check the fit; measure more or fit fewer terms"
+            )
     elif not det.all_determined:
         reasons.append(det.text())
     nominal = _nominal_residuals(result)  # evaluated once, for the hint and the check
@@ -287,4 +302,66 @@ def plausibility(result, *, require_arcsec: float | None = None) -> Verdict:
             reasons.append(reason + hint)
             hint = ""
     reasons += list(result.problem.meta.get("verdict_reasons", ()))  # e.g. --terms auto's
-    return Verdict(not reasons, tuple(reasons), det, dropped_notes(_dropped(result)))
+    refresh_reasons, refresh_notes = refresh_check(result)
+    reasons += refresh_reasons
+    notes = dropped_notes(_dropped(result)) + refresh_notes
+    return Verdict(not reasons, tuple(reasons), det, notes)
+
+
+#: the false-alarm rate of a refresh's scatter check, and the degrees of freedom below
+#: which the check is said to have little power
+REFRESH_ALPHA, SMALL_DOF = 0.01, 5
+
+
+def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
+    """A refresh (``fit --from MODEL``): its stars' scatter against the carried model's
+    noise ``s`` (``problem.meta["refresh"]``). With ``n`` star residuals and ``k`` refitted
+    terms, ``dof = n - k`` and ``chi2 = RSS / s^2``: against ``chi2(dof)`` when the noise was
+    given, ``F(dof, nu)`` of ``chi2 / dof`` when it was estimated with ``nu`` degrees of
+    freedom, at :data:`REFRESH_ALPHA` (one-sided; the held terms' own uncertainty is left
+    out, which errs toward not trusted). Returns (reasons, notes): the failed check, and the
+    check's numbers, a small dof and the sky coverage warning."""
+    from scipy import stats
+
+    info = result.problem.meta.get("refresh")
+    if not info:
+        return [], ()
+    notes = [info["coverage"]["warning"]] if (info.get("coverage") or {}).get("warning") else []
+    problem = result.problem
+    stars = (np.asarray(problem.channels) != "prior") & (np.asarray(problem.mask) > 0)
+    n, k = int(stars.sum()), len(info.get("refit", ()))
+    dof = n - k
+    noise = info.get("model_noise")
+    if not result.converged:
+        return [], tuple(notes)
+    if dof <= 0:
+        refit = ", ".join(info.get("refit", ()))
+        return [f"exactly determined: the {k} refitted terms ({refit}) from the {n} residuals "
+                f"of {n // 2} star(s), 0 degrees of freedom: the stars are fitted exactly and "
+                "nothing is left to check the refresh against the model's noise; observe more "
+                "stars"], tuple(notes)  # fmt: skip
+    if noise is None:
+        notes.append("the carried model records no noise: the refresh scatter is not checked "
+                     "against it")  # fmt: skip
+        return [], tuple(notes)
+    r = np.asarray(result.residuals)[stars]
+    s = float(noise["sigma_arcsec"])
+    chi2 = float(np.sum(r**2)) / s**2
+    nu = noise.get("dof")
+    if noise.get("statistic") != "given" and nu:
+        p, law = float(stats.f.sf(chi2 / dof, dof, nu)), f"F({dof}, {nu})"
+    else:
+        p, law = float(stats.chi2.sf(chi2, dof)), f"chi2({dof})"
+    scatter = float(np.sqrt(np.sum(r**2) / dof))
+    numbers = (f"refresh scatter {scatter:.3g} arcsec per coordinate on {n // 2} stars against "
+               f"the model's noise {s:.3g} arcsec: chi2 {chi2:.3g} on {dof} dof, {law}, "
+               f"p = {p:.2g}")  # fmt: skip
+    if dof < SMALL_DOF:
+        notes.append(f"only {dof} degree(s) of freedom after the {k} refitted terms: the "
+                     "scatter check has little power; observe more stars")  # fmt: skip
+    if p < REFRESH_ALPHA:
+        return [f"the refreshed model does not fit its stars at the model's noise: {numbers} "
+                f"< {REFRESH_ALPHA:g}; the carried terms do not hold on this night (refit "
+                "more terms, or fit the night afresh)"], tuple(notes)  # fmt: skip
+    notes.append(f"{numbers} >= {REFRESH_ALPHA:g}: consistent")
+    return [], tuple(notes)

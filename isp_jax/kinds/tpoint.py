@@ -142,6 +142,7 @@ def tpoint_problem(
     *,
     sigma_arcsec: float = 1.0,
     fixed: dict[str, float] | None = None,
+    prior_rows: int = 0,
 ):
     """The ``tpoint`` Problem of ``run``: theta = term values (arcsec, ``names`` order).
 
@@ -151,7 +152,8 @@ def tpoint_problem(
     also name fixed terms directly. Residuals as in the module docstring; masked
     observations have mask 0 in both channels. ``sigma_arcsec`` is the per-coordinate
     noise assumed for both (the fit scales standard errors by the residual variance,
-    so it sets only weights).
+    so it sets only weights). ``prior_rows``: terms a prior will constrain
+    (:func:`isp_jax.pointing.problem.run_problem`).
     """
     import jax.numpy as jnp
 
@@ -174,7 +176,7 @@ def tpoint_problem(
     residual_fn, drift_data = _drift_residual_fn(run, names, held, mount.name)
     problem = run_problem(
         run, names, residual_fn, model=KIND.name,
-        sigma_arcsec=sigma_arcsec, check_terms=True,
+        sigma_arcsec=sigma_arcsec, check_terms=True, prior_rows=prior_rows,
         meta={"setup": mount.name, "mount": mount.name,
               "azimuth_convention": mount.azimuth_convention, "residuals": mount.residuals,
               "term_order": order},

@@ -105,7 +105,15 @@ def check_enough(run: PointingRun, n_terms: int) -> None:
 
 
 def run_problem(
-    run, names, residual_fn, *, model: str, sigma_arcsec=1.0, meta=None, check_terms=False
+    run,
+    names,
+    residual_fn,
+    *,
+    model: str,
+    sigma_arcsec=1.0,
+    meta=None,
+    check_terms=False,
+    prior_rows: int = 0,
 ) -> Problem:
     """The :class:`Problem` of a pointing run for any model of its on-sky residuals.
 
@@ -113,12 +121,14 @@ def run_problem(
     channel layout (azimuth offsets of every observation, then elevation) and
     provenance; only the free names and the residual function differ.
     ``check_terms``: every name is a TPOINT term, checked finite at the fitted stars.
+    ``prior_rows``: the terms a Gaussian prior will constrain (a refresh's), which the
+    stars need not determine.
     """
     if not mount_of(run).equatorial:
         check_tx_elevation(run, names)
     if check_terms:
         check_finite(run, names)
-    check_enough(run, len(names))
+    check_enough(run, len(names) - prior_rows)
     return Problem(
         names=names,
         units=tuple(term_unit(n) for n in names),

@@ -16,6 +16,13 @@ file read with :func:`isp_jax.apply.load_model`):
   minimises ``|r / s|^2 + (theta_p - mu)^T C^-1 (theta_p - mu)``, the negative log
   posterior of a Gaussian model with noise ``s``, and its minimum is the MAP estimate.
 
+With the carried model's noise known (``model.json``'s ``noise``, a ``.mod`` file's ``T``
+record) the stars are weighted by it instead (the noise the prior was learned with). The
+command line's default is the prior refresh when the model carries a covariance
+(``--refit-prior none`` holds instead). The verdict checks the refresh scatter against the
+model's noise (:func:`isp_jax.fitting.verdict.refresh_check`); :func:`sky_coverage` says
+where the stars lie and warns when they cover little of the sky.
+
 Terms are TPOINT terms (:mod:`isp_jax.models.tpoint.terms`); the model's held terms keep
 their values exactly.
 """
@@ -34,7 +41,13 @@ from isp_jax.kinds import KINDS
 from isp_jax.kinds.tpoint import tpoint_problem
 from isp_jax.models.tpoint.terms import parse_terms
 
-__all__ = ["refresh_problem", "refresh_from_model", "DEFAULT_REFIT"]
+__all__ = [
+    "refresh_problem",
+    "refresh_from_model",
+    "sky_coverage",
+    "DEFAULT_REFIT",
+    "COVERAGE_WARN",
+]
 
 #: the terms refreshed each night by default, by mount
 DEFAULT_REFIT = {"altaz": ("IA", "IE"), "equat": ("IH", "ID")}
@@ -52,6 +65,58 @@ def _scatter(problem) -> float:
     if dof <= 0:
         raise InputError(f"{problem.n_used} residuals for {k} refitted terms: observe more stars")
     return float(np.sqrt(np.sum(residuals**2) / dof))
+
+
+def _check_stars(run, refit) -> None:
+    """InputError (exit 2) when the stars give fewer residuals than refitted terms."""
+    n, k = 2 * int(run.n_used), len(refit)
+    if n < k:
+        raise InputError(f"{run.n_used} stars give {n} residuals for {k} refitted terms "
+                         f"({', '.join(refit)}): {n - k} degrees of freedom; observe at least "
+                         f"{-(-k // 2)} stars or refit fewer terms")  # fmt: skip
+
+
+#: below this fraction of the sky (the box of the stars' azimuths and elevations over the
+#: 2 pi sr above the horizon) a refresh is warned about
+COVERAGE_WARN = 0.25
+
+
+def _span(az_rad: np.ndarray) -> tuple[float, float]:
+    """The smallest arc ``(start, width)`` (degrees) holding every azimuth."""
+    deg = np.sort(np.mod(np.degrees(az_rad), 360.0))
+    if deg.size < 2:
+        return (float(deg[0]) if deg.size else 0.0), 0.0
+    gaps = np.diff(np.r_[deg, deg[0] + 360.0])
+    i = int(np.argmax(gaps))
+    start = deg[(i + 1) % deg.size]
+    return float(start), float(360.0 - gaps[i])
+
+
+def sky_coverage(run) -> dict:
+    """Where the fitted stars of ``run`` lie: the smallest azimuth arc and the elevation range
+    holding them (degrees; hour angle and declination for an equatorial run) and the
+    fraction of the sky above the horizon (2 pi sr) in that box, ``dA (sin E1 - sin E0) /
+    2 pi``; with a ``warning`` below :data:`COVERAGE_WARN`."""
+    used = ~np.asarray(run.masked, bool)
+    az, el = np.asarray(run.obs_az)[used], np.asarray(run.obs_el)[used]
+    start, width = _span(az)
+    lo, hi = (float(np.degrees(el.min())), float(np.degrees(el.max()))) if el.size else (0, 0)
+    band = np.sin(np.radians(hi)) - np.sin(np.radians(lo))
+    fraction = float(min(1.0, np.radians(width) * band / (2 * np.pi)))
+    from isp_jax.kinds import mount_of
+
+    equat = mount_of(run).equatorial
+    first, second = ("hour angle", "declination") if equat else ("azimuth", "elevation")
+    out = {"first_from_deg": start, "first_width_deg": width, "second_deg": [lo, hi],
+           "sky_fraction": fraction, "warning": None}  # fmt: skip
+    if fraction < COVERAGE_WARN:
+        out["warning"] = (
+            f"the refresh stars cover little of the sky: {first} {start:.0f} to "
+            f"{np.mod(start + width, 360.0):.0f} deg ({width:.0f} deg wide), {second} "
+            f"{lo:.0f} to {hi:.0f} deg, {100 * fraction:.0f} % of the sky above the horizon "
+            f"(below {100 * COVERAGE_WARN:.0f} %): terms refitted there may make the model "
+            "worse elsewhere; spread the stars over the sky")  # fmt: skip
+    return out
 
 
 def _with_prior(problem, names, mean, covariance) -> object:
@@ -93,14 +158,18 @@ def refresh_problem(
     covariance_names: Sequence[str] | None = None,
     prior: bool = False,
     sigma_arcsec: float = 1.0,
+    noise: dict | None = None,
 ) -> object:
     """The Problem refreshing ``model_terms`` (``{TPOINT name: arcsec}``) on ``run``.
 
     ``refit``: the terms fitted freely (default IA, IE; IH, ID for an equatorial run).
     ``prior``: also fit the terms of ``covariance_names`` (the model's free terms) with
     the model's ``covariance`` (arcsec^2, in that order) as a Gaussian prior (module
-    docstring); the other terms stay held. InputError when a name is not a TPOINT term
-    of the run's mount, or ``prior`` is asked without a covariance.
+    docstring); the other terms stay held. ``noise``: the carried model's noise block
+    (:mod:`isp_jax.apply.noise`): the prior fit weighs the stars by it, the verdict checks
+    the refresh scatter against it (:func:`isp_jax.fitting.verdict.refresh_check`) and the
+    refreshed model carries it. InputError when a name is not a TPOINT term of the run's
+    mount, ``prior`` is asked without a covariance, or the stars are fewer than the terms.
     """
     mount = getattr(run, "mount", "altaz")
     terms = {k.upper(): float(v) for k, v in model_terms.items()}
@@ -108,7 +177,9 @@ def refresh_problem(
     refit = parse_terms(DEFAULT_REFIT[mount] if refit is None else refit, mount)
     order = [*terms, *(n for n in refit if n not in terms)]
     held = {n: v for n, v in terms.items() if n not in refit}
-    meta = {"refresh": {"refit": list(refit), "held": sorted(held), "prior": bool(prior)}}
+    _check_stars(run, refit)
+    meta = {"refresh": {"refit": list(refit), "held": sorted(held), "prior": bool(prior),
+                        "model_noise": noise, "coverage": sky_coverage(run)}}  # fmt: skip
     if not prior:
         problem = tpoint_problem(run, refit, fixed=held or None, sigma_arcsec=sigma_arcsec)
         return dataclasses.replace(problem, meta={**problem.meta, **meta, "term_order": order})
@@ -123,9 +194,13 @@ def refresh_problem(
         raise InputError(f"the covariance names terms the model lacks: {unknown}")
     held = {n: v for n, v in held.items() if n not in constrained}
     at_model = {**held, **{n: terms[n] for n in constrained}}
-    scale = _scatter(tpoint_problem(run, refit, fixed=at_model or None))
+    if noise is not None:  # the model's noise: what the stars scatter by, if it holds
+        scale = float(noise["sigma_arcsec"])
+    else:
+        scale = _scatter(tpoint_problem(run, refit, fixed=at_model or None))
     free = [*refit, *constrained]
-    problem = tpoint_problem(run, free, fixed=held or None, sigma_arcsec=scale)
+    problem = tpoint_problem(run, free, fixed=held or None, sigma_arcsec=scale,
+                             prior_rows=len(constrained))  # fmt: skip
     problem = _with_prior(problem, constrained, [terms[n] for n in constrained],
                           cov[np.ix_(keep, keep)])  # fmt: skip
     meta["refresh"] |= {"constrained": constrained, "star_sigma_arcsec": scale}
@@ -137,13 +212,15 @@ def refresh_from_model(
     model,
     refit=None,
     *,
-    prior: bool = False,
+    prior: bool | None = False,
     fixed: Mapping[str, float] | None = None,
     sigma_arcsec: float = 1.0,
 ):
     """:func:`refresh_problem` of a saved TPOINT-term model (``isp_jax.load_model`` of a
     ``model.json`` or ``.mod`` file: ``kind``, ``mount``, ``names``, ``values``, ``fixed``,
-    ``covariance``); ``fixed`` holds further terms at given values (arcsec), over the model's.
+    ``covariance``, ``noise``); ``fixed`` holds further terms at given values (arcsec), over
+    the model's. ``prior=None``: shrink toward the model (the prior refresh) exactly when it
+    carries a covariance, else hold (``isp-jax fit --from``'s default).
     """
     kind = KINDS.get(getattr(model, "kind", None))
     if kind is None or not kind.tpoint_names:
@@ -166,6 +243,9 @@ def refresh_from_model(
     if model.covariance is not None:
         keep = [k for k, n in enumerate(model.names) if n.upper() not in over]
         cov = np.asarray(model.covariance)[np.ix_(keep, keep)]
+    if prior is None:  # the default: shrink toward the model when it has a covariance
+        prior = cov is not None and len(cov_names) > 0
     return refresh_problem(run, {**terms, **over}, refit, covariance=cov,
                            covariance_names=cov_names, prior=prior,
-                           sigma_arcsec=sigma_arcsec)  # fmt: skip
+                           sigma_arcsec=sigma_arcsec,
+                           noise=getattr(model, "noise", None))  # fmt: skip

@@ -41,6 +41,8 @@ __all__ = [
     "outliers_markdown",
     "masked_lines",
     "masked_lines_markdown",
+    "refresh_block",
+    "refresh_markdown",
 ]
 
 
@@ -212,6 +214,31 @@ def masked_lines_markdown(block: dict) -> list[str]:
     return [text + ".", ""]
 
 
+def refresh_block(result) -> dict | None:
+    """fit.json's ``refresh`` (``fit --from MODEL``): the refitted, constrained and held
+    terms, the carried noise, the sky the stars cover and the check's notes; None otherwise."""
+    from isp_jax.fitting.verdict import refresh_check
+
+    info = result.problem.meta.get("refresh")
+    if not info:
+        return None
+    reasons, notes = refresh_check(result)
+    keys = ("refit", "held", "prior", "constrained", "star_sigma_arcsec", "model_noise",
+            "coverage")  # fmt: skip
+    return {k: info.get(k) for k in keys} | {"reasons": reasons, "notes": list(notes)}
+
+
+def refresh_markdown(block: dict) -> list[str]:
+    """The report's section of a refresh (:func:`refresh_block`)."""
+    how = ("the model's other terms fitted with its covariance as a Gaussian prior (shrunk "
+           "toward the carried model)" if block["prior"] else
+           "the model's other terms held at its values")  # fmt: skip
+    lines = ["## Refresh of a carried model", "",
+             f"Refitted: {', '.join(block['refit'])}; {how}.", ""]  # fmt: skip
+    lines += [f"- {line}" for line in [*block["reasons"], *block["notes"]]]
+    return [*lines, ""]
+
+
 def _residuals(problem, theta):
     residuals = np.asarray(problem.residuals(np.asarray(theta, dtype=np.float64)))
     channels = np.asarray(problem.channels)
@@ -353,6 +380,10 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
               "masked_lines": masked_block}  # fmt: skip
     if not drifts:  # else model.json stays the model file
         extra["model_file"] = "model.mod"
+    refresh = refresh_block(result)
+    if refresh is not None:
+        extra["refresh"] = refresh
+        lines += refresh_markdown(refresh)
     selection = problem.meta.get("selection")
     if selection:
         extra |= selection

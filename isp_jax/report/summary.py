@@ -156,6 +156,7 @@ def _fit_notes(fit_json: dict) -> list[str]:
         lines = ", ".join(str(s.get("line")) for s in rejected["stars"])
         which = f"{len(rejected['stars'])} star(s) (file lines {lines})" if lines else "no star"
         notes.append(f"rejected {which} beyond {rejected['k_sigma']:g} popn SD, then refitted")
+    notes += list((fit_json.get("refresh") or {}).get("notes") or ())
     candidates = fit_json.get("outlier_candidates") or []
     if candidates:
         notes.append(f"{len(candidates)} outlier candidate(s) beyond 3 popn SD (see the report)")
