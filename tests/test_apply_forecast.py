@@ -236,11 +236,14 @@ def test_apply_on_the_real_runs_holds_in_sample_and_fails_the_other_night(tmp_pa
     assert "## Forecast check" in (out / "report.md").read_text()
 
 
-def test_apply_of_a_mod_file_says_its_correlations_are_missing(tmp_path, capsys):
+def test_apply_and_predict_of_a_mod_file_say_its_correlations_are_missing(tmp_path, capsys):
     path = DATA / "auxtel_20220406_six_terms.mod"
     assert main(["apply", str(path), str(TRAIN), "--out", str(tmp_path / "a")]) == 0
     assert "no correlations" in capsys.readouterr().out
     assert "no correlations" in (tmp_path / "a" / "report.md").read_text()
+    assert main(["predict", str(path), "--grid=0:90:45,20:60:20", "--out",
+                 str(tmp_path / "p.csv")]) == 0  # fmt: skip
+    assert "no correlations" in capsys.readouterr().out
 
 
 def test_apply_without_noise_is_undetermined_and_a_bad_alpha_is_refused(tmp_path, trained,

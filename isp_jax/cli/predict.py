@@ -167,5 +167,7 @@ def run(args) -> int:
               "'in_field' columns)" for what, hit in flags.items() if hit.any()]  # fmt: skip
     if not np.any(np.ravel(table["extrapolated"])[rows] != ""):
         notes.append("the model records no measured envelope: 'extrapolated' is empty")
+    if model.statistics.get("covariance_note"):  # a .mod file: the bands lack correlations
+        notes.append(model.statistics["covariance_note"])
     _summary(args, model, table, notes, rows)
     return 0
