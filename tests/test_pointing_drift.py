@@ -165,7 +165,8 @@ def test_cli_fit_writes_the_rates_and_no_tpoint_model_file(tmp_path, capsys):
 
 def test_held_drift_terms_refresh_like_any_other_term(tmp_path):
     """Held at the full fit's values, the drift terms leave IA, IE where the full fit put
-    them; ``--from MODEL --refit IA,IE`` holds a model's drift terms (no model.mod)."""
+    them; ``--from MODEL --refit IA,IE --refit-prior none`` holds a model's drift terms (no
+    model.mod)."""
     run = read_mmt_log(MMT[2])
     names = [*STANDARD, "IA:time", "IE:time"]
     full = ij.fit(ij.build_problem(run, model="tpoint", free=names))
@@ -178,7 +179,7 @@ def test_held_drift_terms_refresh_like_any_other_term(tmp_path):
                  "--quiet"]) == 0  # fmt: skip
     again = tmp_path / "again"
     assert main(["fit", str(MMT[2]), "--from", str(out / "model.json"), "--refit", "IA,IE",
-                 "--out", str(again), "--quiet"]) == 0  # fmt: skip
+                 "--refit-prior", "none", "--out", str(again), "--quiet"]) == 0  # fmt: skip
     result = json.loads((again / "fit.json").read_text())["parameters"]
     assert result["IA:TIME"]["free"] is False and not (again / "model.mod").exists()
     assert result["IA"]["value"] == pytest.approx(values["IA"], abs=1e-5)

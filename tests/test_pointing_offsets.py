@@ -16,9 +16,9 @@ TPOINT_FILE = DATA / "mmt_k_and_e_20210821.dat"
 RAW_LOG = DATA / "mmt_raw_20210821.dat"
 
 
-def _apply(tmp_path, model, run, name):
+def _apply(tmp_path, model, run, name, code=0):
     out = tmp_path / name
-    assert main(["apply", str(model), str(run), "--out", str(out)]) == 0
+    assert main(["apply", str(model), str(run), "--out", str(out)]) == code
     return json.loads((out / "apply.json").read_text())["constant_offset"]
 
 
@@ -28,7 +28,8 @@ def test_the_raw_logs_missing_offset_is_found_and_measured(tmp_path):
     own = _apply(tmp_path, fitted / "model.json", TPOINT_FILE, "own")
     assert own["significant"] == []  # IA, IE fitted: the means vanish on the model's own run
     assert abs(own["el_mean_arcsec"]) < 1e-9 and own["el_se_arcsec"] > 0
-    raw = _apply(tmp_path, fitted / "model.json", RAW_LOG, "raw")
+    # the 5.9" the file and the log disagree by: the model's forecast fails (exit 3)
+    raw = _apply(tmp_path, fitted / "model.json", RAW_LOG, "raw", code=3)
     assert raw["significant"] == ["el"]
     # the file's comments state -5.9": measured +5.900 +- 0.084, azimuth 0.001 +- 0.063
     assert abs(raw["el_mean_arcsec"] - 5.9) < 3 * raw["el_se_arcsec"]
@@ -42,7 +43,7 @@ def test_the_terminal_warns_in_one_line(tmp_path):
     done = subprocess.run([sys.executable, "-m", "isp_jax", "apply", str(fitted / "model.mod"),
                            str(RAW_LOG), "--out", str(tmp_path / "raw")],
                           capture_output=True, text=True, timeout=600)  # fmt: skip
-    assert done.returncode == 0
+    assert done.returncode == 3  # the offset: the night is beyond the model's forecast
     warning = [line for line in done.stderr.splitlines() if line.startswith("warning:")]
     assert len(warning) == 1 and "elevation +5.90" in warning[0] and "--refit IA,IE" in warning[0]
 
