@@ -231,6 +231,9 @@ def test_shrinkage_is_the_default_when_the_model_has_a_covariance(carried, tmp_p
     # the prior refresh weighs its stars by the model's noise
     problem = refresh_from_model(some, model, "IA,IE", prior=None)
     assert problem.meta["refresh"]["star_sigma_arcsec"] == model.noise["sigma_arcsec"]
+    # every term refitted: nothing for a prior to constrain, the plain refit (it crashed)
+    every = refresh_from_model(some, model, ",".join(model.names), prior=True)
+    assert every.meta["refresh"]["prior"] is False and every.names == model.names
 
 
 def test_the_sky_coverage_of_the_refresh_stars():

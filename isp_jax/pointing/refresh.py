@@ -178,6 +178,8 @@ def refresh_problem(
     order = [*terms, *(n for n in refit if n not in terms)]
     held = {n: v for n, v in terms.items() if n not in refit}
     _check_stars(run, refit)
+    if prior and covariance_names is not None and all(n.upper() in refit for n in covariance_names):
+        prior = False  # every term refitted: nothing left for the prior to constrain
     meta = {"refresh": {"refit": list(refit), "held": sorted(held), "prior": bool(prior),
                         "model_noise": noise, "coverage": sky_coverage(run)}}  # fmt: skip
     if not prior:
