@@ -31,6 +31,13 @@ def test_posterior_model_json_keeps_thinned_draws_and_gives_draw_bands(fitted, t
     assert len(repr(post)) < 120 and "<table>" in post._repr_html_()
     model = CalibrationModel.from_posterior(post, max_draws=300)
     assert model.draws.shape == (300, 3)
+    # the sampled noise, its median per channel, with the data's degrees of freedom
+    noise = model.noise
+    assert noise["dof"] == fitted.problem.n_used - 3 and noise["statistic"] == "residual_rms"
+    sigma = np.asarray(post.samples)[:, 3:]
+    per = noise.get("channels") or dict.fromkeys(("az", "el"), noise["sigma_arcsec"])
+    np.testing.assert_allclose(sorted(per.values()), sorted(np.median(sigma, axis=0)),
+                               rtol=1e-12)  # fmt: skip
     path = model.save(tmp_path / "model.json")
     loaded = load_model(path)
     np.testing.assert_array_equal(loaded.draws, model.draws)

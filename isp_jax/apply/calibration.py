@@ -206,11 +206,14 @@ class Calibration:
             "n_draws_kept": int(draws.shape[0]),
             "sampler": str(posterior.diagnostics.sampler),
         }
+        from isp_jax.apply.noise import noise_of_posterior
+
         prov = {"source": str(posterior.problem.meta.get("source")), "from": "posterior"}
         cov = np.cov(samples.T).reshape(k, k)
         return cls.from_problem(
             posterior.problem, np.median(samples, axis=0), covariance=cov,
             draws=draws, statistics=statistics, provenance=prov | dict(provenance or {}),
+            noise=noise_of_posterior(posterior),
         )  # fmt: skip
 
     # ------------------------------------------------------------------ display

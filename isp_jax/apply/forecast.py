@@ -204,8 +204,8 @@ def forecast_check(model, problem, residuals, *, alpha: float = ALPHA) -> dict:
     forecast = predictive(model, problem)
     used = np.asarray(problem.mask) > 0
     if forecast is None or not used.any():
-        why = ("the model carries no noise (an older model.json, a posterior model or a .mod "
-               "file without a T record): nothing to forecast the night with"
+        why = ("the model carries no noise (an older model.json or a .mod file without a T "
+               "record): nothing to forecast the night with"
                if forecast is None else "no measured residuals")  # fmt: skip
         return {"verdict": "undetermined", "reason": why, "level": alpha, "alpha": alpha,
                 "test": None, "observed_rms_arcsec": None, "predicted_rms_arcsec": None,

@@ -22,9 +22,11 @@ The statistics:
 - ``population``: a many-night model's noise of a new night, lognormal: ``log s ~
   N(log_sigma_mean, log_sigma_sd^2)`` (natural log of arcsec).
 
-A grid fitted with different sigmas per channel adds ``"channels": {channel: s_c}``
-(``sigma_arcsec`` is then their quadratic mean). A model without the block (older files,
-posterior models) has its noise unknown: ``None`` here, and a forecast is undetermined.
+A posterior (``isp-jax sample``) carries its sampled noise's median with the data's degrees
+of freedom (:func:`noise_of_posterior`). A grid fitted with different sigmas per channel
+adds ``"channels": {channel: s_c}`` (``sigma_arcsec`` is then their quadratic mean). A
+model without the block (older files) has its noise unknown: ``None`` here, and a forecast
+is undetermined.
 """
 
 from __future__ import annotations
@@ -35,7 +37,14 @@ import numpy as np
 
 from isp_jax.errors import InputError
 
-__all__ = ["STATISTICS", "noise_of_fit", "noise_of_mod", "read_noise", "channel_sigma"]
+__all__ = [
+    "STATISTICS",
+    "noise_of_fit",
+    "noise_of_posterior",
+    "noise_of_mod",
+    "read_noise",
+    "channel_sigma",
+]
 
 STATISTICS = ("sky_rms", "popn_sd", "residual_rms", "given", "mod_T_record", "population")
 
@@ -73,6 +82,33 @@ def noise_of_fit(result) -> dict | None:
         per = {ch: s * math.sqrt(float(s2)) for ch, s in weighted.items()}
         dof = int(result.dof)
         statistic = "sky_rms" if problem.meta.get("mount") is not None else "residual_rms"
+    values = list(per.values())
+    block = {"sigma_arcsec": float(np.sqrt(np.mean(np.square(values)))), "dof": dof,
+             "statistic": statistic, "n_residuals": n, "population": None}  # fmt: skip
+    if max(values) - min(values) > 1e-12 * max(values):
+        block["channels"] = per
+    return block
+
+
+def noise_of_posterior(posterior) -> dict | None:
+    """The noise of a :class:`~isp_jax.bayes.Posterior` (``isp-jax sample``): its sampled
+    sigma per channel (the parameters after the terms, one per channel in order of first
+    appearance), the posterior median, with the data's ``n_used - n_terms`` degrees of
+    freedom (a flat-prior posterior of a Gaussian sigma is that scaled inverse chi-square);
+    the problem's sigma, ``given``, when the noise was stated and not sampled; else None."""
+    problem = posterior.problem
+    n, k = int(problem.n_used), int(posterior.n_terms)
+    channels = list(dict.fromkeys(np.asarray(problem.channels).tolist()))
+    samples = np.asarray(posterior.samples)
+    if samples.shape[1] > k:
+        per = {ch: float(np.median(samples[:, k + i])) for i, ch in enumerate(channels)}
+        if not all(math.isfinite(s) and s > 0 for s in per.values()) or n <= k:
+            return None
+        dof, statistic = n - k, "sky_rms" if "mount" in problem.meta else "residual_rms"
+    elif problem.meta.get("sigma_stated"):
+        per, dof, statistic = _channel_sigmas(problem), None, "given"
+    else:
+        return None
     values = list(per.values())
     block = {"sigma_arcsec": float(np.sqrt(np.mean(np.square(values)))), "dof": dof,
              "statistic": statistic, "n_residuals": n, "population": None}  # fmt: skip
