@@ -111,7 +111,7 @@ def sky_coverage(run) -> dict:
            "sky_fraction": fraction, "warning": None}  # fmt: skip
     if fraction < COVERAGE_WARN:
         out["warning"] = (
-            f"the refresh stars cover little of the sky: {first} {start:.0f} to "
+            f"warning: the refresh stars cover little of the sky: {first} {start:.0f} to "
             f"{np.mod(start + width, 360.0):.0f} deg ({width:.0f} deg wide), {second} "
             f"{lo:.0f} to {hi:.0f} deg, {100 * fraction:.0f} % of the sky above the horizon "
             f"(below {100 * COVERAGE_WARN:.0f} %): terms refitted there may make the model "
