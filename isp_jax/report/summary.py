@@ -163,6 +163,7 @@ def _fit_notes(fit_json: dict) -> list[str]:
         lines = ", ".join(str(s.get("line")) for s in rejected["stars"])
         which = f"{len(rejected['stars'])} star(s) (file lines {lines})" if lines else "no star"
         notes.append(f"rejected {which} beyond {rejected['k_sigma']:g} popn SD, then refitted")
+    notes += list((fit_json.get("refresh") or {}).get("notes") or ())
     factor = fit_json.get("tpoint_sigma_factor")
     if factor:  # the one convention printed, the other named beside it
         notes.append(f"stderr: s² = χ²/dof (fit.json); TPOINT's sigmas (model.mod, s² = χ²/n) "
