@@ -87,3 +87,10 @@ def test_no_page_points_to_a_readme_section_that_does_not_exist():
     assert [c for c in cited if c[1] not in headings] == []
     tables = [p.name for p in pages if "the README's table" in p.read_text()]
     assert tables == []
+
+
+def test_the_docs_site_links_work_from_the_file_system():
+    """The README says to open ``site/index.html``: under ``file://`` a link to a folder
+    shows its listing, so the site's pages are ``name.html`` files, not ``name/``."""
+    config = (ROOT / "mkdocs.yml").read_text(encoding="utf-8")
+    assert re.search(r"^use_directory_urls: false\b", config, re.MULTILINE)
