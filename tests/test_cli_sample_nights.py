@@ -36,6 +36,16 @@ def test_sample_of_three_mmt_nights_writes_posterior_and_unseen_night_model(tmp_
         assert model.names == tuple(result["terms"]) and model.covariance.shape == (8, 8)
         stderr = [result["unseen_night"]["terms"][t]["stderr"] for t in model.names]
         np.testing.assert_allclose(np.sqrt(np.diag(model.covariance)), stderr, rtol=1e-3)
+    saved = json.loads((out / "model.json").read_text())  # the noise contract
+    pop = saved["noise"]["population"]
+    assert saved["noise"]["statistic"] == "population" and pop["n_nights"] == 3
+    assert (
+        saved["sigma_arcsec"]
+        == saved["noise"]["sigma_arcsec"]
+        == pytest.approx(np.exp(pop["log_sigma_mean"]))
+    )
+    noise = result["nights"][0]["noise_arcsec"]  # shared: every night's, about 0.8"
+    assert noise["ci95"][0] < saved["sigma_arcsec"] < noise["ci95"][1]
     chain = np.load(out / "chain.npz")
     assert chain["draws"].shape[1] == len(chain["draw_names"]) == 8 + 8 + 1
     unseen = json.loads((out / "unseen_night.json").read_text())
@@ -52,7 +62,8 @@ def test_sample_of_three_mmt_nights_writes_posterior_and_unseen_night_model(tmp_
 @pytest.mark.parametrize(
     "extra",
     [["--fix", "NPAE=1"], ["--sampler", "nuts"], ["--walkers", "0"], ["--terms", "auto"],
-     ["--model", "kinematic"], ["--burn", "9000"], ["--sigma-arcsec", "1"]],
+     ["--model", "kinematic"], ["--burn", "9000"], ["--sigma-arcsec", "1"],
+     ["--steps", "100", "--max-steps", "50"]],
 )  # fmt: skip
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, extra):
     out = tmp_path / "bad"
@@ -78,7 +89,14 @@ def test_validate_has_a_hierarchical_row_per_held_out_night(tmp_path):
     rows = [r for r in result["rows"] if r["model"] == "hierarchical"]
     assert [r["held_out"] for r in rows] == [p.stem for p in MMT[2:]]
     assert all(r["converged"] and 0 <= r["inside_95"] <= 1 for r in rows)
-    single = {r["held_out"]: r for r in result["rows"] if r["model"].startswith("night ")}
-    for r in rows:  # each night's own fit carried knows nothing of the change between nights
-        assert r["inside_95"] > single[r["held_out"]]["inside_95"]
-    assert "hierarchical" in {m["model"] for m in result["summary"]}
+    assert all(r["steps"] >= 8000 and r["noise_from"] == "shared by the nights" for r in rows)
+    single = [r for r in result["rows"] if r["model"].startswith("night ")]
+    assert all(r["noise_from"] == "refresh stars" and r["noise_dof"] == 8 for r in single)
+    means = {m["model"]: m for m in result["summary"]}
+    assert means["hierarchical"]["excluded"] == [] and means["hierarchical"]["n_nights"] == 2
+
+
+def test_several_night_options_are_refused_for_one_run(tmp_path, capsys):
+    out = tmp_path / "bad"
+    assert main(["sample", str(MMT[0]), "--noise", "shared", "--out", str(out)]) == 2
+    assert "several nights" in capsys.readouterr().err and not out.exists()

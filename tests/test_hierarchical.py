@@ -13,6 +13,7 @@ from scipy.optimize import minimize
 from scipy.stats import multivariate_normal
 
 from isp_jax.data import load_input
+from isp_jax.errors import InputError
 from isp_jax.selection import hierarchical as H
 from isp_jax.selection import night_marginal as L
 from isp_jax.selection.selection import design
@@ -99,12 +100,12 @@ TRUE_TAU = np.array([30.0, 25.0, 4.0, 2.0, 3.0])
 TRUE_S = 2.0
 
 
-def _simulated_night(base, rng, theta):
-    """``base``'s sky positions with offsets from ``theta`` (TERMS) plus noise ``TRUE_S``."""
+def _simulated_night(base, rng, theta, noise=TRUE_S):
+    """``base``'s sky positions with offsets from ``theta`` (TERMS) plus noise ``noise``."""
     x, _ = design(base, TERMS)
     used = ~np.asarray(base.masked, bool)
     n = int(used.sum())
-    y = x @ theta + rng.normal(size=2 * n) * TRUE_S
+    y = x @ theta + rng.normal(size=2 * n) * noise
     raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
     raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
     raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
@@ -215,3 +216,109 @@ def test_refreshed_hierarchical_model_beats_the_nights_carried_on_a_real_mmt_nig
     assert got["rms_arcsec"] < 0.6 * min(s["rms_arcsec"] for s in single)
     assert got["inside_95"] > max(pooled["inside_95"], *(s["inside_95"] for s in single)) + 0.3
     assert got["n_stars"] == pooled["n_stars"]
+
+
+# ---------------------------------------------------------------- per-night noise
+def test_noise_population_mean_integrated_out_equals_quadrature():
+    """The per-night prior with ``lambda`` (flat) integrated out analytically equals scipy's
+    quadrature of ``prod_n N(log s_n; lambda, omega^2)`` over ``lambda``, up to a constant."""
+    import jax
+    from scipy.integrate import quad
+    from scipy.stats import norm
+
+    layout = H._Layout(("IA", "IE"), 4, "per-night")
+    prior = jax.jit(lambda x: H._log_prior(layout, x, jnp.asarray([60.0, 60.0])))
+    rng = np.random.default_rng(2)
+    got, want = [], []
+    for _ in range(5):
+        log_s, log_omega = rng.normal(size=4) * 0.7, rng.normal() * 0.5 - 0.5
+        x = np.concatenate([[1.0, 2.0], log_s, [log_omega]])
+        got.append(float(prior(jnp.asarray(x))))
+        omega = np.exp(log_omega)
+        lam = quad(lambda m, ls=log_s, om=omega: np.prod(norm.pdf(ls, m, om)), -20, 20,
+                   points=[log_s.mean()])[0]  # fmt: skip
+        tau = np.exp(x[:2])
+        want.append(np.log(lam) + log_omega - 0.5 * omega**2
+                    + np.sum(x[:2] - np.log1p((tau / 60.0) ** 2)))  # fmt: skip
+    np.testing.assert_allclose(np.diff(got), np.diff(want), rtol=1e-9, atol=1e-9)
+
+
+TRUE_LAMBDA, TRUE_OMEGA = np.log(2.0), 0.6
+
+
+def _at_truth_per_night(n_draws=8, n_nights=10):
+    """A per-night-noise posterior whose every draw is the truth (noise population included)."""
+    truth = np.concatenate([TRUE_MU, np.log(TRUE_TAU), np.full(n_nights, TRUE_LAMBDA),
+                            [np.log(TRUE_OMEGA), TRUE_LAMBDA]])  # fmt: skip
+    layout = H._Layout(TERMS, n_nights, "per-night")
+    names = tuple(f"mu_{t}" for t in TERMS) + layout.names + ("lambda",)
+    return H.HierarchicalPosterior(
+        terms=TERMS, names=names, noise="per-night", per_night=("IA", "IE"), chain=None,
+        log_prob=None, n_burn=0, draws=np.tile(truth, (n_draws, 1)), diagnostics=None,
+        stats={}, spread_scales=np.ones(5), n_stars=(1,) * n_nights,
+    )  # fmt: skip
+
+
+def test_unseen_night_bands_with_a_noise_population_cover_68_and_95_percent():
+    """Nights whose noise is lognormal (median 2", factor e^0.6 between nights): at the true
+    population the unseen night's bands, which mix the noise over its population, hold
+    their levels over 300 simulated nights; the population model.json writes is the truth."""
+    base = load_input(DATA / "auxtel_20220406.dat", None, setup="altaz")
+    post, rng = _at_truth_per_night(n_draws=256), np.random.default_rng(11)
+    pop = post.noise_population()
+    assert pop == pytest.approx({"log_sigma_mean": TRUE_LAMBDA, "log_sigma_sd": TRUE_OMEGA,
+                                 "n_nights": 10})  # fmt: skip
+    found = []
+    for _ in range(300):
+        noise = np.exp(TRUE_LAMBDA + TRUE_OMEGA * rng.normal())
+        night = _simulated_night(base, rng, TRUE_MU + TRUE_TAU * rng.normal(size=5), noise)
+        found.append(H.predict_unseen(post, night))
+    assert np.mean([f["inside_68"] for f in found]) == pytest.approx(0.68, abs=0.03)
+    assert np.mean([f["inside_95"] for f in found]) == pytest.approx(0.95, abs=0.02)
+
+
+def test_lengthening_rule_and_bound_message():
+    assert H._lengthened(1000, 10.0, 100_000) == 2000  # at least double
+    assert H._lengthened(1000, 100.0, 100_000) == 8000  # 1.2 x 50 tau / (3/4)
+    assert H._lengthened(1000, 100.0, 3000) == 3000  # never past the bound
+    assert H._lengthened(1000, float("nan"), 100_000) == 2000
+    from isp_jax.bayes.diagnostics import Diagnostics
+
+    d = Diagnostics("emcee", 0.3, {}, {}, {}, 4000, 1000, 32, False,
+                    "not to be trusted yet: split R-hat 1.2 > 1.05 (chains disagree)")  # fmt: skip
+    text = H._bound_message(d, [1000, 2000, 4000], 4000)
+    assert "bound of 4000 steps (--max-steps" in text and "1000, 2000, 4000" in text
+
+
+@pytest.mark.slow
+def test_a_short_chain_is_lengthened_until_it_converges_or_says_the_bound(simulated_small):
+    """60 steps cannot hold 50 autocorrelation times: the chain is continued until its
+    diagnostics pass; with the bound at 60 steps it is not trusted and says so."""
+    grown = H.sample_nights(simulated_small, ("IA", "IE"), steps=60, max_steps=20_000, seed=3)
+    assert grown.diagnostics.converged, grown.diagnostics.message
+    assert grown.meta["steps"] > 60 and grown.diagnostics.extra["lengths"][0] == 60
+    assert grown.chain.shape[0] == grown.meta["steps"] == grown.diagnostics.n_steps
+    assert "lengthened from 60 steps" in grown.diagnostics.message
+    bound = H.sample_nights(simulated_small, ("IA", "IE"), steps=60, max_steps=60, seed=3)
+    assert not bound.diagnostics.converged and bound.chain.shape[0] == 60
+    assert "not converged within the bound of 60 steps" in bound.diagnostics.message
+    with pytest.raises(InputError):
+        H.sample_nights(simulated_small, ("IA", "IE"), steps=60, max_steps=59)
+
+
+@pytest.fixture(scope="module")
+def simulated_small():
+    base = load_input(DATA / "auxtel_20220406.dat", None, setup="altaz")
+    rng = np.random.default_rng(4)
+    mu, tau = np.array([-280.0, -230.0]), np.array([30.0, 25.0])
+    x, _ = design(base, ("IA", "IE"))
+    nights = []
+    for _ in range(3):
+        y = x @ (mu + tau * rng.normal(size=2)) + rng.normal(size=x.shape[0]) * TRUE_S
+        n = y.size // 2
+        used = ~np.asarray(base.masked, bool)
+        raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
+        raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
+        raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
+        nights.append(dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el))
+    return nights

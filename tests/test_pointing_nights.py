@@ -61,17 +61,94 @@ def test_carried_bands_cover_as_stated_when_the_model_holds():
 
 def test_leave_one_night_out_on_the_four_mmt_nights():
     """Measured (refresh on 5 stars): the pooled model 8.98" mean RMS over the held-out
-    nights, the single nights carried 10.54" on average (the best one, chosen afterwards,
-    6.85"); 95 % bands cover 78 % of the held-out stars' residuals for the pooled model,
-    19 % for the single nights (their covariance knows nothing of the changes between nights)."""
+    nights, the single nights carried 10.54" on average; with each night's own noise from
+    its refresh stars, their 95 % bands cover 80 % and 79 % of the held-out residuals (19 %
+    for the single nights with their own fit's noise). The single night carried in the
+    summary is the one an independent numpy leave-one-out over the training nights picks."""
+    from isp_jax.selection.selection import design
+
     runs = [load_input(p, None, setup="altaz") for p in MMT]
-    rows = validate_nights(runs, refresh=5, labels=[p.stem for p in MMT])
-    assert len(rows) == 4 * 4  # three single nights and the pooled model per held-out night
+    labels = [p.stem for p in MMT]
+    rows = validate_nights(runs, refresh=5, labels=labels)
+    assert len(rows) == 4 * 5  # three single nights, the chosen one and the pooled model
     pooled = [r for r in rows if r["model"] == "pooled"]
-    single = [r for r in rows if r["model"] != "pooled"]
+    single = [r for r in rows if r["model"].startswith("night ")]
     np.testing.assert_allclose(np.mean([r["rms_arcsec"] for r in pooled]), 8.979, atol=0.01)
     np.testing.assert_allclose(np.mean([r["rms_arcsec"] for r in single]), 10.544, atol=0.01)
-    assert np.mean([r["inside_95"] for r in pooled]) > 2 * np.mean([r["inside_95"] for r in single])
+    assert 0.7 < np.mean([r["inside_95"] for r in pooled]) < 0.9
+    assert 0.7 < np.mean([r["inside_95"] for r in single]) < 0.9
+
+    def own_fit(run):
+        x, y = design(run, [*DEFAULT_TERMS])
+        return np.linalg.lstsq(x, y, rcond=None)[0]
+
+    def carried_rms(theta, run):  # IA, IE refitted on the first 5 stars, the rest held
+        x, y = design(run, [*DEFAULT_TERMS])
+        n = y.size // 2
+        head = np.r_[np.arange(5), n + np.arange(5)]
+        tail = np.setdiff1d(np.arange(2 * n), head)
+        fixed = theta.copy()
+        fixed[:2] = 0.0
+        ia_ie = np.linalg.lstsq(x[head][:, :2], y[head] - x[head] @ fixed, rcond=None)[0]
+        r = y[tail] - x[tail] @ np.r_[ia_ie, fixed[2:]]
+        return np.sqrt(np.sum(r**2) / (r.size // 2))
+
+    assert DEFAULT_TERMS[:2] == ("IA", "IE")
+    thetas = [own_fit(r) for r in runs]
+    for j, label in enumerate(labels):
+        train = [i for i in range(4) if i != j]
+        score = {i: np.mean([carried_rms(thetas[i], runs[k]) for k in train if k != i])
+                 for i in train}  # fmt: skip
+        chosen = next(r for r in rows if r["held_out"] == label and "chosen" in r)
+        assert chosen["chosen"] == labels[min(score, key=score.get)]
+
+
+def test_carried_bands_use_the_nights_own_noise_student_t():
+    """A model fitted on 0.5" nights carried to a 3" night: the bands from the refresh
+    stars' noise hold (over 40 simulated nights) where the model's own noise would give
+    bands six times too narrow; with no carried covariance the band fraction is scipy's
+    Student-t interval with 2K - 2 degrees of freedom."""
+    from scipy.stats import t as student
+
+    from isp_jax.selection.nights import band_fractions, night_noise
+
+    found = []
+    for rep in range(40):
+        train = [_night(200 * rep + k, 40, 1200.0 + 3 * k, 2.0 - k, noise=0.5) for k in range(3)]
+        held = _night(200 * rep + 99, 60, 1190.0, 8.0, noise=3.0)
+        found.append(carry(fit_pooled(train), held, refresh=6))
+    assert found[0]["noise_dof"] == 10 and found[0]["noise_from"] == "refresh stars"
+    inside_68, inside_95 = (np.mean([f[k] for f in found]) for k in ("inside_68", "inside_95"))
+    assert abs(inside_68 - 0.68) < 0.045 and abs(inside_95 - 0.95) < 0.025  # the bands' levels
+    rng = np.random.default_rng(3)
+    refresh, held = rng.normal(size=10) * 2.0, rng.normal(size=4000) * 2.0
+    s2, lev = night_noise(refresh, 8), rng.uniform(0.0, 0.5, held.size)
+    got = band_fractions(held, s2[:, None] * (1 + lev))
+    z = np.abs(held) / np.sqrt(refresh @ refresh / 8 * (1 + lev))
+    for key, level in (("inside_68", 0.68), ("inside_95", 0.95)):
+        want = np.mean(z <= student.ppf(0.5 + level / 2, 8))
+        assert got[key] == pytest.approx(want, abs=3e-3)  # 256 quantiles of the noise
+    assert night_noise(refresh[:2], 0) is None
+
+
+def test_summary_leaves_out_unconverged_chains_and_the_table_fits_long_labels():
+    from isp_jax.cli.validate import table
+    from isp_jax.selection.nights import summarise
+
+    long = "a_night_label_longer_than_twenty_four_characters"
+    base = {"n_stars": 10, "rms_arcsec": 1.0, "inside_68": 0.5, "inside_95": 0.9}
+    rows = [base | {"held_out": long, "model": "hierarchical", "converged": True},
+            base | {"held_out": "b", "model": "hierarchical", "converged": False,
+                    "rms_arcsec": 99.0},
+            base | {"held_out": "b", "model": f"night {long}", "rms_arcsec": 3.0},
+            base | {"held_out": "b", "model": "chosen single night", "chosen": long}]  # fmt: skip
+    means = {m["model"]: m for m in summarise(rows)}
+    assert means["hierarchical"]["rms_arcsec"] == 1.0
+    assert means["hierarchical"]["excluded"] == ["b"] and means["hierarchical"]["n_nights"] == 1
+    assert "best single night" not in means
+    lines = table(rows).splitlines()
+    assert len({len(line) for line in lines[:2]}) == 1  # columns aligned whatever the labels
+    assert long in lines[1] and lines[2].endswith("(not converged)")
 
 
 def test_validate_cli_writes_the_table_and_refuses_bad_input(tmp_path):
@@ -79,8 +156,9 @@ def test_validate_cli_writes_the_table_and_refuses_bad_input(tmp_path):
     assert main(["validate", *map(str, MMT[:3]), "--refresh", "8", "--no-hierarchical", "--out",
                  str(out)]) == 0  # fmt: skip
     result = json.loads(out.read_text())
-    assert result["refresh_stars"] == 8 and len(result["rows"]) == 3 * 3
-    assert {m["model"] for m in result["summary"]} >= {"pooled", "best single night"}
+    assert result["refresh_stars"] == 8 and len(result["rows"]) == 3 * 4
+    assert {m["model"] for m in result["summary"]} >= {"pooled", "chosen single night"}
+    assert not any("best" in m["model"] for m in result["summary"])
     bad = tmp_path / "bad.json"
     assert main(["validate", str(MMT[0]), str(MMT[1]), "--refresh", "500", "--out",
                  str(bad)]) == 2  # fmt: skip

@@ -129,6 +129,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="DIR",
         help="output folder (posterior.json, chain.npz, figures, report)",
     )
+    nights = parser.add_argument_group("several nights (isp-jax sample A.dat B.dat ...)")
+    nights.add_argument(
+        "--noise", choices=("per-night", "shared"), default=None,
+        help="each night's noise its own, drawn from a population learned from the nights "
+        "(per-night, the default), or one noise for all nights (shared)",
+    )  # fmt: skip
+    nights.add_argument(
+        "--max-steps", type=int, default=None, metavar="N",
+        help="the chain is lengthened from --steps until its diagnostics pass (50 "
+        "autocorrelation times, split R-hat), up to N steps in all (default 4 x --steps); "
+        "still failing: NOT TRUSTED, exit 3",
+    )  # fmt: skip
     parser.add_argument(
         "--netcdf", action="store_true",
         help="also write DIR/posterior.nc (ArviZ InferenceData, netCDF 4); needs the [arviz] extra",
@@ -275,6 +287,10 @@ def run(args) -> int:
     args.input = args.input[0] if args.input else None
     out = check_output_dir(args.out)  # before any work
     _check_args(args)
+    given = [o for o, v in (("--noise", args.noise), ("--max-steps", args.max_steps)) if v]
+    if given:
+        raise InputError(f"{', '.join(given)}: for several nights (isp-jax sample A.dat "
+                         "B.dat ...)")  # fmt: skip
     if args.netcdf:
         _check_netcdf()
     priors = parse_priors(args.prior)

@@ -35,7 +35,7 @@ def _refuse(args) -> None:
     ) if value]  # fmt: skip
     if given:
         raise InputError(f"{', '.join(given)}: for one run; several nights take --terms, "
-                         "--walkers, --steps, --burn and --seed")  # fmt: skip
+                         "--noise, --walkers, --steps, --max-steps, --burn and --seed")  # fmt: skip
     from isp_jax.cli.validation import check_several_nights
 
     check_several_nights(args, "sampled")
@@ -48,6 +48,8 @@ def _refuse(args) -> None:
     steps = args.steps or DEFAULT_STEPS
     if args.burn is not None and not 0 <= args.burn < steps:
         raise InputError(f"--burn must be from 0 to --steps - 1 = {steps - 1}, got {args.burn}")
+    if args.max_steps is not None and args.max_steps < steps:
+        raise InputError(f"--max-steps must be at least --steps = {steps}, got {args.max_steps}")
 
 
 def _progress(args) -> bool:
@@ -57,10 +59,31 @@ def _progress(args) -> bool:
     return not args.no_progress and showing()
 
 
+def unseen_noise(post) -> dict:
+    """``model.json``'s ``noise`` of the unseen night (the noise contract): lognormal, its
+    population learned from the nights (:meth:`HierarchicalPosterior.noise_population`);
+    ``sigma_arcsec`` its median ``exp(log_sigma_mean)``."""
+    population = post.noise_population()
+    return {"sigma_arcsec": float(np.exp(population["log_sigma_mean"])), "dof": None,
+            "statistic": "population", "n_residuals": int(2 * sum(post.n_stars)),
+            "population": population}  # fmt: skip
+
+
+def _write_model(path, model, post) -> None:
+    """``model.json`` of the unseen night, with its noise (top-level ``sigma_arcsec`` and
+    ``noise``, written here so that the model file's other fields stay
+    :func:`isp_jax.apply.modelfile.model_to_json`'s)."""
+    from isp_jax.apply.modelfile import model_to_json
+    from isp_jax.outputs import atomic_write_json
+
+    noise = unseen_noise(post)
+    atomic_write_json(path, model_to_json(model) | {"sigma_arcsec": noise["sigma_arcsec"],
+                                                    "noise": noise})  # fmt: skip
+
+
 def run_nights(args) -> int:
     """Sample ``args.input`` (several pointing runs) as one hierarchical model."""
     from isp_jax.apply.calibration import Calibration
-    from isp_jax.apply.modelfile import write_model
     from isp_jax.cli.options import print_summary
     from isp_jax.cli.validation import read_nights
     from isp_jax.io.modfile import write_mod
@@ -79,11 +102,9 @@ def run_nights(args) -> int:
     runs = read_nights(args)
     steps = args.steps or DEFAULT_STEPS
     post = sample_nights(runs, args.terms, walkers=args.walkers, steps=steps, burn=args.burn,
-                         seed=args.seed, progress=_progress(args))  # fmt: skip
+                         max_steps=args.max_steps, seed=args.seed, progress=_progress(args),
+                         **({"noise": args.noise} if args.noise else {}))  # fmt: skip
     result = posterior_json(post, args.input)
-    message = result["diagnostics"]["message"].replace(" (--resume continues this chain)", "")
-    result["diagnostics"]["message"] = message
-    result["verdict"]["reasons"] = [] if result["converged"] else [message]
     value, cov = post.unseen_model()
     names = ("model.json", "model.mod")
     model = Calibration(
@@ -97,7 +118,7 @@ def run_nights(args) -> int:
         atomic_write_json(stage / "posterior.json", result)
         atomic_write_json(stage / "unseen_night.json", {"sources": result["sources"],
                           "mount": result["mount"], **result["unseen_night"]})  # fmt: skip
-        write_model(stage / names[0], model)
+        _write_model(stage / names[0], model, post)
         write_mod(stage / names[1], list(post.terms), list(value), list(np.sqrt(np.diag(cov))),
                   caption="unseen night: hierarchical model of " + ", ".join(
                       Path(p).stem for p in args.input), n_obs=int(sum(post.n_stars)))  # fmt: skip

@@ -40,9 +40,14 @@ def nights_markdown(result: dict, model_names: tuple[str, str]) -> str:
                      f"{pop['spread']['median']:.3f} | {new['value']:+.3f} | "
                      f"{new['stderr']:.3f} |")  # fmt: skip
     noise = result["noise"]["new_night_arcsec"]
+    pop = result["noise"].get("population")
+    population = "" if pop is None else (
+        f" Its population (written to `{model_names[0]}`): log s ~ normal("
+        f"{pop['log_sigma_mean']:.3f}, {pop['log_sigma_sd']:.3f}^2), natural log of arcsec, "
+        f"learned from {pop['n_nights']} nights.")  # fmt: skip
     lines += [
         "", f"Noise of an unseen night (per coordinate): median {noise['median']:.3f} arcsec, "
-        f"95 % [{noise['ci95'][0]:.3f}, {noise['ci95'][1]:.3f}].", "",
+        f"95 % [{noise['ci95'][0]:.3f}, {noise['ci95'][1]:.3f}].{population}", "",
         f"The unseen night's model (`{model_names[0]}`, `{model_names[1]}`): the population "
         "means with the covariance Cov(mu) + E[T]; refresh it on a new night with "
         f"`isp-jax fit NIGHT.dat --from {model_names[0]} --refit IA,IE --prior-from-model`.",

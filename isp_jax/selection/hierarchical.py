@@ -7,12 +7,15 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
   (a spread ``tau_j`` per term, learned from the nights);
 - noise ``e_n ~ N(0, s_n^2 I)``: ``noise="shared"`` (default) one ``s`` for all nights;
   ``noise="per-night"`` gives each night its own ``s_n`` with ``log s_n ~ N(lambda,
-  omega^2)`` (a noise population, so that an unseen night's noise is predicted too).
-  Shared is the default because it predicted the held-out nights better: leaving one night
-  out with 5 refresh stars (the pointing guide's table), its 95 % bands covered 93.8 %
-  (MMT) and 90.3 % (AuxTel) of the held-out residuals, per-night noise's 83 % and 93 %
-  (mean RMS 4.96 against 4.32" on the MMT, 27.7 against 28.6" on AuxTel; per-night noise
-  with chains of 12,000 steps, converged for 7 of the 8 held-out nights).
+  omega^2)``, a noise population learned from the nights, so that a new night's noise is
+  predicted (lognormal) and, refreshed, estimated from its own stars with shrinkage to
+  the population. Shared is the default because it predicted the held-out nights at least
+  as well (``experiments/forecast_coverage.py``, K = 5 refresh stars, means over the
+  held-out nights: 95 % bands covering 94 % (MMT) and 90 % (AuxTel) of the held-out
+  residuals against 84 % and 92 % with per-night noise, 68 % bands 49 % and 64 % against
+  45 % and 58 %): on these nights the bands' width is the terms' night-to-night spread,
+  not the noise, and the per-night model, which lets the refreshed night's noise shrink to
+  the population's (about 0.8" on the MMT), narrows them.
 
 **Marginal likelihood** (:mod:`isp_jax.selection.night_marginal`): ``theta_n`` is
 integrated out analytically, ``y_n ~ N(X_n mu, X_n T X_n^T + s_n^2 I)``, in information
@@ -23,24 +26,31 @@ N(0, 3600^2)`` arcsec; ``tau_j ~ half-Cauchy(0, c_j)``, ``c_j = 60"`` for the in
 refreshed each night (``per_night``, default IA, IE), whose zero points move between
 nights by tens of arcseconds, and ``c_j = 10"`` for the physical terms; ``s`` (shared) or
 ``lambda`` flat in ``log s`` (log-uniform); ``omega ~ half-normal(0, 1)`` (a factor ``e``
-between nights' noise).
+between nights' noise). ``lambda`` is integrated out of the sampled density analytically
+(its flat prior leaves ``omega^-(N-1) exp(-sum_n (log s_n - mean)^2 / 2 omega^2)``: no
+funnel between ``lambda`` and ``omega``) and drawn back per draw from its conditional
+``N(mean_n log s_n, omega^2 / N)``.
 
 **Sampling.** Given the spreads and the noise, ``mu`` is Gaussian too, and integrating it
 out as well (:func:`isp_jax.selection.night_marginal.collapsed_log_marginal`) leaves a
-density of ``(log tau, log s)`` alone (or ``log tau, log s_n, lambda, log omega``).
+density of ``(log tau, log s)`` alone (or ``log tau, log s_n, log omega``).
 emcee's differential-evolution moves (:mod:`isp_jax.bayes.emcee_driver`, fixed seed)
 sample it from the mode's Laplace approximation, and each kept draw gets its ``mu`` drawn
 from its exact conditional (:func:`isp_jax.selection.night_marginal.mean_posterior`): the
 draws are of the joint posterior of ``(mu, log tau, log s)``. (Sampling ``mu`` with the
 spreads mixed three to five times slower per step on the MMT nights: autocorrelation times
 of 130-190 steps against 41.) The chain is judged by
-:func:`isp_jax.bayes.diagnostics.diagnose` (50 autocorrelation times, split R-hat).
+:func:`isp_jax.bayes.diagnostics.diagnose` (50 autocorrelation times, split R-hat) and,
+while it fails, **lengthened** (the same chain continued, a quarter burned) up to a bound
+(``max_steps``, default four times the steps asked for); a chain still failing there is
+not to be trusted and says so, with the bound and the lengths tried.
 
 **Each night's terms**: per draw, Gaussian conditioning
 (:func:`isp_jax.selection.night_marginal.night_terms`).
 
-**An unseen night** (:func:`predict_unseen`): per draw ``theta ~ N(mu, T)`` and (per-night
-noise) ``log s ~ N(lambda, omega^2)``; its stars' residuals are predicted by the mixture
+**An unseen night** (:func:`predict_unseen`): per draw ``theta ~ N(mu, T)`` and ``log s ~
+N(lambda, omega^2)`` (:meth:`HierarchicalPosterior.noise_population`: the lognormal that
+``model.json`` carries); its stars' residuals are predicted by the mixture
 over draws of ``N(x^T mu, x^T T x + s^2)``. **Refreshed** on its first K stars
 (:func:`predict_night`): those stars are one more night of the model, sampled with the
 others, so that all the new night's terms are conditioned on them (with shrinkage to the
@@ -60,6 +70,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from isp_jax.bayes.diagnostics import MIN_TAU_MULTIPLE
 from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.selection.night_marginal import (
@@ -84,12 +95,16 @@ LOG_BOX = (np.log(1e-4), np.log(1e5))  # support of every log scale (arcsec)
 #: half-widths of the central 68 % and 95 % bands on the CDF scale
 HALF_68, HALF_95 = 0.34, 0.475
 DRAWS = 2000  # posterior draws kept for the predictions
+#: the default bound of a lengthened chain, in multiples of the steps asked for
+MAX_STEPS_FACTOR = 4
+DEFAULT_NOISE = "shared"
 
 
 # ---------------------------------------------------------------- the posterior
 @dataclass(frozen=True)
 class _Layout:
-    """Where each sampled parameter sits (``mu`` is integrated out and drawn exactly)."""
+    """Where each sampled parameter sits (``mu`` and, per-night noise, ``lambda`` are
+    integrated out of the sampled density and drawn exactly)."""
 
     terms: tuple[str, ...]
     n_nights: int
@@ -100,30 +115,32 @@ class _Layout:
         out = [f"log_tau_{t}" for t in self.terms]
         if self.noise == "shared":
             return (*out, "log_s")
-        return (*out, *(f"log_s_{n + 1}" for n in range(self.n_nights)), "lambda", "log_omega")
+        return (*out, *(f"log_s_{n + 1}" for n in range(self.n_nights)), "log_omega")
 
     def split(self, x, xp=jnp):
-        """``tau, s (N,), lambda, omega`` of a sampled vector (``omega`` 0 if shared); ``x``
+        """``tau (p,), s (N,), omega`` of a sampled vector (``omega`` 0 if shared); ``x``
         may hold a leading batch axis (draws), ``xp`` is ``jax.numpy`` or ``numpy``."""
         p, n = len(self.terms), self.n_nights
         tau = xp.exp(x[..., :p])
         if self.noise == "shared":
             s = xp.broadcast_to(xp.exp(x[..., p : p + 1]), (*x.shape[:-1], n))
-            return tau, s, x[..., p], 0.0 * x[..., p]
-        return tau, xp.exp(x[..., p : p + n]), x[..., p + n], xp.exp(x[..., p + n + 1])
+            return tau, s, 0.0 * x[..., p]
+        return tau, xp.exp(x[..., p : p + n]), xp.exp(x[..., p + n])
 
 
 def _log_prior(layout: _Layout, x, scales):
-    p = len(layout.terms)
+    p, n = len(layout.terms), layout.n_nights
     log_tau = x[:p]
     tau = jnp.exp(log_tau)  # half-Cauchy on tau, in log tau (Jacobian tau)
     lp = jnp.sum(log_tau - jnp.log1p((tau / scales) ** 2))
     if layout.noise == "per-night":
-        n = layout.n_nights
-        log_s, lam, log_omega = x[p : p + n], x[p + n], x[p + n + 1]
+        # log s_n ~ N(lambda, omega^2), lambda flat and integrated out analytically:
+        # omega^-(N-1) exp(-sum (log s_n - mean)^2 / (2 omega^2)) (no lambda-omega funnel)
+        log_s, log_omega = x[p : p + n], x[p + n]
         omega = jnp.exp(log_omega)
-        lp += jnp.sum(-0.5 * ((log_s - lam) / omega) ** 2 - log_omega)
-        lp += log_omega - 0.5 * (omega / OMEGA_SCALE) ** 2
+        spread = jnp.sum((log_s - jnp.mean(log_s)) ** 2)
+        lp += -(n - 1) * log_omega - 0.5 * spread / omega**2
+        lp += log_omega - 0.5 * (omega / OMEGA_SCALE) ** 2  # half-normal, in log omega
     return lp
 
 
@@ -131,7 +148,8 @@ def _box(layout: _Layout):
     lo = np.full(len(layout.names), LOG_BOX[0])
     hi = np.full(len(layout.names), LOG_BOX[1])
     if layout.noise == "per-night":
-        lo[-1], hi[-1] = np.log(1e-3), np.log(10.0)  # log omega
+        k = layout.names.index("log_omega")
+        lo[k], hi[k] = np.log(1e-3), np.log(10.0)
     return lo, hi
 
 
@@ -157,7 +175,7 @@ def _density(layout: _Layout, stats: dict, scales: np.ndarray) -> _Density:
         x = jnp.asarray(x, dtype=jnp.float64)
         inside = jnp.all((x >= lo) & (x <= hi))
         xs = jnp.where(inside, x, safe)
-        tau, s, _, _ = layout.split(xs)
+        tau, s, _ = layout.split(xs)
         lp = collapsed_log_marginal(tau, s, stats) + _log_prior(layout, xs, scales)
         return jnp.where(inside & jnp.isfinite(lp), lp, -jnp.inf)
 
@@ -206,22 +224,31 @@ class HierarchicalPosterior:
         return _Layout(self.terms, len(self.n_stars), self.noise)
 
     def parts(self, draws=None) -> dict:
-        """The draws as ``mu, tau (n, p)``, ``s (n, N)``, ``lambda, omega (n,)`` (numpy)."""
-        draws = self.draws if draws is None else draws
-        p = len(self.terms)
-        tau, s, lam, omega = self.layout.split(np.asarray(draws[:, p:]), np)
-        mu = draws[:, :p]
+        """The draws as ``mu, tau (n, p)``, ``s (n, N)``, ``lam, omega (n,)`` (numpy; shared
+        noise: ``lam = log s``, ``omega = 0``)."""
+        draws = np.asarray(self.draws if draws is None else draws)
+        p, ndim = len(self.terms), len(self.layout.names)
+        tau, s, omega = self.layout.split(draws[:, p : p + ndim], np)
+        lam = draws[:, p + ndim] if self.noise == "per-night" else np.log(s[:, 0])
         return {k: np.asarray(v) for k, v in
-                dict(mu=mu, tau=tau, s=s, lam=lam, omega=omega).items()}  # fmt: skip
+                dict(mu=draws[:, :p], tau=tau, s=s, lam=lam, omega=omega).items()}  # fmt: skip
 
     def new_night_noise(self) -> np.ndarray:
-        """Per draw, the noise ``s`` of an unseen night (per-night noise: drawn from the
-        population with the posterior's seed; shared: the shared ``s``)."""
+        """Per draw, the noise ``s`` of an unseen night: ``log s ~ N(lambda, omega^2)``
+        drawn with the posterior's seed (shared noise: the shared ``s``)."""
         part = self.parts()
-        if self.noise == "shared":
-            return part["s"][:, 0]
         z = np.random.default_rng(self.seed + 1).standard_normal(part["lam"].shape)
         return np.exp(part["lam"] + part["omega"] * z)
+
+    def noise_population(self) -> dict:
+        """The lognormal of a new night's noise (``model.json``'s ``noise.population``):
+        ``log_sigma_mean`` E[lambda], ``log_sigma_sd`` sqrt(E[omega^2] + Var(lambda))
+        (the spread between nights and the population mean's uncertainty), natural log of
+        arcsec, and the nights it was learned from."""
+        part = self.parts()
+        sd = float(np.sqrt(np.mean(part["omega"] ** 2) + np.var(part["lam"])))
+        return {"log_sigma_mean": float(np.mean(part["lam"])), "log_sigma_sd": sd,
+                "n_nights": len(self.n_stars)}  # fmt: skip
 
     def night_terms(self) -> tuple[np.ndarray, np.ndarray]:
         """Each night's terms: draws ``(n_draws, N, p)`` (Gaussian conditioning per draw plus
@@ -283,7 +310,7 @@ def _mode(density: _Density, layout: _Layout, designs, scales):
         x0.append([np.log(np.sqrt(np.mean(np.square(noise))))])
     else:
         log_s = np.log(noise)
-        x0 += [log_s, [log_s.mean()], [np.log(max(log_s.std(), 0.1))]]
+        x0 += [log_s, [np.log(max(log_s.std(), 0.1))]]
     x0 = np.concatenate(x0)
     lo, hi = _box(layout)
     x0 = np.clip(x0, lo + 1e-6, hi - 1e-6)
@@ -311,7 +338,7 @@ def _draw_means(layout: _Layout, stats: dict, sampled: np.ndarray, seed: int) ->
     stats = {k: jnp.asarray(v) for k, v in stats.items()}
 
     def one(x):
-        tau, s, _, _ = layout.split(x)
+        tau, s, _ = layout.split(x)
         return mean_posterior(tau, s, stats)
 
     mean, cov = (np.asarray(a) for a in jax.jit(jax.vmap(one))(jnp.asarray(sampled)))
@@ -319,30 +346,87 @@ def _draw_means(layout: _Layout, stats: dict, sampled: np.ndarray, seed: int) ->
     return mean + np.einsum("dij,dj->di", np.linalg.cholesky(cov), z)
 
 
+def _draw_log_noise_mean(layout: _Layout, sampled: np.ndarray, seed: int) -> np.ndarray:
+    """Per-night noise: per draw, ``lambda | log s_n, omega ~ N(mean log s_n, omega^2 / N)``
+    (its flat prior integrated out of the sampled density, drawn back exactly)."""
+    p, n = len(layout.terms), layout.n_nights
+    log_s, omega = sampled[:, p : p + n], np.exp(sampled[:, p + n])
+    z = np.random.default_rng(seed + 5).standard_normal(omega.shape)
+    return log_s.mean(axis=1) + omega / np.sqrt(n) * z
+
+
+def _lengthened(steps: int, tau_max: float, bound: int) -> int:
+    """The next chain length: 50 tau_max after a quarter burned, with a 20 % margin, at
+    least double the chain (tau itself is underestimated on short chains), at most
+    ``bound``."""
+    need = 1.2 * MIN_TAU_MULTIPLE * tau_max * 4.0 / 3.0 if np.isfinite(tau_max) else 0.0
+    return int(min(bound, max(2 * steps, np.ceil(need))))
+
+
+def _run_until_converged(density, start, *, steps, max_steps, burn, seed, progress, names):
+    """emcee from ``start`` for ``steps``; while the diagnostics (50 tau, split R-hat) fail
+    and the chain is shorter than ``max_steps``, the same chain is continued
+    (:func:`isp_jax.bayes.emcee_driver.run_emcee`'s exact resume through a scratch
+    checkpoint), its burn-in a quarter of its length unless ``burn`` is given. Returns the
+    chain, the burn-in, the diagnostics and the lengths tried."""
+    import tempfile
+    from pathlib import Path
+
+    from isp_jax.bayes.diagnostics import diagnose
+    from isp_jax.bayes.emcee_driver import run_emcee
+
+    lengths = [steps]
+    with tempfile.TemporaryDirectory(prefix="isp_jax_nights_") as scratch:
+        checkpoint = Path(scratch) / "chain.npz"
+        while True:
+            chain = run_emcee(density, start, steps=lengths[-1], seed=seed, progress=progress,
+                              checkpoint=checkpoint, resume=len(lengths) > 1)  # fmt: skip
+            n_burn = lengths[-1] // 4 if burn is None else burn
+            diagnostics = diagnose(chain.chain[n_burn:], names=names, sampler="emcee",
+                                   acceptance=chain.acceptance, n_burn=n_burn)  # fmt: skip
+            if diagnostics.converged or lengths[-1] >= max_steps:
+                return chain, n_burn, diagnostics, lengths
+            lengths.append(_lengthened(lengths[-1], diagnostics.tau_max, max_steps))
+
+
+def _bound_message(diagnostics, lengths: list[int], max_steps: int) -> str:
+    """The diagnostics' message with the lengthening said (and the bound when reached)."""
+    text = diagnostics.message.replace(" (--resume continues this chain)", "")
+    if diagnostics.converged:
+        grown = f" (lengthened from {lengths[0]} steps)" if len(lengths) > 1 else ""
+        return text + grown
+    return (f"{text}; not converged within the bound of {max_steps} steps (--max-steps; "
+            f"lengths tried: {', '.join(map(str, lengths))})")  # fmt: skip
+
+
 def sample_nights(
     runs: Sequence[PointingRun],
     terms=None,
     per_night=None,
     *,
-    noise: str = "shared",
+    noise: str = DEFAULT_NOISE,
     walkers: int | None = None,
     steps: int = 6000,
+    max_steps: int | None = None,
     burn: int | None = None,
     seed: int = 0,
     progress: bool = False,
 ) -> HierarchicalPosterior:
     """Sample the hierarchical model of ``runs`` (module docstring): ``terms`` default the
     mount's standard terms; ``per_night`` the index terms with the wide spread prior
-    (default IA, IE alt-az, IH, ID equatorial)."""
-    from isp_jax.bayes.diagnostics import diagnose
-    from isp_jax.bayes.emcee_driver import run_emcee
+    (default IA, IE alt-az, IH, ID equatorial). The chain is ``steps`` long, lengthened
+    until its diagnostics pass up to ``max_steps`` (default :data:`MAX_STEPS_FACTOR` x
+    ``steps``; ``max_steps = steps``: never lengthened)."""
+    import dataclasses
 
     if noise not in NOISE_MODELS:
         raise InputError(f"noise: {noise!r} is not one of {list(NOISE_MODELS)}")
     if steps < 4:
         raise InputError(f"steps must be at least 4, got {steps}")
-    burn = steps // 4 if burn is None else burn
-    if not 0 <= burn < steps:
+    max_steps = MAX_STEPS_FACTOR * steps if max_steps is None else int(max_steps)
+    if max_steps < steps:
+        raise InputError(f"max_steps must be at least steps = {steps}, got {max_steps}")
+    if burn is not None and not 0 <= burn < steps:
         raise InputError(f"burn must be from 0 to steps - 1 = {steps - 1}, got {burn}")
     mount, terms, wide, designs = _nights(runs, terms, per_night)
     scales = np.array([INDEX_SPREAD_SCALE if t in wide else PHYSICAL_SPREAD_SCALE for t in terms])
@@ -359,20 +443,27 @@ def sample_nights(
     lo, hi = _box(layout)
     start = rng.multivariate_normal(centre, cov, size=walkers, method="cholesky")
     start = np.clip(start, lo + 1e-9, hi - 1e-9)
-    chain = run_emcee(density, start, steps=steps, seed=seed, progress=progress)
-    kept = chain.chain[burn:]
-    diagnostics = diagnose(kept, names=layout.names, acceptance=chain.acceptance,
-                           sampler="emcee", n_burn=burn)  # fmt: skip
-    flat = kept.reshape(-1, ndim)
+    chain, burn, diagnostics, lengths = _run_until_converged(
+        density, start, steps=steps, max_steps=max_steps, burn=burn, seed=seed,
+        progress=progress, names=layout.names)  # fmt: skip
+    diagnostics = dataclasses.replace(
+        diagnostics, message=_bound_message(diagnostics, lengths, max_steps),
+        extra={"max_steps": max_steps, "lengths": lengths})  # fmt: skip
+    flat = chain.chain[burn:].reshape(-1, ndim)
     pick = flat[np.linspace(0, flat.shape[0] - 1, min(DRAWS, flat.shape[0])).astype(int)]
-    draws = np.concatenate([_draw_means(layout, stats, pick, seed), pick], axis=1)
+    columns = [_draw_means(layout, stats, pick, seed), pick]
+    extra = ()
+    if noise == "per-night":
+        columns.append(_draw_log_noise_mean(layout, pick, seed)[:, None])
+        extra = ("lambda",)
     return HierarchicalPosterior(
-        terms=terms, names=tuple(f"mu_{t}" for t in terms) + layout.names, noise=noise,
-        per_night=wide, chain=chain.chain, log_prob=chain.log_prob, n_burn=burn, draws=draws,
-        diagnostics=diagnostics,
+        terms=terms, names=tuple(f"mu_{t}" for t in terms) + layout.names + extra, noise=noise,
+        per_night=wide, chain=chain.chain, log_prob=chain.log_prob, n_burn=burn,
+        draws=np.concatenate(columns, axis=1), diagnostics=diagnostics,
         stats=stats, spread_scales=scales, n_stars=tuple(int(x.shape[0] // 2) for x, _ in designs),
         mount=mount, latitude_rad=float(runs[0].latitude_rad), mode=centre, seed=seed,
-        meta={"walkers": walkers, "steps": steps, "wall_s": chain.wall_s},
+        meta={"walkers": walkers, "steps": lengths[-1], "wall_s": chain.wall_s,
+              "max_steps": max_steps},
     )  # fmt: skip
 
 
@@ -434,9 +525,10 @@ def predict_night(
     xb, yb = design(tail, post.terms)
     part = post.parts()
     stats = {k: v[-1] for k, v in post.stats.items()}
-    mean, var = _predictive_draws(part["mu"], part["tau"], part["s"][:, -1], stats["gram"],
-                                  stats["xty"], xb)  # fmt: skip
-    return post, _score(np.asarray(mean), np.asarray(var), yb)
+    noise = part["s"][:, -1]  # the new night's own noise (per-night: from its stars too)
+    mean, var = _predictive_draws(part["mu"], part["tau"], noise, stats["gram"], stats["xty"], xb)
+    got = _score(np.asarray(mean), np.asarray(var), yb)
+    return post, got | {"noise_arcsec": float(np.median(noise))}
 
 
 # ---------------------------------------------------------------- posterior.json
@@ -462,7 +554,11 @@ def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
                "noise_arcsec": _summary(part["s"][:, n]),
                "terms": {t: _summary(night_draws[:, n, j]) for j, t in enumerate(post.terms)}}
               for n, src in enumerate(sources)]  # fmt: skip
-    noise = {"model": post.noise, "new_night_arcsec": _summary(post.new_night_noise())}
+    noise = {
+        "model": post.noise,
+        "new_night_arcsec": _summary(post.new_night_noise()),
+        "population": post.noise_population(),
+    }
     if post.noise == "per-night":
         noise |= {"log_mean_lambda": _summary(part["lam"]) | {"unit": "log arcsec"},
                   "log_spread_omega": _summary(part["omega"]) | {"unit": "log arcsec"}}  # fmt: skip
@@ -476,7 +572,8 @@ def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
                    f"{', '.join(post.per_night)}, half-Cauchy(0, {PHYSICAL_SPREAD_SCALE:g}) "
                    "arcsec for the others",
                    "noise": "log-uniform" if post.noise == "shared" else
-                   "log s_n ~ normal(lambda, omega^2), lambda flat, omega half-normal(0, 1)"},
+                   "log s_n ~ normal(lambda, omega^2), lambda flat (integrated out), omega "
+                   "half-normal(0, 1)"},
         "population": population, "noise": noise, "nights": nights,
         "unseen_night": {
             "terms": {t: _summary(unseen[:, j]) | {

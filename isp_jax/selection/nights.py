@@ -16,11 +16,23 @@ others) is carried to it: its per-night terms are refitted on the held-out night
 model then predicts the night's remaining stars. Reported per held-out night and model:
 the on-sky RMS of those stars, ``sqrt(mean(r_A^2 + r_E^2))``, and the fraction of their
 residuals (both coordinates) inside the predicted 68 % and 95 % bands. A residual's
-predicted variance is the noise ``s^2`` of the model's own fit plus, propagated linearly,
-the refreshed terms' uncertainty from the few stars and the carried terms' covariance:
+predicted variance is the **night's own** noise ``s^2``, estimated from the refresh stars'
+residuals (``RSS`` with ``nu = 2K - r`` degrees of freedom, r the refreshed terms: it holds
+whatever the carried terms miss on this night), plus, propagated linearly, the refreshed
+terms' uncertainty from the few stars and the carried terms' covariance:
 ``var r_B = s^2 (1 + diag(X_Br (X_Ar^T X_Ar)^-1 X_Br^T)) + diag(D C D^T)``,
-``D = X_Bo - X_Br (X_Ar^T X_Ar)^-1 X_Ar^T X_Ao`` (A the refresh stars, B the others, r the
-refreshed terms, o the carried ones, C their covariance).
+``D = X_Bo - X_Br (X_Ar^T X_Ar)^-1 X_Ar^T X_Ao`` (A the refresh stars, B the others, o the
+carried terms, C their covariance). The noise's uncertainty is integrated over: ``s^2 =
+RSS / chi^2_nu`` (flat prior on ``log s``) at 256 quantiles, so that the bands are
+Student-t's with ``nu`` degrees of freedom (exactly, when ``C = 0``). With ``nu = 0`` the
+model's own noise is used (``noise_from: "model"``). No population prior is put on this
+noise: a carried model's scatter on a new night is mostly its terms' change between nights,
+which the nights' own noise (the population the hierarchical model learns) does not measure.
+
+The single-night model validation carries is chosen **on the training nights only**
+(:func:`choose_single`: the training night whose model, carried in the same way to each
+other training night, has the least mean RMS). :func:`summarise` averages each model's
+rows over the held-out nights, leaving out (and naming) rows whose chain did not converge.
 """
 
 from __future__ import annotations
@@ -37,14 +49,12 @@ from isp_jax.models.tpoint.terms import parse_terms
 from isp_jax.selection.selection import design
 
 __all__ = ["PooledFit", "fit_pooled", "fit_night", "validate_nights", "pooled_json",
-           "DEFAULT_PER_NIGHT"]  # fmt: skip
+           "summarise", "carry", "choose_single", "DEFAULT_PER_NIGHT"]  # fmt: skip
 
 DEFAULT_PER_NIGHT = ("IA", "IE")
 #: emcee steps of the hierarchical model per held-out night (50 autocorrelation times of
 #: the MMT and AuxTel nights' chains after a quarter burned)
 HIERARCHICAL_STEPS = 8000
-#: two-sided normal quantiles of the 68 % and 95 % bands
-Z68, Z95 = 0.9944578832097535, 1.959963984540054
 
 
 @dataclass(frozen=True)
@@ -148,9 +158,41 @@ def _split(run: PointingRun, refresh: int) -> tuple[PointingRun, PointingRun]:
     return dataclasses.replace(run, masked=first), dataclasses.replace(run, masked=rest)
 
 
+#: quantiles of the noise's chi-square at which the predictive mixture is evaluated
+NOISE_QUANTILES = (np.arange(256) + 0.5) / 256
+
+
+def night_noise(residual: np.ndarray, dof: int) -> np.ndarray | None:
+    """Draws (at fixed quantiles) of a night's noise variance from its refresh stars'
+    residuals: ``s^2 = RSS / chi^2_dof`` (the posterior under a flat prior on ``log s``,
+    so that the predictive is Student-t with ``dof`` degrees of freedom); None without a
+    degree of freedom."""
+    from scipy.stats import chi2
+
+    if dof < 1:
+        return None
+    return float(residual @ residual) / chi2.ppf(NOISE_QUANTILES, dof)
+
+
+def band_fractions(residual: np.ndarray, var: np.ndarray) -> dict:
+    """The fraction of ``residual`` inside the central 68 % and 95 % bands of the mixture
+    over rows of ``N(0, var)`` (``var (n_draws, n)``, or ``(n,)`` for one Gaussian): a
+    residual is inside when its mixture CDF is within 0.34 (0.475) of one half."""
+    from scipy.special import ndtr
+
+    var = np.atleast_2d(var)
+    pit = np.mean(ndtr(residual[None, :] / np.sqrt(var)), axis=0)
+    return {"inside_68": float(np.mean(np.abs(pit - 0.5) <= 0.34)),
+            "inside_95": float(np.mean(np.abs(pit - 0.5) <= 0.475))}  # fmt: skip
+
+
 def carry(model: PooledFit, run: PointingRun, refresh: int) -> dict:
     """``model`` carried to ``run``: refreshed on its first ``refresh`` stars, scored on the
-    others (module docstring): ``{"rms_arcsec", "inside_68", "inside_95", "n_stars"}``."""
+    others (module docstring): ``{"rms_arcsec", "inside_68", "inside_95", "n_stars",
+    "noise_arcsec", "noise_dof", "noise_from"}``. The bands use the night's own noise,
+    estimated from the refresh stars' residuals (``noise_dof`` = their residuals less the
+    refreshed terms) and integrated over its uncertainty (Student-t); with no degree of
+    freedom left, the model's own noise (``noise_from``: ``"model"``)."""
     head, tail = _split(run, refresh)
     xa_o, ya = design(head, model.shared, model.centres)
     xa_r, _ = design(head, model.per_night, model.centres)
@@ -160,18 +202,36 @@ def carry(model: PooledFit, run: PointingRun, refresh: int) -> dict:
     gram_inv = np.linalg.pinv(xa_r.T @ xa_r)
     theta_r = gram_inv @ xa_r.T @ (ya - xa_o @ theta_o)
     residual = yb - xb_o @ theta_o - xb_r @ theta_r
+    dof = int(ya.size - np.linalg.matrix_rank(xa_r))
+    s2 = night_noise(ya - xa_o @ theta_o - xa_r @ theta_r, dof)
+    noise_from = "refresh stars"
+    if s2 is None:
+        s2, noise_from = np.array([model.sigma_arcsec**2]), "model"
     d = xb_o - xb_r @ gram_inv @ xa_r.T @ xa_o
-    s2 = model.sigma_arcsec**2
-    var = s2 * (1.0 + np.einsum("ij,jk,ik->i", xb_r, gram_inv, xb_r))
-    var = var + np.einsum("ij,jk,ik->i", d, model.covariance, d)
-    z = np.abs(residual) / np.sqrt(var)
+    leverage = np.einsum("ij,jk,ik->i", xb_r, gram_inv, xb_r)
+    carried = np.einsum("ij,jk,ik->i", d, model.covariance, d)
+    var = s2[:, None] * (1.0 + leverage[None, :]) + carried[None, :]
     n = residual.size // 2
     return {
         "rms_arcsec": float(np.sqrt(np.sum(residual**2) / n)),
-        "inside_68": float(np.mean(z <= Z68)),
-        "inside_95": float(np.mean(z <= Z95)),
+        **band_fractions(residual, var),
         "n_stars": int(n),
+        "noise_arcsec": float(np.sqrt(np.median(s2))),
+        "noise_dof": dof if noise_from != "model" else None,
+        "noise_from": noise_from,
     }
+
+
+def choose_single(own: Sequence[PooledFit], train: Sequence[PointingRun], refresh: int) -> int:
+    """The training night whose own model, carried to each other training night (refreshed
+    on its first ``refresh`` stars), has the least mean RMS: the single-night model
+    validation carries, chosen without the held-out night; with one training night, it."""
+    if len(train) < 2:
+        return 0
+    score = [np.mean([carry(model, run, refresh)["rms_arcsec"]
+                      for k, run in enumerate(train) if k != i])
+             for i, model in enumerate(own)]  # fmt: skip
+    return int(np.argmin(score))
 
 
 def validate_nights(
@@ -182,12 +242,16 @@ def validate_nights(
     labels: Sequence[str] | None = None,
     hierarchical: bool = False,
     seed: int = 0,
+    noise: str | None = None,
+    max_steps: int | None = None,
 ) -> list[dict]:
     """Leave-one-night-out validation (module docstring): one row per held-out night and
     model (``"model"``: ``"night <label>"`` for each other night's own fit carried,
-    ``"pooled"``, and with ``hierarchical`` ``"hierarchical"``:
-    :func:`isp_jax.selection.hierarchical.predict_night`, its chain's ``"converged"``
-    beside), with :func:`carry`'s figures."""
+    ``"chosen single night"`` the one of them chosen on the training nights alone
+    (:func:`choose_single`, its label in ``"chosen"``), ``"pooled"``, and with
+    ``hierarchical`` ``"hierarchical"``: :func:`isp_jax.selection.hierarchical.predict_night`
+    with ``noise`` and ``max_steps``, its chain's ``"converged"`` beside), with
+    :func:`carry`'s figures."""
     if len(runs) < 2:
         raise InputError("leave-one-night-out validation needs at least two nights")
     labels = [str(k) for k in range(len(runs))] if labels is None else list(labels)
@@ -197,26 +261,64 @@ def validate_nights(
 
     for j, held in enumerate(progress(runs, desc="nights held out", unit="night")):
         others = [i for i in range(len(runs)) if i != j]
+        carried = {}
         for i in others:
-            rows.append({"held_out": labels[j], "model": f"night {labels[i]}",
-                         **carry(own[i], held, refresh)})  # fmt: skip
+            carried[i] = {"held_out": labels[j], "model": f"night {labels[i]}",
+                          **carry(own[i], held, refresh)}  # fmt: skip
+            rows.append(carried[i])
+        pick = others[choose_single([own[i] for i in others], [runs[i] for i in others],
+                                    refresh)]  # fmt: skip
+        rows.append(carried[pick] | {"model": "chosen single night", "chosen": labels[pick]})
         if len(others) > 1:
             pooled = fit_pooled([runs[i] for i in others], terms, per_night)
             rows.append({"held_out": labels[j], "model": "pooled", **carry(pooled, held, refresh)})
         if hierarchical:
-            rows.append(_hierarchical_row(runs, j, refresh, terms, per_night, labels[j], seed))
+            rows.append(_hierarchical_row(runs, j, refresh, terms, per_night, labels[j], seed,
+                                          noise, max_steps))  # fmt: skip
     return rows
 
 
-def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed) -> dict:
-    from isp_jax.selection.hierarchical import predict_night
+def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed, noise, max_steps) -> dict:
+    from isp_jax.selection.hierarchical import DEFAULT_NOISE, predict_night
 
     others = [r for i, r in enumerate(runs) if i != j]
     post, got = predict_night(others, *_split(runs[j], refresh), terms=terms,
-                              per_night=per_night, seed=seed, steps=HIERARCHICAL_STEPS)  # fmt: skip
-    keep = ("rms_arcsec", "inside_68", "inside_95", "n_stars")
+                              per_night=per_night, seed=seed, steps=HIERARCHICAL_STEPS,
+                              noise=noise or DEFAULT_NOISE, max_steps=max_steps)  # fmt: skip
+    keep = ("rms_arcsec", "inside_68", "inside_95", "n_stars", "noise_arcsec")
     return {"held_out": label, "model": "hierarchical", **{k: got[k] for k in keep},
-            "converged": bool(post.diagnostics.converged)}  # fmt: skip
+            "noise_from": "refresh stars and the noise population" if post.noise == "per-night"
+            else "shared by the nights", "converged": bool(post.diagnostics.converged),
+            "steps": int(post.meta["steps"])}  # fmt: skip
+
+
+#: the summary's figures, averaged over held-out nights
+FIGURES = ("rms_arcsec", "inside_68", "inside_95")
+
+
+def summarise(rows: Sequence[dict]) -> list[dict]:
+    """Per model, the mean of :data:`FIGURES` over the held-out nights, without the rows
+    whose chain did not converge (named in ``"excluded"``); the single nights carried are
+    averaged per held-out night first (``"single night carried (mean)"``)."""
+    out = []
+    by_night: dict[str, list[dict]] = {}
+    for r in rows:
+        if r["model"].startswith("night "):
+            by_night.setdefault(r["held_out"], []).append(r)
+    if by_night:
+        means = [{k: float(np.mean([r[k] for r in rs])) for k in FIGURES}
+                 for rs in by_night.values()]  # fmt: skip
+        out.append({"model": "single night carried (mean)", "n_nights": len(means),
+                    **{k: float(np.mean([m[k] for m in means])) for k in FIGURES},
+                    "excluded": []})  # fmt: skip
+    for model in dict.fromkeys(r["model"] for r in rows if not r["model"].startswith("night ")):
+        mine = [r for r in rows if r["model"] == model]
+        good = [r for r in mine if r.get("converged", True)]
+        bad = [r["held_out"] for r in mine if not r.get("converged", True)]
+        out.append({"model": model, "n_nights": len(good),
+                    **{k: float(np.mean([r[k] for r in good])) if good else None
+                       for k in FIGURES}, "excluded": bad})  # fmt: skip
+    return out
 
 
 def pooled_json(pooled: PooledFit, sources: Sequence[str], *, require_arcsec: float = 60.0) -> dict:
