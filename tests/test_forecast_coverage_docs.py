@@ -1,0 +1,65 @@
+"""The README's and the pointing guide's held-out coverage (issue 29) are what
+``experiments/forecast_coverage.py`` makes of the committed
+``experiments/results/forecast_coverage.json``, and that JSON's means are its rows'."""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location(
+        "forecast_coverage", ROOT / "experiments" / "forecast_coverage.py")  # fmt: skip
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_readme_guide_and_table_are_generated_from_the_committed_json():
+    gen = _script()
+    result = json.loads(gen.RESULT.read_text(encoding="utf-8"))
+    for path, block in ((gen.README, gen.readme_block), (gen.GUIDE, gen.guide_block)):
+        text = path.read_text(encoding="utf-8")
+        assert gen.BEGIN in text and gen.END in text, path.name
+        assert gen.rewrite(text, block(result)) == text, "run experiments/forecast_coverage.py"
+    assert gen.TABLE.read_text(encoding="utf-8") == gen.markdown_table(result) + "\n"
+    assert len(gen.README.read_text(encoding="utf-8").splitlines()) <= 150
+    assert "4.96" not in gen.README.read_text(encoding="utf-8")  # the stale sentence is gone
+
+
+def test_a_changed_number_changes_the_docs():
+    gen = _script()
+    result = json.loads(gen.RESULT.read_text(encoding="utf-8"))
+    changed = copy.deepcopy(result)
+    for m in changed["noise_models"][changed["default_noise"]]["MMT"]["summary"]:
+        if m["model"] == "hierarchical":
+            m["inside_68"] += 0.1
+    assert gen.readme_block(changed) != gen.readme_block(result)
+    assert gen.guide_block(changed) != gen.guide_block(result)
+
+
+def test_the_json_means_are_its_rows_means_and_its_default_the_packages():
+    from isp_jax.selection.hierarchical import DEFAULT_NOISE
+
+    gen = _script()
+    result = json.loads(gen.RESULT.read_text(encoding="utf-8"))
+    assert result["default_noise"] == DEFAULT_NOISE
+    assert set(result["noise_models"]) == set(gen.NOISE_MODELS)
+    for models in result["noise_models"].values():
+        assert set(models) == set(gen.TELESCOPES)
+        for got in models.values():
+            for m in got["summary"]:
+                if m["model"].startswith("single night carried"):
+                    continue
+                rows = [r for r in got["rows"] if r["model"] == m["model"]
+                        and r.get("converged", True)]  # fmt: skip
+                assert m["n_nights"] == len(rows) == len(got["nights"]) - len(m["excluded"])
+                for key in ("rms_arcsec", "inside_68", "inside_95"):
+                    assert m[key] == np.mean([r[key] for r in rows])
