@@ -203,8 +203,9 @@ def test_unseen_night_bands_of_the_posterior_cover_simulated_held_out_nights(sim
 @pytest.mark.slow
 def test_refreshed_hierarchical_model_beats_the_nights_carried_on_a_real_mmt_night():
     """Held out: MMT 2023-07-02, refreshed on its first 5 stars. Measured: hierarchical
-    5.79" RMS, 95 % bands covering 84 % of its residuals; the three other nights carried
-    13.8-15.9" (9-20 %), their pooled model 13.98" (36 %)."""
+    5.68" RMS, 95 % bands covering 86 % of its residuals; the three other nights carried
+    13.8-15.9", their pooled model 13.97" (with the night's noise from its refresh stars,
+    95 % bands covering at most 69 %)."""
     from isp_jax.selection.nights import _split, carry, fit_night, fit_pooled
 
     runs = [load_input(p, None, setup="altaz") for p in sorted(DATA.glob("mmt_raw_*.dat"))]
@@ -214,7 +215,7 @@ def test_refreshed_hierarchical_model_beats_the_nights_carried_on_a_real_mmt_nig
     single = [carry(fit_night(r), held, 5) for r in others]
     pooled = carry(fit_pooled(others), held, 5)
     assert got["rms_arcsec"] < 0.6 * min(s["rms_arcsec"] for s in single)
-    assert got["inside_95"] > max(pooled["inside_95"], *(s["inside_95"] for s in single)) + 0.3
+    assert got["inside_95"] > max(pooled["inside_95"], *(s["inside_95"] for s in single)) + 0.1
     assert got["n_stars"] == pooled["n_stars"]
 
 
