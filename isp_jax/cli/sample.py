@@ -132,8 +132,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     nights = parser.add_argument_group("several nights (isp-jax sample A.dat B.dat ...)")
     nights.add_argument(
         "--noise", choices=("per-night", "shared"), default=None,
-        help="each night's noise its own, drawn from a population learned from the nights "
-        "(per-night, the default), or one noise for all nights (shared)",
+        help="one noise for all nights (shared, the default: its held-out bands held "
+        "better) or each night's its own, drawn from a population learned from the nights "
+        "(per-night)",
     )  # fmt: skip
     nights.add_argument(
         "--max-steps", type=int, default=None, metavar="N",
