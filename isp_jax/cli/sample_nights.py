@@ -69,21 +69,10 @@ def unseen_noise(post) -> dict:
             "population": population}  # fmt: skip
 
 
-def _write_model(path, model, post) -> None:
-    """``model.json`` of the unseen night, with its noise (top-level ``sigma_arcsec`` and
-    ``noise``, written here so that the model file's other fields stay
-    :func:`isp_jax.apply.modelfile.model_to_json`'s)."""
-    from isp_jax.apply.modelfile import model_to_json
-    from isp_jax.outputs import atomic_write_json
-
-    noise = unseen_noise(post)
-    atomic_write_json(path, model_to_json(model) | {"sigma_arcsec": noise["sigma_arcsec"],
-                                                    "noise": noise})  # fmt: skip
-
-
 def run_nights(args) -> int:
     """Sample ``args.input`` (several pointing runs) as one hierarchical model."""
     from isp_jax.apply.calibration import Calibration
+    from isp_jax.apply.modelfile import write_model
     from isp_jax.cli.options import print_summary
     from isp_jax.cli.validation import read_nights
     from isp_jax.io.modfile import write_mod
@@ -113,12 +102,13 @@ def run_nights(args) -> int:
         statistics={"n_obs": int(sum(post.n_stars)), "unseen_night": True},
         provenance={"source": ", ".join(map(str, args.input)),
                     "from": "isp-jax sample (hierarchical model of several nights)"},
+        noise=unseen_noise(post),
     )  # fmt: skip
     with staged_output_dir(out) as stage:
         atomic_write_json(stage / "posterior.json", result)
         atomic_write_json(stage / "unseen_night.json", {"sources": result["sources"],
                           "mount": result["mount"], **result["unseen_night"]})  # fmt: skip
-        _write_model(stage / names[0], model, post)
+        write_model(stage / names[0], model)
         write_mod(stage / names[1], list(post.terms), list(value), list(np.sqrt(np.diag(cov))),
                   caption="unseen night: hierarchical model of " + ", ".join(
                       Path(p).stem for p in args.input), n_obs=int(sum(post.n_stars)))  # fmt: skip
