@@ -75,7 +75,7 @@ def run_nights(args) -> int:
     from isp_jax.apply.modelfile import write_model
     from isp_jax.cli.options import print_summary
     from isp_jax.cli.validation import read_nights
-    from isp_jax.io.modfile import write_mod
+    from isp_jax.io.modfile import tpoint_sigmas, write_mod
     from isp_jax.outputs import (
         atomic_file,
         atomic_write_json,
@@ -109,7 +109,9 @@ def run_nights(args) -> int:
         atomic_write_json(stage / "unseen_night.json", {"sources": result["sources"],
                           "mount": result["mount"], **result["unseen_night"]})  # fmt: skip
         write_model(stage / names[0], model)
-        write_mod(stage / names[1], list(post.terms), list(value), list(np.sqrt(np.diag(cov))),
+        # TPOINT's sigma convention (read back as the predictive sds by read_model_fields)
+        sigmas = tpoint_sigmas(np.sqrt(np.diag(cov)), int(sum(post.n_stars)), len(post.terms))
+        write_mod(stage / names[1], list(post.terms), list(value), sigmas,
                   caption="unseen night: hierarchical model of " + ", ".join(
                       Path(p).stem for p in args.input), n_obs=int(sum(post.n_stars)))  # fmt: skip
         with atomic_file(stage / "chain.npz", "wb") as f:
