@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from isp_jax.apply import load_model
 from isp_jax.cli import main
@@ -34,6 +35,7 @@ def test_fit_of_several_nights_writes_shared_and_per_night_terms(tmp_path):
         np.testing.assert_allclose(saved.values, model.values, atol=1e-4)
         np.testing.assert_allclose(np.sqrt(np.diag(saved.covariance))[-2:],
                                    pooled.night_stderr[k], rtol=1e-9)  # fmt: skip
+        assert saved.noise["sigma_arcsec"] == pytest.approx(pooled.sigma_arcsec)
     assert result["verdict"]["trusted"]
     # a report with the standard errors; the terminal shows them too
     report = (out / "report.md").read_text()

@@ -52,6 +52,10 @@ def _night_model(stage: Path, k: int, path, run, pooled, names) -> str:
     from isp_jax.apply.modelfile import write_model
 
     terms = pooled.terms(k)
+    rows = 2 * sum(pooled.n_stars)  # the pooled fit's residuals and its degrees of freedom
+    dof = rows - len(pooled.shared) - len(pooled.n_stars) * len(pooled.per_night)
+    noise = {"sigma_arcsec": pooled.sigma_arcsec, "dof": dof, "statistic": "sky_rms",
+             "n_residuals": rows, "population": None}  # fmt: skip
     calibration = Calibration(
         kind="tpoint", setup=None, names=tuple(names), values=[terms[n] for n in names],
         covariance=pooled.night_covariance(k), mount=getattr(run, "mount", "altaz"),
@@ -60,6 +64,7 @@ def _night_model(stage: Path, k: int, path, run, pooled, names) -> str:
                     "n_obs": pooled.n_stars[k]},
         provenance={"source": str(path), "from": "isp-jax fit (several nights, pooled)",
                     "centres": dict(pooled.centres)},
+        noise=noise,
     )  # fmt: skip
     name = f"model_{k + 1}_{Path(path).stem}.json"
     write_model(stage / name, calibration)

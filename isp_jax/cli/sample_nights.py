@@ -36,7 +36,7 @@ def _refuse(args) -> None:
     ) if value]  # fmt: skip
     if given:
         raise InputError(f"{', '.join(given)}: for one run; several nights take --terms, "
-                         "--walkers, --steps, --burn and --seed")  # fmt: skip
+                         "--noise, --walkers, --steps, --max-steps, --burn and --seed")  # fmt: skip
     from isp_jax.cli.validation import check_several_nights
 
     check_several_nights(args, "sampled")
@@ -49,6 +49,8 @@ def _refuse(args) -> None:
     steps = args.steps or DEFAULT_STEPS
     if args.burn is not None and not 0 <= args.burn < steps:
         raise InputError(f"--burn must be from 0 to --steps - 1 = {steps - 1}, got {args.burn}")
+    if args.max_steps is not None and args.max_steps < steps:
+        raise InputError(f"--max-steps must be at least --steps = {steps}, got {args.max_steps}")
 
 
 def _progress(args) -> bool:
@@ -58,13 +60,23 @@ def _progress(args) -> bool:
     return not args.no_progress and showing()
 
 
+def unseen_noise(post) -> dict:
+    """``model.json``'s ``noise`` of the unseen night (the noise contract): lognormal, its
+    population learned from the nights (:meth:`HierarchicalPosterior.noise_population`);
+    ``sigma_arcsec`` its median ``exp(log_sigma_mean)``."""
+    population = post.noise_population()
+    return {"sigma_arcsec": float(np.exp(population["log_sigma_mean"])), "dof": None,
+            "statistic": "population", "n_residuals": int(2 * sum(post.n_stars)),
+            "population": population}  # fmt: skip
+
+
 def run_nights(args) -> int:
     """Sample ``args.input`` (several pointing runs) as one hierarchical model."""
     from isp_jax.apply.calibration import Calibration
     from isp_jax.apply.modelfile import write_model
     from isp_jax.cli.options import print_summary
     from isp_jax.cli.validation import read_nights
-    from isp_jax.io.modfile import write_mod
+    from isp_jax.io.modfile import tpoint_sigmas, write_mod
     from isp_jax.outputs import (
         atomic_file,
         atomic_write_json,
@@ -80,16 +92,16 @@ def run_nights(args) -> int:
     runs = read_nights(args)
     steps = args.steps or DEFAULT_STEPS
     post = sample_nights(runs, args.terms, walkers=args.walkers, steps=steps, burn=args.burn,
-                         seed=args.seed, progress=_progress(args))  # fmt: skip
+                         max_steps=args.max_steps, seed=args.seed, progress=_progress(args),
+                         **({"noise": args.noise} if args.noise else {}))  # fmt: skip
     result = posterior_json(post, args.input)
-    message = result["diagnostics"]["message"].replace(" (--resume continues this chain)", "")
-    result["diagnostics"]["message"] = message
-    result["verdict"]["reasons"] = [] if result["converged"] else [message]
     value, cov = post.unseen_model()
     names = ("model.json", "model.mod")
-    # the sky RMS an unseen night is expected to show: sqrt(2) times its per-coordinate noise
-    # (the posterior median), as TPOINT's sky RMS counts both coordinates of every star
-    sky_rms = math.sqrt(2.0) * result["unseen_night"]["noise_arcsec"]["median"]
+    noise = unseen_noise(post)
+    # the T record's sky RMS: the one that reads back as the unseen night's noise
+    # (isp_jax.apply.noise.noise_of_mod: sigma = RMS sqrt(n / (2n - m))), not 0
+    n_all, m = int(sum(post.n_stars)), len(post.terms)
+    sky_rms = noise["sigma_arcsec"] * math.sqrt((2 * n_all - m) / n_all)
     model = Calibration(
         kind="tpoint", setup=None, names=post.terms, values=value, covariance=cov,
         mount=post.mount, latitude_rad=post.latitude_rad,
@@ -97,13 +109,16 @@ def run_nights(args) -> int:
                     "sky_rms_arcsec": sky_rms},
         provenance={"source": ", ".join(map(str, args.input)),
                     "from": "isp-jax sample (hierarchical model of several nights)"},
+        noise=noise,
     )  # fmt: skip
     with staged_output_dir(out) as stage:
         atomic_write_json(stage / "posterior.json", result)
         atomic_write_json(stage / "unseen_night.json", {"sources": result["sources"],
                           "mount": result["mount"], **result["unseen_night"]})  # fmt: skip
         write_model(stage / names[0], model)
-        write_mod(stage / names[1], list(post.terms), list(value), list(np.sqrt(np.diag(cov))),
+        # TPOINT's sigma convention (read back as the predictive sds by read_model_fields)
+        sigmas = tpoint_sigmas(np.sqrt(np.diag(cov)), int(sum(post.n_stars)), len(post.terms))
+        write_mod(stage / names[1], list(post.terms), list(value), sigmas,
                   caption="unseen night: hierarchical model of " + ", ".join(
                       Path(p).stem for p in args.input), n_obs=int(sum(post.n_stars)),
                   rms_arcsec=sky_rms)  # fmt: skip
