@@ -404,6 +404,8 @@ def _data_lines(text: str, path):
     for number, raw in enumerate(text.splitlines(), start=1):
         if raw.lstrip().startswith("#"):
             body = raw.lstrip()[1:]
+            if number == 1 and body.startswith(" isp-jax-output:"):
+                continue  # the stamp of a file isp-jax wrote (isp_jax.outputs), not a comment
             comments.append(body[1:] if body.startswith(" ") else body)
             continue
         if not raw.strip():

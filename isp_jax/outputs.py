@@ -27,16 +27,39 @@ design, apply) go through :func:`staged_output_dir`:
    only between the two renames, and then the previous result is intact in
    the ``-old-`` sibling.
 
+The manifest holds each file's SHA-256, so a file edited since isp-jax wrote it
+(a user's notes added to ``report.md``) counts as the user's: the folder is not
+replaced. A folder inside the result that holds none of the listed files (a user's
+empty folder) is the user's too. At the swap the previous result is checked again:
+a file that appeared in it while the command ran keeps it in place (InputError,
+nothing replaced), and the previous result is deleted file by file (only the files
+its manifest lists, with their hashes), never by ``rmtree``.
+
 Recovery (:func:`recover`, run by step 1): a ``-new-`` sibling left by a
-process that is no longer running (killed while writing) is deleted; an
-``-old-`` sibling is renamed back to ``DIR`` when ``DIR`` is missing (a crash
-between the two renames) and deleted otherwise (a crash before the delete).
+process that is no longer running (killed while writing) is deleted when it is
+isp-jax's (it holds the stage mark :data:`STAGE_MARK` or a manifest; a user's folder
+that happens to have such a name is left alone); an ``-old-`` sibling holding a
+manifest is renamed back to ``DIR`` when ``DIR`` is missing (a crash between the two
+renames) and deleted file by file otherwise (a crash before the delete).
+
+Single files (``--out FILE`` of simulate, predict, correct, validate, compare): the
+file the command names in :data:`current_output_file` is written with a stamp (a
+first line ``# isp-jax-output: COMMAND VERSION sha256 HEX`` for text, an
+``"isp_jax_output"`` entry for JSON) holding the hash of the rest, and
+:func:`check_output_file` replaces an existing file only when it is empty or stamped
+and unchanged (:func:`written_by_isp_jax`): a user's file of that name, or one edited
+since, is refused.
+
+Long names: the hidden siblings and temporaries are named from :func:`short_name`, a
+shortened name (with a hash of the whole) when ``NAME`` would not fit the file
+system's 255 bytes once tagged.
 """
 
 from __future__ import annotations
 
 import contextlib
 import contextvars
+import hashlib
 import json
 import math
 import os
@@ -62,10 +85,15 @@ __all__ = [
     "recover",
     "is_result_dir",
     "sibling",
+    "short_name",
     "current_command",
     "current_inputs",
     "read_manifest",
+    "written_by_isp_jax",
+    "current_output_file",
+    "results_written",
     "MANIFEST",
+    "STAGE_MARK",
 ]
 
 #: the manifest file of every result folder
@@ -81,7 +109,51 @@ current_inputs: contextvars.ContextVar[tuple[str, ...]] = contextvars.ContextVar
     "isp_jax_inputs", default=()
 )
 
+#: the file a command writes as its ``--out FILE`` (the CLI sets it): written stamped
+current_output_file: contextvars.ContextVar[str | None] = contextvars.ContextVar(
+    "isp_jax_output_file", default=None
+)
+
+#: the result this command has written (a folder swapped in, its ``--out FILE``), or None:
+#: what the CLI names when printing the summary fails afterwards (``> /dev/full``)
+results_written: contextvars.ContextVar[str | None] = contextvars.ContextVar(
+    "isp_jax_results_written", default=None
+)
+
+#: the mark of a stage being written (removed before the swap): what makes it isp-jax's
+STAGE_MARK = ".isp-jax-stage"
+
+#: the stamp of a single output file: the first line of a text file, an entry of a JSON one
+_STAMP_LINE = "# isp-jax-output: "
+_STAMP_KEY = "isp_jax_output"
+
 _NEW, _OLD = "new", "old"
+
+#: names longer than this are shortened in hidden siblings (255 bytes minus the tags)
+_MAX_STEM = 180
+
+
+def short_name(name: str) -> str:
+    """``name``, or for a long one its first characters and a hash of the whole: what the
+    hidden siblings and temporaries of ``name`` are named from (a 250-character ``--out``
+    is legal; its tagged sibling would not be)."""
+    if len(name.encode("utf-8", "surrogateescape")) <= _MAX_STEM:
+        return name
+    digest = hashlib.sha256(name.encode("utf-8", "surrogateescape")).hexdigest()[:12]
+    short = name.encode("utf-8", "surrogateescape")[: _MAX_STEM - 13]
+    return short.decode("utf-8", "ignore") + "~" + digest
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _file_sha256(path: Path) -> str | None:
+    try:
+        with open(path, "rb") as f:
+            return hashlib.file_digest(f, "sha256").hexdigest()
+    except OSError:
+        return None
 
 
 def _shown(exc: OSError, hidden: str | os.PathLike, shown: str | os.PathLike) -> OSError:
@@ -124,7 +196,7 @@ def atomic_file(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
         raise InputError(f"mode: 'w' or 'wb', not {mode!r}")
     target = _write_target(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    hidden = target.parent / f".{target.name}."
+    hidden = target.parent / f".{short_name(target.name)}."
     try:
         fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=hidden.name, suffix=".tmp")
     except OSError as exc:
@@ -145,10 +217,33 @@ def atomic_file(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
         raise
 
 
+def _is_stamped_output(path: str | os.PathLike) -> bool:
+    named = current_output_file.get()
+    return named is not None and os.path.realpath(path) == named
+
+
+def _command_and_version() -> tuple[str, str]:
+    import isp_jax
+
+    return current_command.get(), isp_jax.__version__
+
+
+def _stamp_text(text: str) -> str:
+    command, version = _command_and_version()
+    digest = _sha256(text.encode("utf-8"))
+    return f"{_STAMP_LINE}{command} {version} sha256 {digest}\n{text}"
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (:func:`atomic_file`)."""
+    """Write ``text`` to ``path`` atomically (:func:`atomic_file`); the command's
+    ``--out FILE`` (:data:`current_output_file`) gets its stamp line first."""
+    stamped = _is_stamped_output(path)
+    if stamped:
+        text = _stamp_text(text)
     with atomic_file(path) as f:
         f.write(text)
+    if stamped:
+        results_written.set(str(path))
 
 
 def strict_json(obj: Any) -> Any:
@@ -163,20 +258,57 @@ def strict_json(obj: Any) -> Any:
     return obj
 
 
+def _json_digest(obj: dict) -> str:
+    return _sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode("utf-8"))
+
+
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
-    """``atomic_write_text`` of ``json.dumps(obj, indent=2)``; NaN and inf become ``null``."""
-    atomic_write_text(path, json.dumps(strict_json(obj), indent=2, allow_nan=False) + "\n")
+    """``atomic_write_text`` of ``json.dumps(obj, indent=2)``; NaN and inf become ``null``.
+    The command's ``--out FILE`` (:data:`current_output_file`) gets an ``"isp_jax_output"``
+    entry first (command, version, the hash of the rest)."""
+    obj = strict_json(obj)
+    if _is_stamped_output(path) and isinstance(obj, dict):
+        command, version = _command_and_version()
+        stamp = {"command": command, "version": version, "sha256": _json_digest(obj)}
+        obj = {_STAMP_KEY: stamp} | obj
+    text = json.dumps(obj, indent=2, allow_nan=False) + "\n"
+    with atomic_file(path) as f:
+        f.write(text)
+    if _is_stamped_output(path):
+        results_written.set(str(path))
+
+
+def written_by_isp_jax(path: str | os.PathLike) -> bool:
+    """``path`` is a single output file that isp-jax wrote and nobody changed since: its
+    stamp (module docstring) holds the hash of the rest of the file."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError:
+        return False
+    if data.startswith(_STAMP_LINE.encode()):
+        first, _, rest = data.partition(b"\n")
+        words = first.decode("utf-8", "replace").split()
+        return len(words) >= 2 and words[-2] == "sha256" and words[-1] == _sha256(rest)
+    try:
+        obj = json.loads(data)
+    except (ValueError, RecursionError):
+        return False
+    if not isinstance(obj, dict) or not isinstance(obj.get(_STAMP_KEY), dict):
+        return False
+    stamp = obj.pop(_STAMP_KEY)
+    return stamp.get("sha256") == _json_digest(obj)
 
 
 def sibling(out_dir: str | os.PathLike, kind: str) -> Path:
     """A fresh hidden sibling of ``out_dir``: ``.NAME.isp-jax-KIND-<pid>-<random>``."""
     out_dir = Path(out_dir)
     tag = f"{os.getpid()}-{secrets.token_hex(4)}"
-    return out_dir.parent / f".{out_dir.name}.isp-jax-{kind}-{tag}"
+    return out_dir.parent / f".{short_name(out_dir.name)}.isp-jax-{kind}-{tag}"
 
 
 def _siblings(out_dir: Path, kind: str) -> list[tuple[Path, int]]:
-    pattern = re.compile(rf"^\.{re.escape(out_dir.name)}\.isp-jax-{kind}-(\d+)-[0-9a-f]+$")
+    pattern = re.compile(rf"^\.{re.escape(short_name(out_dir.name))}\.isp-jax-{kind}-(\d+)-[0-9a-f]{{8}}$")
     try:
         entries = list(out_dir.parent.iterdir())
     except OSError:
@@ -197,23 +329,36 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _is_stage(path: Path) -> bool:
+    """``path`` is a stage isp-jax made: its mark names it, or it holds a manifest (a run
+    killed between writing the manifest and the swap)."""
+    try:
+        mark = (path / STAGE_MARK).read_text(encoding="utf-8").strip()
+    except (OSError, UnicodeDecodeError):
+        mark = None
+    return mark == path.name or read_manifest(path) is not None
+
+
 def recover(out_dir: str | os.PathLike) -> None:
-    """Clean up after a killed run into ``out_dir`` (see the module docstring)."""
+    """Clean up after a killed run into ``out_dir`` (see the module docstring); a folder
+    of the user's named like a sibling is left alone."""
     out_dir = Path(out_dir)
     for path, pid in _siblings(out_dir, _NEW):
-        if not _alive(pid):
+        if not _alive(pid) and _is_stage(path):
             shutil.rmtree(path, ignore_errors=True)
     for path, _ in _siblings(out_dir, _OLD):
+        if read_manifest(path) is None:
+            continue  # not a previous result: the user's
         if not out_dir.exists():
             os.rename(path, out_dir)  # the crash fell between the two renames: undo
         else:
-            shutil.rmtree(path, ignore_errors=True)
+            _discard(path)
 
 
 def read_manifest(path: str | os.PathLike) -> dict | None:
     """The manifest of the result folder ``path``, or None when it has none or it is not
     a manifest (a JSON object with a ``command`` and ``version`` string and the ``files``
-    list of the folder's files)."""
+    list of the folder's files; ``sha256``, when there, an object of their hashes)."""
     try:
         obj = json.loads((Path(path) / MANIFEST).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, ValueError, RecursionError):
@@ -223,25 +368,41 @@ def read_manifest(path: str | os.PathLike) -> dict | None:
     strings = all(isinstance(obj.get(k), str) and obj[k] for k in ("command", "version"))
     files = obj.get("files")
     listed = isinstance(files, list) and all(isinstance(f, str) and f for f in files)
-    return obj if strings and listed else None
+    hashes = obj.get("sha256", {})
+    hashed = isinstance(hashes, dict) and all(isinstance(h, str) for h in hashes.values())
+    return obj if strings and listed and hashed else None
 
 
-def _foreign_files(folder: Path, listed: Iterable[str]) -> list[str]:
-    """The files (anything but folders) under ``folder`` that ``listed`` does not name."""
-    known = {*listed, MANIFEST}
+def _foreign_files(folder: Path, manifest: dict) -> list[str]:
+    """What under ``folder`` isp-jax did not write, by its ``manifest``: files it does not
+    list, listed files whose hash changed (edited since), links to folders, and folders
+    holding none of the listed files (a user's empty folder). Sorted, relative names."""
+    known = {*manifest["files"], MANIFEST}
+    hashes = manifest.get("sha256", {})
+    ours = {Path(f).parent.as_posix() for f in known} - {"."}
+    ours = {str(Path(*Path(d).parts[: i + 1]).as_posix())
+            for d in ours for i in range(len(Path(d).parts))}  # fmt: skip
     found = []
     for root, dirs, files in os.walk(folder):
         rel = Path(root).relative_to(folder)
-        found += [str(rel / f) for f in files]
-        found += [str(rel / d) for d in dirs if (Path(root) / d).is_symlink()]
-    return sorted(f for f in found if Path(f).as_posix() not in known)
+        for name in files:
+            name = (rel / name).as_posix()
+            if name not in known:
+                found.append(name)
+            elif name in hashes and _file_sha256(folder / name) != hashes[name]:
+                found.append(f"{name} (changed since isp-jax wrote it)")
+        for d in dirs:
+            name = (rel / d).as_posix()
+            if (Path(root) / d).is_symlink() or name not in ours:
+                found.append(name + "/")
+    return sorted(found)
 
 
 def is_result_dir(path: str | os.PathLike) -> bool:
     """``path`` is a folder written by isp_jax: it holds a valid manifest and only the
     files that the manifest lists."""
     manifest = read_manifest(path)
-    return manifest is not None and not _foreign_files(Path(path), manifest["files"])
+    return manifest is not None and not _foreign_files(Path(path), manifest)
 
 
 def _probe_writable(folder: Path, what: str) -> None:
@@ -286,7 +447,7 @@ def _refuse_foreign_folder(out_dir: Path, option: str) -> None:
             "refusing to replace it: name a new or empty folder",
             path=out_dir,
         )
-    foreign = _foreign_files(out_dir, manifest["files"])
+    foreign = _foreign_files(out_dir, manifest)
     if foreign:
         more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
         raise InputError(
@@ -333,10 +494,17 @@ def check_output_dir(out_dir: str | os.PathLike, *, option: str = "--out") -> Pa
 def check_output_file(path: str | os.PathLike, *, option: str = "--out") -> Path:
     """Refuse, before any work, an output file that cannot be written or must not be replaced:
     the empty name, a folder, a device, pipe or socket, a file the command reads
-    (:data:`current_inputs`), a place that cannot be written. A symbolic link is followed.
-    Returns the file to write."""
+    (:data:`current_inputs`), a place that cannot be written, and an existing file that
+    isp-jax did not write or that was changed since (:func:`written_by_isp_jax`; an empty
+    file holds nothing to lose). A symbolic link is followed. Returns the file to write."""
     target = _write_target(path, option)
     _refuse_inputs(target, option, folder=False, shown=path)
+    if target.is_file() and target.stat().st_size and not written_by_isp_jax(target):
+        raise InputError(
+            f"{option}: the file exists and isp-jax did not write it (or it was changed "
+            "since): refusing to replace it; remove it or name another file",
+            path=path,
+        )
     parent = target.parent if target.parent.exists() else _existing_ancestor(target)
     if not parent.is_dir():
         raise InputError(f"{option}: {parent} is not a folder", path=path)
@@ -347,24 +515,69 @@ def check_output_file(path: str | os.PathLike, *, option: str = "--out") -> Path
 def _manifest(stage: Path, command: str) -> dict:
     import isp_jax
 
-    files = sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
+    files = sorted(p.relative_to(stage).as_posix() for p in stage.rglob("*") if p.is_file())
+    files = [f for f in files if f not in (MANIFEST, STAGE_MARK)]
     return {
         "command": command,
         "version": isp_jax.__version__,
-        "files": [f for f in files if f != MANIFEST],
+        "files": files,
+        "sha256": {f: _file_sha256(stage / f) for f in files},
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
 
 
-def _swap(stage: Path, out_dir: Path) -> None:
-    """``stage`` becomes ``out_dir``; the previous result is kept aside until then."""
+def _discard(old: Path) -> Path | None:
+    """Delete the previous result ``old`` file by file: the files its manifest lists (with
+    their hashes, when it has them), then its folders once empty. Anything else (a file
+    that appeared in it at the last moment) is kept: ``old`` is renamed to a visible
+    ``NAME.isp-jax-kept-<time>`` beside it, which is returned (None when all is gone)."""
+    manifest = read_manifest(old) or {"files": [], "sha256": {}}
+    hashes = manifest.get("sha256", {})
+    for name in [*manifest["files"], MANIFEST]:
+        path = old / name
+        if name in hashes and _file_sha256(path) != hashes[name]:
+            continue
+        with contextlib.suppress(OSError):
+            if not path.is_symlink() and path.is_file():
+                path.unlink()
+    for root, _dirs, _files in sorted(os.walk(old), key=lambda w: -len(w[0])):
+        with contextlib.suppress(OSError):
+            os.rmdir(root)
+    if not old.exists():
+        return None
+    name = old.name.split(".isp-jax-")[0].lstrip(".")
+    kept = old.parent / f"{name}.isp-jax-kept-{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}"
+    os.rename(old, kept)
+    return kept
+
+
+def _swap(stage: Path, out_dir: Path, option: str = "--out") -> None:
+    """``stage`` becomes ``out_dir``; the previous result is kept aside until then, and
+    checked again: a file that appeared in it while the command ran stops the swap."""
     if not out_dir.exists():
-        os.rename(stage, out_dir)
+        os.rename(stage, out_dir)  # a folder made meanwhile and not empty: ENOTEMPTY
         return
     old = sibling(out_dir, _OLD)
     os.rename(out_dir, old)
+    foreign = _foreign_files(old, read_manifest(old)) if read_manifest(old) else None
+    if foreign is None and any(old.iterdir()):
+        foreign = sorted(p.name for p in old.iterdir())
+    if foreign:
+        os.rename(old, out_dir)
+        more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+        raise InputError(
+            f"{option}: while the command ran, the folder came to hold files that isp-jax did "
+            f"not write ({foreign[0]}{more}); nothing replaced, the new result discarded: move "
+            "them or name another folder",
+            path=out_dir,
+        )
     os.rename(stage, out_dir)
-    shutil.rmtree(old, ignore_errors=True)
+    kept = _discard(old)
+    if kept is not None:
+        import warnings
+
+        warnings.warn(f"files that appeared in the previous result at the last moment are "
+                      f"kept in {kept}", stacklevel=3)  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -372,21 +585,29 @@ def staged_output_dir(out_dir: str | os.PathLike, *, command: str | None = None)
     """Yield an empty staging folder; on success it replaces ``out_dir`` whole.
 
     See the module docstring: the folder is checked first
-    (:func:`check_output_dir`), written as a hidden sibling, given its manifest
-    (``command`` defaults to :data:`current_command`) and swapped in by rename.
-    On any exception the sibling is removed and ``out_dir`` is left as it was; an
-    ``OSError`` names ``out_dir``, not the hidden sibling.
+    (:func:`check_output_dir`), written as a hidden sibling (marked
+    :data:`STAGE_MARK` while it is written), given its manifest (``command``
+    defaults to :data:`current_command`) and swapped in by rename. On any exception
+    the sibling is removed and ``out_dir`` is left as it was; an ``OSError`` names
+    ``out_dir``, not the hidden sibling.
     """
     shown = out_dir
     out_dir = check_output_dir(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     stage = sibling(out_dir, _NEW)
-    stage.mkdir()
+    try:
+        stage.mkdir()
+        (stage / STAGE_MARK).write_text(stage.name + "\n", encoding="utf-8")
+    except OSError as exc:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise _shown(exc, stage, shown) from None
     try:
         yield stage
+        (stage / STAGE_MARK).unlink()
         atomic_write_json(stage / MANIFEST, _manifest(stage, command or current_command.get()))
         os.chmod(stage, 0o755)
         _swap(stage, out_dir)
+        results_written.set(str(shown))
     except OSError as exc:  # a full disk: name the result folder, not the hidden stage
         raise _shown(exc, stage, shown) from None
     finally:

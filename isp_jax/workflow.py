@@ -205,8 +205,12 @@ def calibrate(
 
 
 def _arg(name: str) -> str:
-    """An argument as the library and the command line both name it: ``terms (--terms)``."""
-    return f"{name} (--{name.replace('_', '-')})"
+    """An argument as the library and the command line both name it: ``terms (--terms)``
+    (``from_model (--from)``: the option's own name, not one that does not exist)."""
+    return f"{name} ({_FLAGS.get(name, '--' + name.replace('_', '-'))})"
+
+
+_FLAGS = {"from_model": "--from"}  # library arguments whose option is named otherwise
 
 
 def _check_numbers(*, max_steps, require_arcsec) -> None:
@@ -481,10 +485,37 @@ def truth_differences(result, truth: Mapping[str, float]) -> dict[str, float | N
     return out
 
 
+def _check_truth_names(result, truth, truth_source) -> None:
+    """InputError when the truth names a term the fitted model does not have (a typing
+    error, another kind's term): it would be compared with nothing, silently. The model's
+    terms are its free and held ones; a TPOINT model's are every TPOINT term of its mount
+    (the truth of a simulated run may hold terms a selection left out)."""
+    problem = result.problem
+    known = set(result.names) | set(problem.fixed)
+    unknown = [n for n in truth if n not in known]
+    if unknown and problem.model == "tpoint":
+        from isp_jax.models.tpoint.terms import lookup
+
+        def tpoint_term(name):
+            try:
+                lookup(name, problem.meta.get("mount", "altaz"))
+            except InputError:
+                return False
+            return True
+
+        unknown = [n for n in unknown if not tpoint_term(n)]
+    if unknown:
+        where = f" ({truth_source})" if truth_source not in (None, "given") else ""
+        raise InputError(f"{_arg('truth')}{where} names terms the {problem.model} model does "
+                         f"not have: {', '.join(unknown)}; its terms: "
+                         f"{', '.join(sorted(known))}")  # fmt: skip
+
+
 def _truth_block(result, truth, truth_source) -> dict | None:
     """fit.json's ``truth``: the values, where they came from, each free term's difference."""
     if truth is None:
         return None
+    _check_truth_names(result, truth, truth_source)
     return {"source": truth_source, "truth_arcsec": truth,
             "difference_sigma": truth_differences(result, truth)}  # fmt: skip
 

@@ -280,12 +280,14 @@ def test_an_atomic_write_through_a_symlink_replaces_its_target(tmp_path, mode):
 
 def test_simulate_through_a_symlink_keeps_the_link(tmp_path, capsys):
     target = tmp_path / "real.csv"
-    target.write_text("old")
+    code, err, _ = _run(["simulate", "--grid=-10:10:10,-10:0:10", "--out", target], capsys)
+    assert code == 0, err
     link = tmp_path / "link.csv"
     link.symlink_to(target)
-    code, err, _ = _run(["simulate", "--grid=-10:10:10,-10:0:10", "--out", link], capsys)
+    code, err, _ = _run(["simulate", "--grid=-10:10:5,-10:0:10", "--seed", "3", "--out", link],
+                        capsys)  # fmt: skip
     assert code == 0, err
-    assert link.is_symlink() and target.read_text().startswith("#")
+    assert link.is_symlink() and "grid=-10:10:5" in target.read_text()
 
 
 # ---------------------------------------------------------------- hidden temporaries

@@ -124,10 +124,12 @@ def test_a_grid_fit_would_refuse_is_not_written(tmp_path, capsys, request, argv,
     names = {"YAW_PITCH": setup, "BIG": str(tmp_path / "big.json"),
              "FIELD": str(tmp_path / "field.json")}  # fmt: skip
     out = tmp_path / "out.csv"
-    out.write_text("a previous result\n")
+    assert main(["simulate", "--grid=-10:10:10,-10:0:10", "--out", str(out)]) == 0
+    capsys.readouterr()
+    before = out.read_text()  # a previous result of simulate's own
     assert main(["simulate", "--out", str(out), *[names.get(a, a) for a in argv]]) == 2
     assert needle in _one_error_line(capsys)
-    assert out.read_text() == "a previous result\n"  # neither replaced nor removed
+    assert out.read_text() == before  # neither replaced nor removed
 
 
 @settings(

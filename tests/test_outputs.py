@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import stat
@@ -52,6 +53,8 @@ def test_manifest_names_command_version_files_and_time(tmp_path):
     assert manifest["command"] == "sweep"
     assert manifest["version"] == isp_jax.__version__
     assert manifest["files"] == ["a.txt", "sub/b.txt"]
+    assert manifest["sha256"] == {"a.txt": hashlib.sha256(b"a").hexdigest(),
+                                  "sub/b.txt": hashlib.sha256(b"b").hexdigest()}  # fmt: skip
     assert manifest["time"][:2] == "20"
 
 
@@ -116,10 +119,9 @@ def test_crash_between_the_two_renames_is_undone_by_the_next_run(tmp_path):
 
 def test_crash_before_the_old_result_is_deleted_is_cleaned(tmp_path):
     out = tmp_path / "res"
-    _write(out, {"fit.json": "new"})
     old = sibling(out, "old")
-    old.mkdir()
-    (old / "fit.json").write_text("previous")
+    _write(old, {"fit.json": "previous"})  # the previous result, renamed aside
+    _write(out, {"fit.json": "new"})
     recover(out)
     assert (out / "fit.json").read_text() == "new"
     assert _siblings(out) == []

@@ -78,13 +78,20 @@ def _build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from isp_jax.cli.validation import check_arguments, input_paths
-    from isp_jax.outputs import current_command, current_inputs
+    from isp_jax.outputs import (
+        current_command,
+        current_inputs,
+        current_output_file,
+        results_written,
+    )
 
     parser = _build_parser(argv)
     args = parser.parse_args(argv)
     PROGRESS[0] = not args.quiet  # bars on stderr, on a terminal only (isp_jax._progress)
     token = current_command.set(args.command)
     inputs = current_inputs.set(input_paths(args))
+    output = current_output_file.set(None)  # check_arguments names the --out FILE
+    written = results_written.set(None)
     try:
         check_arguments(args, parser)  # every value, and --out, before any work
         return int(args.func(args) or EXIT_OK)
@@ -102,11 +109,17 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(args, "error", message, EXIT_INPUT)
     except OSError as exc:  # a disk full or a folder that became unwritable mid-run
         where = f": {exc.filename}" if exc.filename else ""
+        if results_written.get() is not None and exc.filename is None:  # `> /dev/full`
+            message = (f"the results are written to {results_written.get()}, but the summary "
+                       f"could not be printed: {exc.strerror or exc}")  # fmt: skip
+            return _fail(args, "error", message, EXIT_INPUT)
         return _fail(args, "error", f"{exc.strerror or exc}{where}", EXIT_INPUT)
     except KeyboardInterrupt as exc:
         said = str(exc) or "no partial result written"
         return _fail(args, "interrupted", said, EXIT_INTERRUPTED)
     finally:
+        results_written.reset(written)
+        current_output_file.reset(output)
         current_inputs.reset(inputs)
         current_command.reset(token)
 

@@ -163,8 +163,17 @@ def _given(path, setup, model):
     from isp_jax.data import load_input
     from isp_jax.kinds import get_kind
 
+    from isp_jax.data import Grid
+    from isp_jax.kinds import MOUNTS
+
     kind = get_kind(model)
-    return load_input(path, setup=setup if kind.needs_setup else kind.default_setup)
+    source = load_input(path, setup=setup if kind.needs_setup else kind.default_setup)
+    on_sky = not kind.needs_setup or str(setup) in MOUNTS  # a telescope's stars, not poses
+    if isinstance(source, Grid) == on_sky:  # the measured poses must be what is planned
+        given = "a grid of poses" if isinstance(source, Grid) else "a pointing run"
+        wanted = "a pointing run" if on_sky else f"a grid of the {setup} setup"
+        raise InputError(f"--given is {given}; this design plans {wanted}", path=path)
+    return source
 
 
 def _constraints(args):

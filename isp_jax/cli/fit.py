@@ -226,9 +226,8 @@ def run(args) -> int:
     if not done.fit.converged:
         raise NotConvergedError(f"{done.fit.message}; results written to {args.out}", done.fit)
     if not done.verdict.trusted:
+        reasons = "; ".join(done.verdict.reasons)  # said here too: --quiet prints no summary
         raise NotTrustedError(
-            f"the result is NOT TRUSTED ({len(done.verdict.reasons)} reason(s) above and at "
-            f"the top of the report); results written to {args.out}",
-            done.fit,
+            f"the result is NOT TRUSTED ({reasons}); results written to {args.out}", done.fit
         )
     return 0

@@ -23,6 +23,7 @@ def _refuse(args) -> None:
         ("--prior-from-model", getattr(args, "prior_from_model", False)),
         ("--fix", args.fix), ("--free", args.free), ("--reject", args.reject),
         ("--mask", args.mask), ("--robust", args.robust),
+        ("--truth", getattr(args, "truth", None)),
     ) if value]  # fmt: skip
     if given:
         raise InputError(f"{', '.join(given)}: for one night; several nights take --terms and"

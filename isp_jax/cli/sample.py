@@ -14,6 +14,7 @@ Exit 0 on success, 2 on bad input, 3 when the chain is not to be trusted yet
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from isp_jax.cli.options import (
@@ -227,9 +228,32 @@ def _write(out: Path, posterior, provenance, netcdf: bool = False, chain_file=No
 
 
 def checkpoint_path(out) -> Path:
-    """Where the chain of a running ``sample --out DIR`` is checkpointed: beside DIR."""
+    """Where the chain of a running ``sample --out DIR`` is checkpointed: beside DIR (a long
+    name shortened as the result's hidden siblings are, :func:`isp_jax.outputs.short_name`)."""
+    from isp_jax.outputs import short_name
+
     out = Path(out)
-    return out.parent / f"{out.name}.chain-checkpoint.npz"
+    return out.parent / f"{short_name(out.name)}.chain-checkpoint.npz"
+
+
+def _check_checkpoint(path: Path) -> None:
+    """InputError when the checkpoint's name is taken by something that is not a chain
+    checkpoint of isp-jax (a user's file, a folder, a device): it is never replaced."""
+    from isp_jax.bayes.emcee_driver import load_checkpoint
+
+    if not os.path.lexists(path):
+        return
+    why = None
+    if path.is_symlink() or not path.is_file():
+        why = "is not a regular file"
+    else:
+        try:
+            load_checkpoint(path)
+        except InputError:
+            why = "is not a chain checkpoint that isp-jax wrote"
+    if why:
+        raise InputError(f"--out: the checkpoint beside the result {why}: refusing to replace "
+                         "it; move it or name another folder", path=path)  # fmt: skip
 
 
 def _checkpoint(args, out: Path) -> Path | None:
@@ -239,6 +263,7 @@ def _checkpoint(args, out: Path) -> Path | None:
     if args.sampler != "emcee":
         return None
     path = checkpoint_path(out)
+    _check_checkpoint(path)
     if args.resume and not path.is_file() and (out / CHAIN_FILE).is_file():
         shutil.copyfile(out / CHAIN_FILE, path)
     return path

@@ -95,20 +95,14 @@ def table(rows: list[dict]) -> str:
 
 
 def run(args) -> int:
-    from isp_jax.data import Grid, load_input
+    from isp_jax.cli.validation import read_nights
     from isp_jax.errors import InputError
     from isp_jax.outputs import atomic_write_json
     from isp_jax.selection.nights import validate_nights
 
     if Path(args.out).is_dir():
         raise InputError("--out must be a file (JSON), not a folder", path=args.out)
-    runs = []
-    for path in args.nights:
-        source = load_input(path, args.format, setup="altaz")
-        if isinstance(source, Grid):
-            raise InputError("validate takes pointing runs (TPOINT or MMT logs), not grids",
-                             path=path)  # fmt: skip
-        runs.append(source)
+    runs = read_nights(args, args.nights)  # no grid, no night twice
     labels = [Path(p).stem for p in args.nights]
     if len(set(labels)) != len(labels):
         labels = [str(p) for p in args.nights]

@@ -84,8 +84,9 @@ BOUNDS: dict = {
 #: ``sample``: walkers x steps above this is refused (8 bytes per term per draw)
 MAX_DRAWS = 50_000_000
 
-#: the subcommands whose ``--out`` is one file; the others write a result folder
-FILE_OUTPUTS = ("simulate", "predict", "correct")
+#: the subcommands whose ``--out`` is one file (written stamped, replaced only when
+#: isp-jax wrote it: :func:`isp_jax.outputs.check_output_file`); the others write a folder
+FILE_OUTPUTS = ("simulate", "predict", "correct", "validate", "compare")
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -134,7 +135,7 @@ def _check_value(command: str, dest: str, value, flag: str) -> None:
 def check_arguments(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
     """InputError for the first value of ``args`` (of the subcommand ``args.command``)
     that is blank or out of :data:`BOUNDS`, or for an unusable ``--out``."""
-    from isp_jax.outputs import check_output_dir, check_output_file
+    from isp_jax.outputs import check_output_dir, check_output_file, current_output_file
 
     flags = _flags(_subparser(parser, args.command))
     for dest, value in vars(args).items():
@@ -151,9 +152,10 @@ def check_arguments(args: argparse.Namespace, parser: argparse.ArgumentParser) -
             "use fewer steps or walkers"
         )
     out = getattr(args, "out", None)
-    if out is not None:
-        check = check_output_file if args.command in FILE_OUTPUTS else check_output_dir
-        check(out)
+    if out is not None and args.command in FILE_OUTPUTS:
+        current_output_file.set(str(check_output_file(out)))  # written stamped
+    elif out is not None:
+        check_output_dir(out)
 
 
 def check_several_nights(args: argparse.Namespace, verb: str) -> None:
@@ -167,15 +169,33 @@ def check_several_nights(args: argparse.Namespace, verb: str) -> None:
         raise InputError("--terms auto selects terms for one night; name the terms")
 
 
-def read_nights(args: argparse.Namespace) -> list:
-    """The pointing runs ``args.input`` (one night each; ``args.format`` or by content):
-    InputError naming the file when one is a grid."""
+def _same_night(a, b) -> bool:
+    """Two runs hold the same observations (the same file, or a copy of it)."""
+    import numpy as np
+
+    keys = ("obs_az", "obs_el", "raw_az", "raw_el")
+    arrays = [(np.asarray(getattr(a, k)), np.asarray(getattr(b, k))) for k in keys]
+    return all(x.shape == y.shape and np.array_equal(x, y) for x, y in arrays)
+
+
+def read_nights(args: argparse.Namespace, paths=None) -> list:
+    """The pointing runs ``paths`` (default ``args.input``; one night each; ``args.format``
+    or by content): InputError naming the file when one is a grid, or when a night is
+    given twice (the same file, or the same observations): its stars would count twice,
+    as independent, and a held-out night would be scored with its own copy."""
     from isp_jax.data import Grid, load_input
 
+    paths = args.input if paths is None else paths
     runs = []
-    for path in args.input:
+    for i, path in enumerate(paths):
         source = load_input(path, args.format, setup="altaz")
         if isinstance(source, Grid):
             raise InputError("several inputs are nights of pointing runs, not grids", path=path)
+        for earlier, run in zip(paths[:i], runs, strict=True):
+            same_file = os.path.realpath(earlier) == os.path.realpath(path)
+            if same_file or _same_night(run, source):
+                how = "the same file" if same_file else "the same observations"
+                raise InputError(f"this night is given twice ({how} as {earlier}): each night "
+                                 "counts once; give each night once", path=path)  # fmt: skip
         runs.append(source)
     return runs

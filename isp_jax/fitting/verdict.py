@@ -41,6 +41,14 @@ result is not trusted, with a reason a user can act on, when:
   (The paper's own 63-pose grid has ``|ρ|`` = 0.9998 between ``ac_zero_el`` and
   ``platform_el_zero`` and recovers both within their standard errors.)
 
+- readings repeat each other's poses (:func:`replication`): rows whose commands
+  (a grid) or whose observed and raw positions (a pointing run) agree within
+  ``REPLICA_TOL_ARCSEC`` = 1 arcsec are one pose read again (one row per reading, a
+  star listed twice). The standard errors assume independent readings; readings of one
+  pose that share its error (the pose's own misplacement, the star's catalogue
+  position) make them too small by up to ``sqrt(n / n_distinct)``. Above
+  ``REPLICA_FACTOR`` = 1.1 the result is not trusted; a few repeats are a note.
+
 Units hint: when the readouts' RMS is about 1/3600 (or 1/206265) of what the
 nominal model predicts (e.g. eq. 34's η), the reason says the readout columns
 likely hold degrees (radians) instead of arcsec; degree-size terms get a
@@ -66,6 +74,10 @@ __all__ = [
     "DROPPED_TERM_SCALE_ARCSEC",
     "CORRELATION_LIMIT",
     "PLAUSIBLE_LIMIT_ARCSEC",
+    "REPLICA_TOL_ARCSEC",
+    "REPLICA_FACTOR",
+    "Replication",
+    "replication",
 ]
 
 SMALL_ANGLE_LIMIT_ARCSEC = 3600.0
@@ -76,6 +88,84 @@ SIGMA_FACTOR = 2.0
 DROPPED_TERM_SCALE_ARCSEC = 600.0
 CORRELATION_LIMIT = 0.9999
 PLAUSIBLE_LIMIT_ARCSEC = 3 * DROPPED_TERM_SCALE_ARCSEC
+#: two readings whose poses agree within this (arcsec, every coordinate) read one pose
+REPLICA_TOL_ARCSEC = 1.0
+#: standard errors possibly too small by more than this factor are not trusted
+REPLICA_FACTOR = 1.1
+
+
+@dataclass(frozen=True)
+class Replication:
+    """Readings that repeat a pose: ``n_readings`` used rows, ``n_distinct`` poses among
+    them; ``factor = sqrt(n_readings / n_distinct)``, how much too small the standard
+    errors can be when the readings of one pose share its error."""
+
+    n_readings: int
+    n_distinct: int
+
+    @property
+    def n_repeats(self) -> int:
+        return self.n_readings - self.n_distinct
+
+    @property
+    def factor(self) -> float:
+        return float(np.sqrt(self.n_readings / max(self.n_distinct, 1)))
+
+    def text(self) -> str:
+        return (
+            f"{self.n_repeats} of {self.n_readings} readings repeat another reading's pose "
+            f"(within {REPLICA_TOL_ARCSEC:g} arcsec; {self.n_distinct} distinct poses): the "
+            f"standard errors assume {self.n_readings} independent readings, and readings of "
+            "one pose that share its error make them too small by up to "
+            f"{self.factor:.2f}x. Average the readings of each pose (one row per pose) or "
+            "drop the repeats"
+        )
+
+
+def _pose_coordinates(problem) -> np.ndarray | None:
+    """The used readings' poses, ``(n, k)`` arcsec (a pointing run's azimuths scaled by
+    cos E, so that a distance is on the sky), or None when the problem has none."""
+    data, mask = problem.data, np.asarray(problem.mask) > 0
+    if "commands" in data and isinstance(data["commands"], dict) and data["commands"]:
+        columns = [np.asarray(v, dtype=np.float64) for v in data["commands"].values()]
+    elif all(k in data for k in ("obs_az", "obs_el", "raw_az", "raw_el")):
+        obs_el, raw_el = np.asarray(data["obs_el"]), np.asarray(data["raw_el"])
+        columns = [np.asarray(data["obs_az"]) * np.cos(obs_el), obs_el,
+                   np.asarray(data["raw_az"]) * np.cos(raw_el), raw_el]  # fmt: skip
+    else:
+        return None
+    n = columns[0].shape[0]
+    if any(c.shape != (n,) for c in columns) or mask.size % max(n, 1):
+        return None
+    used = mask.reshape(-1, n).any(axis=0)
+    return np.stack(columns, axis=1)[used] * ARCSEC_PER_RAD
+
+
+def replication(problem) -> Replication | None:
+    """The readings of ``problem`` that repeat a pose (:class:`Replication`), or None when
+    every used reading has a pose of its own (or the problem carries no poses)."""
+    from scipy.spatial import cKDTree
+
+    poses = _pose_coordinates(problem)
+    if poses is None or len(poses) < 2 or not np.all(np.isfinite(poses)):
+        return None
+    pairs = cKDTree(poses).query_pairs(REPLICA_TOL_ARCSEC, p=np.inf, output_type="ndarray")
+    if not len(pairs):
+        return None
+    parent = np.arange(len(poses))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in pairs:
+        a, b = root(i), root(j)
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    distinct = len({root(i) for i in range(len(poses))})
+    return Replication(len(poses), distinct)
 
 
 @dataclass(frozen=True)
@@ -286,5 +376,11 @@ def plausibility(result, *, require_arcsec: float | None = None) -> Verdict:
         if reason is not None:
             reasons.append(reason + hint)
             hint = ""
+    notes = dropped_notes(_dropped(result))
+    repeated = replication(result.problem)
+    if repeated is not None and repeated.factor > REPLICA_FACTOR:
+        reasons.append(repeated.text())
+    elif repeated is not None:
+        notes += (f"note: {repeated.text()}",)
     reasons += list(result.problem.meta.get("verdict_reasons", ()))  # e.g. --terms auto's
-    return Verdict(not reasons, tuple(reasons), det, dropped_notes(_dropped(result)))
+    return Verdict(not reasons, tuple(reasons), det, notes)
