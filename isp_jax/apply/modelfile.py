@@ -382,6 +382,7 @@ def read_model_fields(path: str | os.PathLike, *, latitude_deg: float | None = N
     they need it.
     """
     from isp_jax._textfile import read_user_text
+    from isp_jax.apply.model_schema import check_model_json
 
     path = Path(path)
     text = read_user_text(path, "a model (model.json or TPOINT .mod)", latin1_fallback=True)
@@ -392,5 +393,6 @@ def read_model_fields(path: str | os.PathLike, *, latitude_deg: float | None = N
             raise InputError(f"not valid JSON: {exc.msg}", path=path, line=exc.lineno) from None
         except RecursionError:
             raise InputError("not a model file: JSON nested too deeply", path=path) from None
+        check_model_json(obj, path=path)  # every field's type and range, named (model_schema)
         return fields_from_json(obj, path=path)
     return fields_from_mod(path, latitude_deg=latitude_deg)
