@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 from isp_jax.errors import InputError
@@ -14,6 +16,10 @@ def read_user_text(path: Path, kind: str, *, latin1_fallback: bool = False) -> s
     binary or (unless ``latin1_fallback``) non-UTF-8 file. ``kind`` names what the file
     should be ("a CSV grid", "a TPOINT run") in the messages."""
     try:
+        mode = os.stat(path).st_mode
+        if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):  # a pipe would wait forever
+            raise InputError(f"not a regular file (a pipe, device or socket): {kind} is a "
+                             "file", path=path)  # fmt: skip
         raw = path.read_bytes()
     except FileNotFoundError:
         raise InputError("no such file", path=path) from None

@@ -221,9 +221,11 @@ def _same(a, b) -> bool:
 
 
 #: a plain decimal number as a person writes it (no "_", no "nan"; exponent allowed)
-_DECIMAL = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+_DECIMAL = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?", re.ASCII)  # not "１２"
 #: decimal exponents beyond this are no angle (and would overflow Decimal's context)
 _MAX_EXPONENT = 300
+#: below this the decimal context itself would fail; such readouts are 0 to float64
+_MIN_EXPONENT = -900_000
 
 
 def _to_radians(text: str, unit: str) -> float:
@@ -276,7 +278,8 @@ def _parse_number(text: str, unit: str, *, path, line: int, column: str) -> floa
             f"{text.strip()!r} is not a number", path=path, line=line, column=column
         ) from None
     value = Decimal(text.strip())
-    if value and not -_MAX_EXPONENT <= value.adjusted() <= _MAX_EXPONENT:
+    # a huge exponent is no angle; a tiny one (1e-320) is a valid number, read as ~0
+    if value and not _MIN_EXPONENT <= value.adjusted() <= _MAX_EXPONENT:
         raise InputError(
             f"{text.strip()!r} is out of range for an angle", path=path, line=line, column=column
         )
@@ -386,6 +389,11 @@ def sniff_format(text: str) -> str:
             return "mmtlog"
         if stripped.startswith(":") and stripped[1:].strip()[:1].isalpha():
             return "tpoint"
+        # TPOINT's records without its caption or option lines: blank-separated numbers
+        # (an observation, the site) or END, never a comma
+        if stripped.upper() == "END" or (_blank_separated_numbers(stripped)):
+            bang = True
+            continue
         if stripped.startswith("!"):
             bang = True
             continue
@@ -393,6 +401,18 @@ def sniff_format(text: str) -> str:
         if len(cells) > 1 and any(c.strip().endswith(_UNIT_SUFFIXES) for c in cells):
             return "grid"
     return "tpoint" if bang else "grid"
+
+
+def _blank_separated_numbers(line: str) -> bool:
+    """``line`` is three or more numbers separated by blanks (no comma): a TPOINT record."""
+    words = line.split()
+    if "," in line or len(words) < 3:
+        return False
+    try:
+        [float(w) for w in words if w.isascii()]
+    except ValueError:
+        return False
+    return all(w.isascii() for w in words)
 
 
 _UNIT_SUFFIXES = tuple(f"_{unit}" for unit in _RAD_PER_UNIT)
@@ -507,7 +527,9 @@ def read_grid(path: str | os.PathLike, setup: Setup | str = "paper") -> Grid:
     commands are the command columns. InputError on any bad input.
     """
     setup = load_setup(setup)
-    path = Path(path)
+    from isp_jax._arguments import check_path
+
+    path = Path(check_path("path", path))
     text = read_user_text(path, "a CSV grid")
     if sniff_format(text) == "mmtlog":
         raise InputError("this looks like an MMT raw pointing log; use --format mmtlog", path=path)
@@ -624,7 +646,7 @@ def parse_grid_spec(spec: str) -> tuple[np.ndarray, np.ndarray]:
     all azimuths), as :func:`paper_poses`.
     """
     if not isinstance(spec, str):
-        raise ValueError(f"spec must be a str, got {type(spec).__name__}")
+        raise InputError(f"spec must be a str, got {type(spec).__name__}")
     if spec.strip().lower() == "paper":
         return paper_poses()
     parts = spec.replace(" ", "").split(",")
@@ -682,7 +704,9 @@ def load_input(path: str | os.PathLike, format: str | None = None, setup="paper"
     """
     if format is not None and format not in INPUT_FORMATS:
         raise InputError(f"format must be one of {', '.join(INPUT_FORMATS)}, got {format!r}")
-    path = Path(path)
+    from isp_jax._arguments import check_path
+
+    path = Path(check_path("path", path))
     if format is None:
         # Latin-1 is allowed while sniffing: a TPOINT run may be Latin-1, a grid is then
         # re-read strictly as UTF-8 by read_grid.

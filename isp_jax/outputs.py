@@ -202,8 +202,9 @@ def atomic_file(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
     except OSError as exc:
         raise _shown(exc, hidden, path) from None
     try:
-        encoding = None if "b" in mode else "utf-8"
-        with os.fdopen(fd, mode, encoding=encoding) as f:
+        # text: a file name that is not valid UTF-8 (surrogates) is written escaped
+        text = {} if "b" in mode else {"encoding": "utf-8", "errors": "backslashreplace"}
+        with os.fdopen(fd, mode, **text) as f:
             yield f
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are meant to be shared
         os.replace(tmp, target)
@@ -333,10 +334,10 @@ def _is_stage(path: Path) -> bool:
     """``path`` is a stage isp-jax made: its mark names it, or it holds a manifest (a run
     killed between writing the manifest and the swap)."""
     try:
-        mark = (path / STAGE_MARK).read_text(encoding="utf-8").strip()
-    except (OSError, UnicodeDecodeError):
+        mark = (path / STAGE_MARK).read_bytes().strip()
+    except OSError:
         mark = None
-    return mark == path.name or read_manifest(path) is not None
+    return mark == os.fsencode(path.name) or read_manifest(path) is not None
 
 
 def recover(out_dir: str | os.PathLike) -> None:
@@ -597,7 +598,7 @@ def staged_output_dir(out_dir: str | os.PathLike, *, command: str | None = None)
     stage = sibling(out_dir, _NEW)
     try:
         stage.mkdir()
-        (stage / STAGE_MARK).write_text(stage.name + "\n", encoding="utf-8")
+        (stage / STAGE_MARK).write_bytes(os.fsencode(stage.name) + b"\n")
     except OSError as exc:
         shutil.rmtree(stage, ignore_errors=True)
         raise _shown(exc, stage, shown) from None

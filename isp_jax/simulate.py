@@ -48,6 +48,9 @@ _readout = small_program_jit(chain.readout, static_argnums=0)
 
 def _check_truth(setup: Setup, truth_arcsec: Mapping[str, float] | None) -> dict[str, float]:
     """Truth values by name (arcsec), checked against the setup's error names."""
+    if truth_arcsec is not None and not isinstance(truth_arcsec, Mapping):
+        raise InputError(f"truth_arcsec must map error terms to arcsec, got "
+                         f"{type(truth_arcsec).__name__}")  # fmt: skip
     truth = dict(truth_arcsec or {})
     valid = chain.error_names(setup)
     unknown = sorted(set(truth) - set(valid))

@@ -158,7 +158,9 @@ def calibrate(
     Raises:
         InputError: a bad input or argument (the message names the argument).
     """
-    _check_numbers(max_steps=max_steps, require_arcsec=require_arcsec)
+    _check_numbers(max_steps=max_steps, require_arcsec=require_arcsec,
+                   harmonic_order=harmonic_order, sigma_arcsec=sigma_arcsec, mask=mask,
+                   source=source, out=out)  # fmt: skip
     if out is not None:
         from isp_jax.outputs import check_output_dir
 
@@ -213,13 +215,29 @@ def _arg(name: str) -> str:
 _FLAGS = {"from_model": "--from"}  # library arguments whose option is named otherwise
 
 
-def _check_numbers(*, max_steps, require_arcsec) -> None:
-    if max_steps is not None and max_steps < 1:
-        raise InputError(f"{_arg('max_steps')} must be at least 1, got {max_steps}")
-    if require_arcsec is not None and not 0 < require_arcsec < math.inf:
-        raise InputError(
-            f"{_arg('require_arcsec')} must be a positive number, got {require_arcsec}"
-        )
+def _check_numbers(*, max_steps, require_arcsec, harmonic_order=8, sigma_arcsec=None,
+                   mask=None, source=None, out=None) -> None:  # fmt: skip
+    """Each argument's type and range (the command line's :data:`BOUNDS`), named."""
+    from isp_jax._arguments import check_number, check_path
+
+    check_number(_arg("max_steps"), max_steps, low=1, high=1_000_000, integer=True, null=True)
+    check_number(_arg("require_arcsec"), require_arcsec, low=0.0, above=True, null=True)
+    check_number(_arg("harmonic_order"), harmonic_order, low=1, high=12, integer=True)
+    sigmas = sigma_arcsec.values() if isinstance(sigma_arcsec, Mapping) else [sigma_arcsec]
+    for sigma in sigmas:
+        check_number(_arg("sigma_arcsec"), sigma, low=0.0, above=True, high=36_000.0, null=True)
+    if mask is not None and not isinstance(mask, str):
+        if not isinstance(mask, Sequence) or not mask:
+            raise InputError(f"{_arg('mask')} must be file line numbers, got {mask!r}"[:300])
+        for line in mask:
+            check_number(_arg("mask") + " line", line, low=1, integer=True)
+    if out is not None:
+        check_path("out", out)
+    from isp_jax.data import Grid
+    from isp_jax.io.tpoint_file import PointingRun
+
+    if source is not None and not isinstance(source, Grid | PointingRun):
+        check_path("source", source)
 
 
 def _load(source, format, setup):

@@ -18,7 +18,7 @@ ROOT = Path(__file__).parent.parent / "isp_jax"
 LAYERS = (
     ("base", ("isp_jax._float64", "isp_jax.errors", "isp_jax.units", "isp_jax.outputs",
               "isp_jax._textfile", "isp_jax._lazy", "isp_jax.runtime",
-              "isp_jax._progress")),
+              "isp_jax._progress", "isp_jax._arguments")),
     ("algebra", ("isp_jax.algebra",)),
     ("models", ("isp_jax.rotation", "isp_jax.models")),
     ("io", ("isp_jax.data", "isp_jax.io")),

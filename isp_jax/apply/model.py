@@ -44,4 +44,7 @@ def load_model(path: str | os.PathLike, *, latitude_deg: float | None = None) ->
     ``latitude_deg`` is used by equatorial ``.mod`` files only (``model.json`` stores it);
     they need it (InputError without it).
     """
+    from isp_jax._arguments import check_path
+
+    check_path("path", path)
     return CalibrationModel(**modelfile.read_model_fields(path, latitude_deg=latitude_deg))

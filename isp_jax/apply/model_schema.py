@@ -16,10 +16,10 @@ field                         accepted
 ``commands``                  an array of names, or absent
 ``terms``                     an object of objects: ``value`` a finite number within
                               180 deg (an integer too large for a float too), ``unit`` a
-                              string, ``free`` true/false, ``stderr`` a number >= 0 or null
+                              string, ``free`` true/false, ``stderr`` 0 to 180 deg or null
 ``free``                      an array of names
-``covariance``                null or ``{"names", "unit", "matrix"}`` (the loader checks the
-                              matrix)
+``covariance``                null or ``{"names", "unit", "matrix"}``: entries within
+                              (180 deg)^2 (the loader checks the rest of the matrix)
 ``posterior``                 null or ``{"names", "unit", "draws"}``; each free term's value
                               within ``DRAWS_SD`` standard deviations of its draws' median
                               (draws of another model give bands that miss the prediction)
@@ -132,7 +132,21 @@ def _terms(c: _Checker, obj: dict) -> None:
             c.fail(f"{field}.unit", f"must be a string, not {_kind(entry['unit'])}")
         if "free" in entry and not isinstance(entry["free"], bool):
             c.fail(f"{field}.free", f"must be true/false, not {_kind(entry['free'])}")
-        c.number(f"{field}.stderr", entry.get("stderr"), low=0.0, null=True)
+        c.number(f"{field}.stderr", entry.get("stderr"), low=0.0, high=MAX_TERM_ARCSEC,
+                 null=True)  # fmt: skip
+
+
+def _covariance(c: _Checker, obj: dict) -> None:
+    """Variances within an angle's (a 1e300 sigma overflows to inf in every statistic)."""
+    block = obj.get("covariance")
+    rows = block.get("matrix") if isinstance(block, dict) else None
+    if not isinstance(rows, list):
+        return  # the loader names what is wrong
+    for i, row in enumerate(rows):
+        for j, x in enumerate(row if isinstance(row, list) else ()):
+            if isinstance(x, int | float) and not isinstance(x, bool):
+                c.number(f"covariance.matrix[{i}][{j}]", x, low=-MAX_TERM_ARCSEC**2,
+                         high=MAX_TERM_ARCSEC**2)  # fmt: skip
 
 
 def _posterior(c: _Checker, obj: dict) -> None:
@@ -253,6 +267,7 @@ def check_model_json(obj, *, path="<model.json>") -> None:
     c.names("free", obj.get("free"))
     for key in ("covariance", "posterior"):
         c.obj(key, obj.get(key))
+    _covariance(c, obj)
     _posterior(c, obj)
     _statistics(c, obj)
     _provenance(c, obj)

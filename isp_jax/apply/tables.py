@@ -134,12 +134,28 @@ def read_status(path: str | os.PathLike) -> np.ndarray | None:
     return np.asarray([line.split(",")[i].strip() for _, line in rows[1:]], dtype=object)
 
 
+def _check_ranges(model: Calibration, commands: dict, path=None) -> None:
+    """InputError for a command outside its joint's range (as the grid reader refuses it);
+    a telescope's elevation (declination) within +-90 deg."""
+    if model.setup is not None:
+        limits = {j.command: tuple(j.range_deg) for j in model.setup.joints}
+    else:
+        limits = {model.commands[-1]: (-90.0, 90.0)}
+    for name, (low, high) in limits.items():
+        deg = np.degrees(np.asarray(commands.get(name, ()), dtype=np.float64))
+        bad = np.flatnonzero(np.isfinite(deg) & ((deg < low) | (deg > high)))
+        if bad.size:
+            raise InputError(f"{name} = {deg[bad[0]]:.6g} deg (row {int(bad[0]) + 1}) is "
+                             f"outside [{low:g}, {high:g}] deg", path=path)  # fmt: skip
+
+
 def pose_table(model: Calibration, spec_or_path: str) -> PoseTable:
     """The poses of ``spec_or_path`` for ``predict`` (module docstring): a grid spec, or a
     CSV file with <command>_deg columns, where the rows of ``correct``'s output that it
     could not solve (:data:`UNSOLVED`, empty command cells) are kept but not predicted."""
     if not Path(spec_or_path).is_file():
         commands = poses_from_spec(model, spec_or_path)
+        _check_ranges(model, commands)
         n = np.size(next(iter(commands.values())))
         return PoseTable(commands, np.ones(n, dtype=bool))
     table = read_angle_table(spec_or_path)
@@ -160,6 +176,7 @@ def pose_table(model: Calibration, spec_or_path: str) -> PoseTable:
         why += "" if status is None else f"unsolved {', '.join(UNSOLVED)})"
         raise InputError(f"empty or non-finite cell{why}", path=spec_or_path, line=line,
                          column=f"{column}_deg")  # fmt: skip
+    _check_ranges(model, wanted, spec_or_path)
     predicted = given & ~passed
     commands = {c: np.full(given.shape, np.nan) for c in model.commands}
     if np.any(predicted):

@@ -165,6 +165,8 @@ def resolve_priors(
 ) -> tuple[tuple[Prior, ...], dict[str, Prior | str]]:
     """One prior per name (the user's by name, strings parsed, else ``default``), and the
     user's priors that named none of ``names`` (the caller reports them)."""
+    if priors is not None and not isinstance(priors, Mapping):
+        raise InputError(f"priors must map term names to priors, got {type(priors).__name__}")
     priors = dict(priors or {})
     out = []
     for name in names:

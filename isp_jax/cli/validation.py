@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import stat
 from dataclasses import dataclass
 
 from isp_jax.errors import InputError
@@ -125,6 +126,18 @@ def input_paths(args: argparse.Namespace) -> tuple[str, ...]:
 def _check_value(command: str, dest: str, value, flag: str) -> None:
     if isinstance(value, str) and not value.strip():
         raise InputError(f"{flag}: the value is empty")
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:  # a file name of bytes that are not UTF-8 (surrogates)
+            shown = value.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+            raise InputError(f"{flag}: '{shown}' is not valid UTF-8 text (a file name in "
+                             "another encoding?): rename the file") from None  # fmt: skip
+    if isinstance(value, str) and dest not in ("out", "command") and os.path.exists(value):
+        mode = os.stat(value).st_mode
+        if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):  # reading a pipe waits forever
+            raise InputError(f"{flag}: not a regular file (a pipe, device or socket): give a "
+                             "file", path=value)  # fmt: skip
     bound = BOUNDS.get((command, dest), BOUNDS.get(dest))
     if bound is None or value is None:
         return

@@ -274,8 +274,15 @@ def fit(
         A :class:`FitResult`; a fit that did not converge has ``converged=False``
         and the reason in ``message`` (nothing is raised for that).
     """
+    from isp_jax._arguments import check_number
+
     check_solver(solver)
     theta0 = _check_problem(problem, theta0, max_steps)
+    check_number("max_steps", max_steps, low=1, high=1_000_000, integer=True)
+    rtol = check_number("rtol", rtol, low=0.0, above=True, high=1.0)
+    atol = check_number("atol", atol, low=0.0, high=1.0)
+    check_number("require_arcsec", require_arcsec, low=0.0, above=True, null=True)
+    check_number("robust_scale", robust_scale, low=0.0, above=True, null=True)
     if require_arcsec is not None:
         from isp_jax.information.identifiability import determined
 

@@ -136,6 +136,8 @@ def write_mod(path: str | os.PathLike, names, values, sigmas=None, **kwargs) -> 
 
 def _float(word: str, *, path, line: int, what: str) -> float:
     try:
+        if not word.isascii():  # float() reads fullwidth and other scripts' digits
+            raise ValueError(word)
         return float(word)
     except ValueError:
         raise InputError(f"{what}: {word!r} is not a number", path=path, line=line) from None
@@ -170,6 +172,30 @@ def _stats(words, path, line):
     return n, rms, popn_sd
 
 
+def _is_record(line: str) -> bool:
+    """``line`` is a ``T`` record or a term of a TPOINT model (a known term's name and a
+    number), not a caption."""
+    from isp_jax.models.tpoint.terms import lookup
+
+    words = line.split()
+    if words[0].upper() in ("T", "S", "END") and (len(words) == 1 or words[1][:1].isdigit()):
+        return True
+    match = _TERM.match(line.strip())
+    if match is None:
+        return False
+    try:
+        float(match.group(3))
+    except ValueError:
+        return False
+    for mount in ("altaz", "equat"):
+        try:
+            lookup(match.group(2).upper(), mount)
+            return True
+        except InputError:
+            pass
+    return False
+
+
 def read_mod(path: str | os.PathLike) -> TpointModel:
     """Read a ``.mod`` file (module docstring); InputError with the line if malformed."""
     path = Path(path)
@@ -180,6 +206,10 @@ def read_mod(path: str | os.PathLike) -> TpointModel:
         if not line.strip() or line.lstrip().startswith("!"):
             continue
         if caption is None:
+            if _is_record(line):  # a caption lost: the first term must not become one
+                raise InputError("no caption line: a .mod file starts with its caption, then "
+                                 "the T record and the terms; add a caption line above this "
+                                 "one", path=path, line=number)  # fmt: skip
             caption = line.strip()
             continue
         words = line.split()
@@ -194,9 +224,10 @@ def read_mod(path: str | os.PathLike) -> TpointModel:
         flags, name, value, sigma = match.groups()
         value = _term_value(value, path=path, line=number, what=name)
         sigma = float("nan") if sigma is None else _float(sigma, path=path, line=number, what=name)
-        if sigma < 0 or math.isinf(sigma):
-            raise InputError(f"{name}: the sigma {sigma!r} is not a standard error (>= 0)",
-                             path=path, line=number)  # fmt: skip
+        if sigma < 0 or math.isinf(sigma) or sigma > MAX_TERM_ARCSEC:
+            raise InputError(f"{name}: the sigma {sigma!r} is not a standard error (a number "
+                             f"from 0 to {MAX_TERM_ARCSEC:g} arcsec)", path=path,
+                             line=number)  # fmt: skip
         terms.append((name.upper(), value, sigma, "=" in (flags or "")))
     if caption is None or not terms:
         raise InputError("no terms: a .mod file is a caption, terms and END", path=path)

@@ -178,6 +178,8 @@ def _numbers(words, *, path, line: int, what: str) -> list[float]:
     values = []
     for word in words:
         try:
+            if not word.isascii():  # float() reads fullwidth and other scripts' digits
+                raise ValueError(word)
             value = float(word)
         except ValueError:
             raise InputError(f"{what}: {word!r} is not a number", path=path, line=line) from None

@@ -63,6 +63,8 @@ def fixed_values(fixed, valid, model) -> dict[str, float]:
     out = {}
     for name, value in fixed.items():
         try:
+            if isinstance(value, str | bytes | bool):  # float("1") would read a string
+                raise TypeError(value)
             value = float(value)
         except (TypeError, ValueError):
             raise InputError(f"fixed[{name!r}] = {value!r} is not a number (arcsec)") from None
@@ -81,7 +83,7 @@ def sigmas(sigma_arcsec, channels) -> dict[str, float]:
         unknown = sorted(set(sigma_arcsec) - {"az", "el"})
         if unknown:
             raise InputError(f"sigma_arcsec: unknown channels {unknown}; use 'az' and 'el'")
-        sigma = {c: float(sigma_arcsec.get(c, 1.0)) for c in channels}
+        sigma = {c: as_float(sigma_arcsec.get(c, 1.0)) for c in channels}
     else:
         sigma = dict.fromkeys(channels, as_float(sigma_arcsec))
     bad = {c: s for c, s in sigma.items() if not (np.isfinite(s) and s > 0)}
@@ -91,6 +93,8 @@ def sigmas(sigma_arcsec, channels) -> dict[str, float]:
 
 
 def as_float(value) -> float:
+    if isinstance(value, str | bytes | bool):  # float("2") would read a string: not a number
+        raise InputError(f"sigma_arcsec must be a number (arcsec), got {value!r}")
     try:
         return float(value)
     except (TypeError, ValueError):
