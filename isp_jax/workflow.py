@@ -511,7 +511,9 @@ def _check_truth_names(result, truth, truth_source) -> None:
     problem = result.problem
     known = set(result.names) | set(problem.fixed)
     unknown = [n for n in truth if n not in known]
-    if unknown and problem.model == "tpoint":
+    from isp_jax.kinds import get_kind
+
+    if unknown and get_kind(problem.model).tpoint_names:
         from isp_jax.models.tpoint.terms import lookup
 
         def tpoint_term(name):

@@ -73,7 +73,8 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
                  "--out", str(grid), "--quiet"]) == 0  # fmt: skip
     assert main(["fit", str(grid), "--free", "ac_zero_az,ac_zero_el", "--out",
                  str(root / "fit"), "--quiet"]) == 0  # fmt: skip
-    (root / "t.csv").write_text("target_az_deg,target_el_deg\n0.001,0.001\n")
+    (root / "t.csv").write_text("turntable_az_deg,turntable_el_deg,target_az_deg,target_el_deg\n"
+                                "5,-5,0.001,0.001\n")  # fmt: skip
     mod = root / "a.mod"
     mod.write_text("test\nT 80 0.93 0.98\n IA 12.0 0.9\n IE -3.0 0.5\nEND\n")
     return {"grid": grid, "model": root / "fit" / "model.json", "targets": root / "t.csv",
@@ -83,7 +84,7 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
 def _file_command(name: str, inputs) -> list:
     return {
         "simulate": ["simulate", GRID_SPEC],
-        "predict": ["predict", inputs["model"], "--grid", "-10:10:10,-10:0:10"],
+        "predict": ["predict", inputs["model"], "--grid=-10:10:10,-10:0:10"],
         "correct": ["correct", inputs["model"], "--targets", inputs["targets"]],
         "compare": ["compare", inputs["mod"], inputs["mod"]],
     }[name]
@@ -120,8 +121,10 @@ def test_a_command_reruns_into_its_own_file_but_not_once_it_is_edited(tmp_path, 
         code, err, _ = _run([*words, "--out", out], capsys)
         assert code in (0, 3), err
         assert written_by_isp_jax(out)
-    edited = out.read_text().replace("\n", "\n ", 1) if command == "compare" else \
-        out.read_text() + "# my note\n"  # fmt: skip
+    if command == "compare":  # a note added to the JSON (a blank alone changes no content)
+        edited = json.dumps(json.loads(out.read_text()) | {"my_note": "checked"}, indent=2)
+    else:
+        edited = out.read_text() + "# my note\n"
     out.write_text(edited)
     code, err, _ = _run([*words, "--out", out], capsys)
     _refused(code, err, "changed since")
@@ -243,7 +246,7 @@ def test_the_users_work_appearing_during_a_run_stops_the_swap(tmp_path, edit):
 
 def test_a_folder_made_at_out_during_the_run_is_not_replaced(tmp_path):
     out = tmp_path / "new"
-    with pytest.raises(OSError), staged_output_dir(out) as stage:
+    with pytest.raises(InputError, match="while the command ran"), staged_output_dir(out) as stage:
         atomic_write_text(stage / "fit.json", "{}")
         out.mkdir()
         (out / "mine.txt").write_text("mine")
@@ -292,7 +295,7 @@ def _folder_command(name: str, inputs) -> list:
         "design": ["design", "--n-poses", "6", "--free", "ac_zero_az,ac_zero_el",
                    "--restarts", "1"],
         "apply": ["apply", inputs["model"], inputs["grid"]],
-        "export": ["export", inputs["model"], "--grid", "-10:10:10,-10:0:10"],
+        "export": ["export", inputs["model"], "--grid=-10:10:10,-10:0:10"],
         "sample": ["sample", inputs["grid"], "--free", "ac_zero_az", "--steps", "60",
                    "--walkers", "8"],
         "fit nights": ["fit", *NIGHTS, "--terms", "IA,IE"],

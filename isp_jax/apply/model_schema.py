@@ -1,7 +1,8 @@
 """The schema of ``model.json``: every field a reader uses, checked at the edge.
 
 :func:`check_model_json` runs on the parsed JSON before any field is used
-(:func:`isp_jax.apply.modelfile.read_model_fields` calls it), so a tampered or
+(:func:`isp_jax.apply.modelfile.fields_from_json` calls it once the format and
+version are known), so a tampered or
 hand-edited model is an :class:`~isp_jax.errors.InputError` of one line naming the
 field (``model.json: 'provenance.measured_envelope_deg.az' must be ...``), never a
 Python traceback in whichever command happens to read the field first. The rules:
@@ -200,7 +201,10 @@ def _envelope_names(obj: dict) -> tuple[str, ...]:
     setup = obj.get("setup")
     if isinstance(setup, dict) and isinstance(setup.get("envelope"), list):
         return tuple(n for n in setup["envelope"] if isinstance(n, str))
-    if obj.get("setup") is not None or obj.get("kind") != "tpoint":
+    from isp_jax.kinds import KINDS
+
+    kind = KINDS.get(obj.get("kind"))
+    if obj.get("setup") is not None or kind is None or kind.needs_setup:
         return ()  # a setup the loader refuses, or a kind that needs one (the loader says so)
     mount = obj.get("mount") or "altaz"
     return tuple(MOUNTS[mount].commands) if mount in MOUNTS else ()
@@ -248,12 +252,10 @@ def _noise(c: _Checker, obj: dict) -> None:
 
 
 def check_model_json(obj, *, path="<model.json>") -> None:
-    """InputError naming the first field of the parsed ``model.json`` ``obj`` that breaks
-    the schema (module docstring); nothing for a conforming model (or a non-object, which
-    the loader names)."""
-    from isp_jax.apply.modelfile import FORMAT
-
-    if not isinstance(obj, dict) or obj.get("format") != FORMAT:
+    """InputError naming the first field of the parsed ``model.json`` ``obj`` (of the
+    format and version the loader checked) that breaks the schema (module docstring);
+    nothing for a conforming model."""
+    if not isinstance(obj, dict):
         return  # not a model file at all: the loader says so
     c = _Checker(path)
     for key in ("kind", "mount"):

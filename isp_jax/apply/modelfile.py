@@ -253,6 +253,7 @@ def fields_from_json(obj: dict, *, path="<model.json>") -> dict:
     is malformed (types, shapes, finite values, a symmetric positive semi-definite
     covariance, the latitude, the term names of the model kind)."""
     from isp_jax.apply.calibration import MODEL_KINDS
+    from isp_jax.apply.model_schema import check_model_json
     from isp_jax.kinds import get_kind
     from isp_jax.models.setups import setup_from_dict
 
@@ -264,6 +265,7 @@ def fields_from_json(obj: dict, *, path="<model.json>") -> dict:
     version = obj.get("version")
     if not (isinstance(version, int) and not isinstance(version, bool) and version == VERSION):
         _fail(path, f"version {version!r} is not {VERSION}")
+    check_model_json(obj, path=path)  # every field's type and range, named (model_schema)
     kind = _get(obj, "kind", path, str)
     if kind not in MODEL_KINDS:
         _fail(path, f"'kind' {kind!r} is not one of {list(MODEL_KINDS)}")
@@ -382,7 +384,6 @@ def read_model_fields(path: str | os.PathLike, *, latitude_deg: float | None = N
     they need it.
     """
     from isp_jax._textfile import read_user_text
-    from isp_jax.apply.model_schema import check_model_json
 
     path = Path(path)
     text = read_user_text(path, "a model (model.json or TPOINT .mod)", latin1_fallback=True)
@@ -393,6 +394,5 @@ def read_model_fields(path: str | os.PathLike, *, latitude_deg: float | None = N
             raise InputError(f"not valid JSON: {exc.msg}", path=path, line=exc.lineno) from None
         except RecursionError:
             raise InputError("not a model file: JSON nested too deeply", path=path) from None
-        check_model_json(obj, path=path)  # every field's type and range, named (model_schema)
         return fields_from_json(obj, path=path)
     return fields_from_mod(path, latitude_deg=latitude_deg)
