@@ -69,7 +69,7 @@ import shutil
 import stat
 import tempfile
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -309,7 +309,9 @@ def sibling(out_dir: str | os.PathLike, kind: str) -> Path:
 
 
 def _siblings(out_dir: Path, kind: str) -> list[tuple[Path, int]]:
-    pattern = re.compile(rf"^\.{re.escape(short_name(out_dir.name))}\.isp-jax-{kind}-(\d+)-[0-9a-f]{{8}}$")
+    pattern = re.compile(
+        rf"^\.{re.escape(short_name(out_dir.name))}\.isp-jax-{kind}-(\d+)-[0-9a-f]{{8}}$"
+    )
     try:
         entries = list(out_dir.parent.iterdir())
     except OSError:

@@ -160,7 +160,7 @@ def calibrate(
     """
     _check_numbers(max_steps=max_steps, require_arcsec=require_arcsec,
                    harmonic_order=harmonic_order, sigma_arcsec=sigma_arcsec, mask=mask,
-                   source=source, out=out)  # fmt: skip
+                   source=source, out=out, reject=reject)  # fmt: skip
     if out is not None:
         from isp_jax.outputs import check_output_dir
 
@@ -216,9 +216,11 @@ _FLAGS = {"from_model": "--from"}  # library arguments whose option is named oth
 
 
 def _check_numbers(*, max_steps, require_arcsec, harmonic_order=8, sigma_arcsec=None,
-                   mask=None, source=None, out=None) -> None:  # fmt: skip
+                   mask=None, source=None, out=None, reject=None) -> None:  # fmt: skip
     """Each argument's type and range (the command line's :data:`BOUNDS`), named."""
     from isp_jax._arguments import check_number, check_path
+
+    check_number(_arg("reject"), reject, low=0.0, above=True, high=1_000.0, null=True)
 
     check_number(_arg("max_steps"), max_steps, low=1, high=1_000_000, integer=True, null=True)
     check_number(_arg("require_arcsec"), require_arcsec, low=0.0, above=True, null=True)

@@ -38,6 +38,7 @@ from isp_jax.outputs import (
 DATA = Path(__file__).parent / "data"
 NIGHTS = [DATA / "auxtel_20200125.dat", DATA / "auxtel_20200219.dat"]
 GRID_SPEC = "--grid=-10:10:10,-10:0:10"
+ROOT = str(Path(__file__).resolve().parents[1])  # the checkout, first on the path
 
 
 @pytest.fixture(autouse=True)
@@ -292,12 +293,27 @@ def _folder_command(name: str, inputs) -> list:
     return {
         "fit": ["fit", inputs["grid"], "--free", "ac_zero_az,ac_zero_el"],
         "sweep": ["sweep", inputs["grid"], "--free", "ac_zero_az,ac_zero_el"],
-        "design": ["design", "--n-poses", "6", "--free", "ac_zero_az,ac_zero_el",
-                   "--restarts", "1"],
+        "design": [
+            "design",
+            "--n-poses",
+            "6",
+            "--free",
+            "ac_zero_az,ac_zero_el",
+            "--restarts",
+            "1",
+        ],
         "apply": ["apply", inputs["model"], inputs["grid"]],
         "export": ["export", inputs["model"], "--grid=-10:10:10,-10:0:10"],
-        "sample": ["sample", inputs["grid"], "--free", "ac_zero_az", "--steps", "60",
-                   "--walkers", "8"],
+        "sample": [
+            "sample",
+            inputs["grid"],
+            "--free",
+            "ac_zero_az",
+            "--steps",
+            "60",
+            "--walkers",
+            "8",
+        ],
         "fit nights": ["fit", *NIGHTS, "--terms", "IA,IE"],
     }[name]
 
@@ -356,7 +372,7 @@ def test_a_summary_that_cannot_be_printed_says_the_result_is_written(tmp_path):
     with open("/dev/full", "w") as full:
         proc = subprocess.run([sys.executable, "-m", "isp_jax", "simulate", GRID_SPEC, "--out",
                                str(out)], stdout=full, stderr=subprocess.PIPE, text=True,
-                              check=False, env=os.environ | {"PYTHONPATH": os.getcwd()})  # fmt: skip
+                              check=False, env=os.environ | {"PYTHONPATH": ROOT})  # fmt: skip
     assert proc.returncode == 2, proc.stderr
     assert "results are written to" in proc.stderr and "Traceback" not in proc.stderr
     assert written_by_isp_jax(out)

@@ -8,6 +8,7 @@ A thin shell over :func:`isp_jax.design.design` (or
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from isp_jax.cli.options import add_model_option, add_setup_option, print_summary
 from isp_jax.errors import InputError
@@ -160,19 +161,22 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def _given(path, setup, model):
     if path is None:
         return None
-    from isp_jax.data import load_input
-    from isp_jax.kinds import get_kind
-
-    from isp_jax.data import Grid
-    from isp_jax.kinds import MOUNTS
+    from isp_jax._textfile import read_user_text
+    from isp_jax.data import Grid, load_input, sniff_format
+    from isp_jax.kinds import MOUNTS, get_kind
 
     kind = get_kind(model)
-    source = load_input(path, setup=setup if kind.needs_setup else kind.default_setup)
     on_sky = not kind.needs_setup or str(setup) in MOUNTS  # a telescope's stars, not poses
-    if isinstance(source, Grid) == on_sky:  # the measured poses must be what is planned
-        given = "a grid of poses" if isinstance(source, Grid) else "a pointing run"
+    text = read_user_text(Path(path), "a grid or a pointing run", latin1_fallback=True)
+    is_grid = sniff_format(text) == "grid"
+    if is_grid == on_sky:  # the measured poses must be of the kind planned
+        given = "a grid of poses" if is_grid else "a pointing run"
         wanted = "a pointing run" if on_sky else f"a grid of the {setup} setup"
         raise InputError(f"--given is {given}; this design plans {wanted}", path=path)
+    source = load_input(path, setup=setup if kind.needs_setup else kind.default_setup)
+    if isinstance(source, Grid) != is_grid:
+        raise InputError(f"--given is not {'a grid' if is_grid else 'a pointing run'}",
+                         path=path)  # fmt: skip
     return source
 
 

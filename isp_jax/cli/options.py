@@ -96,8 +96,9 @@ def parse_fixed(text: str | None) -> dict[str, float] | None:
         if not sep or not name.strip() or number != number or abs(number) == float("inf"):
             raise InputError(f"--fix: expected name=arcsec (a finite number), got {item!r}")
         if name.strip() in fixed:  # which value would win is a guess: refuse it
-            raise InputError(f"--fix: {name.strip()} is given twice "
-                             f"({fixed[name.strip()]:g} and {number:g}); give each term once")  # fmt: skip
+            first = fixed[name.strip()]
+            raise InputError(f"--fix: {name.strip()} is given twice ({first:g} and "
+                             f"{number:g}); give each term once")  # fmt: skip
         fixed[name.strip()] = number
     return fixed
 

@@ -337,7 +337,9 @@ def succeeded(result) -> np.ndarray:
 
 
 def _message(item) -> str:
-    return _optx().RESULTS[item] or "converged"
+    # optimistix names its own argument; a command-line user sets it with --max-steps
+    text = _optx().RESULTS[item] or "converged"
+    return text.replace("`max_steps`", "max_steps (the command line's --max-steps)")
 
 
 def result_message(result) -> str:

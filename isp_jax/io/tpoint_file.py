@@ -200,7 +200,9 @@ def _parse_site(text: str, *, path, line: int) -> dict:
     sign = -1.0 if words[0].startswith("-") else 1.0
     latitude_deg = sign * (abs(values[0]) + values[1] / 60.0 + values[2] / 3600.0)
     if abs(latitude_deg) > 90.0 or not (0 <= values[1] < 60 and 0 <= values[2] < 60):
-        raise InputError(f"latitude {' '.join(words[:3])} is not a latitude", path=path, line=line)
+        raise InputError(f"latitude {' '.join(words[:3])} is not a latitude (a TPOINT run "
+                         "starts with a caption line, then the site record: is the caption "
+                         "missing?)", path=path, line=line)  # fmt: skip
     site = {"latitude_deg": latitude_deg}
     if len(values) >= 6:
         site["date"] = "{:04d}-{:02d}-{:02d}".format(*(int(v) for v in values[3:6]))
