@@ -188,7 +188,8 @@ def calibrate(
     if max_steps is not None:
         fit_options["max_steps"] = max_steps
     result, source, rejected = _fit(source, options, fit_options, plan, reject, refresh)
-    truth_json = _truth_block(result, the_truth, truth_source)
+    # the embedded example's own truth (not asked for) is of the chain: no check for it
+    truth_json = _truth_block(result, the_truth, truth_source, checked=truth is not None)
     if out is None:
         fit_json = _fit_json(result, source, embedded, truth_json)
     else:
@@ -533,11 +534,13 @@ def _check_truth_names(result, truth, truth_source) -> None:
                          f"{', '.join(sorted(known))}")  # fmt: skip
 
 
-def _truth_block(result, truth, truth_source) -> dict | None:
-    """fit.json's ``truth``: the values, where they came from, each free term's difference."""
+def _truth_block(result, truth, truth_source, *, checked: bool = True) -> dict | None:
+    """fit.json's ``truth``: the values, where they came from, each free term's difference;
+    ``checked``: a truth naming terms the model lacks is refused (the user gave it)."""
     if truth is None:
         return None
-    _check_truth_names(result, truth, truth_source)
+    if checked:
+        _check_truth_names(result, truth, truth_source)
     return {"source": truth_source, "truth_arcsec": truth,
             "difference_sigma": truth_differences(result, truth)}  # fmt: skip
 

@@ -115,7 +115,9 @@ def test_truth_auto_reads_the_comment_simulate_writes(tmp_path, capsys):
                          poses=parse_grid_spec("-20:20:10,-20:10:10"))  # fmt: skip
     path = write_grid(tmp_path / "g.csv", grid)
     assert recorded_truth(grid.comments) == truth
-    result = calibrate(path, model="paper", truth="auto", out=tmp_path / "fit")
+    # the simulation's truth is of the chain's terms: the kinematic model's (a paper-model
+    # fit has none of them, and its truth would be refused)
+    result = calibrate(path, truth="auto", out=tmp_path / "fit")
     assert result.truth == truth and "comment" in result.truth_source
     assert (
         json.loads((tmp_path / "fit" / "fit.json").read_text())["truth"] == result.fit_json["truth"]
@@ -129,6 +131,8 @@ def test_truth_auto_reads_the_comment_simulate_writes(tmp_path, capsys):
     bare = write_grid(tmp_path / "bare.csv", dataclasses.replace(grid, comments=()))
     with pytest.raises(InputError, match=r"truth \(--truth\) auto"):
         calibrate(bare, model="paper", truth="auto")
+    with pytest.raises(InputError, match="names terms the paper model does not have"):
+        calibrate(path, model="paper", truth="auto")
 
 
 def test_truth_auto_reads_an_ideal_gimbal_as_simulate_writes_it():
