@@ -66,19 +66,20 @@ def _result(folder: Path, files: dict[str, str], command: str = "fit") -> None:
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory) -> dict[str, Path]:
     """A simulated grid, a model fitted to it (model.json), targets and a .mod file."""
-    from isp_jax.cli import main
+    from isp_jax import build_problem, fit, simulate_grid
+    from isp_jax.apply.model import CalibrationModel
+    from isp_jax.data import parse_grid_spec, write_grid
 
     root = tmp_path_factory.mktemp("inputs")
-    grid = root / "g.csv"
-    assert main(["simulate", "--grid=-20:20:10,-20:10:10", "--noise-arcsec", "1",
-                 "--out", str(grid), "--quiet"]) == 0  # fmt: skip
-    assert main(["fit", str(grid), "--free", "ac_zero_az,ac_zero_el", "--out",
-                 str(root / "fit"), "--quiet"]) == 0  # fmt: skip
+    grid = simulate_grid(poses=parse_grid_spec("-20:20:10,-20:10:10"), noise_arcsec=1.0)
+    write_grid(root / "g.csv", grid)
+    result = fit(build_problem(grid, free=("ac_zero_az", "ac_zero_el")))
+    CalibrationModel.from_fit(result).save(root / "model.json")
     (root / "t.csv").write_text("turntable_az_deg,turntable_el_deg,target_az_deg,target_el_deg\n"
                                 "5,-5,0.001,0.001\n")  # fmt: skip
     mod = root / "a.mod"
     mod.write_text("test\nT 80 0.93 0.98\n IA 12.0 0.9\n IE -3.0 0.5\nEND\n")
-    return {"grid": grid, "model": root / "fit" / "model.json", "targets": root / "t.csv",
+    return {"grid": root / "g.csv", "model": root / "model.json", "targets": root / "t.csv",
             "mod": mod}  # fmt: skip
 
 
@@ -92,6 +93,8 @@ def _file_command(name: str, inputs) -> list:
 
 
 FILE_COMMANDS = ("simulate", "predict", "correct", "compare")
+#: the reruns: correct compiles its Newton solve (a few seconds): slow tier
+RERUNS = [pytest.param(c, marks=pytest.mark.slow) if c == "correct" else c for c in FILE_COMMANDS]
 USERS_FILES = {
     "notes": "my notes\n",
     "a grid of the user's": "turntable_az_deg,turntable_el_deg\n0,0\n",
@@ -113,7 +116,7 @@ def test_a_users_file_at_out_is_never_replaced(tmp_path, capsys, inputs, command
     assert out.read_text() == text
 
 
-@pytest.mark.parametrize("command", FILE_COMMANDS)
+@pytest.mark.parametrize("command", RERUNS)
 def test_a_command_reruns_into_its_own_file_but_not_once_it_is_edited(tmp_path, capsys, inputs,
                                                                     command):  # fmt: skip
     out = tmp_path / ("o.json" if command == "compare" else "o.csv")
@@ -318,10 +321,10 @@ def _folder_command(name: str, inputs) -> list:
     }[name]
 
 
-FOLDER_COMMANDS = {
-    "fit": (),
-    "apply": (),
-    "export": (),
+FOLDER_COMMANDS = {  # each writes its figures and report: seconds, slow tier
+    "fit": pytest.mark.slow,
+    "apply": pytest.mark.slow,
+    "export": pytest.mark.slow,
     "sweep": pytest.mark.slow,
     "design": pytest.mark.slow,
     "sample": pytest.mark.slow,
@@ -366,6 +369,20 @@ def test_a_long_legal_out_is_written(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([name, f"{name}.csv"])
 
 
+def test_a_summary_that_cannot_be_printed_says_so_after_the_result(tmp_path, capsys, monkeypatch):
+    import isp_jax.cli.simulate as simulate
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")  # what print gives on > /dev/full
+
+    monkeypatch.setattr(simulate, "print_summary", full)
+    out = tmp_path / "g.csv"
+    code, err, _ = _run(["simulate", GRID_SPEC, "--out", out], capsys)
+    _refused(code, err, "results are written to", "No space left")
+    assert written_by_isp_jax(out)
+
+
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full here")
 def test_a_summary_that_cannot_be_printed_says_the_result_is_written(tmp_path):
     out = tmp_path / "g.csv"
