@@ -295,7 +295,7 @@ def test_a_manifest_without_hashes_still_reads(tmp_path):
 def _folder_command(name: str, inputs) -> list:
     return {
         "fit": ["fit", inputs["grid"], "--free", "ac_zero_az,ac_zero_el"],
-        "sweep": ["sweep", inputs["grid"], "--free", "ac_zero_az,ac_zero_el"],
+        "sweep": ["sweep", "--omega=-10:10:5", "--alpha=-5:5:3"],
         "design": [
             "design",
             "--n-poses",
