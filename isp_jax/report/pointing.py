@@ -39,6 +39,10 @@ __all__ = [
     "stats_markdown",
     "outlier_candidates",
     "outliers_markdown",
+    "masked_lines",
+    "masked_lines_markdown",
+    "refresh_block",
+    "refresh_markdown",
 ]
 
 
@@ -188,6 +192,53 @@ def selection_markdown(selection: dict) -> str:
     return "\n".join(head + rows) + "\n"
 
 
+def masked_lines(run) -> dict:
+    """fit.json's ``masked_lines``: the stars not fitted (``;`` in the file, ``--mask``,
+    ``--reject``) and the masked lines that held no observation (``nan`` values, text)."""
+    lines = np.asarray(run.lines)[np.asarray(run.masked, bool)]
+    unread = [{"line": int(n), "text": text} for n, text in getattr(run, "unread_masked", ())]
+    return {"n": int(lines.size) + len(unread), "lines": [int(n) for n in lines],
+            "unread": unread}  # fmt: skip
+
+
+def masked_lines_markdown(block: dict) -> list[str]:
+    """The report's line on the masked lines (:func:`masked_lines`), empty when none."""
+    if not block["n"]:
+        return []
+    text = f"Masked lines (not fitted): {block['n']}"
+    if block["lines"]:
+        text += f"; stars on lines {', '.join(map(str, block['lines']))}"
+    if block["unread"]:
+        text += (f"; lines {', '.join(str(u['line']) for u in block['unread'])} masked with "
+                 "no observation in them (values not finite numbers), not read")  # fmt: skip
+    return [text + ".", ""]
+
+
+def refresh_block(result) -> dict | None:
+    """fit.json's ``refresh`` (``fit --from MODEL``): the refitted, constrained and held
+    terms, the carried noise, the sky the stars cover and the check's notes; None otherwise."""
+    from isp_jax.fitting.verdict import refresh_check
+
+    info = result.problem.meta.get("refresh")
+    if not info:
+        return None
+    reasons, notes = refresh_check(result)
+    keys = ("refit", "held", "prior", "constrained", "star_sigma_arcsec", "model_noise",
+            "coverage")  # fmt: skip
+    return {k: info.get(k) for k in keys} | {"reasons": reasons, "notes": list(notes)}
+
+
+def refresh_markdown(block: dict) -> list[str]:
+    """The report's section of a refresh (:func:`refresh_block`)."""
+    how = ("the model's other terms fitted with its covariance as a Gaussian prior (shrunk "
+           "toward the carried model)" if block["prior"] else
+           "the model's other terms held at its values")  # fmt: skip
+    lines = ["## Refresh of a carried model", "",
+             f"Refitted: {', '.join(block['refit'])}; {how}.", ""]  # fmt: skip
+    lines += [f"- {line}" for line in [*block["reasons"], *block["notes"]]]
+    return [*lines, ""]
+
+
 def _residuals(problem, theta):
     residuals = np.asarray(problem.residuals(np.asarray(theta, dtype=np.float64)))
     channels = np.asarray(problem.channels)
@@ -319,13 +370,20 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     else:
         lines += ["", "The model is also written as a TPOINT model file: `model.mod`.", ""]
     lines += [*outliers_markdown(outliers).splitlines(), ""]
+    masked_block = masked_lines(run)
+    lines += masked_lines_markdown(masked_block)
     extra = {
         k: (int(v) if isinstance(v, int) else (float(v) if np.isfinite(v) else None))
         for k, v in stats.items()
     }
-    extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo}
+    extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo,
+              "masked_lines": masked_block}  # fmt: skip
     if not drifts:  # else model.json stays the model file
         extra["model_file"] = "model.mod"
+    refresh = refresh_block(result)
+    if refresh is not None:
+        extra["refresh"] = refresh
+        lines += refresh_markdown(refresh)
     selection = problem.meta.get("selection")
     if selection:
         extra |= selection
