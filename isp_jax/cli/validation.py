@@ -65,7 +65,8 @@ BOUNDS: dict = {
     "latitude_deg": Bound(-90.0, 90.0),
     "harmonic_order": Bound(1, 12, integer=True),  # 12: about 1,900 candidate terms
     "reject": Bound(0.0, 1_000.0, above=True),
-    "alpha": Bound(0.0, 1.0, above=True),  # a false-alarm rate (apply refuses 1 itself)
+    # a false-alarm rate (apply refuses 1 itself); sweep's --alpha is an axis "DEG0:DEG1:N"
+    ("apply", "alpha"): Bound(0.0, 1.0, above=True),
     "sigma_arcsec": Bound(0.0, _ARCSEC_10_DEG, above=True),
     "require_arcsec": Bound(0.0, 3_600_000.0, above=True),
     "max_steps": Bound(1, 1_000_000, integer=True),
