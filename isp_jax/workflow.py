@@ -160,7 +160,9 @@ def calibrate(
     Raises:
         InputError: a bad input or argument (the message names the argument).
     """
-    _check_numbers(max_steps=max_steps, require_arcsec=require_arcsec)
+    _check_numbers(max_steps=max_steps, require_arcsec=require_arcsec,
+                   harmonic_order=harmonic_order, sigma_arcsec=sigma_arcsec, mask=mask,
+                   source=source, out=out, reject=reject)  # fmt: skip
     if out is not None:
         from isp_jax.outputs import check_output_dir
 
@@ -189,7 +191,8 @@ def calibrate(
     if max_steps is not None:
         fit_options["max_steps"] = max_steps
     result, source, rejected = _fit(source, options, fit_options, plan, reject, refresh)
-    truth_json = _truth_block(result, the_truth, truth_source)
+    # the embedded example's own truth (not asked for) is of the chain: no check for it
+    truth_json = _truth_block(result, the_truth, truth_source, checked=truth is not None)
     if out is None:
         fit_json = _fit_json(result, source, embedded, truth_json)
     else:
@@ -208,17 +211,39 @@ def calibrate(
 
 
 def _arg(name: str) -> str:
-    """An argument as the library and the command line both name it: ``terms (--terms)``."""
-    return f"{name} (--{name.replace('_', '-')})"
+    """An argument as the library and the command line both name it: ``terms (--terms)``
+    (``from_model (--from)``: the option's own name, not one that does not exist)."""
+    return f"{name} ({_FLAGS.get(name, '--' + name.replace('_', '-'))})"
 
 
-def _check_numbers(*, max_steps, require_arcsec) -> None:
-    if max_steps is not None and max_steps < 1:
-        raise InputError(f"{_arg('max_steps')} must be at least 1, got {max_steps}")
-    if require_arcsec is not None and not 0 < require_arcsec < math.inf:
-        raise InputError(
-            f"{_arg('require_arcsec')} must be a positive number, got {require_arcsec}"
-        )
+_FLAGS = {"from_model": "--from"}  # library arguments whose option is named otherwise
+
+
+def _check_numbers(*, max_steps, require_arcsec, harmonic_order=8, sigma_arcsec=None,
+                   mask=None, source=None, out=None, reject=None) -> None:  # fmt: skip
+    """Each argument's type and range (the command line's :data:`BOUNDS`), named."""
+    from isp_jax._arguments import check_number, check_path
+
+    check_number(_arg("reject"), reject, low=0.0, above=True, high=1_000.0, null=True)
+
+    check_number(_arg("max_steps"), max_steps, low=1, high=1_000_000, integer=True, null=True)
+    check_number(_arg("require_arcsec"), require_arcsec, low=0.0, above=True, null=True)
+    check_number(_arg("harmonic_order"), harmonic_order, low=1, high=12, integer=True)
+    sigmas = sigma_arcsec.values() if isinstance(sigma_arcsec, Mapping) else [sigma_arcsec]
+    for sigma in sigmas:
+        check_number(_arg("sigma_arcsec"), sigma, low=0.0, above=True, high=36_000.0, null=True)
+    if mask is not None and not isinstance(mask, str):
+        if not isinstance(mask, Sequence) or not mask:
+            raise InputError(f"{_arg('mask')} must be file line numbers, got {mask!r}"[:300])
+        for line in mask:
+            check_number(_arg("mask") + " line", line, low=1, integer=True)
+    if out is not None:
+        check_path("out", out)
+    from isp_jax.data import Grid
+    from isp_jax.io.tpoint_file import PointingRun
+
+    if source is not None and not isinstance(source, Grid | PointingRun):
+        check_path("source", source)
 
 
 def _load(source, format, setup):
@@ -502,10 +527,41 @@ def truth_differences(result, truth: Mapping[str, float]) -> dict[str, float | N
     return out
 
 
-def _truth_block(result, truth, truth_source) -> dict | None:
-    """fit.json's ``truth``: the values, where they came from, each free term's difference."""
+def _check_truth_names(result, truth, truth_source) -> None:
+    """InputError when the truth names a term the fitted model does not have (a typing
+    error, another kind's term): it would be compared with nothing, silently. The model's
+    terms are its free and held ones; a TPOINT model's are every TPOINT term of its mount
+    (the truth of a simulated run may hold terms a selection left out)."""
+    problem = result.problem
+    known = set(result.names) | set(problem.fixed)
+    unknown = [n for n in truth if n not in known]
+    from isp_jax.kinds import get_kind
+
+    if unknown and get_kind(problem.model).tpoint_names:
+        from isp_jax.models.tpoint.terms import lookup
+
+        def tpoint_term(name):
+            try:
+                lookup(name, problem.meta.get("mount", "altaz"))
+            except InputError:
+                return False
+            return True
+
+        unknown = [n for n in unknown if not tpoint_term(n)]
+    if unknown:
+        where = f" ({truth_source})" if truth_source not in (None, "given") else ""
+        raise InputError(f"{_arg('truth')}{where} names terms the {problem.model} model does "
+                         f"not have: {', '.join(unknown)}; its terms: "
+                         f"{', '.join(sorted(known))}")  # fmt: skip
+
+
+def _truth_block(result, truth, truth_source, *, checked: bool = True) -> dict | None:
+    """fit.json's ``truth``: the values, where they came from, each free term's difference;
+    ``checked``: a truth naming terms the model lacks is refused (the user gave it)."""
     if truth is None:
         return None
+    if checked:
+        _check_truth_names(result, truth, truth_source)
     return {"source": truth_source, "truth_arcsec": truth,
             "difference_sigma": truth_differences(result, truth)}  # fmt: skip
 

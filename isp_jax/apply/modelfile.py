@@ -261,6 +261,7 @@ def fields_from_json(obj: dict, *, path="<model.json>") -> dict:
     is malformed (types, shapes, finite values, a symmetric positive semi-definite
     covariance, the latitude, the term names of the model kind)."""
     from isp_jax.apply.calibration import MODEL_KINDS
+    from isp_jax.apply.model_schema import check_model_json
     from isp_jax.kinds import get_kind
     from isp_jax.models.setups import setup_from_dict
 
@@ -272,6 +273,7 @@ def fields_from_json(obj: dict, *, path="<model.json>") -> dict:
     version = obj.get("version")
     if not (isinstance(version, int) and not isinstance(version, bool) and version == VERSION):
         _fail(path, f"version {version!r} is not {VERSION}")
+    check_model_json(obj, path=path)  # every field's type and range, named (model_schema)
     kind = _get(obj, "kind", path, str)
     if kind not in MODEL_KINDS:
         _fail(path, f"'kind' {kind!r} is not one of {list(MODEL_KINDS)}")

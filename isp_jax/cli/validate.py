@@ -96,20 +96,14 @@ def _model_label(row: dict) -> str:
 
 
 def run(args) -> int:
-    from isp_jax.data import Grid, load_input
+    from isp_jax.cli.validation import read_nights
     from isp_jax.errors import InputError
     from isp_jax.outputs import atomic_write_json
     from isp_jax.selection.nights import HIERARCHICAL_STEPS, summarise, validate_nights
 
     if Path(args.out).is_dir():
         raise InputError("--out must be a file (JSON), not a folder", path=args.out)
-    runs = []
-    for path in args.nights:
-        source = load_input(path, args.format, setup="altaz")
-        if isinstance(source, Grid):
-            raise InputError("validate takes pointing runs (TPOINT or MMT logs), not grids",
-                             path=path)  # fmt: skip
-        runs.append(source)
+    runs = read_nights(args, args.nights)  # no grid, no night twice
     labels = [Path(p).stem for p in args.nights]
     if len(set(labels)) != len(labels):
         labels = [str(p) for p in args.nights]
