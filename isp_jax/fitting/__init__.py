@@ -4,6 +4,7 @@ covariance) -> engine -> robust -> single, batch; verdict):
 
 - :mod:`~isp_jax.fitting.registry`: the registries :data:`SOLVERS` and :data:`LOSSES`.
 - :mod:`~isp_jax.fitting.engine`: one optimistix solve, polish steps, results.
+- :mod:`~isp_jax.fitting.linear`: ``solve_linear``: linear models in closed form.
 - :mod:`~isp_jax.fitting.robust`: IRLS with a loss of :data:`LOSSES`.
 - :mod:`~isp_jax.fitting.single`: ``fit(problem) -> FitResult``.
 - :mod:`~isp_jax.fitting.batch`: ``fit_batch(problem, data_stack) -> BatchFitResult``.
@@ -22,6 +23,8 @@ _LAZY = {
     "FitResult": "isp_jax.fitting.single",
     "fit_batch": "isp_jax.fitting.batch",
     "BatchFitResult": "isp_jax.fitting.batch",
+    "solve_linear": "isp_jax.fitting.linear",
+    "LinearSolution": "isp_jax.fitting.linear",
     "SOLVERS": "isp_jax.fitting.registry",
     "LOSSES": "isp_jax.fitting.registry",
 }
