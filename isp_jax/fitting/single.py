@@ -32,7 +32,7 @@ from isp_jax.fitting.engine import (
 from isp_jax.fitting.robust import irls
 from isp_jax.information.covariance import residual_variance, uncertainty
 from isp_jax.information.identifiability import Identifiability
-from isp_jax.information.jacobian import jacobian
+from isp_jax.information.jacobian import jacobian, linearised_fn
 from isp_jax.problem import Problem
 
 __all__ = ["FitResult", "fit", "fit_to_json", "summarise"]
@@ -306,13 +306,54 @@ def _fit(problem, theta0, solver, robust, robust_scale, rtol, atol, max_steps) -
             unsettled=out.unsettled,
             downweighted=out.downweighted,
         )
+    weights = np.ones(np.shape(problem.mask), dtype=np.float64)
+    theta0 = np.asarray(theta0, dtype=np.float64)
+    if _is_linear(problem) and (solved := _linear_solve(problem, theta0, weights)):
+        return summarise(problem, solved, weights, solver=solver, same_weights=True)
     run = compiled(problem.residual_fn, solver, rtol, atol, max_steps)
     # numpy goes straight into the compiled program (jnp.asarray of a numpy array would
     # compile an eager "stage" program per shape in a fresh process)
-    weights = np.ones(np.shape(problem.mask), dtype=np.float64)
-    theta0 = np.asarray(theta0, dtype=np.float64)
     solved = jax.tree.map(np.asarray, run(theta0, problem.data, weights))
     return summarise(problem, solved, weights, solver=solver, same_weights=True)
+
+
+def _is_linear(problem) -> bool:
+    """The problem's kind says its residuals are linear in the free terms."""
+    from isp_jax.kinds import KINDS
+
+    kind = KINDS.get(problem.model)
+    return bool(getattr(kind, "linear", False))
+
+
+#: the linear prediction of the whitened residuals at the solution must match their value
+#: to this fraction of their size, else the model is solved by the iterative path
+_LINEAR_RTOL = 1e-9
+
+
+def _linear_solve(problem, theta0, weights) -> dict | None:
+    """A linear model's least-squares solution in one factorisation, as the solver's dict.
+
+    The whitened residuals and their Jacobian come from one compiled program; the terms
+    from :func:`isp_jax.fitting.linear.solve_linear`. The residuals at the solution are
+    evaluated again and must equal their linear prediction: None (the iterative solve)
+    when they do not (a model that is not linear after all).
+    """
+    from isp_jax.fitting.linear import solve_linear
+
+    program = linearised_fn(problem.residual_fn)
+    value, jac = (np.asarray(x, np.float64) for x in program(theta0, problem.data, weights))
+    if not (np.all(np.isfinite(value)) and np.all(np.isfinite(jac))):
+        return None
+    step = solve_linear(jac, -value).coef
+    theta = theta0 + step
+    at, jac_at = (np.asarray(x, np.float64) for x in program(theta, problem.data, weights))
+    scale = _LINEAR_RTOL * max(1.0, float(np.max(np.abs(value))))
+    if not (np.allclose(at, value + jac @ step, rtol=0, atol=scale)
+            and np.allclose(jac_at, jac, rtol=_LINEAR_RTOL, atol=scale)):  # fmt: skip
+        return None
+    sigma = np.asarray(problem.sigma, np.float64)
+    return {"theta": theta, "raw": at * sigma, "jac": jac_at, "steps": 1,
+            "result": "successful", "nominal": (value - jac @ theta0) * sigma}  # fmt: skip
 
 
 def _parameters_json(result: FitResult) -> dict:

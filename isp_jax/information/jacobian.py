@@ -18,7 +18,7 @@ import numpy as np
 
 from isp_jax.runtime.kept import kept_program
 
-__all__ = ["weighted_whitened", "traced_jacobian", "jacobian_fn", "jacobian"]
+__all__ = ["weighted_whitened", "traced_jacobian", "jacobian_fn", "jacobian", "linearised_fn"]
 
 
 def weighted_whitened(residual_fn):
@@ -48,6 +48,19 @@ def jacobian_fn(residual_fn):
     with concrete arrays. A kept program where programs are kept
     (:func:`isp_jax.runtime.kept.kept_program`: traced once per machine, same numbers)."""
     return traced_jacobian(residual_fn)
+
+
+@kept_program("linearised", maxsize=256)
+def linearised_fn(residual_fn):
+    """Jitted ``(theta, data, weights) -> (weighted whitened, its Jacobian)`` of
+    ``residual_fn``, made once per function: everything a linear model's fit needs
+    (:mod:`isp_jax.fitting.single`), in one program."""
+    fn = weighted_whitened(residual_fn)
+
+    def linearised(theta, data, weights):
+        return fn(theta, (data, weights)), jax.jacfwd(fn)(theta, (data, weights))
+
+    return linearised
 
 
 def jacobian(problem, theta, *, sigma=None, weights=None) -> np.ndarray:

@@ -161,6 +161,9 @@ class ModelKind(abc.ABC):
     default_setup: str = "paper"
     #: jit the grid residual function (one traced program shared by every trace of a solve)
     jit_residuals: bool = False
+    #: its residuals are linear in the free terms (TPOINT's terms): a fit is one linear
+    #: solve (:func:`isp_jax.fitting.linear.solve_linear`) instead of an iterative one
+    linear: bool = False
 
     # ------------------------------------------------------------------ kind
 

@@ -31,6 +31,7 @@ class TpointKind(ModelKind):
     needs_setup = False
     tpoint_names = True
     default_setup = "altaz"
+    linear = True  # corrections linear in the terms, evaluated at the observed position
 
     def catalog(self, setup=None) -> tuple:
         """The standard terms of the mount named by ``setup`` (alt-az for any other)."""

@@ -62,7 +62,10 @@ class KeptProgramWarning(RuntimeWarning):
 
 def enable_program_cache(folder) -> None:
     """Keep exported programs in ``folder`` (what :func:`isp_jax.enable_compile_cache`
-    does beside JAX's cache; tests use it alone)."""
+    does beside JAX's cache; tests use it alone). The programs loaded in this process stay
+    loaded when the folder is the one already in use (every ``calibrate`` turns it on)."""
+    if _PROGRAMS[0] == Path(folder):
+        return
     _PROGRAMS[0] = Path(folder)
     _LOADED.cache_clear()
 

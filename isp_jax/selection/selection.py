@@ -249,27 +249,39 @@ def _score_fn(score: str):
 
 
 def _record(path, action, term, names, matrix, target, value):
+    solved = _solve(matrix, target)  # loo_rms and sky_rms of one factorisation
+    loo = float("inf") if solved is None else float(np.sqrt(np.mean(_loo_errors(*solved[::-1]))))
+    sky = float("inf") if solved is None else float(np.sqrt(2.0 * np.mean(solved[0] ** 2)))
     path.append({
         "step": len(path), "action": action, "term": term, "n_terms": len(names),
-        "score": value, "loo_rms_arcsec": loo_rms(matrix, target),
-        "sky_rms_arcsec": sky_rms(matrix, target),
+        "score": value, "loo_rms_arcsec": loo, "sky_rms_arcsec": sky,
     })  # fmt: skip
 
 
-def _trial_scores(q, e, pool_matrix, score):
-    """The score of the current model plus each pool column, in one rank-one update."""
+def _directions(q, pool_matrix):
+    """Each pool column orthogonalised against the model's ``Q`` and normalised, and
+    whether it is independent of the model (a rank-one update per candidate)."""
     u = pool_matrix - q @ (q.T @ pool_matrix)
     size, scale = np.linalg.norm(u, axis=0), np.linalg.norm(pool_matrix, axis=0)
     independent = size > 1e-9 * np.maximum(scale, 1.0)
     u = u / np.where(independent, size, 1.0)
+    return u, independent
+
+
+def _trial_scores(q, e, pool_matrix, score):
+    """The score of the current model plus each pool column, in one rank-one update, and
+    (``"loo"``) the per-star squared LOO errors of each ``(n, K)``."""
+    u, independent = _directions(q, pool_matrix)
+    errors = None
     if score == "loo":
         with np.errstate(divide="ignore", invalid="ignore"):
-            values = np.sqrt(np.mean(_loo_errors(q, e, u), axis=0))
+            errors = _loo_errors(q, e, u)
+            values = np.sqrt(np.mean(errors, axis=0))
     else:
         n_res, m = e.size, q.shape[1] + 1
         rss = np.maximum(e @ e - (u.T @ e) ** 2, np.finfo(float).tiny)
         values = n_res * np.log(rss / n_res) + m * np.log(n_res)
-    return np.where(independent & np.isfinite(values), values, np.inf)
+    return np.where(independent & np.isfinite(values), values, np.inf), errors
 
 
 def _gain_is_real(old, new, threshold_se):
@@ -278,20 +290,64 @@ def _gain_is_real(old, new, threshold_se):
     return diff.mean() > threshold_se * diff.std(ddof=1) / np.sqrt(diff.size)
 
 
-class _Search:
-    """The columns of a run's candidates and the scores of term lists (module docstring)."""
+#: the stopping rule is first applied to every candidate at once with the rank-one errors
+#: and this slack, then exactly to the few that pass (the two differ by rounding only)
+_PREFILTER_SLACK = 1e-6
 
-    def __init__(self, columns, target, score):
-        self.columns, self.target, self.score, self.fn = columns, target, score, _score_fn(score)
+
+def _gains_may_be_real(old_errors, errors, thresholds):
+    """:func:`_gain_is_real` of every candidate at once (rank-one errors), with a slack."""
+    with np.errstate(invalid="ignore"):
+        diff = old_errors[:, None] - errors
+        se = diff.std(axis=0, ddof=1) / np.sqrt(diff.shape[0])
+        return diff.mean(axis=0) > thresholds * se - _PREFILTER_SLACK * (se + np.abs(
+            diff).mean(axis=0))  # fmt: skip
+
+
+class _Search:
+    """The columns of a run's candidates and the scores of term lists (module docstring).
+
+    The columns are stacked once into one matrix; a term list is a selection of its
+    columns, and the pool's matrix is built once per search.
+    """
+
+    def __init__(self, columns, target, score, pool=()):
+        names = list(columns)
+        stacked = np.stack([columns[n] for n in names], axis=1)
+        self._set(names, stacked, target, score, pool)
+
+    def _set(self, names, stacked, target, score, pool):
+        self.names = {n: k for k, n in enumerate(names)}
+        self.stacked = stacked
+        self.target, self.score, self.fn = target, score, _score_fn(score)
+        self.pool = list(pool)
+        self.pool_matrix = self.matrix(self.pool) if self.pool else None
+
+    def rows(self, keep) -> _Search:
+        """The same search on the rows ``keep`` (a star left out)."""
+        other = object.__new__(_Search)
+        other._set(list(self.names), self.stacked[keep], self.target[keep], self.score,
+                   self.pool)  # fmt: skip
+        return other
 
     def matrix(self, names):
-        return np.stack([self.columns[n] for n in names], axis=1)
+        return self.stacked[:, [self.names[n] for n in names]]
 
     def value(self, names):
         return self.fn(self.matrix(names), self.target)
 
     def solved(self, names):
         return _solve(self.matrix(names), self.target)
+
+    def value_of(self, solved, n_terms):
+        """The score of a solved model (:func:`_solve`'s pair) of ``n_terms`` terms."""
+        if solved is None:
+            return float("inf")
+        e, q = solved
+        if self.score == "loo":
+            return float(np.sqrt(np.mean(_loo_errors(q, e))))
+        n_res = self.target.size
+        return float(n_res * np.log(np.sum(e**2) / n_res) + n_terms * np.log(n_res))
 
 
 def _forward(search, names, pool, thresholds):
@@ -301,17 +357,23 @@ def _forward(search, names, pool, thresholds):
     docstring); candidates are tried best score first among those that lower the score.
     """
     solved = search.solved(names)
-    values = _trial_scores(solved[1], solved[0], search.matrix(pool), search.score)
+    pool_matrix = search.pool_matrix if pool == search.pool else search.matrix(pool)
+    values, errors = _trial_scores(solved[1], solved[0], pool_matrix, search.score)
     values[[k for k, c in enumerate(pool) if c in names]] = np.inf
-    current = search.value(names)
+    current = search.value_of(solved, len(names))
+    passes = np.ones(len(pool), bool)
+    if search.score == "loo":
+        passes = _gains_may_be_real(_loo_errors(solved[1], solved[0]), errors, thresholds)
     for k in np.argsort(values, kind="stable")[:_TRIED]:
         if not values[k] < current:
             return None
+        if not passes[k]:
+            continue
         new = [*names, pool[k]]
         new_solved = search.solved(new)
         if new_solved is None:  # the rank test of _solve may refuse one
             continue
-        value = search.fn(search.matrix(new), search.target)
+        value = search.value_of(new_solved, len(new))
         if not value < current:
             continue
         if search.score == "loo" and not _gain_is_real(solved, new_solved, thresholds[k]):
@@ -391,9 +453,13 @@ def _thresholds(pool, threshold_se, harmonic_threshold_se):
 
 
 def _select(columns, target, base, pool, *, score, threshold_se, max_terms, order, products,
-            harmonic_threshold_se=None):  # fmt: skip
-    search = _Search(columns, target, score)
-    thresholds, harmonic_se = _thresholds(pool, threshold_se, harmonic_threshold_se)
+            harmonic_threshold_se=None, search=None, thresholds=None):  # fmt: skip
+    """The stepwise search (module docstring); ``search`` and ``thresholds`` when the
+    caller has them already (:func:`nested_loo_rms`: one per left-out star)."""
+    search = _Search(columns, target, score, pool) if search is None else search
+    if thresholds is None:
+        thresholds = _thresholds(pool, threshold_se, harmonic_threshold_se)
+    thresholds, harmonic_se = thresholds
     cap = max_terms or max(len(base) + 1, target.size // 6)
     names, path = list(base), []
     current = search.value(names)
@@ -443,15 +509,17 @@ def nested_loo_rms(
     predicts that star. n selections: an experiment's score, not the CLI's."""
     base, pool, columns, target = _prepare(run, base, candidates, order, products)
     n = target.size // 2
+    search = _Search(columns, target, score, pool)
+    thresholds = _thresholds(pool, threshold_se, harmonic_threshold_se)
     errors = []
     for i in range(n):
         keep = np.ones(2 * n, bool)
         keep[[i, n + i]] = False
-        chosen = _select({k: v[keep] for k, v in columns.items()}, target[keep], base, pool,
-                         score=score, threshold_se=threshold_se, max_terms=max_terms,
-                         order=order, products=products,
-                         harmonic_threshold_se=harmonic_threshold_se)  # fmt: skip
-        matrix = np.stack([columns[c] for c in chosen.names], axis=1)
+        chosen = _select(None, target[keep], base, pool, score=score,
+                         threshold_se=threshold_se, max_terms=max_terms, order=order,
+                         products=products, search=search.rows(keep),
+                         thresholds=thresholds)  # fmt: skip
+        matrix = search.matrix(chosen.names)
         theta = np.linalg.lstsq(matrix[keep], target[keep], rcond=None)[0]
         left = target[[i, n + i]] - matrix[[i, n + i]] @ theta
         errors.append(left @ left)
