@@ -26,14 +26,16 @@ sigmas; with ``A_S`` and ``dA_S`` six of its harmonics (HACA2, HASA7, HESA2, HSC
 HSSE8, HSCE8) came out with the opposite sign (``tests/test_pointing_published_auxtel.py``).
 The coefficient multiplies the function with a plus sign, as in the manual.
 
-Imports only jax and :mod:`isp_jax.models.tpoint.terms` (the models layer).
+Imports only numpy, jax and :mod:`isp_jax.models.tpoint.term_base` (the models layer).
 """
 
 from __future__ import annotations
 
 import re
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from isp_jax.models.tpoint.term_base import TpointTerm
 
@@ -59,21 +61,31 @@ def _coordinate(letter: str, x, y):
     if letter == "A":
         return x  # from North through East (module docstring)
     if letter == "Z":
-        return jnp.pi / 2 - y
+        return np.pi / 2 - y
     return x if letter == "H" else y
 
 
+def _namespace(*arrays):
+    """numpy for numpy inputs (term selection evaluates hundreds of candidates' columns:
+    no JAX dispatch per operation), ``jax.numpy`` for JAX arrays and traces."""
+    return jnp if any(isinstance(a, jax.Array) for a in arrays) else np
+
+
 def _factor_fn(fn: str, letter: str, multiple: int):
-    trig = jnp.sin if fn == "S" else jnp.cos
-    return lambda x, y: trig(multiple * _coordinate(letter, x, y))
+    def factor(x, y, xp):
+        trig = xp.sin if fn == "S" else xp.cos
+        return trig(multiple * _coordinate(letter, x, y))
+
+    return factor
 
 
 def _basis(result: str, factors):
     def basis(x, y, phi=0.0):
-        value = jnp.ones_like(jnp.asarray(y, dtype=jnp.float64))
+        xp = _namespace(x, y)
+        value = xp.ones_like(xp.asarray(y, dtype=xp.float64))
         for f in factors:
-            value = value * f(x, y)
-        zero = jnp.zeros_like(value)
+            value = value * f(x, y, xp)
+        zero = xp.zeros_like(value)
         if result == "A":
             return value, zero  # dA, North through East (module docstring)
         if result == "H":
@@ -83,8 +95,8 @@ def _basis(result: str, factors):
         if result == "Z":
             return zero, -value
         if result == "S":
-            return value / jnp.cos(y), zero  # sideways dA cos E, on the sky
-        return value / jnp.cos(y), zero  # X: sideways dH cos D, on the sky
+            return value / xp.cos(y), zero  # sideways dA cos E, on the sky
+        return value / xp.cos(y), zero  # X: sideways dH cos D, on the sky
 
     return basis
 
