@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -173,3 +174,34 @@ def test_the_warm_up_figure_is_closed_and_writes_nothing(tmp_path, monkeypatch):
     warm_up()
     assert set(pyplot().get_fignums()) == before
     assert not list(tmp_path.iterdir())
+
+
+def _session_members(sid: int) -> list[int]:
+    """The live processes of session ``sid`` (Linux /proc: field 6 of stat is the session)."""
+    members = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # ended while we looked
+            continue
+        if int(fields[3]) == sid and fields[0] != "Z":
+            members.append(int(stat.parent.name))
+    return members
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="Linux /proc")
+def test_a_command_leaves_no_worker_running_when_it_exits(tmp_path):
+    """Regression: the forked worker was left to end on its own after the command had exited."""
+    code = (
+        "from isp_jax.cli.process import start_command_process, exit_promptly\n"
+        "start_command_process()\n"
+        + _PARENT.replace('print("handed", flush=True)', "figure_worker.wait_rendered()")
+        .replace("sys.stdin.read()  # the test kills us here, before a reply is read",
+                 "exit_promptly(0)")
+    )  # fmt: skip
+    env = {**os.environ, "ISP_JAX_FIGURE_WORKERS": "2"}
+    with subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], env=env,
+                          start_new_session=True, stdin=subprocess.DEVNULL) as proc:  # fmt: skip
+        assert proc.wait(timeout=120) == 0
+        assert _session_members(proc.pid) == []  # checked at once: no grace period
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == [f"{k}.png" for k in range(4)]

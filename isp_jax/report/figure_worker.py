@@ -78,16 +78,23 @@ def main():
     from isp_jax.report.plot_common import warm_up
     warm_up()  # fonts and layout caches loaded while the command fits, inherited by siblings
     channels = [(0, 1)] + [tuple(map(int, c.split(":"))) for c in sys.argv[2:]]
-    mine = 0
+    mine, children = 0, []
     for k in range(1, len(channels)):
-        if os.fork() == 0:  # a sibling on its own pair of pipes, without an import
-            mine = k
+        pid = os.fork()
+        if pid == 0:  # a sibling on its own pair of pipes, without an import
+            mine, children = k, []
             break
+        children.append(pid)
     for k, fds in enumerate(channels):  # another worker's pipe left open would hide its EOF
         if k != mine:
             for fd in fds:
                 os.close(fd)
     serve(os.fdopen(channels[mine][0], "rb"), os.fdopen(channels[mine][1], "wb"))
+    for pid in children:  # the parent waits for us, we for the siblings: none outlives it
+        try:
+            os.waitpid(pid, 0)
+        except ChildProcessError:
+            pass
 
 
 try:
@@ -130,8 +137,8 @@ class _Forked:
     def kill(self) -> None:
         pass  # its job pipe is closed first (_stop): it reads EOF and exits
 
-    def wait(self) -> None:
-        pass
+    def wait(self, timeout=None) -> None:
+        pass  # the first worker waits for it (os.waitpid) before it ends
 
 
 def _pipe() -> tuple[int, int]:
@@ -180,6 +187,10 @@ def start_worker() -> bool:
     return True
 
 
+#: seconds a worker is given to end after its job pipe closes, before it is killed
+STOP_TIMEOUT_S = 10.0
+
+
 def _stop(worker: dict) -> None:
     if worker in _WORKERS:
         _WORKERS.remove(worker)
@@ -188,14 +199,19 @@ def _stop(worker: dict) -> None:
         process.stdin.close()
     except OSError:
         pass
-    process.kill()
-    process.wait()
+    try:  # the first worker ends once its forked siblings have (their pipes closed first)
+        process.wait(timeout=STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
     process.stdout.close()
 
 
 def stop_workers() -> None:
-    """Stop every worker of this process (run at exit; a later :func:`render` draws here)."""
-    for worker in list(_WORKERS):
+    """Stop every worker of this process and wait for them to end (run at exit; a later
+    :func:`render` draws here): the forked siblings' pipes are closed first, then the
+    first worker, which waits for its siblings, is waited for. Nothing is left running."""
+    for worker in sorted(_WORKERS, key=lambda w: not isinstance(w["process"], _Forked)):
         _stop(worker)
 
 
