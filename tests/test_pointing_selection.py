@@ -11,6 +11,9 @@ from isp_jax.io.modfile import read_mod, write_mod
 from isp_jax.models.tpoint.terms import lookup
 from isp_jax.selection.auto import flag_outliers, plan
 from isp_jax.selection.selection import (
+    _gain_is_real,
+    _gains_may_be_real,
+    _loo_errors,
     _solve,
     _trial_scores,
     bic,
@@ -142,9 +145,31 @@ def test_trial_scores_of_a_step_equal_refitting_each_candidate(run):
     extra, _ = design(run, pool)
     residual, q = _solve(matrix, target)
     for score, fn in (("loo", _brute_force_loo), ("bic", bic)):
-        got = _trial_scores(q, residual, extra, score)
+        got, _ = _trial_scores(q, residual, extra, score)
         want = [fn(np.column_stack([matrix, extra[:, k]]), target) for k in range(len(pool))]
         np.testing.assert_allclose(got, want, rtol=1e-9, err_msg=score)
+
+
+def test_the_stopping_rule_of_all_candidates_at_once_keeps_every_one_the_exact_rule_keeps(run):
+    """The vectorised prefilter (rank-one errors, a slack) never drops a candidate that
+    the exact rule (a refit with it) passes; with the slack at 0 the two agree."""
+    names = ["IA", "IE"]
+    pool = list(candidate_terms("altaz", 3, products=False)[2:])
+    matrix, target = design(run, names)
+    extra, _ = design(run, pool)
+    old = _solve(matrix, target)
+    values, errors = _trial_scores(old[1], old[0], extra, "loo")
+    finite = np.isfinite(values)
+    old_errors = _loo_errors(old[1], old[0])
+    for threshold in (0.0, 1.0, 2.5):
+        fast = _gains_may_be_real(old_errors, errors, np.full(len(pool), threshold))
+        exact = [
+            finite[k] and _gain_is_real(old, _solve(np.column_stack([matrix, extra[:, k]]),
+                                                    target), threshold)
+            for k in range(len(pool))
+        ]  # fmt: skip
+        assert np.all(fast[finite] >= np.asarray(exact)[finite])
+        assert 0 < np.sum(exact) and np.sum(fast[finite]) == np.sum(exact)
 
 
 def test_each_default_addition_passes_its_stopping_rule(run):
