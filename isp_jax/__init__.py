@@ -70,6 +70,8 @@ _LAZY = {
     # the workflow of `isp-jax fit`: plan, fit, reject, refit, verdict, result folder
     "calibrate": "isp_jax.workflow",
     "CalibrationResult": "isp_jax.workflow",
+    # an interactive session over one pointing run (TPOINT's USE, LOSE, MASK, FIT)
+    "PointingSession": "isp_jax.session",
     # using a calibration
     "CalibrationModel": "isp_jax.apply.model",
     "load_model": "isp_jax.apply.model",
