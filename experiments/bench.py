@@ -36,6 +36,16 @@ the largest disagreement between the two answers, in the unit the row states):
   agree: max |Δη| in arcsec.
 - ``readout_surface``: the exact-readout surface (``pose_surface("readout_az")``, 1024 x 1024
   poses in both modes) against the numpy rotation-matrix chain. agree: arcsec.
+- ``pointing_fit_repeat``: a repeated in-process :func:`isp_jax.calibrate` of the 54-star
+  AuxTel run of 2022-04-06 (the eight standard terms, the verdict, and the exact
+  leave-one-star-out RMS of the same terms; the median of ``repeats`` calls after one
+  warm-up) against katpoint's ``PointingModel.fit`` of its standard terms P1, P3-P8 on
+  the same stars (``experiments/katpoint_fit_script.py``). agree: |Δ sky RMS| arcsec.
+- ``pointing_cli_warm``: the whole process ``isp-jax fit RUN.dat --out D`` (report and
+  figures, a filled compile cache) against the whole process of the katpoint script
+  (reads the run, fits, writes the model), each the median of ``cli_runs`` processes
+  taking turns. agree: |Δ sky RMS| arcsec. Both pointing rows need katpoint (``pip install
+  .[peers]``) and are skipped with a message without it.
 - ``cli_cold`` / ``cli_warm``: whole ``isp-jax fit`` processes on the example (fit, report,
   figures), each the median of ``cli_runs`` processes, with an empty persistent
   compilation cache (``ISP_JAX_CACHE_DIR``, a fresh one each) and with a filled one,
@@ -82,6 +92,8 @@ ROWS = (
     "cli_warm",
     "cli_cold",
     "design_21",
+    "pointing_fit_repeat",
+    "pointing_cli_warm",
 )
 # batch: row name -> number of fits; lm: also time the LM batch (N <= 1000)
 FULL = {"batch": {"1000": 1000, "10000": 10000}, "peer_fits": 200, "lm": True,
@@ -581,6 +593,82 @@ def bench_design() -> dict:
     }
 
 
+POINTING_RUN = HERE.parent / "tests" / "data" / "auxtel_20220406.dat"
+
+
+def _katpoint_script():
+    import katpoint_fit_script
+
+    return katpoint_fit_script
+
+
+def has_katpoint() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("katpoint") is not None
+
+
+def bench_pointing_fit(repeats: int) -> dict:
+    """``pointing_fit_repeat`` (module docstring)."""
+    import warnings
+
+    import isp_jax
+    from isp_jax.selection.selection import design, loo_rms
+
+    def ours():
+        result = isp_jax.calibrate(str(POINTING_RUN))
+        loo = loo_rms(*design(result.source, result.fit.names))
+        return result, result.fit.verdict.trusted, loo
+
+    script = _katpoint_script()
+    data = script.read_run(POINTING_RUN)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        script.fit(data)
+        peer_s = best_of(lambda: script.fit(data), 5 * repeats)
+        _, _, _, r_az, r_el = script.fit(data)
+    (result, _, loo), _ = timed(ours)
+    isp_s = best_of(ours, repeats)
+    peer_rms = float(np.sqrt(np.mean(r_az**2 + r_el**2)))
+    isp_rms = result.fit_json["sky_rms_arcsec"]
+    return {"pointing_fit_repeat": row(isp_s, peer_s, abs(isp_rms - peer_rms),
+                                       agree_unit="|d sky RMS| arcsec (8 vs 7 terms)",
+                                       loo_rms_arcsec=loo, terms=list(result.fit.names))}
+
+
+def _pointing_cli(out_dir: Path, cache_dir: Path) -> float:
+    env = os.environ | {"ISP_JAX_CACHE_DIR": str(cache_dir)}
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "isp_jax", "fit", str(POINTING_RUN), "--out",
+                    str(out_dir), "--quiet"], env=env, capture_output=True, check=False)  # fmt: skip
+    return time.perf_counter() - t0
+
+
+def _katpoint_cli(out_dir: Path) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-W", "ignore", str(HERE / "katpoint_fit_script.py"),
+                    str(POINTING_RUN), str(out_dir)], capture_output=True, check=True)  # fmt: skip
+    return time.perf_counter() - t0
+
+
+def bench_pointing_cli(runs: int) -> dict:
+    """``pointing_cli_warm`` (module docstring): the cache filled by a first run."""
+    ours, peer = [], []
+    with tempfile.TemporaryDirectory(prefix="isp_jax_bench_") as tmp:
+        tmp = Path(tmp)
+        _pointing_cli(tmp / "fill", tmp / "cache")
+        for i in range(runs):
+            ours.append(_pointing_cli(tmp / f"ours{i}", tmp / "cache"))
+            peer.append(_katpoint_cli(tmp / f"peer{i}"))
+        fitted = json.loads((tmp / "ours0" / "fit.json").read_text(encoding="utf-8"))
+        kat = json.loads((tmp / "peer0" / "model.json").read_text(encoding="utf-8"))
+    isp_rms = fitted["sky_rms_arcsec"]
+    return {"pointing_cli_warm": row(float(np.median(ours)), float(np.median(peer)),
+                                     abs(isp_rms - kat["sky_rms_arcsec"]),
+                                     agree_unit="|d sky RMS| arcsec (8 vs 7 terms)",
+                                     runs=runs, all_s=ours, peer_all_s=peer)}  # fmt: skip
+
+
 # ------------------------------------------------------------------ table and main
 
 
@@ -626,6 +714,15 @@ def run_rows(selected, sizes: dict) -> dict:
         results |= bench_cli(sizes["cli_runs"])
     if "design_21" in selected:
         results |= bench_design()
+    pointing = {"pointing_fit_repeat", "pointing_cli_warm"} & set(selected)
+    if pointing and not has_katpoint():
+        print(f"skipped {', '.join(sorted(pointing))}: katpoint, their peer, is not installed"
+              " (pip install .[peers])")  # fmt: skip
+    elif pointing:
+        if "pointing_fit_repeat" in selected:
+            results |= bench_pointing_fit(sizes["repeats"])
+        if "pointing_cli_warm" in selected:
+            results |= bench_pointing_cli(sizes["cli_runs"])
     return {k: v for k, v in results.items() if k in selected}
 
 

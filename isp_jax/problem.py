@@ -30,6 +30,8 @@ from typing import Any
 import numpy as np
 from jax import Array
 
+from isp_jax.runtime.caches import bounded_cache
+
 __all__ = ["Problem"]
 
 
@@ -81,9 +83,12 @@ class Problem:
         return int(np.sum(np.asarray(self.mask)))
 
     def residuals(self, theta: Array, data: dict[str, Any] | None = None) -> Array:
-        """Raw residuals (observed minus model), masked entries 0. Pure; vmappable."""
+        """Raw residuals (observed minus model), masked entries 0. Pure; vmappable.
+
+        Called with concrete arrays it runs one program compiled once per residual
+        function (no operation-by-operation dispatch); under a trace it is inlined."""
         data = self.data if data is None else data
-        return data["mask"] * self.residual_fn(theta, data)
+        return _masked_residuals(self.residual_fn)(theta, data)
 
     def whitened(self, theta: Array, data: dict[str, Any] | None = None) -> Array:
         """``mask * residual / sigma``: what least squares minimises. Pure; vmappable."""
@@ -109,3 +114,12 @@ class Problem:
                 f"Problem data must hold 'sigma' and 'mask'; missing {sorted(missing)}"
             )
         return replace(self, data=data)
+
+
+@bounded_cache(256)  # as many as the residual functions kept (isp_jax.kinds.base)
+def _masked_residuals(residual_fn):
+    """``mask * residual_fn``, compiled once per residual function (the runtime layer's
+    :func:`~isp_jax.runtime.compile_options.small_program_jit`)."""
+    from isp_jax.runtime.compile_options import small_program_jit
+
+    return small_program_jit(lambda theta, data: data["mask"] * residual_fn(theta, data))

@@ -33,11 +33,9 @@ from __future__ import annotations
 
 import re
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from isp_jax.models.tpoint.term_base import TpointTerm
+from isp_jax.models.tpoint.term_base import TpointTerm, namespace
 
 __all__ = ["harmonic_term", "harmonic_names", "HARMONIC_PATTERN"]
 
@@ -65,12 +63,6 @@ def _coordinate(letter: str, x, y):
     return x if letter == "H" else y
 
 
-def _namespace(*arrays):
-    """numpy for numpy inputs (term selection evaluates hundreds of candidates' columns:
-    no JAX dispatch per operation), ``jax.numpy`` for JAX arrays and traces."""
-    return jnp if any(isinstance(a, jax.Array) for a in arrays) else np
-
-
 def _factor_fn(fn: str, letter: str, multiple: int):
     def factor(x, y, xp):
         trig = xp.sin if fn == "S" else xp.cos
@@ -81,7 +73,7 @@ def _factor_fn(fn: str, letter: str, multiple: int):
 
 def _basis(result: str, factors):
     def basis(x, y, phi=0.0):
-        xp = _namespace(x, y)
+        xp = namespace(x, y)
         value = xp.ones_like(xp.asarray(y, dtype=xp.float64))
         for f in factors:
             value = value * f(x, y, xp)

@@ -5,7 +5,18 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-__all__ = ["TpointTerm"]
+__all__ = ["TpointTerm", "namespace"]
+
+
+def namespace(*arrays):
+    """The array module of a term's inputs: numpy for numpy arrays and numbers (the
+    columns of a run, hundreds of candidates in term selection, without JAX dispatch
+    per operation), ``jax.numpy`` for JAX arrays and traces (inside the fits)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    return jnp if any(isinstance(a, jax.Array) for a in arrays) else np
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ from isp_jax.errors import InputError
 from isp_jax.models.tpoint.drift import drift_term, split_drift
 from isp_jax.models.tpoint.equatorial_terms import DEFAULT_EQUAT_TERMS, EQUAT_TERMS
 from isp_jax.models.tpoint.harmonics import harmonic_term
-from isp_jax.models.tpoint.term_base import TpointTerm
+from isp_jax.models.tpoint.term_base import TpointTerm, namespace
 from isp_jax.units import ARCSEC
 
 __all__ = [
@@ -58,16 +58,18 @@ __all__ = [
 ]
 
 
-def _zero(el):
-    return jnp.zeros_like(el)
+def _zero(el, xp):
+    return xp.zeros_like(el)
 
 
-def _one(el):
-    return jnp.ones_like(el)
+def _one(el, xp):
+    return xp.ones_like(el)
 
 
 def _altaz(name, meaning, equation, fn) -> TpointTerm:
-    return TpointTerm(name, meaning, equation, lambda a, e, phi=0.0: fn(a, e))
+    """``fn(a, e, xp)`` in the array namespace of its inputs (numpy for numpy arrays:
+    the columns of a run without JAX dispatch; ``jax.numpy`` inside the fits)."""
+    return TpointTerm(name, meaning, equation, lambda a, e, phi=0.0: fn(a, e, namespace(a, e)))
 
 
 #: TPOINT's standard alt-az terms (TPOINT manual, "Altazimuth" terms), azimuth from North
@@ -76,35 +78,36 @@ ALTAZ_TERMS: dict[str, TpointTerm] = {
     t.name: t
     for t in (
         _altaz("IA", "azimuth index (encoder zero) error", "dA = +IA (dA_S = -IA)",
-               lambda a, e: (_one(e), _zero(e))),
+               lambda a, e, xp: (_one(e, xp), _zero(e, xp))),
         _altaz("IE", "elevation index (encoder zero) error", "dE = +IE",
-               lambda a, e: (_zero(e), _one(e))),
+               lambda a, e, xp: (_zero(e, xp), _one(e, xp))),
         _altaz("CA", "left-right collimation error (line of sight vs elevation axis)",
-               "dA = +CA sec E (dA_S = -CA sec E)", lambda a, e: (1.0 / jnp.cos(e), _zero(e))),
+               "dA = +CA sec E (dA_S = -CA sec E)",
+               lambda a, e, xp: (1.0 / xp.cos(e), _zero(e, xp))),
         _altaz("NPAE", "non-perpendicularity of the azimuth and elevation axes",
-               "dA = +NPAE tan E (dA_S = -NPAE tan E)", lambda a, e: (jnp.tan(e), _zero(e))),
+               "dA = +NPAE tan E (dA_S = -NPAE tan E)", lambda a, e, xp: (xp.tan(e), _zero(e, xp))),
         _altaz("AN", "azimuth axis tilt towards North (misalignment N-S)",
                "dA = +AN sin A tan E, dE = +AN cos A (A from North through East)",
-               lambda a, e: (jnp.sin(a) * jnp.tan(e), jnp.cos(a))),
+               lambda a, e, xp: (xp.sin(a) * xp.tan(e), xp.cos(a))),
         _altaz("AW", "azimuth axis tilt towards West (misalignment E-W)",
                "dA = -AW cos A tan E, dE = +AW sin A (A from North through East)",
-               lambda a, e: (-jnp.cos(a) * jnp.tan(e), jnp.sin(a))),
+               lambda a, e, xp: (-xp.cos(a) * xp.tan(e), xp.sin(a))),
         _altaz("TF", "tube flexure (Hooke's law, proportional to cos E)",
-               "dE = -TF cos E", lambda a, e: (_zero(e), -jnp.cos(e))),
+               "dE = -TF cos E", lambda a, e, xp: (_zero(e, xp), -xp.cos(e))),
         _altaz("TX", "tube flexure proportional to cot E", "dE = -TX cot E",
-               lambda a, e: (_zero(e), -1.0 / jnp.tan(e))),
+               lambda a, e, xp: (_zero(e, xp), -1.0 / xp.tan(e))),
         # Centring errors of the azimuth circle: TPOINT writes dA_S = +ACEC cos A_S and
         # dA_S = +ACES sin A_S; with A = pi - A_S and dA = -dA_S they become +cos A, -sin A.
         _altaz("ACEC", "azimuth encoder centring error, cosine component",
                "dA_S = +ACEC cos A_S, i.e. dA = +ACEC cos A (A from North)",
-               lambda a, e: (jnp.cos(a), _zero(e))),
+               lambda a, e, xp: (xp.cos(a), _zero(e, xp))),
         _altaz("ACES", "azimuth encoder centring error, sine component",
                "dA_S = +ACES sin A_S, i.e. dA = -ACES sin A (A from North)",
-               lambda a, e: (-jnp.sin(a), _zero(e))),
+               lambda a, e, xp: (-xp.sin(a), _zero(e, xp))),
         _altaz("ECEC", "elevation encoder centring error, cosine component",
-               "dE = +ECEC cos E", lambda a, e: (_zero(e), jnp.cos(e))),
+               "dE = +ECEC cos E", lambda a, e, xp: (_zero(e, xp), xp.cos(e))),
         _altaz("ECES", "elevation encoder centring error, sine component",
-               "dE = +ECES sin E", lambda a, e: (_zero(e), jnp.sin(e))),
+               "dE = +ECES sin E", lambda a, e, xp: (_zero(e, xp), xp.sin(e))),
     )
 }  # fmt: skip
 #: TPOINT's further alt-az terms, kept out of ``--terms auto``'s candidates (each repeats a
@@ -123,13 +126,13 @@ ALTAZ_EXTRA_TERMS: dict[str, TpointTerm] = {
     t.name: t
     for t in (
         _altaz("TX10", "tube flexure proportional to cot E (TPOINT's TX10, as TX)",
-               "dE = -TX10 cot E", lambda a, e: (_zero(e), -1.0 / jnp.tan(e))),
+               "dE = -TX10 cot E", lambda a, e, xp: (_zero(e, xp), -1.0 / xp.tan(e))),
         _altaz("NRX", "Nasmyth rotator displacement, horizontal",
                "dA = +NRX, dE = -NRX sin E (dA_S = -NRX)",
-               lambda a, e: (_one(e), -jnp.sin(e))),
+               lambda a, e, xp: (_one(e, xp), -xp.sin(e))),
         _altaz("NRY", "Nasmyth rotator displacement, vertical",
                "dA = +NRY tan E, dE = +NRY cos E (dA_S = -NRY tan E)",
-               lambda a, e: (jnp.tan(e), jnp.cos(e))),
+               lambda a, e, xp: (xp.tan(e), xp.cos(e))),
     )
 }  # fmt: skip
 #: every alt-az term by name (the two tables above); see :func:`lookup` for all terms
