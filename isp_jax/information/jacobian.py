@@ -16,6 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from isp_jax.runtime.caches import bounded_cache
+from isp_jax.runtime.compile_options import small_program_jit
 from isp_jax.runtime.kept import kept_program
 
 __all__ = ["weighted_whitened", "traced_jacobian", "jacobian_fn", "jacobian", "linearised_fn"]
@@ -50,17 +52,21 @@ def jacobian_fn(residual_fn):
     return traced_jacobian(residual_fn)
 
 
-@kept_program("linearised", maxsize=256)
+@bounded_cache(256)  # as many as the residual functions kept
 def linearised_fn(residual_fn):
     """Jitted ``(theta, data, weights) -> (weighted whitened, its Jacobian)`` of
     ``residual_fn``, made once per function: everything a linear model's fit needs
-    (:mod:`isp_jax.fitting.single`), in one program."""
+    (:mod:`isp_jax.fitting.single`), in one program.
+
+    Not a kept (exported) program: calling an exported program on the CPU initialises
+    JAX's LAPACK, which imports scipy.linalg, and this program has no LAPACK call; its
+    trace is short and JAX's persistent cache keeps its compilation."""
     fn = weighted_whitened(residual_fn)
 
     def linearised(theta, data, weights):
         return fn(theta, (data, weights)), jax.jacfwd(fn)(theta, (data, weights))
 
-    return linearised
+    return small_program_jit(linearised)
 
 
 def jacobian(problem, theta, *, sigma=None, weights=None) -> np.ndarray:
