@@ -12,8 +12,7 @@ from isp_jax.models.tpoint.terms import lookup
 from isp_jax.selection.auto import flag_outliers, plan
 from isp_jax.selection.selection import (
     _gain_is_real,
-    _gains_may_be_real,
-    _loo_errors,
+    _loo_trials,
     _solve,
     _trial_scores,
     bic,
@@ -151,25 +150,27 @@ def test_trial_scores_of_a_step_equal_refitting_each_candidate(run):
 
 
 def test_the_stopping_rule_of_all_candidates_at_once_keeps_every_one_the_exact_rule_keeps(run):
-    """The vectorised prefilter (rank-one errors, a slack) never drops a candidate that
-    the exact rule (a refit with it) passes; with the slack at 0 the two agree."""
+    """The vectorised prefilter (rank-one errors, a slack), compiled and in numpy, never
+    drops a candidate that the exact rule (a refit with it) passes, and here agrees."""
     names = ["IA", "IE"]
     pool = list(candidate_terms("altaz", 3, products=False)[2:])
     matrix, target = design(run, names)
     extra, _ = design(run, pool)
     old = _solve(matrix, target)
-    values, errors = _trial_scores(old[1], old[0], extra, "loo")
-    finite = np.isfinite(values)
-    old_errors = _loo_errors(old[1], old[0])
     for threshold in (0.0, 1.0, 2.5):
-        fast = _gains_may_be_real(old_errors, errors, np.full(len(pool), threshold))
+        thresholds = np.full(len(pool), threshold)
+        values, fast = _trial_scores(old[1], old[0], extra, "loo", thresholds)
+        plain_values, plain = _loo_trials(old[1], old[0], extra, thresholds)
+        np.testing.assert_allclose(values, plain_values, rtol=1e-12)
+        finite = np.isfinite(values)
         exact = [
             finite[k] and _gain_is_real(old, _solve(np.column_stack([matrix, extra[:, k]]),
                                                     target), threshold)
             for k in range(len(pool))
         ]  # fmt: skip
         assert np.all(fast[finite] >= np.asarray(exact)[finite])
-        assert 0 < np.sum(exact) and np.sum(fast[finite]) == np.sum(exact)
+        assert 0 < np.sum(exact) and np.sum(fast[finite]) == np.sum(exact) == np.sum(
+            plain[finite])  # fmt: skip
 
 
 def test_each_default_addition_passes_its_stopping_rule(run):

@@ -70,6 +70,7 @@ from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.models.tpoint.harmonics import harmonic_names
 from isp_jax.models.tpoint.terms import STANDARD_TERMS, lookup
 from isp_jax.pointing.problem import term_columns
+from isp_jax.runtime.caches import bounded_cache
 from isp_jax.units import ARCSEC
 
 __all__ = [
@@ -161,7 +162,7 @@ def _solve(matrix, target):
     return residual, q
 
 
-def _loo_errors(q, e, u=None):
+def _loo_errors(q, e, u=None, xp=np):
     """Per-star squared LOO errors ``|(I - B_i)^-1 e_i|^2`` (module docstring).
 
     With ``u`` (2n x K, orthonormal to ``q``, unit columns) the errors of each of the K
@@ -170,7 +171,7 @@ def _loo_errors(q, e, u=None):
     """
     n = e.size // 2
     qa, qe = q[:n], q[n:]
-    b11, b22, b12 = np.sum(qa * qa, 1), np.sum(qe * qe, 1), np.sum(qa * qe, 1)
+    b11, b22, b12 = xp.sum(qa * qa, 1), xp.sum(qe * qe, 1), xp.sum(qa * qe, 1)
     if u is not None:
         e = e[:, None] - u * (u.T @ e)[None, :]
         ua, ue = u[:n], u[n:]
@@ -258,30 +259,50 @@ def _record(path, action, term, names, matrix, target, value):
     })  # fmt: skip
 
 
-def _directions(q, pool_matrix):
+def _directions(q, pool_matrix, xp=np):
     """Each pool column orthogonalised against the model's ``Q`` and normalised, and
     whether it is independent of the model (a rank-one update per candidate)."""
     u = pool_matrix - q @ (q.T @ pool_matrix)
-    size, scale = np.linalg.norm(u, axis=0), np.linalg.norm(pool_matrix, axis=0)
-    independent = size > 1e-9 * np.maximum(scale, 1.0)
-    u = u / np.where(independent, size, 1.0)
-    return u, independent
+    size, scale = xp.linalg.norm(u, axis=0), xp.linalg.norm(pool_matrix, axis=0)
+    independent = size > 1e-9 * xp.maximum(scale, 1.0)
+    return u / xp.where(independent, size, 1.0), independent
 
 
-def _trial_scores(q, e, pool_matrix, score):
+def _loo_trials(q, e, pool_matrix, thresholds, xp=np):
+    """The LOO scores of the current model plus each pool column, and whether each
+    passes the stopping rule's prefilter (:func:`_gains_may_be_real`): one pass over the
+    pool (written once for numpy and ``jax.numpy``; :func:`_loo_trial_program`)."""
+    u, independent = _directions(q, pool_matrix, xp)
+    errors = _loo_errors(q, e, u, xp)
+    values = xp.sqrt(xp.mean(errors, axis=0))
+    passes = _gains_may_be_real(_loo_errors(q, e, None, xp), errors, thresholds, xp)
+    return xp.where(independent & xp.isfinite(values), values, xp.inf), passes
+
+
+@bounded_cache(1)
+def _loo_trial_program():
+    """:func:`_loo_trials` as one compiled program (the runtime layer's
+    :func:`~isp_jax.runtime.compile_options.small_program_jit`): the pool's few dozen
+    elementwise passes fused into one, once per model size."""
+    import jax.numpy as jnp
+
+    from isp_jax.runtime.compile_options import small_program_jit
+
+    return small_program_jit(lambda q, e, pool, thr: _loo_trials(q, e, pool, thr, jnp))
+
+
+def _trial_scores(q, e, pool_matrix, score, thresholds=None):
     """The score of the current model plus each pool column, in one rank-one update, and
-    (``"loo"``) the per-star squared LOO errors of each ``(n, K)``."""
-    u, independent = _directions(q, pool_matrix)
-    errors = None
+    (``"loo"`` with ``thresholds``) whether each may pass the stopping rule."""
     if score == "loo":
-        with np.errstate(divide="ignore", invalid="ignore"):
-            errors = _loo_errors(q, e, u)
-            values = np.sqrt(np.mean(errors, axis=0))
-    else:
-        n_res, m = e.size, q.shape[1] + 1
-        rss = np.maximum(e @ e - (u.T @ e) ** 2, np.finfo(float).tiny)
-        values = n_res * np.log(rss / n_res) + m * np.log(n_res)
-    return np.where(independent & np.isfinite(values), values, np.inf), errors
+        thr = np.zeros(pool_matrix.shape[1]) if thresholds is None else thresholds
+        values, passes = _loo_trial_program()(q, e, pool_matrix, np.asarray(thr, float))
+        return np.array(values), np.asarray(passes)
+    u, independent = _directions(q, pool_matrix)
+    n_res, m = e.size, q.shape[1] + 1
+    rss = np.maximum(e @ e - (u.T @ e) ** 2, np.finfo(float).tiny)
+    values = n_res * np.log(rss / n_res) + m * np.log(n_res)
+    return np.where(independent & np.isfinite(values), values, np.inf), None
 
 
 def _gain_is_real(old, new, threshold_se):
@@ -295,13 +316,12 @@ def _gain_is_real(old, new, threshold_se):
 _PREFILTER_SLACK = 1e-6
 
 
-def _gains_may_be_real(old_errors, errors, thresholds):
+def _gains_may_be_real(old_errors, errors, thresholds, xp=np):
     """:func:`_gain_is_real` of every candidate at once (rank-one errors), with a slack."""
-    with np.errstate(invalid="ignore"):
-        diff = old_errors[:, None] - errors
-        se = diff.std(axis=0, ddof=1) / np.sqrt(diff.shape[0])
-        return diff.mean(axis=0) > thresholds * se - _PREFILTER_SLACK * (se + np.abs(
-            diff).mean(axis=0))  # fmt: skip
+    diff = old_errors[:, None] - errors
+    se = xp.std(diff, axis=0, ddof=1) / np.sqrt(diff.shape[0])
+    slack = _PREFILTER_SLACK * (se + xp.mean(xp.abs(diff), axis=0))
+    return xp.mean(diff, axis=0) > thresholds * se - slack
 
 
 class _Search:
@@ -358,12 +378,10 @@ def _forward(search, names, pool, thresholds):
     """
     solved = search.solved(names)
     pool_matrix = search.pool_matrix if pool == search.pool else search.matrix(pool)
-    values, errors = _trial_scores(solved[1], solved[0], pool_matrix, search.score)
+    values, passes = _trial_scores(solved[1], solved[0], pool_matrix, search.score, thresholds)
     values[[k for k, c in enumerate(pool) if c in names]] = np.inf
     current = search.value_of(solved, len(names))
-    passes = np.ones(len(pool), bool)
-    if search.score == "loo":
-        passes = _gains_may_be_real(_loo_errors(solved[1], solved[0]), errors, thresholds)
+    passes = np.ones(len(pool), bool) if passes is None else passes
     for k in np.argsort(values, kind="stable")[:_TRIED]:
         if not values[k] < current:
             return None
