@@ -40,7 +40,8 @@ the largest disagreement between the two answers, in the unit the row states):
   AuxTel run of 2022-04-06 (the eight standard terms, the verdict, and the exact
   leave-one-star-out RMS of the same terms; the median of ``repeats`` calls after one
   warm-up) against katpoint's ``PointingModel.fit`` of its standard terms P1, P3-P8 on
-  the same stars (``experiments/katpoint_fit_script.py``). agree: |Δ sky RMS| arcsec.
+  the same stars (``experiments/katpoint_fit_script.py``). agree: |Δ sky RMS| arcsec of
+  the same seven terms (katpoint's P1, P3-P8 span IA, IE, NPAE, CA, AN, AW, TF).
 - ``pointing_cli_warm``: the whole process ``isp-jax fit RUN.dat --out D`` (report and
   figures, a filled compile cache) against the whole process of the katpoint script
   (reads the run, fits, writes the model), each the median of ``cli_runs`` processes
@@ -630,17 +631,29 @@ def bench_pointing_fit(repeats: int) -> dict:
     (result, _, loo), _ = timed(ours)
     isp_s = best_of(ours, repeats)
     peer_rms = float(np.sqrt(np.mean(r_az**2 + r_el**2)))
-    isp_rms = result.fit_json["sky_rms_arcsec"]
-    return {"pointing_fit_repeat": row(isp_s, peer_s, abs(isp_rms - peer_rms),
-                                       agree_unit="|d sky RMS| arcsec (8 vs 7 terms)",
-                                       loo_rms_arcsec=loo, terms=list(result.fit.names))}
+    return {"pointing_fit_repeat": row(isp_s, peer_s, abs(_katpoint_span_rms() - peer_rms),
+                                       agree_unit=AGREE_POINTING, loo_rms_arcsec=loo,
+                                       terms=list(result.fit.names))}  # fmt: skip
+
+
+#: katpoint's P1, P3-P8 span TPOINT's IA, CA, NPAE, AN, AW, IE, TF: the fits compared
+KATPOINT_SPAN = "IA,IE,NPAE,CA,AN,AW,TF"
+AGREE_POINTING = "|d sky RMS| arcsec, the same 7 terms (katpoint at the raw position)"
+
+
+def _katpoint_span_rms() -> float:
+    """isp_jax's sky RMS of the terms katpoint fits (not timed)."""
+    import isp_jax
+
+    return isp_jax.calibrate(str(POINTING_RUN), terms=KATPOINT_SPAN).fit_json["sky_rms_arcsec"]
 
 
 def _pointing_cli(out_dir: Path, cache_dir: Path) -> float:
     env = os.environ | {"ISP_JAX_CACHE_DIR": str(cache_dir)}
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "isp_jax", "fit", str(POINTING_RUN), "--out",
-                    str(out_dir), "--quiet"], env=env, capture_output=True, check=False)  # fmt: skip
+    command = [sys.executable, "-m", "isp_jax", "fit", str(POINTING_RUN), "--out", str(out_dir),
+               "--quiet"]  # fmt: skip
+    subprocess.run(command, env=env, capture_output=True, check=False)
     return time.perf_counter() - t0
 
 
@@ -660,13 +673,11 @@ def bench_pointing_cli(runs: int) -> dict:
         for i in range(runs):
             ours.append(_pointing_cli(tmp / f"ours{i}", tmp / "cache"))
             peer.append(_katpoint_cli(tmp / f"peer{i}"))
-        fitted = json.loads((tmp / "ours0" / "fit.json").read_text(encoding="utf-8"))
         kat = json.loads((tmp / "peer0" / "model.json").read_text(encoding="utf-8"))
-    isp_rms = fitted["sky_rms_arcsec"]
     return {"pointing_cli_warm": row(float(np.median(ours)), float(np.median(peer)),
-                                     abs(isp_rms - kat["sky_rms_arcsec"]),
-                                     agree_unit="|d sky RMS| arcsec (8 vs 7 terms)",
-                                     runs=runs, all_s=ours, peer_all_s=peer)}  # fmt: skip
+                                     abs(_katpoint_span_rms() - kat["sky_rms_arcsec"]),
+                                     agree_unit=AGREE_POINTING, runs=runs, all_s=ours,
+                                     peer_all_s=peer)}  # fmt: skip
 
 
 # ------------------------------------------------------------------ table and main
