@@ -279,6 +279,10 @@ def _loo_trials(q, e, pool_matrix, thresholds, xp=np):
     return xp.where(independent & xp.isfinite(values), values, xp.inf), passes
 
 
+#: model sizes padded to a multiple of this share one compiled trial program
+_Q_BUCKET = 8
+
+
 @bounded_cache(1)
 def _loo_trial_program():
     """:func:`_loo_trials` as one compiled program (the runtime layer's
@@ -296,7 +300,11 @@ def _trial_scores(q, e, pool_matrix, score, thresholds=None):
     (``"loo"`` with ``thresholds``) whether each may pass the stopping rule."""
     if score == "loo":
         thr = np.zeros(pool_matrix.shape[1]) if thresholds is None else thresholds
-        values, passes = _loo_trial_program()(q, e, pool_matrix, np.asarray(thr, float))
+        # Q padded with zero columns to a multiple of _Q_BUCKET (the same projections and
+        # blocks): one compiled program per bucket, not one per model size
+        padded = np.zeros((q.shape[0], -(-q.shape[1] // _Q_BUCKET) * _Q_BUCKET))
+        padded[:, : q.shape[1]] = q
+        values, passes = _loo_trial_program()(padded, e, pool_matrix, np.asarray(thr, float))
         return np.array(values), np.asarray(passes)
     u, independent = _directions(q, pool_matrix)
     n_res, m = e.size, q.shape[1] + 1
