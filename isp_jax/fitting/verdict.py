@@ -321,11 +321,10 @@ def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     freedom, at :data:`REFRESH_ALPHA` (one-sided; the held terms' own uncertainty is left
     out, which errs toward not trusted). Returns (reasons, notes): the failed check, and the
     check's numbers, a small dof and the sky coverage warning."""
-    from scipy import stats
-
     info = result.problem.meta.get("refresh")
     if not info:
         return [], ()
+    from scipy import stats  # here: scipy.stats costs every other fit 0.5-4 s of import
     notes = [info["coverage"]["warning"]] if (info.get("coverage") or {}).get("warning") else []
     problem = result.problem
     stars = (np.asarray(problem.channels) != "prior") & (np.asarray(problem.mask) > 0)
