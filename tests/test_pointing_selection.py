@@ -11,6 +11,8 @@ from isp_jax.io.modfile import read_mod, write_mod
 from isp_jax.models.tpoint.terms import lookup
 from isp_jax.selection.auto import flag_outliers, plan
 from isp_jax.selection.selection import (
+    _gain_is_real,
+    _loo_trials,
     _solve,
     _trial_scores,
     bic,
@@ -142,9 +144,33 @@ def test_trial_scores_of_a_step_equal_refitting_each_candidate(run):
     extra, _ = design(run, pool)
     residual, q = _solve(matrix, target)
     for score, fn in (("loo", _brute_force_loo), ("bic", bic)):
-        got = _trial_scores(q, residual, extra, score)
+        got, _ = _trial_scores(q, residual, extra, score)
         want = [fn(np.column_stack([matrix, extra[:, k]]), target) for k in range(len(pool))]
         np.testing.assert_allclose(got, want, rtol=1e-9, err_msg=score)
+
+
+def test_the_stopping_rule_of_all_candidates_at_once_keeps_every_one_the_exact_rule_keeps(run):
+    """The vectorised prefilter (rank-one errors, a slack), compiled and in numpy, never
+    drops a candidate that the exact rule (a refit with it) passes, and here agrees."""
+    names = ["IA", "IE"]
+    pool = list(candidate_terms("altaz", 3, products=False)[2:])
+    matrix, target = design(run, names)
+    extra, _ = design(run, pool)
+    old = _solve(matrix, target)
+    for threshold in (0.0, 1.0, 2.5):
+        thresholds = np.full(len(pool), threshold)
+        values, fast = _trial_scores(old[1], old[0], extra, "loo", thresholds)
+        plain_values, plain = _loo_trials(old[1], old[0], extra, thresholds)
+        np.testing.assert_allclose(values, plain_values, rtol=1e-12)
+        finite = np.isfinite(values)
+        exact = [
+            finite[k] and _gain_is_real(old, _solve(np.column_stack([matrix, extra[:, k]]),
+                                                    target), threshold)
+            for k in range(len(pool))
+        ]  # fmt: skip
+        assert np.all(fast[finite] >= np.asarray(exact)[finite])
+        assert 0 < np.sum(exact) and np.sum(fast[finite]) == np.sum(exact) == np.sum(
+            plain[finite])  # fmt: skip
 
 
 def test_each_default_addition_passes_its_stopping_rule(run):

@@ -70,6 +70,7 @@ from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.models.tpoint.harmonics import harmonic_names
 from isp_jax.models.tpoint.terms import STANDARD_TERMS, lookup
 from isp_jax.pointing.problem import term_columns
+from isp_jax.runtime.caches import bounded_cache
 from isp_jax.units import ARCSEC
 
 __all__ = [
@@ -161,7 +162,7 @@ def _solve(matrix, target):
     return residual, q
 
 
-def _loo_errors(q, e, u=None):
+def _loo_errors(q, e, u=None, xp=np):
     """Per-star squared LOO errors ``|(I - B_i)^-1 e_i|^2`` (module docstring).
 
     With ``u`` (2n x K, orthonormal to ``q``, unit columns) the errors of each of the K
@@ -170,7 +171,7 @@ def _loo_errors(q, e, u=None):
     """
     n = e.size // 2
     qa, qe = q[:n], q[n:]
-    b11, b22, b12 = np.sum(qa * qa, 1), np.sum(qe * qe, 1), np.sum(qa * qe, 1)
+    b11, b22, b12 = xp.sum(qa * qa, 1), xp.sum(qe * qe, 1), xp.sum(qa * qe, 1)
     if u is not None:
         e = e[:, None] - u * (u.T @ e)[None, :]
         ua, ue = u[:n], u[n:]
@@ -249,27 +250,67 @@ def _score_fn(score: str):
 
 
 def _record(path, action, term, names, matrix, target, value):
+    solved = _solve(matrix, target)  # loo_rms and sky_rms of one factorisation
+    loo = float("inf") if solved is None else float(np.sqrt(np.mean(_loo_errors(*solved[::-1]))))
+    sky = float("inf") if solved is None else float(np.sqrt(2.0 * np.mean(solved[0] ** 2)))
     path.append({
         "step": len(path), "action": action, "term": term, "n_terms": len(names),
-        "score": value, "loo_rms_arcsec": loo_rms(matrix, target),
-        "sky_rms_arcsec": sky_rms(matrix, target),
+        "score": value, "loo_rms_arcsec": loo, "sky_rms_arcsec": sky,
     })  # fmt: skip
 
 
-def _trial_scores(q, e, pool_matrix, score):
-    """The score of the current model plus each pool column, in one rank-one update."""
+def _directions(q, pool_matrix, xp=np):
+    """Each pool column orthogonalised against the model's ``Q`` and normalised, and
+    whether it is independent of the model (a rank-one update per candidate)."""
     u = pool_matrix - q @ (q.T @ pool_matrix)
-    size, scale = np.linalg.norm(u, axis=0), np.linalg.norm(pool_matrix, axis=0)
-    independent = size > 1e-9 * np.maximum(scale, 1.0)
-    u = u / np.where(independent, size, 1.0)
+    size, scale = xp.linalg.norm(u, axis=0), xp.linalg.norm(pool_matrix, axis=0)
+    independent = size > 1e-9 * xp.maximum(scale, 1.0)
+    return u / xp.where(independent, size, 1.0), independent
+
+
+def _loo_trials(q, e, pool_matrix, thresholds, xp=np):
+    """The LOO scores of the current model plus each pool column, and whether each
+    passes the stopping rule's prefilter (:func:`_gains_may_be_real`): one pass over the
+    pool (written once for numpy and ``jax.numpy``; :func:`_loo_trial_program`)."""
+    u, independent = _directions(q, pool_matrix, xp)
+    errors = _loo_errors(q, e, u, xp)
+    values = xp.sqrt(xp.mean(errors, axis=0))
+    passes = _gains_may_be_real(_loo_errors(q, e, None, xp), errors, thresholds, xp)
+    return xp.where(independent & xp.isfinite(values), values, xp.inf), passes
+
+
+#: model sizes padded to a multiple of this share one compiled trial program
+_Q_BUCKET = 8
+
+
+@bounded_cache(1)
+def _loo_trial_program():
+    """:func:`_loo_trials` as one compiled program (the runtime layer's
+    :func:`~isp_jax.runtime.compile_options.small_program_jit`): the pool's few dozen
+    elementwise passes fused into one, once per model size."""
+    import jax.numpy as jnp
+
+    from isp_jax.runtime.compile_options import small_program_jit
+
+    return small_program_jit(lambda q, e, pool, thr: _loo_trials(q, e, pool, thr, jnp))
+
+
+def _trial_scores(q, e, pool_matrix, score, thresholds=None):
+    """The score of the current model plus each pool column, in one rank-one update, and
+    (``"loo"`` with ``thresholds``) whether each may pass the stopping rule."""
     if score == "loo":
-        with np.errstate(divide="ignore", invalid="ignore"):
-            values = np.sqrt(np.mean(_loo_errors(q, e, u), axis=0))
-    else:
-        n_res, m = e.size, q.shape[1] + 1
-        rss = np.maximum(e @ e - (u.T @ e) ** 2, np.finfo(float).tiny)
-        values = n_res * np.log(rss / n_res) + m * np.log(n_res)
-    return np.where(independent & np.isfinite(values), values, np.inf)
+        thr = np.zeros(pool_matrix.shape[1]) if thresholds is None else thresholds
+        # Q padded with zero columns to a multiple of _Q_BUCKET (the same projections and
+        # blocks): one compiled program per bucket, not one per model size
+        padded = np.zeros((q.shape[0], -(-q.shape[1] // _Q_BUCKET) * _Q_BUCKET))
+        padded[:, : q.shape[1]] = q
+        values, passes = _loo_trial_program()(padded, e, pool_matrix, np.asarray(thr, float))
+        return np.array(values), np.asarray(passes)
+    u, independent = _directions(q, pool_matrix)
+    n_res, m = e.size, q.shape[1] + 1
+    rss = np.maximum(e @ e - (u.T @ e) ** 2, np.finfo(float).tiny)
+    values = n_res * np.log(rss / n_res) + m * np.log(n_res)
+    return np.where(independent & np.isfinite(values), values, np.inf), None
 
 
 def _gain_is_real(old, new, threshold_se):
@@ -278,20 +319,63 @@ def _gain_is_real(old, new, threshold_se):
     return diff.mean() > threshold_se * diff.std(ddof=1) / np.sqrt(diff.size)
 
 
-class _Search:
-    """The columns of a run's candidates and the scores of term lists (module docstring)."""
+#: the stopping rule is first applied to every candidate at once with the rank-one errors
+#: and this slack, then exactly to the few that pass (the two differ by rounding only)
+_PREFILTER_SLACK = 1e-6
 
-    def __init__(self, columns, target, score):
-        self.columns, self.target, self.score, self.fn = columns, target, score, _score_fn(score)
+
+def _gains_may_be_real(old_errors, errors, thresholds, xp=np):
+    """:func:`_gain_is_real` of every candidate at once (rank-one errors), with a slack."""
+    diff = old_errors[:, None] - errors
+    se = xp.std(diff, axis=0, ddof=1) / np.sqrt(diff.shape[0])
+    slack = _PREFILTER_SLACK * (se + xp.mean(xp.abs(diff), axis=0))
+    return xp.mean(diff, axis=0) > thresholds * se - slack
+
+
+class _Search:
+    """The columns of a run's candidates and the scores of term lists (module docstring).
+
+    The columns are stacked once into one matrix; a term list is a selection of its
+    columns, and the pool's matrix is built once per search.
+    """
+
+    def __init__(self, columns, target, score, pool=()):
+        names = list(columns)
+        stacked = np.stack([columns[n] for n in names], axis=1)
+        self._set(names, stacked, target, score, pool)
+
+    def _set(self, names, stacked, target, score, pool):
+        self.names = {n: k for k, n in enumerate(names)}
+        self.stacked = stacked
+        self.target, self.score, self.fn = target, score, _score_fn(score)
+        self.pool = list(pool)
+        self.pool_matrix = self.matrix(self.pool) if self.pool else None
+
+    def rows(self, keep) -> _Search:
+        """The same search on the rows ``keep`` (a star left out)."""
+        other = object.__new__(_Search)
+        other._set(list(self.names), self.stacked[keep], self.target[keep], self.score,
+                   self.pool)  # fmt: skip
+        return other
 
     def matrix(self, names):
-        return np.stack([self.columns[n] for n in names], axis=1)
+        return self.stacked[:, [self.names[n] for n in names]]
 
     def value(self, names):
         return self.fn(self.matrix(names), self.target)
 
     def solved(self, names):
         return _solve(self.matrix(names), self.target)
+
+    def value_of(self, solved, n_terms):
+        """The score of a solved model (:func:`_solve`'s pair) of ``n_terms`` terms."""
+        if solved is None:
+            return float("inf")
+        e, q = solved
+        if self.score == "loo":
+            return float(np.sqrt(np.mean(_loo_errors(q, e))))
+        n_res = self.target.size
+        return float(n_res * np.log(np.sum(e**2) / n_res) + n_terms * np.log(n_res))
 
 
 def _forward(search, names, pool, thresholds):
@@ -301,17 +385,21 @@ def _forward(search, names, pool, thresholds):
     docstring); candidates are tried best score first among those that lower the score.
     """
     solved = search.solved(names)
-    values = _trial_scores(solved[1], solved[0], search.matrix(pool), search.score)
+    pool_matrix = search.pool_matrix if pool == search.pool else search.matrix(pool)
+    values, passes = _trial_scores(solved[1], solved[0], pool_matrix, search.score, thresholds)
     values[[k for k, c in enumerate(pool) if c in names]] = np.inf
-    current = search.value(names)
+    current = search.value_of(solved, len(names))
+    passes = np.ones(len(pool), bool) if passes is None else passes
     for k in np.argsort(values, kind="stable")[:_TRIED]:
         if not values[k] < current:
             return None
+        if not passes[k]:
+            continue
         new = [*names, pool[k]]
         new_solved = search.solved(new)
         if new_solved is None:  # the rank test of _solve may refuse one
             continue
-        value = search.fn(search.matrix(new), search.target)
+        value = search.value_of(new_solved, len(new))
         if not value < current:
             continue
         if search.score == "loo" and not _gain_is_real(solved, new_solved, thresholds[k]):
@@ -391,9 +479,13 @@ def _thresholds(pool, threshold_se, harmonic_threshold_se):
 
 
 def _select(columns, target, base, pool, *, score, threshold_se, max_terms, order, products,
-            harmonic_threshold_se=None):  # fmt: skip
-    search = _Search(columns, target, score)
-    thresholds, harmonic_se = _thresholds(pool, threshold_se, harmonic_threshold_se)
+            harmonic_threshold_se=None, search=None, thresholds=None):  # fmt: skip
+    """The stepwise search (module docstring); ``search`` and ``thresholds`` when the
+    caller has them already (:func:`nested_loo_rms`: one per left-out star)."""
+    search = _Search(columns, target, score, pool) if search is None else search
+    if thresholds is None:
+        thresholds = _thresholds(pool, threshold_se, harmonic_threshold_se)
+    thresholds, harmonic_se = thresholds
     cap = max_terms or max(len(base) + 1, target.size // 6)
     names, path = list(base), []
     current = search.value(names)
@@ -443,15 +535,17 @@ def nested_loo_rms(
     predicts that star. n selections: an experiment's score, not the CLI's."""
     base, pool, columns, target = _prepare(run, base, candidates, order, products)
     n = target.size // 2
+    search = _Search(columns, target, score, pool)
+    thresholds = _thresholds(pool, threshold_se, harmonic_threshold_se)
     errors = []
     for i in range(n):
         keep = np.ones(2 * n, bool)
         keep[[i, n + i]] = False
-        chosen = _select({k: v[keep] for k, v in columns.items()}, target[keep], base, pool,
-                         score=score, threshold_se=threshold_se, max_terms=max_terms,
-                         order=order, products=products,
-                         harmonic_threshold_se=harmonic_threshold_se)  # fmt: skip
-        matrix = np.stack([columns[c] for c in chosen.names], axis=1)
+        chosen = _select(None, target[keep], base, pool, score=score,
+                         threshold_se=threshold_se, max_terms=max_terms, order=order,
+                         products=products, search=search.rows(keep),
+                         thresholds=thresholds)  # fmt: skip
+        matrix = search.matrix(chosen.names)
         theta = np.linalg.lstsq(matrix[keep], target[keep], rcond=None)[0]
         left = target[[i, n + i]] - matrix[[i, n + i]] @ theta
         errors.append(left @ left)
