@@ -126,3 +126,47 @@ def harmonic_names(mount: str = "altaz", *, order: int = 3) -> tuple[str, ...]:
         for n in range(1, order + 1)
         for fn in "SC"
     )
+
+
+def _parse(name: str, mount: str):
+    """``(result, [(is_sine, coordinate letter, multiple), ...])`` of a harmonic name."""
+    match = HARMONIC_PATTERN.get(mount, HARMONIC_PATTERN["altaz"]).match(name.upper())
+    result, body = match.groups()
+    return result, [(fn == "S", c, int(m or 1)) for fn, c, m in _FACTOR.findall(body)]
+
+
+def harmonic_corrections(values_arcsec, names, x, y, mount: str = "altaz"):
+    """The summed ``(dX, dY)`` of the harmonics ``names`` at ``(x, y)``, evaluated together.
+
+    The same sum as adding each :func:`harmonic_term`'s basis times its value, in a few
+    array operations over the harmonics instead of a few per harmonic: a model of many
+    harmonics (a regularised sky model has hundreds) then traces and compiles in the time
+    of a small one. A missing second factor is ``cos(0 x) = 1``.
+    """
+    import numpy as np
+
+    x, y = jnp.broadcast_arrays(jnp.asarray(x, dtype=jnp.float64),
+                                jnp.asarray(y, dtype=jnp.float64))  # fmt: skip
+    parsed = [_parse(n, mount) for n in names]
+    coords = jnp.stack([x, y, jnp.pi / 2 - y])  # the letters A/H, E/D, Z
+    slot = {"A": 0, "H": 0, "E": 1, "D": 1, "Z": 2}
+    values = jnp.asarray(values_arcsec, dtype=jnp.float64)
+    product = jnp.ones((len(names), *x.shape))
+    for position in (0, 1):
+        factors = [f[position] if len(f) > position else (False, "A", 0) for _, f in parsed]
+        sine = np.array([s for s, _, _ in factors])[:, None]
+        which = np.array([slot[c] for _, c, _ in factors])
+        multiple = np.array([m for _, _, m in factors], dtype=np.float64)
+        angle = multiple.reshape(-1, *([1] * x.ndim)) * coords[which]
+        product = product * jnp.where(sine.reshape(-1, *([1] * x.ndim)), jnp.sin(angle),
+                                      jnp.cos(angle))  # fmt: skip
+
+    def weighted(letters, sign=1.0):
+        w = np.array([sign if r in letters else 0.0 for r, _ in parsed])
+        return jnp.tensordot(values * w, product, axes=1)
+
+    d_x = weighted("AH")
+    if any(r in "SX" for r, _ in parsed):
+        d_x = d_x + weighted("SX") / jnp.cos(y)
+    d_y = weighted("ED") + weighted("Z", -1.0)
+    return d_x, d_y

@@ -35,11 +35,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import jax.numpy as jnp
+import numpy as np
 
 from isp_jax.errors import InputError
 from isp_jax.models.tpoint.drift import drift_term, split_drift
 from isp_jax.models.tpoint.equatorial_terms import DEFAULT_EQUAT_TERMS, EQUAT_TERMS
-from isp_jax.models.tpoint.harmonics import harmonic_term
+from isp_jax.models.tpoint.harmonics import harmonic_corrections, harmonic_term
 from isp_jax.models.tpoint.term_base import TpointTerm
 from isp_jax.units import ARCSEC
 
@@ -215,7 +216,15 @@ def corrections(values_arcsec, names: Sequence[str], az_rad, el_rad, *, mount="a
     """
     d_x = jnp.zeros_like(jnp.asarray(el_rad, dtype=jnp.float64))
     d_y = d_x
+    # the generic harmonics together, in a few array operations (a sky model has hundreds)
+    harmonic = [k for k, n in enumerate(names) if harmonic_term(n, mount) is not None]
+    if harmonic:
+        h_x, h_y = harmonic_corrections(jnp.asarray(values_arcsec)[np.asarray(harmonic)],
+                                        [names[k] for k in harmonic], az_rad, el_rad, mount)
+        d_x, d_y = d_x + h_x, d_y + h_y
     for k, name in enumerate(names):
+        if k in set(harmonic):
+            continue
         basis_x, basis_y = lookup(name, mount).basis(az_rad, el_rad, latitude_rad)
         d_x = d_x + values_arcsec[k] * basis_x
         d_y = d_y + values_arcsec[k] * basis_y

@@ -1,0 +1,218 @@
+"""Choosing a pointing model among methods, and scoring the choice out of sample.
+
+The methods (:data:`METHODS`), each a procedure from a set of training stars to a
+prediction of other stars:
+
+- ``standard``: the mount's standard terms, least squares;
+- ``smooth``: the regularised sky model (:mod:`isp_jax.selection.sky_model`), REML and
+  outlier clipping redone on the training stars;
+- ``fdr``: the staged FDR forward selection (:mod:`isp_jax.selection.fdr`), then least
+  squares;
+- ``stepwise``: the stepwise LOO selection of :mod:`isp_jax.selection.selection`, then
+  least squares.
+
+**The choice** (:func:`choose`, ``--terms auto``): each method is scored by an inner
+cross-validation on the given stars, :data:`INNER_FOLDS` folds (star j in fold j mod K),
+every method's own tuning redone inside each fold. The method with the lowest mean squared
+error wins, but another method replaces the standard terms only when it beats them by
+more than one standard error of the per-star paired difference (the one-standard-error
+rule of cross-validation, Hastie, Tibshirani & Friedman, *Elements of Statistical
+Learning*, 7.10): on a run where nothing beats them clearly, the standard terms are kept.
+
+**Scores** of any procedure (the choice included): :func:`nested_loo` leaves each star out,
+runs the whole procedure (the choice with its inner cross-validation) on the others and
+predicts it: no choice is made on the star it is scored on. :func:`leave_block_out` holds
+out :data:`BLOCKS` contiguous blocks in observation order (sky neighbours are time
+neighbours in these runs, so leave-one-out partly rewards interpolation). Both are on-sky
+RMS, arcsec.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from isp_jax._progress import progress
+
+__all__ = ["RunData", "run_data", "METHODS", "choose", "nested_loo", "leave_block_out",
+           "cross_validate", "INNER_FOLDS", "BLOCKS", "Choice"]  # fmt: skip
+
+#: folds of the inner cross-validation of the choice
+INNER_FOLDS = 5
+#: blocks of leave-block-out
+BLOCKS = 10
+
+
+@dataclass(frozen=True)
+class RunData:
+    """Every candidate column of a run: ``columns`` (the mount's default terms first, then the
+    other candidates of :func:`~isp_jax.selection.selection.candidate_terms`), their
+    ``names``, the harmonics among them, the on-sky offsets ``y``, the ``base`` of the
+    selections."""
+
+    names: tuple[str, ...]
+    standard: tuple[str, ...]
+    harmonics: tuple[str, ...]
+    columns: np.ndarray
+    y: np.ndarray
+    base: tuple[str, ...]
+    mount: str
+
+    @property
+    def n_stars(self) -> int:
+        return self.y.size // 2
+
+    def rows(self, stars) -> np.ndarray:
+        stars = np.asarray(stars, int)
+        return np.concatenate([stars, self.n_stars + stars])
+
+    def matrix(self, names, stars) -> np.ndarray:
+        index = {n: k for k, n in enumerate(self.names)}
+        return self.columns[np.ix_(self.rows(stars), [index[n] for n in names])]
+
+
+def run_data(run, *, base: Sequence[str] | None = None, order: int = 8) -> RunData:
+    """The :class:`RunData` of a run's fitted stars (harmonics up to multiple ``order``)."""
+    from isp_jax.models.tpoint.harmonics import harmonic_term
+    from isp_jax.models.tpoint.terms import MOUNT_DEFAULT_TERMS, lookup
+    from isp_jax.selection.selection import candidate_terms, design
+
+    mount = getattr(run, "mount", "altaz")
+    standard = tuple(MOUNT_DEFAULT_TERMS[mount])
+    others = tuple(c for c in candidate_terms(mount, order) if c not in standard)
+    harmonics = tuple(c for c in others if harmonic_term(c, mount) is not None)
+    if base is None:
+        base = ("IH", "ID") if mount == "equat" else ("IA", "IE")
+    base = tuple(lookup(b, mount).name for b in base)
+    names = standard + others  # the other standard terms: candidates of the selections
+    columns, y = design(run, names)
+    return RunData(names, standard, harmonics, columns, y, base, mount)
+
+
+Predictor = Callable[[np.ndarray], np.ndarray]
+
+
+def _least_squares(data: RunData, names, train) -> Predictor:
+    theta = np.linalg.lstsq(data.matrix(names, train), data.y[data.rows(train)], rcond=None)[0]
+    return lambda test: data.matrix(names, test) @ theta
+
+
+def fit_standard(data: RunData, train) -> tuple[Predictor, dict]:
+    return _least_squares(data, data.standard, train), {"terms": list(data.standard)}
+
+
+def fit_smooth(data: RunData, train) -> tuple[Predictor, dict]:
+    from isp_jax.selection.sky_model import fit_clipped, harmonic_orders
+
+    orders = harmonic_orders(data.harmonics)
+    x, z = data.matrix(data.standard, train), data.matrix(data.harmonics, train)
+    fit, kept = fit_clipped(x, z, orders, data.y[data.rows(train)])
+
+    def predict(test):
+        return data.matrix(data.standard, test) @ fit.b + data.matrix(data.harmonics, test) @ fit.c
+
+    return predict, {"fit": fit, "kept": kept}
+
+
+def _columns(data: RunData, train) -> dict:
+    sub = data.columns[data.rows(train)]
+    return {n: sub[:, k] for k, n in enumerate(data.names)}
+
+
+def fit_fdr(data: RunData, train) -> tuple[Predictor, dict]:
+    from isp_jax.selection.fdr import fdr_select, stages
+
+    pool = [n for n in data.names if n not in data.base]
+    chosen = fdr_select(_columns(data, train), data.y[data.rows(train)], data.base,
+                        stages(pool, data.mount))  # fmt: skip
+    return _least_squares(data, chosen.names, train), {"selection": chosen}
+
+
+def fit_stepwise(data: RunData, train) -> tuple[Predictor, dict]:
+    from isp_jax.selection.selection import DEFAULT_ORDER, _select
+
+    pool = [n for n in data.names if n not in data.base]
+    chosen = _select(_columns(data, train), data.y[data.rows(train)], data.base, pool,
+                     score="loo", threshold_se=1.0, max_terms=None, order=DEFAULT_ORDER,
+                     products=True)  # fmt: skip
+    return _least_squares(data, chosen.names, train), {"selection": chosen}
+
+
+#: the methods ``--terms auto`` chooses among, simplest first (module docstring)
+METHODS = {"standard": fit_standard, "fdr": fit_fdr, "stepwise": fit_stepwise,
+           "smooth": fit_smooth}  # fmt: skip
+
+
+def _errors(data: RunData, method, train, test) -> np.ndarray:
+    """Squared on-sky errors of ``test`` stars predicted by ``method`` fitted on ``train``."""
+    predict = method(data, train)[0]
+    e = data.y[data.rows(test)] - predict(test)
+    m = len(test)
+    return e[:m] ** 2 + e[m:] ** 2
+
+
+def cross_validate(data: RunData, method, stars, folds: int = INNER_FOLDS) -> np.ndarray:
+    """Per-star squared errors of ``method`` by ``folds``-fold cross-validation on ``stars``
+    (star j of ``stars`` in fold j mod ``folds``)."""
+    stars = np.asarray(stars, int)
+    out = np.empty(stars.size)
+    for k in range(folds):
+        held = np.arange(stars.size) % folds == k
+        if held.any():
+            out[held] = _errors(data, method, stars[~held], stars[held])
+    return out
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The chosen method and each method's inner cross-validation RMS (arcsec)."""
+
+    method: str
+    inner_rms_arcsec: dict
+
+
+def choose(data: RunData, stars=None, methods: Sequence[str] = tuple(METHODS),
+           folds: int = INNER_FOLDS) -> Choice:  # fmt: skip
+    """The method of ``methods`` chosen by inner cross-validation on ``stars`` (module
+    docstring)."""
+    stars = np.arange(data.n_stars) if stars is None else np.asarray(stars, int)
+    errors = {m: cross_validate(data, METHODS[m], stars, folds) for m in methods}
+    best = min(methods, key=lambda m: errors[m].mean())
+    if "standard" in methods and best != "standard":
+        diff = errors["standard"] - errors[best]
+        if not diff.mean() > diff.std(ddof=1) / np.sqrt(diff.size):
+            best = "standard"
+    return Choice(best, {m: float(np.sqrt(e.mean())) for m, e in errors.items()})
+
+
+def fit_auto(data: RunData, train) -> tuple[Predictor, dict]:
+    """The choice on ``train`` (:func:`choose`), then the chosen method fitted on it."""
+    choice = choose(data, train)
+    predict, info = METHODS[choice.method](data, train)
+    return predict, {**info, "choice": choice}
+
+
+def nested_loo(data: RunData, method, *, desc: str | None = None) -> float:
+    """On-sky RMS of ``method`` predicting each star from a fit without it (module docstring)."""
+    n = data.n_stars
+    errors = np.empty(n)
+    bar = progress(total=n, desc=desc or "nested leave-one-out", unit="star")
+    for i in range(n):
+        errors[i] = _errors(data, method, np.delete(np.arange(n), i), np.array([i]))[0]
+        bar.update()
+    bar.close()
+    return float(np.sqrt(errors.mean()))
+
+
+def leave_block_out(data: RunData, method, blocks: int = BLOCKS) -> float:
+    """On-sky RMS of ``method`` predicting each of ``blocks`` contiguous blocks of stars (in
+    observation order) from a fit to the others."""
+    n = data.n_stars
+    edges = np.linspace(0, n, min(blocks, n) + 1).round().astype(int)
+    errors = np.empty(n)
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        test = np.arange(lo, hi)
+        errors[lo:hi] = _errors(data, method, np.setdiff1d(np.arange(n), test), test)
+    return float(np.sqrt(errors.mean()))
