@@ -135,8 +135,12 @@ def calibrate(
         setup: the gimbal of a grid (built-in name, TOML file or ``Setup``).
         free, fixed: the terms to fit, and terms held at values (arcsec by name).
         terms: TPOINT terms of a pointing run (``"IA,IE,..."`` or a list; ``=NAME`` holds
-            one at 0), or ``"auto"`` / ``"auto:IA,IE"``: stepwise selection by ``score``
-            over the standard terms and harmonics up to ``harmonic_order``.
+            one at 0), or a method (:mod:`isp_jax.selection.model_plan`): ``"smooth"``
+            (the regularised sky model), ``"fdr"`` (staged FDR selection), ``"stepwise"``
+            (stepwise selection by ``score``), ``"auto"`` (the one of these and the standard
+            terms an inner cross-validation prefers), each optionally ``":IA,IE"`` (the
+            selections' base), over the standard terms and harmonics up to
+            ``harmonic_order``.
         reject: pointing runs: mask the stars beyond ``reject`` popn SDs and refit.
         mask: pointing runs: the file lines (1-based) to mask.
         robust, sigma_arcsec, require_arcsec, solver, max_steps: as
@@ -178,14 +182,20 @@ def calibrate(
     plan = _plan(source, kind, model, terms, mask, reject, score, harmonic_order,
                  harmonic_products)  # fmt: skip
     source = source if plan is None else plan.run
-    options = _problem_options(kind, model, setup, free, fixed, sigma_arcsec,
+    options = _problem_options(kind, model, setup, free, _with_held(fixed, plan), sigma_arcsec,
                                None if plan is None else plan.terms)  # fmt: skip
     refresh = _refresh(source, kind, model, from_model, refit, prior_from_model, terms, free,
                        fixed, sigma_arcsec)  # fmt: skip
     fit_options = {"solver": solver, "robust": robust, "require_arcsec": require_arcsec}
     if max_steps is not None:
         fit_options["max_steps"] = max_steps
-    result, source, rejected = _fit(source, options, fit_options, plan, reject, refresh)
+    def replan(run):  # --reject: the method redone on the kept stars (scores on the same stars)
+        again = _plan(run, kind, model, terms, None, reject, score, harmonic_order,
+                      harmonic_products)  # fmt: skip
+        return again, _problem_options(kind, model, setup, free, _with_held(fixed, again),
+                                       sigma_arcsec, again.terms)  # fmt: skip
+
+    result, source, rejected = _fit(source, options, fit_options, plan, reject, refresh, replan)
     truth_json = _truth_block(result, the_truth, truth_source)
     if out is None:
         fit_json = _fit_json(result, source, embedded, truth_json)
@@ -306,12 +316,13 @@ def _plan(source, kind, model, terms, mask, reject, score, order, products):
         if reject is not None or mask:
             raise InputError(f"{_arg('reject')} and {_arg('mask')} are for TPOINT runs")
         return None
-    from isp_jax.selection.auto import AUTO, plan
+    from isp_jax.selection.auto import method_word, plan
 
     text = _terms_text(terms)
-    auto = text is not None and text.strip().lower().startswith(AUTO)
+    auto = method_word(text) is not None
     if auto and not _tpoint_names(model):
-        raise InputError(f"{_arg('terms')} auto selects TPOINT terms: use it with model tpoint")
+        raise InputError(f"{_arg('terms')} {method_word(text)} chooses TPOINT terms: use it with"
+                         " model tpoint")  # fmt: skip
     if text is not None and not _tpoint_names(model):
         raise InputError(
             f"{_arg('terms')} names TPOINT terms, which the {model} model does not have: "
@@ -320,6 +331,14 @@ def _plan(source, kind, model, terms, mask, reject, score, order, products):
     if mask is not None and not isinstance(mask, str):
         mask = ",".join(str(int(line)) for line in mask)
     return plan(source, text, mask=mask, score=score, order=order, products=products)
+
+
+def _with_held(fixed, plan):
+    """The user's held terms and a plan's (a smooth model's harmonics at their means)."""
+    held = getattr(plan, "fixed", None)
+    if not held:
+        return fixed
+    return {**held, **(dict(fixed) if fixed else {})}
 
 
 def _names(value, name: str) -> list[str] | None:
@@ -375,8 +394,13 @@ def _refresh(source, kind, model, from_model, refit, prior, terms, free, fixed, 
     return build
 
 
-def _fit(source, options, fit_options, plan, reject, refresh=None):
-    """Build and fit; with ``reject`` mask the outliers, rebuild and refit; annotate."""
+def _fit(source, options, fit_options, plan, reject, refresh=None, replan=None):
+    """Build and fit; with ``reject`` mask the outliers, rebuild and refit; annotate.
+
+    A method's plan (``terms="auto"``, ``"smooth"``, ``"fdr"``) is redone on the stars kept
+    after ``reject`` (``replan``), so its out-of-sample scores and the standard terms' are
+    on the stars fitted.
+    """
     from isp_jax.build import build_problem
     from isp_jax.fitting.single import fit
 
@@ -393,6 +417,9 @@ def _fit(source, options, fit_options, plan, reject, refresh=None):
 
     if reject is not None:
         source, rejected = reject_stars(source, problem, result.value, reject)
+        if plan.method is not None and replan is not None:
+            plan, options = replan(source)
+            source = plan.run
         result = fit(build_problem_of(source), **fit_options)
     result = replace(result, problem=annotate(result.problem, plan, rejected, reject))
     return result, source, rejected

@@ -68,16 +68,20 @@ def _add_model_options(parser) -> None:
         help="hold terms fixed at values in arcsec, e.g. mount_x=30,ac_zero_el=0",
     )  # fmt: skip
     parser.add_argument(
-        "--terms", metavar="IA,IE,...|auto[:BASE]",
+        "--terms", metavar="IA,IE,...|auto|smooth|fdr|stepwise[:BASE]",
         help="TPOINT terms to fit: standard terms (IA, IE, CA, NPAE, AN, AW, TF, TX, ACEC, ...; "
         "equatorial IH, ID, CH, NP, MA, ME, ...), generic harmonics (HASA2, HECE, HSCA5CE8), "
         "drift terms NAME:COVARIATE (IA:time: d(IA)/d(hour) about the run's mean time, where "
         "the file gives each star's time), =NAME holds a term fixed at 0; default the eight "
-        "standard alt-az terms. 'auto' selects terms (standard + harmonics, see "
-        "--harmonic-order, --harmonic-products) stepwise by leave-one-star-out RMS, keeping an "
-        "addition only when it lowers the mean squared LOO error by more than one standard "
-        "error (a harmonic: the Bonferroni quantile over the harmonic candidates), and scores "
-        "the selection out of sample (nested LOO); 'auto:IA,IE,...' forces a base set",
+        "standard alt-az terms. 'smooth': the standard terms plus every harmonic up to "
+        "--harmonic-order with a prior decaying with the azimuth and elevation multiples, "
+        "tuned by REML (coefficients shrunk); 'fdr': staged forward selection (harmonic "
+        "orders opened 1, 2, ...) stopped at a false-discovery rate of 0.1; 'stepwise': "
+        "stepwise selection by leave-one-star-out RMS (one standard error per addition, a "
+        "harmonic the Bonferroni quantile); 'auto': the one of standard, fdr, stepwise and "
+        "smooth that predicts held-out stars best in an inner cross-validation. Each method is "
+        "scored out of sample (nested LOO and leave-block-out) beside the standard terms; "
+        "'METHOD:IA,IE,...' forces a base set of the selections",
     )  # fmt: skip
     from isp_jax.fitting.registry import SCORES  # light: not the selection code
 

@@ -163,8 +163,11 @@ def check_several_nights(args: argparse.Namespace, verb: str) -> None:
 
     if args.model is not None and not get_kind(args.model).tpoint_names:
         raise InputError(f"several nights are {verb} with TPOINT's terms (--model tpoint)")
-    if args.terms and args.terms.strip().lower().startswith("auto"):
-        raise InputError("--terms auto selects terms for one night; name the terms")
+    from isp_jax.selection.auto import method_word
+
+    if method_word(args.terms) is not None:
+        raise InputError(f"--terms {method_word(args.terms)} chooses the terms of one night;"
+                         " name the terms")  # fmt: skip
 
 
 def read_nights(args: argparse.Namespace) -> list:

@@ -35,6 +35,7 @@ from isp_jax.report.plot_pointing import (
 __all__ = [
     "pointing_fit_outputs",
     "selection_markdown",
+    "method_markdown",
     "coefficient_table",
     "stats_markdown",
     "outlier_candidates",
@@ -196,19 +197,88 @@ def _residuals(problem, theta):
 
 def _loo(run, result) -> float | None:
     """Leave-one-star-out RMS of a linear TPOINT fit (None for other models, and where the
-    terms cannot be separated: the hat matrix is then singular and the score undefined)."""
+    terms cannot be separated: the hat matrix is then singular and the score undefined).
+
+    Held terms do not change the design: the target loses their contribution. A smooth
+    sky model's is its own (the hat matrix of the penalised fit, its hyperparameters held).
+    """
     from isp_jax.selection.selection import design, loo_rms
 
     problem = result.problem
-    if (
-        not get_kind(problem.model).tpoint_names
-        or problem.fixed
-        or "prior" in set(problem.channels)
-    ):
+    smooth = (problem.meta.get("sky_model") or {}).get("smooth")
+    if smooth:
+        return smooth["loo_rms_arcsec"]
+    if not get_kind(problem.model).tpoint_names or "prior" in set(problem.channels):
         return None
     matrix, target = design(run, problem.names)
+    if problem.fixed:
+        held = design(run, list(problem.fixed))[0]
+        target = target - held @ np.array([float(v) for v in problem.fixed.values()])
     score = loo_rms(matrix, target)
     return score if np.isfinite(score) else None
+
+
+def _harmonics_map(run, problem, out_dir) -> str | None:
+    """``sky_harmonics.png``: what a smooth model's harmonics add, on a grid over the sky
+    and at the stars (None when the model has no held harmonics)."""
+    from isp_jax.models.tpoint.harmonics import harmonic_term
+    from isp_jax.models.tpoint.terms import corrections
+
+    mount = mount_of(run)
+    held = {n: v for n, v in problem.fixed.items() if harmonic_term(n, mount.name) is not None}
+    if not held or mount.equatorial:
+        return None
+    az, el = np.meshgrid(np.radians(np.arange(0.0, 360.0, 15.0)),
+                         np.radians(np.arange(15.0, 90.0, 7.5)))  # fmt: skip
+    az = np.concatenate([az.ravel(), np.asarray(run.obs_az)])
+    el = np.concatenate([el.ravel(), np.asarray(run.obs_el)])
+    d_x, d_y = corrections(np.array(list(held.values())), list(held), az, el, mount=mount.name)
+    panels = {"what the harmonics add (posterior mean), arcsec on the sky":
+              (np.asarray(d_x) * np.cos(el), np.asarray(d_y))}  # fmt: skip
+    render(plot_sky_residuals, az, el, panels, Path(out_dir) / "sky_harmonics.png")
+    return "sky_harmonics.png"
+
+
+def method_markdown(record: dict) -> str:
+    """The chosen method of ``--terms auto|smooth|fdr`` and its out-of-sample scores."""
+    lines = [f"Method asked: `--terms {record['method']}`; chosen: **{record['chosen']}**."]
+    inner = record.get("inner_cv_rms_arcsec")
+    if inner:
+        cells = ", ".join(f"{m} {v:.3f}" for m, v in inner.items())
+        lines.append(f"Inner {record['inner_folds']}-fold cross-validation RMS (arcsec): {cells}"
+                     "; another method replaces the standard terms only when it beats them by"
+                     " more than one paired standard error.")  # fmt: skip
+    if record.get("nested_loo_rms_arcsec") is not None:
+        lines += ["", "| out of sample (arcsec RMS) | this method | standard terms |",
+                  "|---|---:|---:|",
+                  f"| nested leave-one-out (the whole procedure redone without each star) |"
+                  f" {record['nested_loo_rms_arcsec']:.4f} |"
+                  f" {record['standard_loo_rms_arcsec']:.4f} |",
+                  f"| leave-block-out ({record['blocks']} blocks in observation order) |"
+                  f" {record['leave_block_out_rms_arcsec']:.4f} |"
+                  f" {record['standard_leave_block_out_rms_arcsec']:.4f} |", ""]  # fmt: skip
+    smooth = record.get("smooth")
+    if smooth:
+        clipped = ", ".join(str(c["line"]) for c in smooth["clipped"]) or "none"
+        lines.append(
+            f"Regularised sky model: the standard terms unpenalised, {smooth['n_harmonics']}"
+            " harmonics with prior variance tau^2 (1+nA)^-sA (1+nE)^-sE, by REML: sA ="
+            f" {smooth['decay_azimuth']:g}, sE = {smooth['decay_elevation']:g}, tau ="
+            f" {smooth['tau_arcsec']:.3f} arcsec, noise sigma = {smooth['sigma_arcsec']:.3f}"
+            f" arcsec per coordinate; {smooth['effective_terms']:.1f} effective terms (the hat"
+            f" matrix's trace); its LOO RMS {smooth['loo_rms_arcsec']:.4f} arcsec. Stars clipped"
+            f" (beyond 3.5 sigma, file lines): {clipped}. **The harmonics' coefficients are"
+            " shrunk toward 0 by the prior**: they are posterior means, held in the fit of the"
+            " standard terms and written to `model.mod` as TPOINT terms; their uncertainty is"
+            " not in the fit's covariance (`model.json` holds the standard terms' only)."
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _is_harmonic(name: str, mount: str) -> bool:
+    from isp_jax.models.tpoint.harmonics import harmonic_term
+
+    return harmonic_term(name, mount) is not None
 
 
 def _tpoint_values(result) -> tuple[list[str], list[float], list[float] | None]:
@@ -305,9 +375,15 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
         else " (kinematic model mapped to TPOINT names, first order)"
     )
     lines = [f"## {title}", "", *coefficient_table(names, values, sigmas).splitlines(), ""]
-    if problem.fixed:
+    method = problem.meta.get("sky_model")
+    shown = dict(problem.fixed)
+    if method and method.get("smooth"):
+        shown = {k: v for k, v in shown.items() if not _is_harmonic(k, mount.name)}
+        lines += [f"Held: {len(problem.fixed) - len(shown)} harmonics at the sky model's"
+                  " posterior means (shrunk; listed in `model.mod` and fit.json).", ""]  # fmt: skip
+    if shown:
         lines += [
-            "Fixed: " + ", ".join(f"{k} = {v:g} arcsec" for k, v in problem.fixed.items()),
+            "Fixed: " + ", ".join(f"{k} = {v:g} arcsec" for k, v in shown.items()),
             "",
         ]
     lines += [*stats_markdown(stats).splitlines()]
@@ -326,6 +402,13 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo}
     if not drifts:  # else model.json stays the model file
         extra["model_file"] = "model.mod"
+    if method:
+        extra["sky_model"] = method
+        lines += [f"## Pointing model by method (--terms {method['method']})", "",
+                  *method_markdown(method).splitlines(), ""]  # fmt: skip
+        chart = _harmonics_map(run, problem, out_dir)
+        if chart:
+            files["What the sky model's harmonics add, over the sky (quiver), arcsec"] = chart
     selection = problem.meta.get("selection")
     if selection:
         extra |= selection

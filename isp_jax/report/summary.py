@@ -133,9 +133,26 @@ def _fit_verdict(fit_json: dict) -> dict | None:
             "reasons": list(verdict["reasons"]), "text": said}  # fmt: skip
 
 
+def _is_harmonic(name: str) -> bool:
+    from isp_jax.models.tpoint.harmonics import harmonic_term
+
+    return any(harmonic_term(name, mount) is not None for mount in ("altaz", "equat"))
+
+
 def _fit_notes(fit_json: dict) -> list[str]:
     notes = []
     fixed = {n: p["value"] for n, p in fit_json["parameters"].items() if not p["free"]}
+    method = fit_json.get("sky_model")
+    smooth = (method or {}).get("smooth")
+    if smooth:  # hundreds of harmonics: counted, not listed (model.mod lists them)
+        fixed = {n: v for n, v in fixed.items() if not _is_harmonic(n)}
+        notes.append(f"{smooth['n_harmonics']} harmonics held at the sky model's posterior"
+                     f" means (shrunk toward 0 by its prior; {smooth['effective_terms']:.1f}"
+                     " effective terms)")  # fmt: skip
+    if method:
+        from isp_jax.selection.auto import method_line
+
+        notes.append(method_line(method))
     held = [f"{n} = {v:g} arcsec" for n, v in fixed.items() if v]
     zero = [n for n, v in fixed.items() if not v]
     if zero:

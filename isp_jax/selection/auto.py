@@ -21,10 +21,13 @@ from isp_jax.kinds import mount_of
 from isp_jax.models.tpoint.terms import split_fixed
 from isp_jax.selection.selection import DEFAULT_ORDER, Selection, out_of_sample, select_terms
 
-__all__ = ["Plan", "plan", "flag_outliers", "reject", "annotate", "AUTO",
-           "worse_than_standard", "out_of_sample_line"]  # fmt: skip
+__all__ = ["Plan", "plan", "flag_outliers", "reject", "annotate", "AUTO", "STEPWISE",
+           "worse_than_standard", "out_of_sample_line", "method_word",
+           "method_worse_than_standard", "method_line"]  # fmt: skip
 
 AUTO = "auto"
+#: the ``--terms`` word of the LOO stepwise selection (:mod:`isp_jax.selection.selection`)
+STEPWISE = "stepwise"
 
 
 @dataclass(frozen=True)
@@ -35,6 +38,8 @@ class Plan:
     terms: str | None
     selection: Selection | None = None
     rejected: list = field(default_factory=list)
+    fixed: dict = field(default_factory=dict)
+    method: dict | None = None
 
 
 def parse_lines(text: str | None) -> list[int]:
@@ -55,7 +60,8 @@ def plan(run: PointingRun, terms: str | None, *, mask: str | None = None, score:
     (:func:`isp_jax.selection.selection.candidate_terms`).
     """
     run = mask_lines(run, parse_lines(mask)) if mask else run
-    if terms is None or not terms.strip().lower().startswith(AUTO):
+    word = method_word(terms)
+    if word is None:
         return Plan(run, terms)
     if order < 1:
         raise InputError(f"the harmonic order must be at least 1, got {order}")
@@ -63,10 +69,36 @@ def plan(run: PointingRun, terms: str | None, *, mask: str | None = None, score:
     base, held = split_fixed(base_text) if base_text.strip() else (("IA", "IE"), ())
     if mount_of(run).equatorial and not base_text.strip():
         base = ("IH", "ID")
+    if word != STEPWISE:
+        return _method_plan(run, word, base, held, order)
     selection = select_terms(run, base=base, order=order, products=products, score=score)
     selection = out_of_sample(run, selection)
     chosen = ",".join([*selection.names, *(f"={h}" for h in held)])
     return Plan(run, chosen, selection)
+
+
+def method_word(terms: str | None) -> str | None:
+    """The method a ``--terms`` value names (``auto``, ``smooth``, ``fdr``, ``stepwise``,
+    each optionally ``:BASE``), or None for a term list."""
+    from isp_jax.selection.model_plan import METHOD_WORDS
+
+    if terms is None:
+        return None
+    word = terms.strip().lower().partition(":")[0].strip()
+    return word if word in METHOD_WORDS else None
+
+
+def _method_plan(run, word, base, held, order) -> Plan:
+    """The plan of ``--terms smooth|fdr|auto`` (:mod:`isp_jax.selection.model_plan`)."""
+    from isp_jax.selection.model_plan import method_plan
+
+    if run.n_used < 6:
+        raise InputError(f"--terms {word}: {run.n_used} stars; the out-of-sample scores need"
+                         " at least 6 (fit a term list instead)")  # fmt: skip
+    found = method_plan(run, word, base=base, held=held, order=order)
+    chosen = ",".join([*found.terms, *(f"={h}" for h in held)])
+    return Plan(found.run, chosen, fixed={k: v for k, v in found.fixed.items() if k not in held},
+                method=found.meta)  # fmt: skip
 
 
 def flag_outliers(r_az, r_el, popn_sd: float, k: float, masked=None, lines=None) -> list[dict]:
@@ -113,6 +145,11 @@ def annotate(problem, plan: Plan, rejected: list[dict] | None = None, k: float |
         reason = worse_than_standard(plan.selection)
         if reason:
             meta["verdict_reasons"] = [*meta.get("verdict_reasons", ()), reason]
+    if plan.method is not None:
+        meta["sky_model"] = plan.method
+        reason = method_worse_than_standard(plan.method)
+        if reason:
+            meta["verdict_reasons"] = [*meta.get("verdict_reasons", ()), reason]
     if rejected is not None:
         meta["rejected"] = {"k_sigma": k, "stars": rejected}
     return dataclasses.replace(problem, meta=meta)
@@ -132,6 +169,34 @@ def worse_than_standard(selection: Selection) -> str | None:
         f" standard terms to {standard:.3f} (LOO); fit the standard terms (--terms without"
         " auto) or observe more stars"
     )
+
+
+def method_worse_than_standard(record: dict) -> str | None:
+    """The verdict's reason when a method (``--terms auto|smooth|fdr``) predicts worse out of
+    sample (nested LOO) than the standard terms (their exact LOO, the same stars), unless it
+    chose them."""
+    nested, standard = record.get("nested_loo_rms_arcsec"), record.get("standard_loo_rms_arcsec")
+    if nested is None or standard is None or not nested > standard:
+        return None
+    if record.get("chosen") == "standard":
+        return None
+    return (
+        f"--terms {record['method']} predicts worse out of sample than the standard terms: the"
+        f" procedure redone without each star predicts it to {nested:.3f} arcsec RMS (nested"
+        f" LOO), the standard terms to {standard:.3f} (LOO); fit the standard terms or"
+        " observe more stars"
+    )
+
+
+def method_line(record: dict) -> str:
+    """The terminal's line of a method's choice and its out-of-sample figures."""
+    text = f"--terms {record['method']}: {record['chosen']}"
+    if record.get("nested_loo_rms_arcsec") is not None:
+        text += (f"; out of sample {record['nested_loo_rms_arcsec']:.3f} arcsec (nested LOO),"
+                 f" the standard terms' LOO {record['standard_loo_rms_arcsec']:.3f}; leave"
+                 f" {record['blocks']} blocks out {record['leave_block_out_rms_arcsec']:.3f}"
+                 f" against {record['standard_leave_block_out_rms_arcsec']:.3f}")  # fmt: skip
+    return text
 
 
 def out_of_sample_line(selection: dict) -> str | None:

@@ -73,15 +73,18 @@ class RunData:
         return self.columns[np.ix_(self.rows(stars), [index[n] for n in names])]
 
 
-def run_data(run, *, base: Sequence[str] | None = None, order: int = 8) -> RunData:
-    """The :class:`RunData` of a run's fitted stars (harmonics up to multiple ``order``)."""
+def run_data(run, *, base: Sequence[str] | None = None, order: int = 8,
+             exclude: Sequence[str] = ()) -> RunData:  # fmt: skip
+    """The :class:`RunData` of a run's fitted stars (harmonics up to multiple ``order``;
+    the terms of ``exclude``, held at 0, left out)."""
     from isp_jax.models.tpoint.harmonics import harmonic_term
     from isp_jax.models.tpoint.terms import MOUNT_DEFAULT_TERMS, lookup
     from isp_jax.selection.selection import candidate_terms, design
 
     mount = getattr(run, "mount", "altaz")
-    standard = tuple(MOUNT_DEFAULT_TERMS[mount])
-    others = tuple(c for c in candidate_terms(mount, order) if c not in standard)
+    out = {lookup(n, mount).name for n in exclude}
+    standard = tuple(n for n in MOUNT_DEFAULT_TERMS[mount] if n not in out)
+    others = tuple(c for c in candidate_terms(mount, order) if c not in standard and c not in out)
     harmonics = tuple(c for c in others if harmonic_term(c, mount) is not None)
     if base is None:
         base = ("IH", "ID") if mount == "equat" else ("IA", "IE")

@@ -93,7 +93,8 @@ def fdr_select(columns: dict, target: np.ndarray, base: Sequence[str], staged: l
             dof = n_res - len(names) - 1
             new_rss = rss - gain[k]
             p_value = float(f_dist.sf(gain[k] / (new_rss / dof), 1, dof)) if dof > 0 else 1.0
-            threshold = bg_threshold(len(names) - len(base) + 1, len(pool) + len(names) - len(base), q)
+            opened = len(pool) + len(names) - len(base)  # the candidates offered so far
+            threshold = bg_threshold(len(names) - len(base) + 1, opened, q)
             if p_value > threshold:
                 break
             names.append(pool.pop(k))

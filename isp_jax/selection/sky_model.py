@@ -20,7 +20,8 @@ N(0, sigma^2 I + tau^2 Q2^T Z D Z^T Q2)``. For one decay pair ``(sA, sE)``, one
 eigendecomposition ``Q2^T Z D Z^T Q2 = U diag(l) U^T`` gives the REML log-likelihood in
 closed form for every ``lambda = tau^2 / sigma^2`` (``z = U^T Q2^T y``, ``m = N - p``)::
 
-    log L = -1/2 [m log 2pi + sum_i log(sigma^2 (1 + lambda l_i)) + sum_i z_i^2 / (sigma^2 (1 + lambda l_i))]
+    v_i = sigma^2 (1 + lambda l_i)
+    log L = -1/2 [m log 2pi + sum_i log v_i + sum_i z_i^2 / v_i]
 
 and ``sigma^2`` at its maximum is ``sum_i z_i^2 / (1 + lambda l_i) / m``. The pair and
 ``lambda`` maximising it are taken over :data:`DECAYS` x :data:`DECAYS` and a grid of

@@ -1,0 +1,128 @@
+"""``--terms smooth``, ``--terms fdr`` and ``--terms auto``: a pointing run's model by method.
+
+:func:`method_plan` runs one method of :mod:`isp_jax.selection.choice` on a run's fitted
+stars and says what to fit:
+
+- ``fdr``: the staged FDR term list (free terms, a TPOINT model like any other);
+- ``smooth``: the regularised sky model (:mod:`isp_jax.selection.sky_model`). Its standard
+  terms are free; its harmonics are held at their posterior means, so the fit of the
+  standard terms with them held is the sky model's own solution (the standard terms are
+  unpenalised, so their least-squares fit given the harmonics is the joint one), and
+  ``model.json`` and ``model.mod`` carry every harmonic as a TPOINT term. The stars it
+  clipped are masked. Its coefficients are shrunk toward 0 by the prior, which the report
+  says;
+- ``auto``: the method chosen by inner cross-validation (:func:`~isp_jax.selection.choice.choose`),
+  then as above (``stepwise`` through :mod:`isp_jax.selection.selection`).
+
+Each plan records, in ``meta["sky_model"]`` (fit.json ``"sky_model"``), the procedure's
+nested leave-one-out and leave-block-out RMS beside the standard terms' on the same stars.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from isp_jax.io.tpoint_file import PointingRun
+
+__all__ = ["MethodPlan", "method_plan", "METHOD_WORDS"]
+
+#: the ``--terms`` words of the methods (``stepwise`` is the LOO stepwise selection)
+METHOD_WORDS = ("auto", "smooth", "fdr", "stepwise")
+
+
+@dataclass(frozen=True)
+class MethodPlan:
+    """What to fit: the (masked) run, the free terms, the held terms' values, the record."""
+
+    run: PointingRun
+    terms: tuple[str, ...]
+    fixed: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+
+def _procedure(method: str):
+    from isp_jax.selection import choice
+
+    return choice.fit_auto if method == "auto" else choice.METHODS[method]
+
+
+def _scores(data, method: str) -> dict:
+    """The procedure's nested LOO and leave-block-out, and the standard terms' on the same stars."""
+    from isp_jax.selection import choice
+    from isp_jax.selection.selection import loo_rms
+
+    stars = np.arange(data.n_stars)
+    procedure = _procedure(method)
+    return {
+        "nested_loo_rms_arcsec": choice.nested_loo(data, procedure,
+                                                   desc=f"--terms {method}: nested LOO"),
+        "standard_loo_rms_arcsec": loo_rms(data.matrix(data.standard, stars), data.y),
+        "leave_block_out_rms_arcsec": choice.leave_block_out(data, procedure),
+        "standard_leave_block_out_rms_arcsec": choice.leave_block_out(data, choice.fit_standard),
+        "blocks": choice.BLOCKS,
+    }  # fmt: skip
+
+
+def _smooth(run, data, info) -> tuple[PointingRun, tuple, dict, dict]:
+    """The smooth fit's free terms, held harmonics, masked run and record."""
+    fit, kept = info["fit"], info["kept"]
+    used = np.flatnonzero(~np.asarray(run.masked, bool))
+    clipped = used[~kept]
+    masked = run.masked.copy()
+    masked[clipped] = True
+    lines = [int(run.lines[i]) for i in clipped] if len(run.lines) == run.n_obs else []
+    h = fit.hyper
+    record = {
+        "decay_azimuth": h.decay_az, "decay_elevation": h.decay_el, "tau_arcsec": h.tau_arcsec,
+        "sigma_arcsec": h.sigma_arcsec, "reml_log_likelihood": h.log_likelihood,
+        "effective_terms": fit.effective_terms, "loo_rms_arcsec": fit.loo_rms_arcsec,
+        "n_harmonics": len(data.harmonics), "shrunk": True,
+        "clipped": [{"index": int(i), "line": line} for i, line in
+                    zip(clipped, lines or [None] * len(clipped), strict=True)],
+    }  # fmt: skip
+    held = {n: float(v) for n, v in zip(data.harmonics, fit.c, strict=True)}
+    return dataclasses.replace(run, masked=masked), data.standard, held, record
+
+
+def method_plan(
+    run: PointingRun, method: str, *, base: Sequence[str] | None = None,
+    held: Sequence[str] = (), order: int = 8, score: bool = True,
+) -> MethodPlan:  # fmt: skip
+    """The plan of ``method`` (:data:`METHOD_WORDS`) on ``run`` (module docstring).
+
+    ``base``: the selections' forced terms; ``held``: terms held at 0 (left out of every
+    method); ``score``: compute the out-of-sample scores (nested LOO: n fits of the
+    procedure).
+    """
+    from isp_jax.selection import choice
+
+    data = choice.run_data(run, base=base, order=order, exclude=held)
+    stars = np.arange(data.n_stars)
+    record = {"method": method}
+    chosen = method
+    if method == "auto":
+        picked = choice.choose(data)
+        chosen = picked.method
+        record |= {"chosen": chosen, "inner_cv_rms_arcsec": picked.inner_rms_arcsec,
+                   "inner_folds": choice.INNER_FOLDS}  # fmt: skip
+    else:
+        record["chosen"] = chosen
+    _, info = choice.METHODS[chosen](data, stars)
+    fixed, out_run = {}, run
+    if chosen == "smooth":
+        out_run, terms, fixed, record["smooth"] = _smooth(run, data, info)
+    elif chosen == "standard":
+        terms = data.standard
+    else:
+        terms = tuple(info["selection"].names)
+        record["selected_terms"] = list(terms)
+        if chosen == "fdr":
+            record["fdr"] = {"q": info["selection"].q, "path": info["selection"].path}
+    if score:
+        record |= _scores(data, method)
+    fixed |= {h: 0.0 for h in held}
+    return MethodPlan(out_run, tuple(terms), fixed, record)
