@@ -89,9 +89,24 @@ def run_data(run, *, base: Sequence[str] | None = None, order: int = 8,
     if base is None:
         base = ("IH", "ID") if mount == "equat" else ("IA", "IE")
     base = tuple(lookup(b, mount).name for b in base)
-    names = standard + others  # the other standard terms: candidates of the selections
-    columns, y = design(run, names)
+    rest = tuple(c for c in others if c not in harmonics)  # the other standard terms
+    names = standard + rest + harmonics
+    columns, y = design(run, standard + rest)
+    columns = np.concatenate([columns, _harmonic_columns(run, harmonics, mount)], axis=1)
     return RunData(names, standard, harmonics, columns, y, base, mount)
+
+
+def _harmonic_columns(run, harmonics, mount) -> np.ndarray:
+    """The harmonics' on-sky columns at the fitted stars (as ``design``'s), evaluated
+    together (:func:`isp_jax.models.tpoint.harmonics.harmonic_basis`)."""
+    from isp_jax.models.tpoint.harmonics import harmonic_basis
+
+    used = ~np.asarray(run.masked, bool)
+    x, y = run.obs_az[used], run.obs_el[used]
+    if not harmonics:
+        return np.zeros((2 * x.size, 0))
+    b_x, b_y = harmonic_basis(harmonics, x, y, mount)
+    return np.concatenate([np.asarray(b_x) * np.cos(y), np.asarray(b_y)], axis=1).T
 
 
 Predictor = Callable[[np.ndarray], np.ndarray]

@@ -130,11 +130,15 @@ def reml(x, z, orders, y, decays: Sequence[float] = DECAYS) -> Hyper:
 
     q2 = _complement(x)
     zq, w = q2.T @ z, q2.T @ y
+    # harmonics of the same (nA, nE) share their prior variance: one Gram matrix per pair
+    pairs, group = np.unique(np.asarray(orders), axis=0, return_inverse=True)
+    gram = np.stack([zq[:, group.ravel() == g] @ zq[:, group.ravel() == g].T
+                     for g in range(len(pairs))])  # fmt: skip
     best = None
     for decay_az in decays:
         for decay_el in decays:
-            d = prior_variance(orders, decay_az, decay_el)
-            eigen, u = np.linalg.eigh((zq * d) @ zq.T)
+            d = prior_variance(pairs, decay_az, decay_el)
+            eigen, u = np.linalg.eigh(np.tensordot(d, gram, axes=1))
             eigen, z2 = np.maximum(eigen, 0.0), (u.T @ w) ** 2
             values = _profile(eigen, z2, _LOG_LAMBDA)[0]
             k = int(np.argmax(values))

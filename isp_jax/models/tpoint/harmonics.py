@@ -37,7 +37,8 @@ import jax.numpy as jnp
 
 from isp_jax.models.tpoint.term_base import TpointTerm
 
-__all__ = ["harmonic_term", "harmonic_names", "HARMONIC_PATTERN"]
+__all__ = ["harmonic_term", "harmonic_names", "harmonic_basis", "harmonic_corrections",
+           "HARMONIC_PATTERN"]
 
 _RESULTS = {"altaz": "AEZS", "equat": "HDX"}
 _COORDS = {"altaz": "AEZ", "equat": "HD"}
@@ -135,12 +136,11 @@ def _parse(name: str, mount: str):
     return result, [(fn == "S", c, int(m or 1)) for fn, c, m in _FACTOR.findall(body)]
 
 
-def harmonic_corrections(values_arcsec, names, x, y, mount: str = "altaz"):
-    """The summed ``(dX, dY)`` of the harmonics ``names`` at ``(x, y)``, evaluated together.
-
-    The same sum as adding each :func:`harmonic_term`'s basis times its value, in a few
-    array operations over the harmonics instead of a few per harmonic: a model of many
-    harmonics (a regularised sky model has hundreds) then traces and compiles in the time
+def harmonic_basis(names, x, y, mount: str = "altaz"):
+    """Each harmonic's ``(dX, dY)`` per arcsec at ``(x, y)``, shape ``(len(names), *shape)``,
+    evaluated together: the same values as each :func:`harmonic_term`'s basis, in a few
+    array operations over the harmonics instead of a few per harmonic, so that a model of
+    many harmonics (a regularised sky model has hundreds) traces and compiles in the time
     of a small one. A missing second factor is ``cos(0 x) = 1``.
     """
     import numpy as np
@@ -150,23 +150,28 @@ def harmonic_corrections(values_arcsec, names, x, y, mount: str = "altaz"):
     parsed = [_parse(n, mount) for n in names]
     coords = jnp.stack([x, y, jnp.pi / 2 - y])  # the letters A/H, E/D, Z
     slot = {"A": 0, "H": 0, "E": 1, "D": 1, "Z": 2}
-    values = jnp.asarray(values_arcsec, dtype=jnp.float64)
+    shape = (-1, *([1] * x.ndim))
     product = jnp.ones((len(names), *x.shape))
     for position in (0, 1):
         factors = [f[position] if len(f) > position else (False, "A", 0) for _, f in parsed]
-        sine = np.array([s for s, _, _ in factors])[:, None]
-        which = np.array([slot[c] for _, c, _ in factors])
-        multiple = np.array([m for _, _, m in factors], dtype=np.float64)
-        angle = multiple.reshape(-1, *([1] * x.ndim)) * coords[which]
-        product = product * jnp.where(sine.reshape(-1, *([1] * x.ndim)), jnp.sin(angle),
-                                      jnp.cos(angle))  # fmt: skip
+        sine = np.array([s for s, _, _ in factors]).reshape(shape)
+        which = np.array([slot[c] for _, c, _ in factors], dtype=int)
+        multiple = np.array([m for _, _, m in factors], dtype=np.float64).reshape(shape)
+        angle = multiple * coords[which]
+        product = product * jnp.where(sine, jnp.sin(angle), jnp.cos(angle))
 
-    def weighted(letters, sign=1.0):
-        w = np.array([sign if r in letters else 0.0 for r, _ in parsed])
-        return jnp.tensordot(values * w, product, axes=1)
+    def weight(letters, sign=1.0):
+        return np.array([sign if r in letters else 0.0 for r, _ in parsed]).reshape(shape)
 
-    d_x = weighted("AH")
+    d_x = weight("AH") * product
     if any(r in "SX" for r, _ in parsed):
-        d_x = d_x + weighted("SX") / jnp.cos(y)
-    d_y = weighted("ED") + weighted("Z", -1.0)
+        d_x = d_x + weight("SX") * product / jnp.cos(y)
+    d_y = (weight("ED") + weight("Z", -1.0)) * product
     return d_x, d_y
+
+
+def harmonic_corrections(values_arcsec, names, x, y, mount: str = "altaz"):
+    """The summed ``(dX, dY)`` of the harmonics ``names`` at ``(x, y)`` (:func:`harmonic_basis`)."""
+    d_x, d_y = harmonic_basis(names, x, y, mount)
+    values = jnp.asarray(values_arcsec, dtype=jnp.float64)
+    return jnp.tensordot(values, d_x, axes=1), jnp.tensordot(values, d_y, axes=1)
