@@ -147,10 +147,19 @@ def other_nights_terms() -> list[dict]:
         for method in ("stepwise", "fdr"):
             union = list(dict.fromkeys(n for other in nights if other != night
                                        for n in chosen[other][method]))  # fmt: skip
-            row[f"{method}_terms_of_other_nights_loo_rms_arcsec"] = loo_rms(
-                data.matrix(union, stars), data.y)
+            score = loo_rms(data.matrix(union, stars), data.y)  # inf: more than it determines
+            row[f"{method}_terms_of_other_nights_loo_rms_arcsec"] = _finite(score)
+            row[f"{method}_terms_of_other_nights"] = len(union)
         rows.append(row)
     return rows
+
+
+def _finite(x):
+    return float(x) if x is not None and np.isfinite(x) else None
+
+
+def _cell(x) -> str:
+    return "-" if x is None else f"{x:.2f}"
 
 
 def markdown(table: dict) -> str:
@@ -180,13 +189,16 @@ def markdown(table: dict) -> str:
                  " fdr terms of the others |", "|---|---:|---:|---:|"]  # fmt: skip
         for r in table["other_nights_terms"]:
             text.append(f"| {r['night']} | {r['standard_loo_rms_arcsec']:.2f} |"
-                        f" {r['stepwise_terms_of_other_nights_loo_rms_arcsec']:.2f} |"
-                        f" {r['fdr_terms_of_other_nights_loo_rms_arcsec']:.2f} |")
+                        f" {_cell(r['stepwise_terms_of_other_nights_loo_rms_arcsec'])} |"
+                        f" {_cell(r['fdr_terms_of_other_nights_loo_rms_arcsec'])} |")
+        text.append("")
+        text.append("(-: the other nights' terms together are more than the night determines.)")
     return "\n".join(text) + "\n"
 
 
 def collect(partial: Path) -> dict:
-    found = {p.stem: json.loads(p.read_text()) for p in partial.glob("*.json")}
+    found = {p.stem: json.loads(p.read_text(), parse_constant=lambda _: None)
+             for p in partial.glob("*.json")}  # Infinity (rank deficient) read as None
     order = [*RUNS, *VARIANTS]
     table = {"runs": [found[n] for n in order if n in found],
              "next_night": found.get("_next_night", {}).get("rows"),

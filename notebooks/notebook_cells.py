@@ -433,7 +433,7 @@ verdict is not trusted when the selection predicts worse than the standard terms
         """\
 out = folder / "auto"
 done = subprocess.run([sys.executable, "-m", "isp_jax", "fit", str(RUN_FILE), "--terms",
-                       "auto", "--out", str(out)], capture_output=True, text=True, check=True)
+                       "stepwise", "--out", str(out)], capture_output=True, text=True, check=True)
 print("\\n".join(line for line in done.stdout.splitlines()  # the summary, not this
                  if not line.startswith(("files written to", "report:"))))  # scratch folder
 auto = json.loads((out / "fit.json").read_text())

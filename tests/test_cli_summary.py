@@ -98,7 +98,7 @@ def test_quiet_prints_nothing_on_stdout(tmp_path, capsys):
 
 
 def test_pointing_run_summary_has_sky_statistics_and_the_selected_terms(tmp_path, capsys):
-    argv = ["fit", str(MMT_RUN), "--terms", "auto:IA,IE", "--harmonic-order", "1",
+    argv = ["fit", str(MMT_RUN), "--terms", "stepwise:IA,IE", "--harmonic-order", "1",
             "--out", str(tmp_path / "run")]  # fmt: skip
     code, out, _ = _run(capsys, argv)
     fit = json.loads((tmp_path / "run" / "fit.json").read_text())

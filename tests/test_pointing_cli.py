@@ -13,7 +13,7 @@ MMT = Path(__file__).parent / "data" / "mmt_k_and_e_20210821.dat"
 def test_fit_auto_with_mask_and_reject_writes_mod_selection_and_plots(tmp_path):
     line = int(read_tpoint(MMT).lines[5])
     out = tmp_path / "out"
-    code = main(["fit", str(MMT), "--terms", "auto:IA,IE", "--harmonic-order", "2",
+    code = main(["fit", str(MMT), "--terms", "stepwise:IA,IE", "--harmonic-order", "2",
                  "--reject", "2.5", "--mask", str(line), "--out", str(out)])  # fmt: skip
     assert code == 0
     fit = json.loads((out / "fit.json").read_text())

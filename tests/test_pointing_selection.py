@@ -88,10 +88,10 @@ def test_auto_model_predicts_better_than_the_eight_terms_on_mmt(run):
 
 
 def test_plan_resolves_auto_with_a_base_and_fixed_terms(run):
-    p = plan(run, "auto:IA,IE,=TX", order=1)
+    p = plan(run, "stepwise:IA,IE,=TX", order=1)
     assert p.terms.endswith("=TX") and p.selection.base == ("IA", "IE")
     assert all(not n[-1].isdigit() for n in p.selection.names)  # order 1: no multiples
-    single = plan(run, "auto", order=2, products=False).selection
+    single = plan(run, "stepwise", order=2, products=False).selection
     assert not single.products and single.to_json()["selection_harmonic_products"] is False
     assert single.n_candidates == len(candidate_terms(order=2, products=False)) - 2
     assert not set(single.names) & set(product_harmonic_names(order=2))

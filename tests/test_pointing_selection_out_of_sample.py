@@ -33,7 +33,7 @@ def test_a_small_run_keeps_few_terms_and_is_judged_by_nested_loo():
 
 def test_fit_json_report_and_terminal_carry_both_figures_and_the_verdict(tmp_path, capsys):
     out = tmp_path / "auto"
-    assert main(["fit", str(RUN), "--terms", "auto", "--out", str(out)]) == 3
+    assert main(["fit", str(RUN), "--terms", "stepwise", "--out", str(out)]) == 3
     fit = json.loads((out / "fit.json").read_text())
     assert fit["nested_loo_rms_arcsec"] > fit["standard_loo_rms_arcsec"] > fit["loo_rms_arcsec"]
     assert not fit["verdict"]["trusted"]

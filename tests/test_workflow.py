@@ -167,7 +167,7 @@ def test_fit_command_leaves_its_parsed_options_alone(tmp_path):
     """``--terms auto`` is resolved by the library; the parsed options stay as given."""
     from isp_jax.cli import _build_parser
 
-    argv = ["fit", str(MMT_RUN), "--terms", "auto:IA,IE", "--harmonic-order", "1",
+    argv = ["fit", str(MMT_RUN), "--terms", "stepwise:IA,IE", "--harmonic-order", "1",
             "--harmonic-products", "--quiet", "--out", str(tmp_path / "o")]  # fmt: skip
     args = _build_parser(argv).parse_args(argv)
     before = copy.deepcopy(vars(args))
