@@ -116,11 +116,13 @@ def next_night() -> list[dict]:
         row = {"from": first, "to": second, "carried_refreshed_loo_rms_arcsec": {}}
         for method in METHODS:
             row["carried_refreshed_loo_rms_arcsec"][method] = _refreshed_loo(
-                _model_terms(first, method), night)
+                _model_terms(first, method), night
+            )
         mod = DATA / f"{first}_fauto.mod"
         if mod.is_file():
             row["carried_refreshed_loo_rms_arcsec"]["tpoint_fauto_mod"] = _refreshed_loo(
-                read_mod(mod).as_dict(), night)
+                read_mod(mod).as_dict(), night
+            )
         print(row, flush=True)
         rows.append(row)
     return rows
@@ -167,8 +169,11 @@ def markdown(table: dict) -> str:
             "|---|" + "---:|" * (len(METHODS) + 1)]  # fmt: skip
     rows = []
     for r in table["runs"]:
-        cells = [f"{r['methods'][m]['nested_loo_rms_arcsec']:.2f}"
-                 f" ({r['methods'][m]['leave_block_out_rms_arcsec']:.2f})" for m in METHODS]
+        cells = [
+            f"{r['methods'][m]['nested_loo_rms_arcsec']:.2f}"
+            f" ({r['methods'][m]['leave_block_out_rms_arcsec']:.2f})"
+            for m in METHODS
+        ]
         rows.append(f"| {r['run']} ({r['n_stars']}) | " + " | ".join(cells)
                     + f" | {r['auto_choice_all_stars']} |")  # fmt: skip
     text = ["Nested leave-one-out RMS (leave-block-out RMS, 10 blocks in observation order),"
@@ -180,25 +185,32 @@ def markdown(table: dict) -> str:
                  "|---|" + "---:|" * len(names)]  # fmt: skip
         for r in table["next_night"]:
             v = r["carried_refreshed_loo_rms_arcsec"]
-            text.append(f"| {r['from']} -> {r['to']} | "
-                        + " | ".join(f"{v[n]:.2f}" if n in v else "-" for n in names) + " |")
+            text.append(
+                f"| {r['from']} -> {r['to']} | "
+                + " | ".join(f"{v[n]:.2f}" if n in v else "-" for n in names)
+                + " |"
+            )
         text.append("")
     if table.get("other_nights_terms"):
         text += ["Terms chosen on the other AuxTel nights, refitted on a night (exact LOO,"
                  " arcsec):", "", "| night | standard | stepwise terms of the others |"
                  " fdr terms of the others |", "|---|---:|---:|---:|"]  # fmt: skip
         for r in table["other_nights_terms"]:
-            text.append(f"| {r['night']} | {r['standard_loo_rms_arcsec']:.2f} |"
-                        f" {_cell(r['stepwise_terms_of_other_nights_loo_rms_arcsec'])} |"
-                        f" {_cell(r['fdr_terms_of_other_nights_loo_rms_arcsec'])} |")
+            text.append(
+                f"| {r['night']} | {r['standard_loo_rms_arcsec']:.2f} |"
+                f" {_cell(r['stepwise_terms_of_other_nights_loo_rms_arcsec'])} |"
+                f" {_cell(r['fdr_terms_of_other_nights_loo_rms_arcsec'])} |"
+            )
         text.append("")
         text.append("(-: the other nights' terms together are more than the night determines.)")
     return "\n".join(text) + "\n"
 
 
 def collect(partial: Path) -> dict:
-    found = {p.stem: json.loads(p.read_text(), parse_constant=lambda _: None)
-             for p in partial.glob("*.json")}  # Infinity (rank deficient) read as None
+    found = {
+        p.stem: json.loads(p.read_text(), parse_constant=lambda _: None)
+        for p in partial.glob("*.json")
+    }  # Infinity (rank deficient) read as None
     order = [*RUNS, *VARIANTS]
     table = {"runs": [found[n] for n in order if n in found],
              "next_night": found.get("_next_night", {}).get("rows"),

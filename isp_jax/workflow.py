@@ -189,6 +189,7 @@ def calibrate(
     fit_options = {"solver": solver, "robust": robust, "require_arcsec": require_arcsec}
     if max_steps is not None:
         fit_options["max_steps"] = max_steps
+
     def replan(run):  # --reject: the method redone on the kept stars (scores on the same stars)
         again = _plan(run, kind, model, terms, None, reject, score, harmonic_order,
                       harmonic_products)  # fmt: skip

@@ -49,8 +49,11 @@ def test_reml_likelihood_matches_the_brute_force_gaussian_marginal(small):
     x, z = small.matrix(small.standard, range(24)), small.matrix(small.harmonics, range(24))
     d = sky_model.prior_variance(sky_model.harmonic_orders(small.harmonics), 1.5, 3.0)
     for tau2, sigma2 in ((4.0, 1.0), (0.3, 2.5)):
-        np.testing.assert_allclose(sky_model.reml_log_likelihood(x, z, d, small.y, tau2, sigma2),
-                                   brute_reml(x, z, d, small.y, tau2, sigma2), rtol=1e-10)
+        np.testing.assert_allclose(
+            sky_model.reml_log_likelihood(x, z, d, small.y, tau2, sigma2),
+            brute_reml(x, z, d, small.y, tau2, sigma2),
+            rtol=1e-10,
+        )
 
 
 def test_reml_maximum_is_not_beaten_by_a_brute_force_search(small):
@@ -81,12 +84,17 @@ def test_posterior_mean_hat_trace_and_loo_match_brute_force_refits(small):
     hyper = sky_model.Hyper(1.0, 2.0, 2.0, 1.1, 0.0)
     fit = sky_model.posterior(x, z, orders, small.y, hyper)
     a = np.concatenate([x, z], axis=1)
-    prec = np.concatenate([np.zeros(x.shape[1]),
-                           1 / (hyper.tau_arcsec**2 * sky_model.prior_variance(orders, 1.0, 2.0))])
+    prec = np.concatenate(
+        [
+            np.zeros(x.shape[1]),
+            1 / (hyper.tau_arcsec**2 * sky_model.prior_variance(orders, 1.0, 2.0)),
+        ]
+    )
     mean, cov = _penalised(a, small.y, prec, hyper.sigma_arcsec**2)
     np.testing.assert_allclose(np.concatenate([fit.b, fit.c]), mean, rtol=1e-7, atol=1e-9)
-    np.testing.assert_allclose(sky_model.coefficient_covariance(x, z, orders, hyper), cov,
-                               rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(
+        sky_model.coefficient_covariance(x, z, orders, hyper), cov, rtol=1e-7, atol=1e-10
+    )
     hat = a @ cov @ a.T / hyper.sigma_arcsec**2
     np.testing.assert_allclose(fit.effective_terms, np.trace(hat), rtol=1e-9)
     for i in range(24):
@@ -101,9 +109,12 @@ def test_sky_model_recovers_the_noise_and_predicts_new_stars_better_than_the_sta
     rng = np.random.default_rng(3)
     extra = {"HASA2": 4.0, "HECE2": -3.0, "HESA3": 2.0, "HSCA2CE": 2.5}
     train = choice.run_data(simulated_run(rng, 60, extra, noise=0.8))
-    fit, kept = sky_model.fit_clipped(train.matrix(train.standard, range(60)),
-                                      train.matrix(train.harmonics, range(60)),
-                                      sky_model.harmonic_orders(train.harmonics), train.y)
+    fit, kept = sky_model.fit_clipped(
+        train.matrix(train.standard, range(60)),
+        train.matrix(train.harmonics, range(60)),
+        sky_model.harmonic_orders(train.harmonics),
+        train.y,
+    )
     # the noise per coordinate, 0.8: REML's estimate within its sampling spread (120 residuals)
     assert abs(fit.hyper.sigma_arcsec - 0.8) < 0.25 and kept.all()
     assert 8 < fit.effective_terms < 60
@@ -136,10 +147,12 @@ def direct_fdr(columns, y, base, staged, q):
     for opened in staged:
         pool += [c for c in opened if c not in names]
         while pool:
+
             def rss(ns):
                 m = np.stack([columns[c] for c in ns], 1)
                 r = y - m @ np.linalg.lstsq(m, y, rcond=None)[0]
                 return r @ r
+
             old = rss(names)
             trials = [rss([*names, c]) for c in pool]
             k = int(np.argmin(trials))

@@ -136,7 +136,9 @@ def _fit_verdict(fit_json: dict) -> dict | None:
 def _is_harmonic(name: str) -> bool:
     from isp_jax.models.tpoint.harmonics import harmonic_term
 
-    return any(harmonic_term(name, mount) is not None for mount in ("altaz", "equat"))
+    from isp_jax.kinds import MOUNTS
+
+    return any(harmonic_term(name, mount) is not None for mount in MOUNTS)
 
 
 def _fit_notes(fit_json: dict) -> list[str]:

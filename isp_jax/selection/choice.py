@@ -87,7 +87,9 @@ def run_data(run, *, base: Sequence[str] | None = None, order: int = 8,
     others = tuple(c for c in candidate_terms(mount, order) if c not in standard and c not in out)
     harmonics = tuple(c for c in others if harmonic_term(c, mount) is not None)
     if base is None:
-        base = ("IH", "ID") if mount == "equat" else ("IA", "IE")
+        from isp_jax.pointing.refresh import DEFAULT_REFIT
+
+        base = DEFAULT_REFIT[mount]  # the index terms: IA, IE (IH, ID equatorial)
     base = tuple(lookup(b, mount).name for b in base)
     rest = tuple(c for c in others if c not in harmonics)  # the other standard terms
     names = standard + rest + harmonics

@@ -80,6 +80,9 @@ def _smooth(run, data, info) -> tuple[PointingRun, tuple, dict, dict]:
         "decay_azimuth": h.decay_az, "decay_elevation": h.decay_el, "tau_arcsec": h.tau_arcsec,
         "sigma_arcsec": h.sigma_arcsec, "reml_log_likelihood": h.log_likelihood,
         "effective_terms": fit.effective_terms, "loo_rms_arcsec": fit.loo_rms_arcsec,
+        # the posterior SD of the fitted offsets at the stars, sigma^2 H_ii: the model's band
+        "posterior_sd_at_stars_arcsec": h.sigma_arcsec * float(
+            np.sqrt(np.mean(fit.hat_diag[:, 0] + fit.hat_diag[:, 2]))),
         "n_harmonics": len(data.harmonics), "shrunk": True,
         "clipped": [{"index": int(i), "line": line} for i, line in
                     zip(clipped, lines or [None] * len(clipped), strict=True)],

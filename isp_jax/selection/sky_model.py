@@ -102,7 +102,7 @@ def prior_variance(orders: np.ndarray, decay_az: float, decay_el: float) -> np.n
 def _complement(x: np.ndarray) -> np.ndarray:
     """An orthonormal basis of the complement of ``x``'s columns (REML's contrasts)."""
     q = np.linalg.qr(x, mode="complete")[0]
-    return q[:, x.shape[1]:]
+    return q[:, x.shape[1] :]
 
 
 def _profile(eigen, z2, log_lambda):

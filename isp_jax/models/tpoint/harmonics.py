@@ -37,8 +37,13 @@ import jax.numpy as jnp
 
 from isp_jax.models.tpoint.term_base import TpointTerm
 
-__all__ = ["harmonic_term", "harmonic_names", "harmonic_basis", "harmonic_corrections",
-           "HARMONIC_PATTERN"]
+__all__ = [
+    "harmonic_term",
+    "harmonic_names",
+    "harmonic_basis",
+    "harmonic_corrections",
+    "HARMONIC_PATTERN",
+]
 
 _RESULTS = {"altaz": "AEZS", "equat": "HDX"}
 _COORDS = {"altaz": "AEZ", "equat": "HD"}

@@ -219,8 +219,13 @@ def corrections(values_arcsec, names: Sequence[str], az_rad, el_rad, *, mount="a
     # the generic harmonics together, in a few array operations (a sky model has hundreds)
     harmonic = [k for k, n in enumerate(names) if harmonic_term(n, mount) is not None]
     if harmonic:
-        h_x, h_y = harmonic_corrections(jnp.asarray(values_arcsec)[np.asarray(harmonic)],
-                                        [names[k] for k in harmonic], az_rad, el_rad, mount)
+        h_x, h_y = harmonic_corrections(
+            jnp.asarray(values_arcsec)[np.asarray(harmonic)],
+            [names[k] for k in harmonic],
+            az_rad,
+            el_rad,
+            mount,
+        )
         d_x, d_y = d_x + h_x, d_y + h_y
     for k, name in enumerate(names):
         if k in set(harmonic):
