@@ -322,7 +322,7 @@ NB04 = [
 A real pointing run: 80 stars observed by the MMT Observatory's 6.5 m telescope on
 2021-08-21 (`docs/data/mmt_k_and_e_20210821.dat`, from MMTObservatory/pytelpoint,
 BSD-3-Clause). We fit TPOINT's standard terms and compare with the published
-coefficients, add harmonics and a fixed term, let `--terms auto` choose a model by
+coefficients, add harmonics and a fixed term, let `--terms stepwise` choose a model by
 leave-one-star-out RMS and score the choice out of sample, read the `.mod` file it
 writes, fit the exact kinematic alt-az chain, and sample the posterior.
 
@@ -412,7 +412,7 @@ print(f"sky RMS {np.sqrt(np.sum(rm**2) / n):.3f} arcsec with {len(more.names)} f
     (
         "md",
         """\
-## 4. Let the data choose: `--terms auto`
+## 4. Let the data choose: `--terms stepwise`
 
 Stepwise selection (forward, with backward elimination after each addition) from IA, IE
 over the standard terms, the single-factor harmonics and the two-factor products such as
@@ -422,7 +422,7 @@ other 79. An addition is kept only when it lowers the mean squared LOO error by 
 a threshold in paired standard errors over the stars: one for a standard term, and for a
 harmonic the Bonferroni quantile over the harmonic candidates (3.85 for the 848 of order
 8), since the best of so many lowers the LOO by chance. The selected model's own LOO is
-optimistic (the search minimised it), so `--terms auto` also scores the whole procedure
+optimistic (the search minimised it), so `--terms stepwise` also scores the whole procedure
 out of sample: the selection redone without each star, which then predicts that star
 (nested LOO, `nested_loo_rms_arcsec` in `fit.json`), beside the standard terms' LOO; the
 verdict is not trusted when the selection predicts worse than the standard terms.

@@ -87,17 +87,17 @@ def _add_model_options(parser) -> None:
 
     parser.add_argument(
         "--score", choices=SCORES, default="loo",
-        help="score of --terms auto: loo (leave-one-star-out on-sky RMS, default) or bic",
+        help="score of --terms stepwise: loo (leave-one-star-out on-sky RMS, default) or bic",
     )  # fmt: skip
     parser.add_argument(
         "--harmonic-order", type=int, default=8, metavar="N",
-        help="--terms auto candidates: the standard terms and harmonics with multiples up to N "
-        "(default 8, as TPOINT's own automatic models use)",
+        help="the candidates of --terms auto|smooth|fdr|stepwise: the standard terms and "
+        "harmonics with multiples up to N (default 8, as TPOINT's own automatic models use)",
     )  # fmt: skip
     parser.add_argument(
         "--harmonic-products", action=argparse.BooleanOptionalAction, default=True,
-        help="--terms auto candidates include two-factor harmonics H<r><S|C>A<k><S|C>E<j> "
-        "(such as HSCA5CE8), k, j up to --harmonic-order (default: yes)",
+        help="the candidates of --terms auto|smooth|fdr|stepwise include two-factor harmonics "
+        "H<r><S|C>A<k><S|C>E<j> (such as HSCA5CE8), k, j up to --harmonic-order (default: yes)",
     )  # fmt: skip
     parser.add_argument(
         "--reject", type=float, default=None, metavar="K",

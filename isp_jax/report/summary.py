@@ -134,9 +134,8 @@ def _fit_verdict(fit_json: dict) -> dict | None:
 
 
 def _is_harmonic(name: str) -> bool:
-    from isp_jax.models.tpoint.harmonics import harmonic_term
-
     from isp_jax.kinds import MOUNTS
+    from isp_jax.models.tpoint.harmonics import harmonic_term
 
     return any(harmonic_term(name, mount) is not None for mount in MOUNTS)
 
