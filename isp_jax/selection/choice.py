@@ -124,14 +124,15 @@ def fit_standard(data: RunData, train) -> tuple[Predictor, dict]:
 
 
 def fit_smooth(data: RunData, train) -> tuple[Predictor, dict]:
-    from isp_jax.selection.sky_model import fit_clipped, harmonic_orders
+    from isp_jax.selection import sky_model
 
-    orders = harmonic_orders(data.harmonics)
+    orders = sky_model.harmonic_orders(data.harmonics)
     x, z = data.matrix(data.standard, train), data.matrix(data.harmonics, train)
-    fit, kept = fit_clipped(x, z, orders, data.y[data.rows(train)])
+    fit, kept = sky_model.fit_clipped(x, z, orders, data.y[data.rows(train)])
 
     def predict(test):
-        return data.matrix(data.standard, test) @ fit.b + data.matrix(data.harmonics, test) @ fit.c
+        return sky_model.predict(data.matrix(data.standard, test),
+                                 data.matrix(data.harmonics, test), fit)  # fmt: skip
 
     return predict, {"fit": fit, "kept": kept}
 

@@ -52,8 +52,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Hyper", "SkyFit", "harmonic_orders", "prior_variance",
-           "reml_log_likelihood", "reml", "posterior", "fit_clipped", "DECAYS", "CLIP_SIGMA",
-           "CLIP_MIN_STARS"]  # fmt: skip
+           "reml_log_likelihood", "reml", "posterior", "coefficient_covariance", "fit_clipped",
+           "predict", "DECAYS", "CLIP_SIGMA", "CLIP_MIN_STARS"]  # fmt: skip
 
 #: the decay exponents searched for each axis (module docstring)
 DECAYS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
