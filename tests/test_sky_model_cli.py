@@ -32,6 +32,7 @@ def brute_loo(matrix, target):
     return np.sqrt(np.mean(errors))
 
 
+@pytest.mark.slow
 def test_a_held_term_keeps_the_loo_figure(tmp_path):
     run_path = DATA / "auxtel_20200125.dat"
     out = tmp_path / "held"
