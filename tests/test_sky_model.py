@@ -216,3 +216,18 @@ def test_vectorised_harmonics_match_each_terms_basis():
             e_x, e_y = e_x + v * np.asarray(b_x), e_y + v * np.asarray(b_y)
         np.testing.assert_allclose(d_x, e_x, atol=1e-10)
         np.testing.assert_allclose(d_y, e_y, atol=1e-10)
+
+
+def test_methods_refuse_runs_too_small_to_score_out_of_sample():
+    from pathlib import Path
+
+    from isp_jax.errors import InputError
+    from isp_jax.io import read_tpoint
+    from isp_jax.io.tpoint_file import mask_lines
+    from isp_jax.selection.auto import plan
+
+    run = read_tpoint(Path(__file__).parent / "data" / "auxtel_20200125.dat")
+    small = mask_lines(run, list(run.lines[9:]))
+    for word in ("auto", "smooth", "fdr:IA,IE"):
+        with pytest.raises(InputError, match="at least 10"):
+            plan(small, word)

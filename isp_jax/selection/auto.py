@@ -26,6 +26,8 @@ __all__ = ["Plan", "plan", "flag_outliers", "reject", "annotate", "AUTO", "STEPW
            "method_worse_than_standard", "method_line"]  # fmt: skip
 
 AUTO = "auto"
+#: the fewest stars ``--terms auto|smooth|fdr`` scores out of sample
+MIN_METHOD_STARS = 10
 #: the ``--terms`` word of the LOO stepwise selection (:mod:`isp_jax.selection.selection`)
 STEPWISE = "stepwise"
 
@@ -92,9 +94,9 @@ def _method_plan(run, word, base, held, order) -> Plan:
     """The plan of ``--terms smooth|fdr|auto`` (:mod:`isp_jax.selection.model_plan`)."""
     from isp_jax.selection.model_plan import method_plan
 
-    if run.n_used < 6:
+    if run.n_used < MIN_METHOD_STARS:  # the inner folds of the nested LOO fit 8 terms
         raise InputError(f"--terms {word}: {run.n_used} stars; the out-of-sample scores need"
-                         " at least 6 (fit a term list instead)")  # fmt: skip
+                         f" at least {MIN_METHOD_STARS} (fit a term list instead)")  # fmt: skip
     found = method_plan(run, word, base=base, held=held, order=order)
     chosen = ",".join([*found.terms, *(f"={h}" for h in held)])
     return Plan(found.run, chosen, fixed={k: v for k, v in found.fixed.items() if k not in held},
