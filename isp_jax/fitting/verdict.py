@@ -433,6 +433,7 @@ def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     if not info:
         return [], ()
     from scipy import stats  # here: scipy.stats costs every other fit 0.5-4 s of import
+
     notes = [info["coverage"]["warning"]] if (info.get("coverage") or {}).get("warning") else []
     problem = result.problem
     stars = (np.asarray(problem.channels) != "prior") & (np.asarray(problem.mask) > 0)

@@ -152,29 +152,28 @@ def harmonic_basis(names, x, y, mount: str = "altaz"):
     many harmonics (a regularised sky model has hundreds) traces and compiles in the time
     of a small one. A missing second factor is ``cos(0 x) = 1``.
     """
-    import numpy as np
-
-    x, y = jnp.broadcast_arrays(jnp.asarray(x, dtype=jnp.float64),
-                                jnp.asarray(y, dtype=jnp.float64))  # fmt: skip
+    xp = namespace(x, y)
+    x, y = xp.broadcast_arrays(xp.asarray(x, dtype=xp.float64),
+                                xp.asarray(y, dtype=xp.float64))  # fmt: skip
     parsed = [_parse(n, mount) for n in names]
-    coords = jnp.stack([x, y, jnp.pi / 2 - y])  # the letters A/H, E/D, Z
+    coords = xp.stack([x, y, xp.pi / 2 - y])  # the letters A/H, E/D, Z
     slot = {"A": 0, "H": 0, "E": 1, "D": 1, "Z": 2}
     shape = (-1, *([1] * x.ndim))
-    product = jnp.ones((len(names), *x.shape))
+    product = xp.ones((len(names), *x.shape))
     for position in (0, 1):
         factors = [f[position] if len(f) > position else (False, "A", 0) for _, f in parsed]
         sine = np.array([s for s, _, _ in factors]).reshape(shape)
         which = np.array([slot[c] for _, c, _ in factors], dtype=int)
         multiple = np.array([m for _, _, m in factors], dtype=np.float64).reshape(shape)
         angle = multiple * coords[which]
-        product = product * jnp.where(sine, jnp.sin(angle), jnp.cos(angle))
+        product = product * xp.where(sine, xp.sin(angle), xp.cos(angle))
 
     def weight(letters, sign=1.0):
         return np.array([sign if r in letters else 0.0 for r, _ in parsed]).reshape(shape)
 
     d_x = weight("AH") * product
     if any(r in "SX" for r, _ in parsed):
-        d_x = d_x + weight("SX") * product / jnp.cos(y)
+        d_x = d_x + weight("SX") * product / xp.cos(y)
     d_y = (weight("ED") + weight("Z", -1.0)) * product
     return d_x, d_y
 
@@ -182,5 +181,6 @@ def harmonic_basis(names, x, y, mount: str = "altaz"):
 def harmonic_corrections(values_arcsec, names, x, y, mount: str = "altaz"):
     """The summed ``(dX, dY)`` of the harmonics ``names`` at ``(x, y)`` (:func:`harmonic_basis`)."""
     d_x, d_y = harmonic_basis(names, x, y, mount)
-    values = jnp.asarray(values_arcsec, dtype=jnp.float64)
-    return jnp.tensordot(values, d_x, axes=1), jnp.tensordot(values, d_y, axes=1)
+    xp = namespace(values_arcsec, d_x, d_y)
+    values = xp.asarray(values_arcsec, dtype=xp.float64)
+    return xp.tensordot(values, d_x, axes=1), xp.tensordot(values, d_y, axes=1)
