@@ -85,6 +85,8 @@ def test_batched_messages_come_from_comparing_with_each_member():
 def test_a_fit_that_runs_out_of_steps_has_optimistix_message(rng):
     result = fit(generic_problem(rng), max_steps=1)
     expected = optx.RESULTS[optx.RESULTS.nonlinear_max_steps_reached]
+    # optimistix's words, its remedy naming the Python option and the command line's
+    expected = expected.replace("`max_steps`", "max_steps (the command line's --max-steps)")
     assert not result.converged and result.message == expected
 
 

@@ -107,7 +107,9 @@ def test_long_lines_wrap_instead_of_being_cut(tmp_path):
     assert "white-space:pre-wrap" in rules["pre"] and "overflow-wrap:anywhere" in rules["pre"]
     assert "overflow-x:auto" not in rules["pre"]
     assert "overflow-wrap:anywhere" in rules["code"]
-    assert "overflow-wrap:anywhere" in rules["p,li,td,th,figcaption"]
+    assert "overflow-wrap:anywhere" in rules["p,li,figcaption"]
+    # a table's numbers and headers never break mid-word (the table scrolls instead)
+    assert "overflow-wrap:normal" in rules["td,th,td code,th code"]
 
 
 def test_write_fit_outputs_writes_a_self_contained_report(tmp_path):

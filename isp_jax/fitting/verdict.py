@@ -432,7 +432,7 @@ def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     info = result.problem.meta.get("refresh")
     if not info:
         return [], ()
-    from scipy import stats  # here: scipy.stats costs every other fit 0.5-4 s of import
+    from scipy import stats  # here, not at the top: a heavy import every other fit would pay
 
     notes = [info["coverage"]["warning"]] if (info.get("coverage") or {}).get("warning") else []
     problem = result.problem
