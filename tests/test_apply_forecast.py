@@ -61,6 +61,22 @@ def test_a_pointing_fit_carries_its_sky_noise_with_its_dof(trained):
     assert saved["statistics"]["sigma_arcsec"] == 1.0  # the sigma the fit was weighted with
 
 
+def test_a_regularised_sky_model_carries_its_reml_noise_with_its_effective_dof(trained):
+    """``--terms smooth`` fits its standard terms with the harmonics held: chi^2 / (n - m)
+    would count 8 terms where about trace H were fitted. The noise is the REML sigma with
+    ``n - trace H`` degrees of freedom."""
+    import dataclasses
+
+    _, result, _, _ = trained
+    smooth = {"sigma_arcsec": 0.8138, "effective_terms": 41.82}
+    meta = {**result.problem.meta, "sky_model": {"method": "smooth", "smooth": smooth}}
+    smoothed = dataclasses.replace(result, problem=dataclasses.replace(result.problem, meta=meta))
+    noise = CalibrationModel.from_fit(smoothed).noise
+    n = int(np.sum(np.asarray(result.problem.mask) > 0))
+    assert noise["statistic"] == "sky_rms" and noise["dof"] == n - 42
+    np.testing.assert_allclose(noise["sigma_arcsec"], 0.8138, rtol=1e-12)
+
+
 def test_a_given_sigma_is_the_noise_and_a_grid_fit_carries_its_own():
     from isp_jax.simulate import simulate_grid
 

@@ -82,12 +82,26 @@ def noise_of_fit(result) -> dict | None:
         per = {ch: s * math.sqrt(float(s2)) for ch, s in weighted.items()}
         dof = int(result.dof)
         statistic = "sky_rms" if problem.meta.get("mount") is not None else "residual_rms"
+        smooth = (problem.meta.get("sky_model") or {}).get("smooth")
+        if smooth and per:  # a regularised sky model: its REML noise, its effective terms
+            per, dof = _smooth_noise(smooth, weighted, n)
     values = list(per.values())
     block = {"sigma_arcsec": float(np.sqrt(np.mean(np.square(values)))), "dof": dof,
              "statistic": statistic, "n_residuals": n, "population": None}  # fmt: skip
     if max(values) - min(values) > 1e-12 * max(values):
         block["channels"] = per
     return block
+
+
+def _smooth_noise(smooth: dict, weighted: dict, n: int) -> tuple[dict, int]:
+    """The noise of a regularised sky model (``--terms smooth``): the fit of its standard
+    terms holds the harmonics at their posterior means, so its ``chi^2 / (n - m)`` counts
+    only the ``m`` standard terms while about ``trace H`` terms were fitted: too small.
+    The sky model's own REML noise is the estimate, with ``n - trace H`` degrees of
+    freedom (:mod:`isp_jax.selection.sky_model`)."""
+    sigma = float(smooth["sigma_arcsec"])
+    scale = sigma / float(np.sqrt(np.mean(np.square(list(weighted.values())))))
+    return {ch: s * scale for ch, s in weighted.items()}, max(int(n - smooth["effective_terms"]), 1)
 
 
 def noise_of_posterior(posterior) -> dict | None:
