@@ -21,7 +21,12 @@ from helpers import run_cli as _run
 
 from isp_jax import build_problem, fit, simulate_grid
 from isp_jax.data import load_input, parse_grid_spec
-from isp_jax.fitting.verdict import REPLICA_FACTOR, REPLICA_TOL_ARCSEC, replication
+from isp_jax.fitting.verdict import (
+    REPLICA_FACTOR,
+    REPLICA_TOL_ARCSEC,
+    replication,
+    run_replication,
+)
 from isp_jax.units import ARCSEC
 
 DATA = Path(__file__).parent / "data"
@@ -185,3 +190,33 @@ def test_the_real_runs_repeats_match_an_independent_count(path):
     if found is not None:
         assert (found.n_readings, found.n_distinct) == (len(poses), distinct)
         assert found.factor < REPLICA_FACTOR  # the real runs' repeats are a note
+
+
+@pytest.mark.parametrize("path", REAL_RUNS, ids=[p.stem for p in REAL_RUNS])
+def test_a_runs_own_replication_is_its_problems(path):
+    """The many-night fits count a night's repeats from its run: the same count."""
+    run = load_input(path)
+    by_run = run_replication(run)
+    by_problem = replication(build_problem(run, model="tpoint", free=("IA", "IE")))
+    assert (by_run is None) == (by_problem is None)
+    if by_run is not None:
+        assert (by_run.n_readings, by_run.n_distinct) == (
+            by_problem.n_readings,
+            by_problem.n_distinct,
+        )
+
+
+def test_a_pooled_fit_of_a_night_with_every_star_repeated_is_not_trusted(tmp_path):
+    from isp_jax.selection.nights import fit_pooled, pooled_json
+
+    repeated = load_input(_repeat_stars(tmp_path, 3))
+    other = load_input(DATA / "auxtel_20200219.dat")
+    runs = [repeated, other]
+    pooled = fit_pooled(runs, "IA,IE,CA", "IA,IE")
+    doc = pooled_json(pooled, ["repeated.dat", "other.dat"], runs=runs)
+    assert not doc["verdict"]["trusted"]
+    (reason,) = [r for r in doc["verdict"]["reasons"] if r.startswith("repeated.dat")]
+    assert "independent readings" in reason and "1.73x" in reason
+    assert not any(r.startswith("other.dat") for r in doc["verdict"]["reasons"])
+    clean = pooled_json(pooled, ["repeated.dat", "other.dat"], runs=[load_input(A), other])
+    assert not any("independent readings" in r for r in clean["verdict"]["reasons"])

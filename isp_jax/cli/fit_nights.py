@@ -118,7 +118,8 @@ def run_nights(args) -> int:
     check_output_dir(args.out)
     runs = read_nights(args)
     pooled = fit_pooled(runs, args.terms, getattr(args, "per_night", None) or "IA,IE")
-    result = pooled_json(pooled, args.input, require_arcsec=args.require_arcsec or 60.0)
+    result = pooled_json(pooled, args.input, require_arcsec=args.require_arcsec or 60.0,
+                         runs=runs)  # fmt: skip
     n_total = sum(pooled.n_stars)
     n_params = len(pooled.shared) + len(runs) * len(pooled.per_night)
     with staged_output_dir(args.out) as stage:

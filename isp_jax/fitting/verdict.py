@@ -157,9 +157,23 @@ def _pose_coordinates(problem) -> np.ndarray | None:
 def replication(problem) -> Replication | None:
     """The readings of ``problem`` that repeat a pose (:class:`Replication`), or None when
     every used reading has a pose of its own (or the problem carries no poses)."""
+    return _replication_of(_pose_coordinates(problem))
+
+
+def run_replication(run) -> Replication | None:
+    """:func:`replication` of a pointing run's unmasked stars (observed and raw positions),
+    for the many-night fits, whose problems hold several nights."""
+    used = ~np.asarray(run.masked, bool)
+    obs_el, raw_el = np.asarray(run.obs_el)[used], np.asarray(run.raw_el)[used]
+    columns = [np.asarray(run.obs_az)[used] * np.cos(obs_el), obs_el,
+               np.asarray(run.raw_az)[used] * np.cos(raw_el), raw_el]  # fmt: skip
+    return _replication_of(np.stack(columns, axis=1) * ARCSEC_PER_RAD)
+
+
+def _replication_of(poses) -> Replication | None:
+    """The readings among ``poses`` ``(n, k)`` arcsec that repeat another's pose."""
     from scipy.spatial import cKDTree
 
-    poses = _pose_coordinates(problem)
     if poses is None or len(poses) < 2 or not np.all(np.isfinite(poses)):
         return None
     pairs = cKDTree(poses).query_pairs(REPLICA_TOL_ARCSEC, p=np.inf, output_type="ndarray")

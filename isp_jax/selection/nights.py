@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from isp_jax.errors import InputError
+from isp_jax.fitting.verdict import REPLICA_FACTOR, run_replication
 from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.models.tpoint.drift import pooled_centres, term_unit
 from isp_jax.models.tpoint.terms import parse_terms
@@ -332,10 +333,13 @@ def summarise(rows: Sequence[dict]) -> list[dict]:
     return out
 
 
-def pooled_json(pooled: PooledFit, sources: Sequence[str], *, require_arcsec: float = 60.0) -> dict:
+def pooled_json(pooled: PooledFit, sources: Sequence[str], *, require_arcsec: float = 60.0,
+                runs: Sequence | None = None) -> dict:  # fmt: skip
     """The ``fit.json`` of a many-night fit (``isp-jax fit A.dat B.dat ...``): the shared
     terms, each night's per-night terms, the statistics and a verdict (not trusted when a
-    term's standard error exceeds ``require_arcsec`` or is not finite)."""
+    term's standard error exceeds ``require_arcsec`` or is not finite, or when a night's
+    stars repeat each other beyond the single-night rule,
+    :func:`isp_jax.fitting.verdict.replication`, checked on ``runs`` when given)."""
     shared_err = np.sqrt(np.diag(pooled.covariance))
     shared = {
         n: {"value": float(v), "stderr": float(e), "unit": term_unit(n)}
@@ -358,11 +362,18 @@ def pooled_json(pooled: PooledFit, sources: Sequence[str], *, require_arcsec: fl
     bad = [n for n, e in errors.items() if not (np.isfinite(e) and e <= require_arcsec)]
     reasons = [f"terms not determined (standard error above {require_arcsec:g} arcsec):"
                f" {', '.join(bad)}"] if bad else []  # fmt: skip
+    notes = []
+    for source, run in zip(sources, runs or (), strict=False):
+        repeated = run_replication(run)
+        if repeated is not None:
+            (reasons if repeated.factor > REPLICA_FACTOR else notes).append(
+                f"{source}: {repeated.text()}"
+            )
     return {
         "kind": "tpoint_nights", "sources": [str(s) for s in sources],
         "shared_terms": shared, "per_night_terms": list(pooled.per_night), "nights": nights,
         "sigma_arcsec": pooled.sigma_arcsec, "sky_rms_arcsec": pooled.sky_rms_arcsec,
         "n_stars": int(sum(pooled.n_stars)),
         **({"covariate_centres": dict(pooled.centres)} if pooled.centres else {}),
-        "verdict": {"trusted": not reasons, "reasons": reasons},
+        "verdict": {"trusted": not reasons, "reasons": reasons, "notes": notes},
     }  # fmt: skip
