@@ -24,6 +24,20 @@ def run():
     return load_input(RUN)
 
 
+@pytest.fixture
+def linear_solves(monkeypatch):
+    """Whether each fit's linear solve was taken (True) or refused (False), in order."""
+    taken, solve = [], single._linear_solve
+
+    def recording(*args, **kwargs):
+        solved = solve(*args, **kwargs)
+        taken.append(solved is not None)
+        return solved
+
+    monkeypatch.setattr(single, "_linear_solve", recording)
+    return taken
+
+
 def _iterative(problem):
     """The fit through the optimistix solve, the linear path turned off."""
     orig = single._is_linear
@@ -34,10 +48,10 @@ def _iterative(problem):
         single._is_linear = orig
 
 
-def test_tpoint_fit_is_the_lstsq_of_the_term_columns_and_the_iterative_optimum(run):
+def test_tpoint_fit_is_the_lstsq_of_the_term_columns_and_the_iterative_optimum(run, linear_solves):
     problem = build_problem(run, model="tpoint")
     got = isp_jax.fit(problem)
-    assert got.iterations == 1 and got.converged
+    assert linear_solves == [True] and got.converged
     matrix, target = design(run, problem.names)
     coef, rss, *_ = np.linalg.lstsq(matrix, target, rcond=None)
     np.testing.assert_allclose(got.value, coef, rtol=0, atol=1e-9 * np.max(np.abs(coef)))
@@ -50,25 +64,25 @@ def test_tpoint_fit_is_the_lstsq_of_the_term_columns_and_the_iterative_optimum(r
     assert got.verdict.to_json() == ref.verdict.to_json()
 
 
-def test_masked_and_held_terms_go_through_the_linear_path(run):
+def test_masked_and_held_terms_go_through_the_linear_path(run, linear_solves):
     masked = dataclasses.replace(run, masked=run.masked | (np.arange(run.n_obs) % 7 == 0))
     problem = build_problem(masked, model="tpoint", free=["IA", "IE", "CA", "AN", "AW"],
                             fixed={"NPAE": 12.0})  # fmt: skip
     got, ref = isp_jax.fit(problem), _iterative(problem)
-    assert got.iterations == 1
+    assert linear_solves == [True]
     np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-8 * np.max(ref.stderr))
     np.testing.assert_allclose(got.residuals, ref.residuals, rtol=0, atol=1e-8)
 
 
-def test_a_nonlinear_model_labelled_linear_falls_back_to_the_iterative_solve():
+def test_a_nonlinear_model_labelled_linear_falls_back_to_the_iterative_solve(linear_solves):
     problem = dataclasses.replace(generic_problem(np.random.default_rng(0)), model="tpoint")
     got = isp_jax.fit(problem)
-    assert got.iterations > 1 and got.converged  # the linear check refused it
+    assert linear_solves == [False] and got.converged  # the linear check refused it
     ref = _iterative(problem)
     np.testing.assert_allclose(got.value, ref.value, rtol=1e-10)
 
 
-def test_a_repeated_calibrate_compiles_and_lowers_nothing():
+def test_a_repeated_calibrate_compiles_and_lowers_nothing(linear_solves):
     """Regression: every calibrate turned the program cache on again, which emptied the
     loaded programs, so each fit lowered its program and read the persistent cache."""
     isp_jax.calibrate(RUN)
@@ -83,4 +97,4 @@ def test_a_repeated_calibrate_compiles_and_lowers_nothing():
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
     assert [e for e in events if "compil" in e or "lower" in e or "mlir" in e] == []
-    assert again.fit.verdict.trusted and again.fit.iterations == 1
+    assert again.fit.verdict.trusted and linear_solves and all(linear_solves)
