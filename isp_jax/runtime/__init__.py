@@ -11,6 +11,8 @@
   :func:`clear_caches`;
 - :mod:`~isp_jax.runtime.fusion`: ``ZERO`` and :func:`materialised`, which shape what
   XLA is given without changing what is computed.
+- :mod:`~isp_jax.runtime.blas_threads`: :func:`~isp_jax.runtime.blas_threads.single_blas_thread`,
+  one OpenBLAS thread for many small numpy linear-algebra calls.
 
 Nothing here imports JAX at import time.
 """

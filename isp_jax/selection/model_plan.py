@@ -101,6 +101,14 @@ def method_plan(
     method); ``score``: compute the out-of-sample scores (nested LOO: n fits of the
     procedure).
     """
+    from isp_jax.runtime.blas_threads import single_blas_thread
+
+    # the choice and its scores are many small eigendecompositions: one BLAS thread each
+    with single_blas_thread():
+        return _plan(run, method, base, held, order, score)
+
+
+def _plan(run, method, base, held, order, score) -> MethodPlan:
     from isp_jax.selection import choice
 
     data = choice.run_data(run, base=base, order=order, exclude=held)

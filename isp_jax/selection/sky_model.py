@@ -134,16 +134,15 @@ def reml(x, z, orders, y, decays: Sequence[float] = DECAYS) -> Hyper:
     pairs, group = np.unique(np.asarray(orders), axis=0, return_inverse=True)
     gram = np.stack([zq[:, group.ravel() == g] @ zq[:, group.ravel() == g].T
                      for g in range(len(pairs))])  # fmt: skip
-    best = None
-    for decay_az in decays:
-        for decay_el in decays:
-            d = prior_variance(pairs, decay_az, decay_el)
-            eigen, u = np.linalg.eigh(np.tensordot(d, gram, axes=1))
-            eigen, z2 = np.maximum(eigen, 0.0), (u.T @ w) ** 2
-            values = _profile(eigen, z2, _LOG_LAMBDA)[0]
-            k = int(np.argmax(values))
-            if best is None or values[k] > best[0]:
-                best = (values[k], decay_az, decay_el, k, eigen, z2)
+    # every decay pair at once: one product builds the 64 covariances, one batched eigh
+    # factors them (the same per-matrix LAPACK call as a loop, without its overhead)
+    grid = [(a, e) for a in decays for e in decays]
+    d = np.stack([prior_variance(pairs, a, e) for a, e in grid])
+    eigens, u = np.linalg.eigh((d @ gram.reshape(len(pairs), -1)).reshape(-1, *gram.shape[1:]))
+    eigens, z2s = np.maximum(eigens, 0.0), np.einsum("gij,i->gj", u, w) ** 2
+    values = np.stack([_profile(e, z, _LOG_LAMBDA)[0] for e, z in zip(eigens, z2s, strict=True)])
+    g, k = np.unravel_index(int(np.argmax(values)), values.shape)  # first maximum, as a loop
+    best = (values[g, k], *grid[g], int(k), eigens[g], z2s[g])
     _, decay_az, decay_el, k, eigen, z2 = best
     lo, hi = _LOG_LAMBDA[max(k - 1, 0)], _LOG_LAMBDA[min(k + 1, _LOG_LAMBDA.size - 1)]
     found = minimize_scalar(lambda t: -_profile(eigen, z2, t)[0][0], bounds=(lo, hi),
