@@ -161,3 +161,19 @@ def csv_rows(path) -> list[dict[str, str]]:
 
     with open(path, encoding="utf-8") as f:
         return list(csv.DictReader(line for line in f if not line.startswith("#")))
+
+
+def refused_in_one_line(code, err, *needles):
+    """A bad input's refusal: exit 2, one line on stderr naming each of ``needles``."""
+    assert code == 2, err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for needle in needles:
+        assert needle in err, err
+
+
+def snapshot(folder):
+    """Every file under ``folder`` (relative path -> bytes)."""
+    from pathlib import Path
+
+    folder = Path(folder)
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}

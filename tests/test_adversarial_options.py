@@ -18,6 +18,7 @@ import warnings
 from pathlib import Path
 
 import pytest
+from helpers import refused_in_one_line as _one_line
 from helpers import run_cli as _run
 
 import isp_jax
@@ -36,12 +37,6 @@ HEADER = "turntable_az_deg,turntable_el_deg,readout_az_arcsec,readout_el_arcsec"
 @pytest.fixture(autouse=True)
 def _no_persistent_cache(monkeypatch):
     monkeypatch.setenv("ISP_JAX_CACHE_DIR", "off")
-
-
-def _one_line(code, err, *needles):
-    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
-    for needle in needles:
-        assert needle in err, err
 
 
 @pytest.fixture

@@ -16,7 +16,9 @@ import stat
 from pathlib import Path
 
 import pytest
+from helpers import refused_in_one_line as _refused
 from helpers import run_cli as _run
+from helpers import snapshot as _snapshot
 
 from isp_jax.errors import InputError
 from isp_jax.outputs import (
@@ -52,17 +54,6 @@ def _argv(tmp_path, words):
     """The command's words with its input placeholders as (missing) files in tmp_path."""
     names = {"MODEL": "model.json", "TARGETS": "targets.csv", "GRID": "g.csv"}
     return [str(tmp_path / names[w]) if w in names else w for w in words]
-
-
-def _refused(code, err, *needles):
-    assert code == 2, err
-    assert err.count("\n") == 1 and "Traceback" not in err, err
-    for needle in needles:
-        assert needle in err, err
-
-
-def _snapshot(folder: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
 
 
 # ---------------------------------------------------------------- devices and names

@@ -19,7 +19,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import refused_in_one_line as _refused
 from helpers import run_cli as _run
+from helpers import snapshot as _snapshot
 
 from isp_jax.errors import InputError
 from isp_jax.outputs import (
@@ -44,17 +46,6 @@ ROOT = str(Path(__file__).resolve().parents[1])  # the checkout, first on the pa
 @pytest.fixture(autouse=True)
 def _no_persistent_cache(monkeypatch):
     monkeypatch.setenv("ISP_JAX_CACHE_DIR", "off")
-
-
-def _refused(code, err, *needles):
-    assert code == 2, err
-    assert err.count("\n") == 1 and "Traceback" not in err, err
-    for needle in needles:
-        assert needle in err, err
-
-
-def _snapshot(folder: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
 
 
 def _result(folder: Path, files: dict[str, str], command: str = "fit") -> None:

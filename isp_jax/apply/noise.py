@@ -85,6 +85,12 @@ def noise_of_fit(result) -> dict | None:
         smooth = (problem.meta.get("sky_model") or {}).get("smooth")
         if smooth and per:  # a regularised sky model: its REML noise, its effective terms
             per, dof = _smooth_noise(smooth, weighted, n)
+    return _block(per, dof, statistic, n)
+
+
+def _block(per: dict, dof, statistic: str, n: int) -> dict:
+    """The noise block of per-channel sigmas ``per`` (module docstring): ``sigma_arcsec``
+    their quadratic mean, ``channels`` only when they differ."""
     values = list(per.values())
     block = {"sigma_arcsec": float(np.sqrt(np.mean(np.square(values)))), "dof": dof,
              "statistic": statistic, "n_residuals": n, "population": None}  # fmt: skip
@@ -123,12 +129,7 @@ def noise_of_posterior(posterior) -> dict | None:
         per, dof, statistic = _channel_sigmas(problem), None, "given"
     else:
         return None
-    values = list(per.values())
-    block = {"sigma_arcsec": float(np.sqrt(np.mean(np.square(values)))), "dof": dof,
-             "statistic": statistic, "n_residuals": n, "population": None}  # fmt: skip
-    if max(values) - min(values) > 1e-12 * max(values):
-        block["channels"] = per
-    return block
+    return _block(per, dof, statistic, n)
 
 
 def noise_of_mod(n_stars: int, sky_rms_arcsec: float, n_free: int) -> dict | None:
