@@ -22,6 +22,7 @@ __all__ = [
     "parse_fixed",
     "say",
     "print_summary",
+    "finish",
 ]
 
 
@@ -137,3 +138,15 @@ def print_summary(args, summary: dict) -> None:
     from isp_jax.report.summary import render_summary
 
     print(render_summary(summary))
+
+
+def finish(args, result) -> int:
+    """The end of every command: the workflow's ``result`` written to ``--out`` (when the
+    command has one and it is given), its summary printed, its failure raised (exit 3)."""
+    out = getattr(args, "out", None)
+    written = result.write(out) if out is not None else None
+    print_summary(args, result.summary(written))
+    failure = result.failure(written)
+    if failure is not None:
+        raise failure
+    return 0

@@ -1,0 +1,76 @@
+"""What every workflow returns: a frozen result that knows its JSON, writes its files only
+through the report renderers, and says whether it is to be trusted.
+
+A command's result is a frozen dataclass subclassing :class:`WorkflowResult`:
+
+- ``to_json()``: the command's main JSON document (``fit.json``, ``design.json``, ...),
+  complete whether or not anything is written;
+- ``write(out)``: the files of the command at ``out``; a folder is staged and replaced whole
+  (:func:`isp_jax.outputs.staged_output_dir`), a single file written atomically; what is
+  written comes from ``render`` / ``render_file``, which call report renderers on the
+  result's data and compute nothing;
+- ``summary(out)``: the terminal summary (:mod:`isp_jax.report.summary`) the CLI prints;
+- ``failure(out)``: the exception the CLI raises after writing (``NotConvergedError``,
+  ``NotTrustedError``: exit 3), or None when the result is fine.
+
+The CLI's part is then the same for every command (:func:`isp_jax.cli.options.finish`).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import ClassVar
+
+from isp_jax.outputs import (
+    atomic_write_json,
+    check_output_dir,
+    check_output_file,
+    staged_output_dir,
+)
+
+__all__ = ["WorkflowResult"]
+
+
+class WorkflowResult:
+    """Base of the workflows' frozen results (see the module docstring)."""
+
+    #: the command's name (``"design"``): the manifest's ``command`` and the summary's
+    command: ClassVar[str] = ""
+    #: what ``write`` makes at ``out``: ``"folder"`` (a result folder) or ``"file"``
+    output: ClassVar[str] = "folder"
+
+    def to_json(self) -> dict:
+        """The command's main JSON document, complete (nothing needs to be written)."""
+        raise NotImplementedError
+
+    def render(self, folder: Path) -> None:
+        """Write the result folder's files into the (staged, empty) ``folder``."""
+        raise NotImplementedError
+
+    def render_file(self, path: Path) -> None:
+        """Write the one output file at ``path`` (default: ``to_json()`` as JSON)."""
+        atomic_write_json(path, self.to_json())
+
+    def write(self, out: str | os.PathLike) -> Path:
+        """Write the result at ``out`` (a folder replaced whole, or one file) and return it.
+
+        Raises:
+            InputError: ``out`` cannot be written or must not be replaced (nothing written).
+        """
+        if self.output == "folder":
+            target = check_output_dir(out)
+            with staged_output_dir(out, command=self.command or None) as stage:
+                self.render(stage)
+            return target
+        target = check_output_file(out)
+        self.render_file(target)
+        return target
+
+    def summary(self, out: Path | None = None) -> dict:
+        """The terminal summary of the command (:func:`isp_jax.report.summary.render_summary`)."""
+        raise NotImplementedError
+
+    def failure(self, out: Path | None = None) -> Exception | None:
+        """The error to raise once written (exit 3), or None when the result is fine."""
+        return None
