@@ -1,7 +1,8 @@
 """Every command-line value checked at the edge, before any work.
 
 :func:`check_arguments` runs in :func:`isp_jax.cli.main` after parsing and before the
-subcommand: a blank value (``--terms ""``), a number outside :data:`BOUNDS`
+subcommand: a blank value (``--terms ""``), a number outside the library's one table
+:data:`isp_jax._arguments.BOUNDS`
 (``--latitude-deg nan``, ``--harmonic-order 100000``, ``--seed=-1``) or an ``--out``
 that cannot be written without destroying something
 (:func:`isp_jax.outputs.check_output_file`, :func:`isp_jax.outputs.check_output_dir`)
@@ -13,12 +14,11 @@ computed or written. :func:`input_paths` names the files a command reads, so tha
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import re
 import stat
-from dataclasses import dataclass
 
+from isp_jax._arguments import BOUNDS, MAX_DRAWS, Bound, bound_of
 from isp_jax.errors import InputError
 
 __all__ = [
@@ -31,63 +31,6 @@ __all__ = [
     "input_paths",
 ]
 
-
-@dataclass(frozen=True)
-class Bound:
-    """The values a numeric option accepts: ``low <= x <= high`` (``low < x`` when
-    ``above``), finite, an integer when ``integer``."""
-
-    low: float
-    high: float
-    integer: bool = False
-    above: bool = False
-
-    def admits(self, value) -> bool:
-        if self.integer and not (isinstance(value, int) and not isinstance(value, bool)):
-            return False
-        if not isinstance(value, int | float) or not math.isfinite(value):
-            return False
-        low_ok = value > self.low if self.above else value >= self.low
-        return low_ok and value <= self.high
-
-    def text(self) -> str:
-        kind, shown = ("an integer", "{:,}") if self.integer else ("a number", "{:g}")
-        if self.above and self.low == 0:
-            return f"a positive number, at most {shown.format(self.high)}"
-        low = ("above " if self.above else "from ") + shown.format(self.low)
-        return f"{kind} {low} to {shown.format(self.high)}"
-
-
-_ARCSEC_10_DEG = 36_000.0  # readout noise and sigmas: beyond 10 degrees nothing is small-angle
-
-#: bounds of the numeric options, by argparse ``dest``; ``(command, dest)`` entries
-#: override the plain ones for one subcommand
-BOUNDS: dict = {
-    "latitude_deg": Bound(-90.0, 90.0),
-    "harmonic_order": Bound(1, 12, integer=True),  # 12: about 1,900 candidate terms
-    "reject": Bound(0.0, 1_000.0, above=True),
-    # a false-alarm rate (apply refuses 1 itself); sweep's --alpha is an axis "DEG0:DEG1:N"
-    ("apply", "alpha"): Bound(0.0, 1.0, above=True),
-    "sigma_arcsec": Bound(0.0, _ARCSEC_10_DEG, above=True),
-    "require_arcsec": Bound(0.0, 3_600_000.0, above=True),
-    "max_steps": Bound(1, 1_000_000, integer=True),
-    "walkers": Bound(1, 100_000, integer=True),
-    "steps": Bound(1, 100_000_000, integer=True),
-    "burn": Bound(0, 100_000_000, integer=True),
-    "seed": Bound(0, 2**32 - 1, integer=True),  # numpy's legacy seeds (emcee) are 32-bit
-    "checkpoint_every": Bound(1, 100_000_000, integer=True),
-    "noise_arcsec": Bound(0.0, _ARCSEC_10_DEG),
-    ("design", "noise_arcsec"): Bound(0.0, _ARCSEC_10_DEG, above=True),
-    "n_poses": Bound(1, 100_000, integer=True),
-    "check_poses": Bound(0, 100_000, integer=True),
-    "min_spacing": Bound(0.0, 360.0),
-    "target_arcsec": Bound(0.0, 3_600_000.0, above=True),
-    "restarts": Bound(1, 1_000, integer=True),
-    "chunk": Bound(1, 10_000_000, integer=True),
-}
-
-#: ``sample``: walkers x steps above this is refused (8 bytes per term per draw)
-MAX_DRAWS = 50_000_000
 
 #: the subcommands whose ``--out`` is one file (written stamped, replaced only when
 #: isp-jax wrote it: :func:`isp_jax.outputs.check_output_file`); the others write a folder
@@ -152,7 +95,7 @@ def _check_value(command: str, dest: str, value, flag: str) -> None:
         if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):  # reading a pipe waits forever
             raise InputError(f"{flag}: not a regular file (a pipe, device or socket): give a "
                              "file", path=value)  # fmt: skip
-    bound = BOUNDS.get((command, dest), BOUNDS.get(dest))
+    bound = bound_of(dest, command)
     if bound is None or value is None:
         return
     if not bound.admits(value):
