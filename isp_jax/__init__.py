@@ -69,8 +69,8 @@ _LAZY = {
     "sample": "isp_jax.bayes",
     "Posterior": "isp_jax.bayes",
     # the workflow of `isp-jax fit`: plan, fit, reject, refit, verdict, result folder
-    "calibrate": "isp_jax.workflow",
-    "CalibrationResult": "isp_jax.workflow",
+    "calibrate": "isp_jax.workflows.fit",
+    "CalibrationResult": "isp_jax.workflows.fit",
     # an interactive session over one pointing run (TPOINT's USE, LOSE, MASK, FIT)
     "PointingSession": "isp_jax.session",
     # using a calibration

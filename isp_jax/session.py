@@ -24,7 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax.build import build_problem
+from isp_jax.data import load_input
 from isp_jax.errors import InputError
+from isp_jax.fitting.single import fit
+from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.kinds import mount_of
+from isp_jax.models.tpoint.terms import parse_terms
+from isp_jax.pointing.sky_stats import sky_stats
+from isp_jax.report import plot_pointing
+from isp_jax.selection.selection import design, loo_rms
+from isp_jax.workflows.fit import calibrate
 
 __all__ = ["PointingSession"]
 
@@ -39,11 +49,6 @@ class PointingSession:
     """
 
     def __init__(self, source, terms: str | Sequence[str] | None = None):
-        from isp_jax.data import load_input
-        from isp_jax.io.tpoint_file import PointingRun
-        from isp_jax.kinds import mount_of
-        from isp_jax.models.tpoint.terms import parse_terms
-
         run = source if isinstance(source, PointingRun) else load_input(source)
         if not isinstance(run, PointingRun):
             raise InputError("a PointingSession needs a pointing run (TPOINT file or MMT log)")
@@ -73,8 +78,6 @@ class PointingSession:
 
     def add(self, *names: str) -> PointingSession:
         """Fit these terms too (TPOINT ``USE``); unknown names are an InputError."""
-        from isp_jax.models.tpoint.terms import parse_terms
-
         new = [n for n in parse_terms(list(names), self.mount) if n not in self._terms]
         self._terms += new
         self._result = None if new else self._result
@@ -114,16 +117,12 @@ class PointingSession:
 
     def problem(self):
         """The TPOINT :class:`~isp_jax.problem.Problem` of the current terms and mask."""
-        from isp_jax.build import build_problem
-
         if not self._terms:
             raise InputError("no terms to fit: add some (s.add('IA', 'IE'))")
         return build_problem(self.current_run, model="tpoint", free=list(self._terms))
 
     def fit(self):
         """Fit the current terms to the fitted stars: a :class:`~isp_jax.fitting.FitResult`."""
-        from isp_jax.fitting.single import fit
-
         self._result = fit(self.problem())
         return self._result
 
@@ -135,9 +134,6 @@ class PointingSession:
     def statistics(self) -> dict:
         """Sky RMS, population SD and per-coordinate RMS of the fitted stars, arcsec, and
         the exact leave-one-star-out RMS of the term list (``loo_rms_arcsec``)."""
-        from isp_jax.pointing.sky_stats import sky_stats
-        from isp_jax.selection.selection import design, loo_rms
-
         result = self.result
         stats = sky_stats(result.problem, result.value)
         return stats | {"loo_rms_arcsec": loo_rms(*design(self.current_run, self._terms))}
@@ -160,8 +156,6 @@ class PointingSession:
         """Write a residual plot of the current fit to ``path`` (PNG): ``"sky"`` (arrows
         before and after the fit), ``"axes"`` (against both coordinates) or
         ``"histogram"``; masked stars drawn as grey crosses. Returns the path."""
-        from isp_jax.report import plot_pointing
-
         if kind not in ("sky", "axes", "histogram"):
             raise InputError(f"kind must be 'sky', 'axes' or 'histogram', got {kind!r}")
         r = self.residuals()
@@ -182,9 +176,7 @@ class PointingSession:
 
     def write(self, out: str | os.PathLike, **options):
         """The result folder of ``isp-jax fit`` for the current terms and mask
-        (:func:`isp_jax.workflow.calibrate`; ``options`` as its keywords)."""
-        from isp_jax.workflow import calibrate
-
+        (:func:`isp_jax.workflows.fit.calibrate`; ``options`` as its keywords)."""
         return calibrate(self.current_run, terms=",".join(self._terms), out=out, **options)
 
     def summary(self) -> str:

@@ -19,7 +19,7 @@ from isp_jax.cli import main
 from isp_jax.data import parse_grid_spec, write_grid
 from isp_jax.errors import InputError, NotTrustedError
 from isp_jax.simulate import simulate_grid
-from isp_jax.workflow import calibrate, recorded_truth
+from isp_jax.workflows.fit import calibrate, recorded_truth
 
 DATA = Path(__file__).parent / "data"
 MMT_RUN = DATA / "mmt_k_and_e_20210821.dat"

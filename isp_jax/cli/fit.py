@@ -1,26 +1,30 @@
 """``isp-jax fit``: fit an error model to a measured grid or a TPOINT run and write a report.
 
-A thin shell over :func:`isp_jax.workflow.calibrate` (plan, build, fit, reject, refit,
-annotate, verdict and the result folder): parse the options, call it, print the
-summary (:func:`isp_jax.report.summary.fit_summary`). Exit 0 on success, 2 on bad
-input, 3 when the fit did not converge or is not trusted (the results are written).
+A thin shell over :func:`isp_jax.workflows.fit.run` (plan, build, fit, reject, refit,
+annotate, verdict; several nights: :func:`isp_jax.workflows.fit_nights.run`): parse the
+options, call it, write its folder and print its summary
+(:func:`isp_jax.cli.options.finish`). Exit 0 on success, 2 on bad input, 3 when the fit
+did not converge or is not trusted (the results are written).
 """
 
 from __future__ import annotations
 
 import argparse
 
+from isp_jax import workflows  # light: each workflow loads on first use (--help stays fast)
 from isp_jax.cli.options import (
     add_format_option,
     add_model_option,
     add_setup_option,
+    finish,
     parse_fixed,
     parse_names,
-    print_summary,
     registry_option,
     say,
 )
-from isp_jax.errors import InputError, NotConvergedError, NotTrustedError
+from isp_jax.data import example_grid_path
+from isp_jax.errors import InputError
+from isp_jax.fitting.registry import LOSSES, SCORES, SOLVERS
 
 __all__ = ["add_parser", "run", "calibrate_options"]
 
@@ -84,8 +88,6 @@ def _add_model_options(parser) -> None:
         "scored out of sample (nested LOO and leave-block-out) beside the standard terms; "
         "'METHOD:IA,IE,...' forces a base set of the selections",
     )  # fmt: skip
-    from isp_jax.fitting.registry import SCORES  # light: not the selection code
-
     parser.add_argument(
         "--score", choices=SCORES, default="loo",
         help="score of --terms stepwise: loo (leave-one-star-out on-sky RMS, default) or bic",
@@ -136,8 +138,6 @@ def _add_model_options(parser) -> None:
 
 
 def _add_fit_options(parser) -> None:
-    from isp_jax.fitting.registry import LOSSES, SOLVERS
-
     registry_option(
         parser, "--robust", LOSSES, default=None,
         what="robust loss against outlier poses, iteratively reweighted; the report lists the "
@@ -193,7 +193,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def calibrate_options(args) -> dict:
-    """The :func:`isp_jax.workflow.calibrate` keywords of the parsed options (one per line:
+    """The :func:`isp_jax.workflows.fit.run` keywords of the parsed options (one per line:
     a new option adds one line here)."""
     return {
         "format": args.format,
@@ -217,33 +217,38 @@ def calibrate_options(args) -> dict:
         "refit": args.refit,
         "prior_from_model": args.prior_from_model,
         "refit_prior": args.refit_prior,
-        "out": args.out,
     }
 
 
+def _refuse_one_night_options(args) -> None:
+    """The single-night options that have no meaning for several nights: InputError."""
+    given = [opt for opt, value in (
+        ("--from", args.from_model), ("--refit", args.refit),
+        ("--prior-from-model", args.prior_from_model), ("--refit-prior", args.refit_prior),
+        ("--fix", args.fix), ("--free", args.free), ("--reject", args.reject),
+        ("--mask", args.mask), ("--robust", args.robust), ("--truth", args.truth),
+    ) if value]  # fmt: skip
+    if given:
+        raise InputError(f"{', '.join(given)}: for one night; several nights take --terms and"
+                         " --per-night")  # fmt: skip
+
+
 def run(args) -> int:
-    from isp_jax.data import example_grid_path
-    from isp_jax.report.summary import fit_summary
-    from isp_jax.workflow import calibrate
-
     if len(args.input) > 1:
-        from isp_jax.cli.fit_nights import run_nights
-
-        return run_nights(args)
+        _refuse_one_night_options(args)
+        result = workflows.fit_nights.run(
+            args.input, terms=args.terms, per_night=args.per_night or "IA,IE",
+            format=args.format, model=args.model, require_arcsec=args.require_arcsec,
+        )  # fmt: skip
+        return finish(args, result)
     if args.per_night:
         raise InputError("--per-night is for several nights (isp-jax fit A.dat B.dat ...)")
-    options = calibrate_options(args)
     source = args.input[0] if args.input else None
     if source is None:
         say(args, f"no input file given: fitting the embedded SIMULATED example grid "
                   f"{example_grid_path()}")  # fmt: skip
-    done = calibrate(source, **options)
-    print_summary(args, fit_summary(done.fit_json, done.out))
-    if not done.fit.converged:
-        raise NotConvergedError(f"{done.fit.message}; results written to {args.out}", done.fit)
-    if not done.verdict.trusted:
-        reasons = "; ".join(done.verdict.reasons)  # said here too: --quiet prints no summary
-        raise NotTrustedError(
-            f"the result is NOT TRUSTED ({reasons}); results written to {args.out}", done.fit
-        )
-    return 0
+    # measured import-time cost: isp_jax.report loads the fit report (--help stays light)
+    from isp_jax.report.figure_worker import start_worker
+
+    start_worker()  # matplotlib imported in a second process while this one fits
+    return finish(args, workflows.fit.run(source, **calibrate_options(args)))

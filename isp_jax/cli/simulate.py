@@ -12,7 +12,7 @@ from pathlib import Path
 
 from isp_jax.cli.options import add_setup_option, print_summary
 from isp_jax.errors import InputError
-from isp_jax.workflow import read_truth
+from isp_jax.workflows.truth import read_truth
 
 __all__ = ["add_parser", "run", "read_truth"]
 

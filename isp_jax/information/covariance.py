@@ -49,6 +49,7 @@ __all__ = [
     "traced_uncertainty",
     "traced_residual_variance",
     "propagate",
+    "mapped_stderr",
     "traced_propagate",
 ]
 
@@ -153,6 +154,19 @@ def propagate(sensitivity, covariance) -> np.ndarray:
     s = np.asarray(sensitivity, dtype=np.float64)
     c = np.asarray(covariance, dtype=np.float64)
     return np.einsum("...i,ij,...j->...", s, c, s)
+
+
+def mapped_stderr(covariance, names, rows) -> np.ndarray:
+    """Standard errors of linear combinations of the terms ``names``: ``rows`` maps each
+    derived quantity to ``{term: coefficient}`` (a term not in ``names`` counts 0), e.g. a
+    kinematic fit's terms under TPOINT names; ``sqrt(diag(S C Sᵀ))`` by :func:`propagate`."""
+    index = {n: k for k, n in enumerate(names)}
+    sensitivity = np.zeros((len(rows), len(names)))
+    for i, coefficients in enumerate(rows.values()):
+        for term, c in coefficients.items():
+            if term in index:
+                sensitivity[i, index[term]] = c
+    return np.sqrt(propagate(sensitivity, covariance))
 
 
 def traced_propagate(sensitivity, covariance):

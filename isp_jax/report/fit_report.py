@@ -1,11 +1,10 @@
 """The fit report: ``fit.json``, ``report.md``, ``report.html`` and the figures of a fit.
 
-:func:`write_fit_report` writes, into one folder (the CLI passes the staging
-folder of :func:`isp_jax.outputs.staged_output_dir`, so nothing partial is left
-if anything fails):
+:func:`render_fit_folder` writes, into one folder (the staging folder of
+:func:`isp_jax.outputs.staged_output_dir`, so nothing partial is left if anything
+fails), what the fit workflow computed (:mod:`isp_jax.workflows.fit_json`):
 
-- ``fit.json``: :meth:`isp_jax.fitting.FitResult.to_json` plus ``input`` (the
-  provenance) and, for TPOINT runs, ``sky_rms_arcsec`` and ``popn_sd_arcsec``;
+- ``fit.json``: as built by :mod:`isp_jax.workflows.fit_json` (the one builder);
 - ``report.md``: the input and its provenance, the model and setup, the
   convergence status, the Table 2 comparison (before / η-only / full fit), the
   fitted terms with units and standard errors, the terms dropped from the
@@ -21,13 +20,13 @@ if anything fails):
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-from isp_jax.outputs import atomic_write_json, atomic_write_text, staged_output_dir
+from isp_jax.outputs import atomic_write_json, atomic_write_text
+from isp_jax.report.calibration import calibration_outputs
 from isp_jax.report.figure_worker import render, wait_rendered
 from isp_jax.report.html import markdown_to_html
 from isp_jax.report.plot_common import command_label
@@ -36,16 +35,17 @@ from isp_jax.report.plot_grid import (
     plot_correlation,
     plot_residual_maps,
 )
+from isp_jax.report.pointing import render_pointing
+from isp_jax.units import ARCSEC_PER_DEG
 
 __all__ = [
     "PAPER_TABLE2_DEG",
     "write_fit_report",
+    "render_fit_folder",
     "render_markdown",
     "markdown_to_html",
     "grid_figures",
 ]
-
-from isp_jax.units import ARCSEC_PER_DEG  # noqa: E402
 
 #: The paper's Table 2 (azimuth, degrees; variance in (°)²): before and after η-only.
 PAPER_TABLE2_DEG = {
@@ -476,107 +476,29 @@ def write_fit_report(
     return out_dir / "report.md"
 
 
-def input_provenance(source, *, embedded_example: bool = False, truth: dict | None = None) -> dict:
-    """What was fitted: path, format, size and the file's own comment lines.
+def render_fit_folder(folder, calibration) -> None:
+    """Every file of a fit's result folder into the (staged, empty) ``folder``: the
+    figures, ``model.json``, ``residuals.csv``, a pointing run's ``model.mod``, then
+    ``fit.json`` and the report. ``calibration``: the fit workflow's result
+    (:class:`isp_jax.workflows.fit.CalibrationResult`: ``fit``, ``source``, ``pointing``,
+    ``numbers``), whose numbers are rendered here, not computed.
 
-    ``truth`` (fit.json's ``truth`` block: ``source``, ``truth_arcsec``) names the truth the
-    report compares with; the embedded example's is its truth file by default."""
-    from isp_jax.data import Grid
-
-    if isinstance(source, Grid):
-        info = {"format": "grid", "n_poses": source.n_poses, "n_used": source.n_used}
-    else:
-        n_used = int(np.sum(~np.asarray(source.masked)))
-        info = {"format": "tpoint", "n_poses": int(np.size(source.masked)), "n_used": n_used,
-                "caption": source.caption}  # fmt: skip
-    info = {"path": str(source.source), **info, "comments": list(source.comments)}
-    info["embedded_example"] = bool(embedded_example)
-    if embedded_example:
-        from isp_jax.data import example_truth_path
-
-        truth_file = example_truth_path(source.source)
-        info["truth_file"] = str(truth_file)
-        info["truth_arcsec"] = json.loads(truth_file.read_text(encoding="utf-8"))["truth_arcsec"]
-    if truth is not None:
-        info |= {"truth_file": truth["source"], "truth_arcsec": truth["truth_arcsec"]}
-    return info
-
-
-def write_fit_outputs(
-    out_dir, result, source, *, embedded_example: bool = False, truth: dict | None = None
-) -> Path:
-    """All outputs of a fit of ``source`` (a Grid or a PointingRun) into ``out_dir``, atomically.
-
-    ``truth``: fit.json's ``truth`` block (``source``, ``truth_arcsec``,
-    ``difference_sigma``; :func:`isp_jax.workflow.calibrate`), compared in the report.
-
-    Everything is written into a staging folder first
-    (:func:`isp_jax.outputs.staged_output_dir`) and moved into ``out_dir``
-    only when all of it succeeded (the figures included, when a worker draws them:
-    :func:`isp_jax.report.figure_worker.wait_rendered`). Returns the path of ``report.md``.
+    The figures are handed to the figure worker first (it draws them while the rest is
+    written) and all of them are drawn before this returns
+    (:func:`isp_jax.report.figure_worker.wait_rendered`).
     """
-    provenance = input_provenance(source, embedded_example=embedded_example, truth=truth)
-    meanings = term_meanings(result)
-    with staged_output_dir(out_dir) as stage:
-        try:
-            _write_fit_outputs(stage, result, source, provenance, meanings, truth)
-        except BaseException:
-            wait_rendered(raise_errors=False)  # no worker writes into a removed stage
-            raise
-        wait_rendered()  # every figure is in the stage before it is moved into place
-    return Path(out_dir) / "report.md"
-
-
-def _write_fit_outputs(stage, result, source, provenance, meanings, truth=None) -> None:
-    from isp_jax.data import Grid
-    from isp_jax.report.calibration import calibration_outputs
-
-    # the figures first: the worker draws them while fit.json and the envelope are made
-    if isinstance(source, Grid):
-        figure_files, extra, sky = grid_figures(result, source, stage), [], {}
-    else:
-        figure_files, extra, sky = pointing_outputs(result, source, stage)
-    fit_json = result.to_json() | sky
-    files, lines, additions = calibration_outputs(result, source, stage)
-    figure_files, extra, fit_json = figure_files | files, extra + lines, fit_json | additions
-    if truth is not None:
-        fit_json["truth"] = truth
-    write_fit_report(
-        stage, fit_json, provenance, figure_files, meanings=meanings, extra_sections=extra
-    )
-
-
-def term_meanings(result) -> dict[str, str]:
-    """One-line meaning of each fitted or fixed term, from the catalog (kinds/catalog.py)."""
-    from isp_jax.kinds.catalog import catalog
-
-    problem = result.problem
-    docs = {t.name: t.meaning for t in catalog(problem.model, problem.setup or "paper")}
-    return {name: docs[name] for name in (*result.names, *problem.fixed) if name in docs}
-
-
-def _sky_residuals(problem, theta) -> tuple[np.ndarray, np.ndarray]:
-    """On-sky residuals ``(r_A cos E, r_E)`` per star, arcsec, at ``theta``."""
-    residuals = np.asarray(problem.residuals(np.asarray(theta, dtype=np.float64)))
-    channels = np.asarray(problem.channels)
-    return residuals[channels == "az"], residuals[channels == "el"]
-
-
-def pointing_outputs(result, run, out_dir: Path) -> tuple[dict[str, str], list[str], dict]:
-    """Figures, report sections, fit.json additions and ``model.mod`` of a TPOINT-run fit.
-
-    Made by :func:`isp_jax.report.pointing.pointing_fit_outputs` (coefficient
-    table with TPOINT names, sky RMS, popn SD and leave-one-out RMS, outliers,
-    term selection, residual plots); the correlation figure is added here.
-    """
-    from isp_jax.report import pointing
-
-    files, lines, extra = pointing.pointing_fit_outputs(result, run, out_dir)
-    return files | _correlation_figure(result, out_dir), lines, extra
-
-
-def _json_number(x):
-    """NaN/inf -> None (fit.json is strict JSON); ints stay ints."""
-    if isinstance(x, int | np.integer):
-        return int(x)
-    return float(x) if np.isfinite(x) else None
+    folder, result, source = Path(folder), calibration.fit, calibration.source
+    try:
+        if calibration.pointing is None:
+            figure_files, extra = grid_figures(result, source, folder), []
+        else:
+            figure_files, extra = render_pointing(folder, result, source, calibration.pointing)
+            figure_files |= _correlation_figure(result, folder)
+        numbers = calibration.numbers
+        files, lines = calibration_outputs(numbers, folder)
+        write_fit_report(folder, numbers.json, numbers.provenance, figure_files | files,
+                         meanings=numbers.meanings, extra_sections=extra + lines)  # fmt: skip
+    except BaseException:
+        wait_rendered(raise_errors=False)  # no worker writes into a removed stage
+        raise
+    wait_rendered()  # every figure is in the stage before it is moved into place

@@ -1,15 +1,17 @@
 """Reports of a pointing fit: TPOINT-style coefficient table, statistics, outliers, sky plots.
 
-Every function takes plain arrays and dicts (the fit report calls them):
+They render what the fit's numbers hold (:class:`isp_jax.workflows.fit_json.PointingNumbers`)
+and compute no statistic:
 
 - :func:`coefficient_table`: term, value, sigma (arcsec) and meaning as Markdown,
   the layout of TPOINT's ``FIT`` listing;
 - :func:`stats_markdown`: sky RMS and population SD with their definitions
   (:mod:`isp_jax.pointing.sky_stats`);
-- :func:`outlier_candidates` / :func:`outliers_markdown`: stars whose on-sky
-  residual exceeds ``threshold`` population SDs (3 by default);
-- :func:`pointing_fit_outputs`: all of it for one fit, with the figures of
-  :mod:`isp_jax.report.plot_pointing` (drawn by the figure worker when one runs).
+- :func:`outliers_markdown`: the stars whose on-sky residual exceeds ``threshold``
+  population SDs (3 by default);
+- :func:`render_pointing`: all of it for one fit, with the figures of
+  :mod:`isp_jax.report.plot_pointing` (drawn by the figure worker when one runs),
+  ``model.mod`` and ``model.katpoint``.
 
 Azimuth is the true one, counted from North through East (East = 90 deg; TPOINT's
 South = 0 is converted on reading), elevations in radians in and degrees on the
@@ -24,7 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax.errors import InputError
+from isp_jax.io.katpoint import write_katpoint
+from isp_jax.io.modfile import write_mod
 from isp_jax.kinds import MOUNTS, get_kind, mount_of
+from isp_jax.models.tpoint.harmonics import harmonic_term
+from isp_jax.models.tpoint.terms import corrections, lookup
 from isp_jax.report.figure_worker import render
 from isp_jax.report.plot_pointing import (
     plot_residual_histogram,
@@ -33,18 +40,14 @@ from isp_jax.report.plot_pointing import (
 )
 
 __all__ = [
-    "pointing_fit_outputs",
+    "render_pointing",
     "selection_markdown",
     "method_markdown",
     "coefficient_table",
     "stats_markdown",
-    "outlier_candidates",
-    "worst_stars",
     "slist_markdown",
     "outliers_markdown",
-    "masked_lines",
     "masked_lines_markdown",
-    "refresh_block",
     "refresh_markdown",
 ]
 
@@ -87,9 +90,6 @@ def coefficient_table(
 
 def _lookup_meanings(names, mount: str = "altaz") -> dict[str, str]:
     """Meanings of TPOINT names (standard or harmonic, either mount) from the term tables."""
-    from isp_jax.errors import InputError
-    from isp_jax.models.tpoint.terms import lookup
-
     found = {}
     for name in names:
         for m in dict.fromkeys((mount, *MOUNTS)):
@@ -112,44 +112,8 @@ def stats_markdown(stats: dict) -> str:
     )
 
 
-def outlier_candidates(
-    residual_az_arcsec,
-    residual_el_arcsec,
-    popn_sd_arcsec: float,
-    *,
-    threshold: float = 3.0,
-    lines=None,
-    masked=None,
-) -> list[dict]:
-    """Stars whose on-sky residual ``sqrt(r_A^2 + r_E^2)`` exceeds ``threshold`` popn SDs.
-
-    Returns dicts ``{"index", "line", "residual_arcsec", "in_sd"}``, largest
-    first; masked stars (``masked`` True) are not candidates
-    (:func:`isp_jax.selection.auto.flag_outliers`).
-    """
-    from isp_jax.selection.auto import flag_outliers
-
-    return flag_outliers(residual_az_arcsec, residual_el_arcsec, popn_sd_arcsec, threshold,
-                         masked=masked, lines=lines)  # fmt: skip
-
-
 #: the stars the report's SLIST-style table lists (fit.json keeps the first SLIST_JSON)
-SLIST_REPORT, SLIST_JSON = 20, 10
-
-
-def worst_stars(run, residual_x, residual_y) -> list[dict]:
-    """TPOINT's ``SLIST``, worst first: each fitted star's on-sky residuals (arcsec) and
-    ``dR = sqrt(dX² + dY²)``, its position (degrees: azimuth and elevation, or hour angle
-    and declination) and the file line it was read from."""
-    masked = np.asarray(run.masked, bool)
-    lines = np.asarray(run.lines) if len(run.lines) == run.n_obs else None
-    r_x, r_y = np.asarray(residual_x, float), np.asarray(residual_y, float)
-    d_r = np.hypot(r_x, r_y)
-    order = [int(i) for i in np.argsort(-d_r, kind="stable") if not masked[i]]
-    return [{"star": i + 1, "line": None if lines is None else int(lines[i]),
-             "x_deg": float(np.degrees(run.obs_az[i])), "y_deg": float(np.degrees(run.obs_el[i])),
-             "dx_arcsec": float(r_x[i]), "dy_arcsec": float(r_y[i]),
-             "dr_arcsec": float(d_r[i])} for i in order]  # fmt: skip
+SLIST_REPORT = 20
 
 
 def slist_markdown(stars: list[dict], labels: tuple[str, str], *, n: int = SLIST_REPORT) -> str:
@@ -234,15 +198,6 @@ def selection_markdown(selection: dict) -> str:
     return "\n".join(head + rows) + "\n"
 
 
-def masked_lines(run) -> dict:
-    """fit.json's ``masked_lines``: the stars not fitted (``;`` in the file, ``--mask``,
-    ``--reject``) and the masked lines that held no observation (``nan`` values, text)."""
-    lines = np.asarray(run.lines)[np.asarray(run.masked, bool)]
-    unread = [{"line": int(n), "text": text} for n, text in getattr(run, "unread_masked", ())]
-    return {"n": int(lines.size) + len(unread), "lines": [int(n) for n in lines],
-            "unread": unread}  # fmt: skip
-
-
 def masked_lines_markdown(block: dict) -> list[str]:
     """The report's line on the masked lines (:func:`masked_lines`), empty when none."""
     if not block["n"]:
@@ -256,20 +211,6 @@ def masked_lines_markdown(block: dict) -> list[str]:
     return [text + ".", ""]
 
 
-def refresh_block(result) -> dict | None:
-    """fit.json's ``refresh`` (``fit --from MODEL``): the refitted, constrained and held
-    terms, the carried noise, the sky the stars cover and the check's notes; None otherwise."""
-    from isp_jax.fitting.verdict import refresh_check
-
-    info = result.problem.meta.get("refresh")
-    if not info:
-        return None
-    reasons, notes = refresh_check(result)
-    keys = ("refit", "held", "prior", "constrained", "star_sigma_arcsec", "model_noise",
-            "coverage")  # fmt: skip
-    return {k: info.get(k) for k in keys} | {"reasons": reasons, "notes": list(notes)}
-
-
 def refresh_markdown(block: dict) -> list[str]:
     """The report's section of a refresh (:func:`refresh_block`)."""
     how = ("the model's other terms fitted with its covariance as a Gaussian prior (shrunk "
@@ -281,41 +222,9 @@ def refresh_markdown(block: dict) -> list[str]:
     return [*lines, ""]
 
 
-def _residuals(problem, theta):
-    residuals = np.asarray(problem.residuals(np.asarray(theta, dtype=np.float64)))
-    channels = np.asarray(problem.channels)
-    return residuals[channels == "az"], residuals[channels == "el"]
-
-
-def _loo(run, result) -> float | None:
-    """Leave-one-star-out RMS of a linear TPOINT fit (None for other models, and where the
-    terms cannot be separated: the hat matrix is then singular and the score undefined).
-
-    Held terms do not change the design: the target loses their contribution. A smooth
-    sky model's is its own (the hat matrix of the penalised fit, its hyperparameters held).
-    """
-    from isp_jax.selection.selection import design, loo_rms
-
-    problem = result.problem
-    smooth = (problem.meta.get("sky_model") or {}).get("smooth")
-    if smooth:
-        return smooth["loo_rms_arcsec"]
-    if not get_kind(problem.model).tpoint_names or "prior" in set(problem.channels):
-        return None
-    matrix, target = design(run, problem.names)
-    if problem.fixed:
-        held = design(run, list(problem.fixed))[0]
-        target = target - held @ np.array([float(v) for v in problem.fixed.values()])
-    score = loo_rms(matrix, target)
-    return score if np.isfinite(score) else None
-
-
 def _harmonics_map(run, problem, out_dir) -> str | None:
     """``sky_harmonics.png``: what a smooth model's harmonics add, on a grid over the sky
     and at the stars (None when the model has no held harmonics)."""
-    from isp_jax.models.tpoint.harmonics import harmonic_term
-    from isp_jax.models.tpoint.terms import corrections
-
     mount = mount_of(run)
     held = {n: v for n, v in problem.fixed.items() if harmonic_term(n, mount.name) is not None}
     if not held or mount.equatorial:
@@ -370,129 +279,51 @@ def method_markdown(record: dict) -> str:
 
 
 def _is_harmonic(name: str, mount: str) -> bool:
-    from isp_jax.models.tpoint.harmonics import harmonic_term
-
     return harmonic_term(name, mount) is not None
 
 
-def _tpoint_values(result) -> tuple[list[str], list[float], list[float] | None]:
-    """The fit's values under TPOINT names (the kinematic model through its first-order map)."""
-    problem = result.problem
-    kind = get_kind(problem.model)
-    if kind.tpoint_names:
-        sig = None if result.stderr is None else [float(x) for x in result.stderr]
-        return list(result.names), [float(v) for v in result.value], sig
-    mapping = kind.tpoint_mapping(problem.meta.get("setup"))
-    TPOINT_FROM_CHAIN, to_tpoint = mapping.TPOINT_FROM_CHAIN, mapping.to_tpoint  # noqa: N806
-    values = to_tpoint(dict(zip(result.names, np.asarray(result.value), strict=True)))
-    sig = None
-    if result.covariance is not None:
-        index = {n: k for k, n in enumerate(result.names)}
-        cov = np.asarray(result.covariance)
-        sig = []
-        for name in values:
-            row = np.zeros(len(result.names))
-            for k, c in TPOINT_FROM_CHAIN.get(name, {name: 1.0}).items():
-                if k in index:
-                    row[index[k]] = c
-            sig.append(float(np.sqrt(row @ cov @ row)))
-    return list(values), [float(v) for v in values.values()], sig
-
-
-def _write_katpoint(out_dir, names, values, fixed, run, mount, drifts) -> str | None:
+def _katpoint_note(out_dir, p, fixed, run) -> str | None:
     """``model.katpoint`` (katpoint's ``PointingModel``, :mod:`isp_jax.io.katpoint`) of an
     alt-az model whose every term has a katpoint parameter; the report's line about it."""
-    from isp_jax.io.katpoint import TERMS, write_katpoint
-
-    if mount.equatorial or drifts:
+    if p.katpoint_missing is None:
         return None
-    every = {**dict(zip(names, values, strict=True)), **dict(fixed)}
-    missing = [n for n in every if n.upper() not in TERMS]
-    if missing:
+    if p.katpoint_missing:
         return (f"No `model.katpoint`: katpoint's PointingModel has no parameter for "
-                f"{', '.join(missing)}.")  # fmt: skip
+                f"{', '.join(p.katpoint_missing)}.")  # fmt: skip
+    every = {**dict(zip(p.names, p.values, strict=True)), **dict(fixed)}
     header = {"source": Path(str(run.source)).name, "caption": run.caption}
-    write_katpoint(out_dir / "model.katpoint", list(every), list(every.values()), header)
+    write_katpoint(out_dir / p.katpoint_file, list(every), list(every.values()), header)
     return "The model is also written as katpoint's PointingModel (P1...P22): `model.katpoint`."
 
 
-def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str], dict]:
-    """Figures, report sections, fit.json additions and ``model.mod`` of a pointing-run fit.
-
-    Returns ``(figure_files, markdown_lines, fit_json_additions)``. Writes into
-    ``out_dir``: ``sky_residuals.png`` (quiver maps before/after),
-    ``residuals_vs_axes.png``, ``residual_histogram.png`` and ``model.mod``
-    (:func:`isp_jax.io.modfile.write_mod`: TPOINT names, layout and sigma
-    convention; fit.json keeps this library's standard errors). fit.json gets
-    the sky statistics, ``loo_rms_arcsec`` (linear TPOINT fits), the outlier
-    candidates and, when present in the problem's meta, the ``--terms auto``
-    selection (``selected_terms``, ``selection_path``) and ``rejected`` stars.
-    """
-    from isp_jax.io.modfile import tpoint_sigmas, write_mod
-    from isp_jax.models.tpoint.drift import split_drift
-    from isp_jax.pointing.sky_stats import sky_stats
-
-    out_dir = Path(out_dir)
-    problem = result.problem
-    stats = sky_stats(problem, result.value)
-    before = _residuals(problem, np.zeros(problem.n_params))
-    after = _residuals(problem, result.value)
-    masked = np.asarray(run.masked, bool)
-    outliers = outlier_candidates(*after, stats["popn_sd_arcsec"], lines=run.lines, masked=masked)
-    mount = mount_of(run)
-    labels = mount.labels
-    files = {}
+def _figures(run, p, out_dir: Path) -> dict[str, str]:
+    """The residual figures of a pointing fit (drawn by the figure worker when one runs)."""
+    mount, masked, files = mount_of(run), np.asarray(run.masked, bool), {}
+    az, el = np.asarray(run.obs_az), np.asarray(run.obs_el)
     if not mount.equatorial:
-        render(
-            plot_sky_residuals,
-            np.asarray(run.obs_az),
-            np.asarray(run.obs_el),
-            {"before the fit (raw offsets)": before, "after the fit": after},
-            out_dir / "sky_residuals.png",
-            masked=masked,
-        )
+        render(plot_sky_residuals, az, el,
+               {"before the fit (raw offsets)": p.before, "after the fit": p.after},
+               out_dir / "sky_residuals.png", masked=masked)  # fmt: skip
         files["On-sky residuals before and after the fit (quiver), arcsec"] = "sky_residuals.png"
-    render(
-        plot_residuals_vs_axes,
-        np.asarray(run.obs_az),
-        np.asarray(run.obs_el),
-        *after,
-        out_dir / "residuals_vs_axes.png",
-        masked=masked,
-        labels=labels,
-    )
-    render(plot_residual_histogram, *after, out_dir / "residual_histogram.png", masked=masked)
+    render(plot_residuals_vs_axes, az, el, *p.after, out_dir / "residuals_vs_axes.png",
+           masked=masked, labels=mount.labels)  # fmt: skip
+    render(plot_residual_histogram, *p.after, out_dir / "residual_histogram.png", masked=masked)
     files["Residuals against both coordinates, arcsec"] = "residuals_vs_axes.png"
     files["Histogram of the residuals, arcsec"] = "residual_histogram.png"
-    names, values, sigmas = _tpoint_values(result)
-    order = problem.meta.get("term_order") if get_kind(problem.model).tpoint_names else None
-    drifts = [n for n in (*names, *problem.fixed) if split_drift(n) is not None]
-    if not drifts:  # TPOINT's model files have no drift terms: model.json holds those
-        write_mod(
-            out_dir / "model.mod",
-            names,
-            values,
-            None if sigmas is None else tpoint_sigmas(sigmas, stats["n_stars"], problem.n_params),
-            fixed=dict(problem.fixed),
-            caption=run.caption,
-            n_obs=stats["n_stars"],
-            rms_arcsec=stats["sky_rms_arcsec"],
-            order=order,
-        )
-    katpoint_note = _write_katpoint(out_dir, names, values, problem.fixed, run, mount, drifts)
-    loo = _loo(run, result)
+    return files
+
+
+def _coefficient_lines(problem, p, mount) -> list[str]:
+    """The TPOINT-style coefficient table, its two sigma conventions and the held terms."""
+    tpoint_kind = get_kind(problem.model).tpoint_names
     title = "TPOINT-style coefficients" + (
-        ""
-        if get_kind(problem.model).tpoint_names
-        else " (kinematic model mapped to TPOINT names, first order)"
+        "" if tpoint_kind else " (kinematic model mapped to TPOINT names, first order)"
     )
-    tpoint = None if sigmas is None else tpoint_sigmas(sigmas, stats["n_stars"], problem.n_params)
-    factor = tpoint_sigmas([1.0], stats["n_stars"], problem.n_params)[0]
     lines = [f"## {title}", "",
-             *coefficient_table(names, values, sigmas, tpoint=tpoint).splitlines(), "",
-             f"sigma: this library's standard error (s² = χ²/dof, as fit.json and the "
-             f"terminal); TPOINT sigma: TPOINT's convention (s² = χ²/n, {factor:.3g} times "
-             f"larger here), as model.mod carries.", ""]  # fmt: skip
+             *coefficient_table(p.names, p.values, p.sigmas, tpoint=p.mod_sigmas).splitlines(),
+             "", f"sigma: this library's standard error (s² = χ²/dof, as fit.json and the "
+             f"terminal); TPOINT sigma: TPOINT's convention (s² = χ²/n, {p.sigma_factor:.3g} "
+             f"times larger here), as model.mod carries.", ""]  # fmt: skip
     method = problem.meta.get("sky_model")
     shown = dict(problem.fixed)
     if method and method.get("smooth"):
@@ -500,42 +331,47 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
         lines += [f"Held: {len(problem.fixed) - len(shown)} harmonics at the sky model's"
                   " posterior means (shrunk; listed in `model.mod` and fit.json).", ""]  # fmt: skip
     if shown:
-        lines += [
-            "Fixed: " + ", ".join(f"{k} = {v:g} arcsec" for k, v in shown.items()),
-            "",
-        ]
-    lines += [*stats_markdown(stats).splitlines()]
-    if loo is not None:
-        lines += [f"- Leave-one-star-out RMS = {loo:.3f} arcsec (exact, from the hat matrix)"]
-    if drifts:
+        lines += ["Fixed: " + ", ".join(f"{k} = {v:g} arcsec" for k, v in shown.items()), ""]
+    lines += [*stats_markdown(p.stats).splitlines()]
+    if p.loo_rms_arcsec is not None:
+        lines += [f"- Leave-one-star-out RMS = {p.loo_rms_arcsec:.3f} arcsec (exact, from the "
+                  "hat matrix)"]  # fmt: skip
+    return lines
+
+
+def render_pointing(out_dir, result, run, p) -> tuple[dict[str, str], list[str]]:
+    """The figures, ``model.mod``, ``model.katpoint`` and report sections of a pointing-run
+    fit from its numbers ``p`` (:class:`isp_jax.workflows.fit_json.PointingNumbers`).
+
+    Returns ``(figure_files, markdown_lines)``. Writes into ``out_dir``:
+    ``sky_residuals.png`` (quiver maps before/after), ``residuals_vs_axes.png``,
+    ``residual_histogram.png``, ``model.mod`` (:func:`isp_jax.io.modfile.write_mod`:
+    TPOINT names, layout and sigma convention; fit.json keeps this library's standard
+    errors) and ``model.katpoint`` where katpoint has every term.
+    """
+    out_dir, problem, mount = Path(out_dir), result.problem, mount_of(run)
+    files = _figures(run, p, out_dir)
+    order = problem.meta.get("term_order") if get_kind(problem.model).tpoint_names else None
+    if p.mod_file:  # TPOINT's model files have no drift terms: model.json holds those
+        write_mod(out_dir / p.mod_file, p.names, p.values, p.mod_sigmas, fixed=dict(problem.fixed),
+                  caption=run.caption, n_obs=p.stats["n_stars"],
+                  rms_arcsec=p.stats["sky_rms_arcsec"], order=order)  # fmt: skip
+    katpoint_note = _katpoint_note(out_dir, p, problem.fixed, run)
+    lines = _coefficient_lines(problem, p, mount)
+    if p.drifts:
         lines += ["", f"No `model.mod`: TPOINT's model files have no drift terms"
-                  f" ({', '.join(drifts)}); `model.json` holds the model.", ""]  # fmt: skip
+                  f" ({', '.join(p.drifts)}); `model.json` holds the model.", ""]  # fmt: skip
     else:
         lines += ["", "The model is also written as a TPOINT model file: `model.mod`.", ""]
     if katpoint_note:
         lines += [katpoint_note, ""]
-    lines += [*outliers_markdown(outliers).splitlines(), ""]
-    masked_block = masked_lines(run)
-    lines += masked_lines_markdown(masked_block)
-    stars = worst_stars(run, *after)
-    lines += [*slist_markdown(stars, labels).splitlines(), ""]
-    extra = {
-        k: (int(v) if isinstance(v, int) else (float(v) if np.isfinite(v) else None))
-        for k, v in stats.items()
-    }
-    extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo,
-              "masked_lines": masked_block, "tpoint_sigma_factor": factor,
-              "worst_stars": stars[:SLIST_JSON]}  # fmt: skip
-    if not drifts:  # else model.json stays the model file
-        extra["model_file"] = "model.mod"
-    if (out_dir / "model.katpoint").is_file():
-        extra["katpoint_file"] = "model.katpoint"
-    refresh = refresh_block(result)
-    if refresh is not None:
-        extra["refresh"] = refresh
-        lines += refresh_markdown(refresh)
+    lines += [*outliers_markdown(p.outliers).splitlines(), ""]
+    lines += masked_lines_markdown(p.masked)
+    lines += [*slist_markdown(p.stars, mount.labels).splitlines(), ""]
+    if p.refresh is not None:
+        lines += refresh_markdown(p.refresh)
+    method = problem.meta.get("sky_model")
     if method:
-        extra["sky_model"] = method
         lines += [f"## Pointing model by method (--terms {method['method']})", "",
                   *method_markdown(method).splitlines(), ""]  # fmt: skip
         chart = _harmonics_map(run, problem, out_dir)
@@ -543,20 +379,13 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
             files["What the sky model's harmonics add, over the sky (quiver), arcsec"] = chart
     selection = problem.meta.get("selection")
     if selection:
-        extra |= selection
-        lines += [
-            "## Term selection (--terms auto)",
-            "",
-            *selection_markdown(selection).splitlines(),
-            "",
-        ]
+        lines += ["## Term selection (--terms auto)", "",
+                  *selection_markdown(selection).splitlines(), ""]  # fmt: skip
     rejected = problem.meta.get("rejected")
     if rejected:
-        extra["rejected"] = rejected
         lines += [
-            f"## Rejected stars (> {rejected['k_sigma']:g} popn SD, masked and refitted)",
-            "",
+            f"## Rejected stars (> {rejected['k_sigma']:g} popn SD, masked and refitted)", "",
             *outliers_markdown(rejected["stars"], threshold=rejected["k_sigma"]).splitlines(),
             "",
-        ]
-    return files, lines, extra
+        ]  # fmt: skip
+    return files, lines
