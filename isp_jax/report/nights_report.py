@@ -1,9 +1,12 @@
-"""The report of a hierarchical model of several nights (``isp-jax sample A.dat B.dat ...``).
+"""The reports of several nights: the hierarchical model (``isp-jax sample A.dat B.dat ...``)
+and the pooled fit (``isp-jax fit A.dat B.dat ...``).
 
 :func:`nights_markdown` writes the verdict, the priors, the population's means and
 spreads beside the unseen night's terms, the unseen night's noise and how to refresh its
 model; :func:`write_nights_report` writes it as ``report.md`` and ``report.html`` with
 the figure of the nights (:func:`isp_jax.report.plot_pointing.plot_night_terms`).
+:func:`pooled_markdown` and :func:`write_pooled_report`: the pooled fit's verdict, shared
+terms and each night's own.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from isp_jax.outputs import atomic_write_text
 from isp_jax.report.html import markdown_to_html
 from isp_jax.report.plot_pointing import plot_night_terms
 
-__all__ = ["nights_markdown", "write_nights_report"]
+__all__ = ["nights_markdown", "write_nights_report", "pooled_markdown", "write_pooled_report"]
 
 
 def nights_markdown(result: dict, model_names: tuple[str, str]) -> str:
@@ -66,3 +69,41 @@ def write_nights_report(out_dir, result: dict, model_names: tuple[str, str]) -> 
     html = markdown_to_html(markdown, title=title, base_dir=out_dir)
     atomic_write_text(out_dir / "report.html", html)
     return {name: out_dir / name for name in ("nights.png", "report.md", "report.html")}
+
+
+def pooled_markdown(result: dict) -> str:
+    """The Markdown report of a pooled fit of several nights (its ``fit.json``)."""
+    verdict = result["verdict"]
+    lines = [
+        "# Pooled fit of several nights",
+        "",
+        "**Verdict: TRUSTED**" if verdict["trusted"] else "**Verdict: NOT TRUSTED**",
+        "",
+    ]
+    lines += [f"- {r}" for r in verdict["reasons"]] + ([""] if verdict["reasons"] else [])
+    lines += [f"{len(result['sources'])} nights, {result['n_stars']} stars; sky RMS "
+              f"{result['sky_rms_arcsec']:.3f} arcsec, per-coordinate scatter "
+              f"{result['sigma_arcsec']:.3f} arcsec.", "", "## Shared terms", "",
+              "| term | value | stderr | unit |", "|---|---|---|---|"]  # fmt: skip
+    lines += [f"| {n} | {t['value']:+.4f} | {t['stderr']:.4f} | {t['unit']} |"
+              for n, t in result["shared_terms"].items()]  # fmt: skip
+    lines += ["", "## Each night", "", "| night | source | stars | term | value | stderr | "
+              "model |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for k, night in enumerate(result["nights"]):
+        for n, t in night["terms"].items():
+            lines.append(f"| {k + 1} | `{Path(night['source']).name}` | {night['n_stars']} | "
+                         f"{n} | {t['value']:+.4f} | {t['stderr']:.4f} | "
+                         f"`{night['model_json']}` |")  # fmt: skip
+    lines += ["", "Standard errors from the pooled least squares, scaled by its residual "
+              "variance; the `.mod` files carry TPOINT's sigma convention.", ""]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def write_pooled_report(out_dir, result: dict) -> dict[str, Path]:
+    """``report.md`` and ``report.html`` of a pooled fit into ``out_dir``."""
+    out_dir = Path(out_dir)
+    markdown = pooled_markdown(result)
+    atomic_write_text(out_dir / "report.md", markdown)
+    html = markdown_to_html(markdown, title="isp-jax fit (several nights)")
+    atomic_write_text(out_dir / "report.html", html)
+    return {name: out_dir / name for name in ("report.md", "report.html")}
