@@ -31,7 +31,7 @@ LAYERS = (
                    "isp_jax.selection")),
     ("use", ("isp_jax.apply", "isp_jax.design", "isp_jax.export")),
     ("reports", ("isp_jax.report",)),
-    ("workflow", ("isp_jax.workflow", "isp_jax.session", "isp_jax.workflows")),
+    ("workflow", ("isp_jax.session", "isp_jax.workflows")),
     ("cli", ("isp_jax.cli", "isp_jax.__main__")),
 )  # fmt: skip
 

@@ -16,8 +16,14 @@ import isp_jax
 from isp_jax.build import build_problem
 from isp_jax.data import example_grid_path, read_grid
 from isp_jax.report import figure_worker as figures
-from isp_jax.report import fit_report, write_fit_outputs
+from isp_jax.report import fit_report
 from isp_jax.report.plot_grid import plot_correlation
+from isp_jax.workflows.fit import CalibrationResult
+
+
+def write_fit_outputs(out, result, source):
+    """The result folder of the fit ``result`` of ``source``, as the fit workflow writes it."""
+    return CalibrationResult.of_fit(result, source).write(out) / "report.md"
 
 
 @pytest.fixture(scope="module")
@@ -126,6 +132,7 @@ _PARENT = """
 import sys, numpy as np
 from isp_jax.report import figure_worker
 from isp_jax.report.plot_grid import plot_correlation
+from isp_jax.workflows.fit import CalibrationResult
 assert figure_worker.start_worker()
 for k in range(4):
     figure_worker.render(plot_correlation, ["a", "b"], np.eye(2), sys.argv[1] + f"/{k}.png")

@@ -132,8 +132,8 @@ def test_carried_bands_use_the_nights_own_noise_student_t():
 
 
 def test_summary_leaves_out_unconverged_chains_and_the_table_fits_long_labels():
-    from isp_jax.cli.validate import table
     from isp_jax.selection.nights import summarise
+    from isp_jax.workflows.validate import table
 
     long = "a_night_label_longer_than_twenty_four_characters"
     base = {"n_stars": 10, "rms_arcsec": 1.0, "inside_68": 0.5, "inside_95": 0.9}

@@ -13,11 +13,16 @@ from isp_jax.report import (
     PAPER_TABLE2_DEG,
     markdown_to_html,
     render_markdown,
-    write_fit_outputs,
 )
 from isp_jax.report import plot_grid as figures
 from isp_jax.report.fit_report import stat_in_deg, strong_correlations
 from isp_jax.simulate import simulate_grid
+from isp_jax.workflows.fit import CalibrationResult
+
+
+def write_fit_outputs(out, result, source):
+    """The result folder of the fit ``result`` of ``source``, as the fit workflow writes it."""
+    return CalibrationResult.of_fit(result, source).write(out) / "report.md"
 
 
 def _png_size(path) -> tuple[int, int]:

@@ -16,7 +16,14 @@ import pytest  # noqa: E402
 
 import isp_jax as ij  # noqa: E402
 from isp_jax.data import parse_grid_spec  # noqa: E402
-from isp_jax.report import markdown_to_html, write_fit_outputs  # noqa: E402
+from isp_jax.report import markdown_to_html  # noqa: E402
+from isp_jax.workflows.fit import CalibrationResult  # noqa: E402
+
+
+def write_fit_outputs(out, result, source):
+    """The result folder of the fit ``result`` of ``source``, as the fit workflow writes it."""
+    return CalibrationResult.of_fit(result, source).write(out) / "report.md"
+
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -12,13 +12,8 @@ import numpy as np
 import pytest
 
 from isp_jax.cli import main
-from isp_jax.report.pointing import (
-    SLIST_JSON,
-    SLIST_REPORT,
-    coefficient_table,
-    slist_markdown,
-    worst_stars,
-)
+from isp_jax.report.pointing import SLIST_REPORT, coefficient_table, slist_markdown
+from isp_jax.workflows.fit_json import SLIST_JSON, worst_stars
 
 MMT_RUN = Path(__file__).parent / "data" / "mmt_k_and_e_20210821.dat"
 

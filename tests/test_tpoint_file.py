@@ -165,7 +165,8 @@ def test_a_masked_line_of_nan_values_stays_masked_and_is_listed(tmp_path):
     assert "00000000nan" in run.unread_masked[0][1]
     bad = SMALL.replace("; 270.0 60.0 270.1 60.05", "270.0 60.0 nan 60.05")
     assert "not a finite number" in str(_err(tmp_path, bad))
-    from isp_jax.report.pointing import masked_lines, masked_lines_markdown
+    from isp_jax.report.pointing import masked_lines_markdown
+    from isp_jax.workflows.fit_json import masked_lines
 
     block = masked_lines(run)
     assert block == {"n": 2, "lines": [], "unread": [

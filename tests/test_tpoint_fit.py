@@ -23,10 +23,10 @@ from isp_jax.pointing.altaz_kinematic import (
 from isp_jax.report.plot_pointing import plot_sky_residuals
 from isp_jax.report.pointing import (
     coefficient_table,
-    outlier_candidates,
     outliers_markdown,
     stats_markdown,
 )
+from isp_jax.selection.auto import flag_outliers
 from isp_jax.units import ARCSEC
 
 MMT = Path(__file__).parent / "data" / "mmt_k_and_e_20210821.dat"
@@ -263,11 +263,11 @@ def test_coefficient_table_and_stats_markdown(eight_term_fit):
 def test_outlier_candidates_find_a_displaced_star(run, eight_term_fit):
     r = eight_term_fit.residuals.copy()
     r[17] += 10.0
-    candidates = outlier_candidates(r[:80], r[80:], 0.98, lines=run.lines)
+    candidates = flag_outliers(r[:80], r[80:], 0.98, 3.0, lines=run.lines)
     assert [c["index"] for c in candidates] == [17]
     assert candidates[0]["line"] == int(run.lines[17]) and candidates[0]["in_sd"] > 3
     assert "line 38" in outliers_markdown(candidates)
-    assert "No star" in outliers_markdown(outlier_candidates(r[:80] * 0, r[80:] * 0, 0.98))
+    assert "No star" in outliers_markdown(flag_outliers(r[:80] * 0, r[80:] * 0, 0.98, 3.0))
 
 
 def test_sky_plot_writes_a_png(tmp_path, run, eight_term_fit):

@@ -1,14 +1,14 @@
 """``isp-jax compare``: two calibrations of one gimbal, the drift of each term in sigma.
 
-A thin shell: :func:`isp_jax.apply.load_model` twice -> :func:`isp_jax.apply.drift.compare`
--> a table on stdout and, with ``--out``, the JSON of the comparison. Exit 3 when the
-verdict is not ``holds``.
+A thin shell over :func:`isp_jax.workflows.compare.run` (two calibrations loaded, the
+drift of each term): a table on stdout and, with ``--out``, the JSON of the comparison
+(:func:`isp_jax.cli.options.finish`). Exit 3 when the verdict is not ``holds``.
 """
 
 from __future__ import annotations
 
-from isp_jax.cli.options import print_summary
-from isp_jax.errors import NotTrustedError
+from isp_jax import workflows  # light: each workflow loads on first use (--help stays fast)
+from isp_jax.cli.options import finish
 
 __all__ = ["add_parser", "run"]
 
@@ -34,23 +34,4 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    from isp_jax.apply.drift import compare
-    from isp_jax.apply.model import load_model
-    from isp_jax.outputs import atomic_write_json
-    from isp_jax.report.summary import table_summary
-
-    drift = compare(load_model(args.baseline), load_model(args.current))
-    stats = []  # the one drift table: a row per term (A, B and sigma in its label)
-    for n, b, c, d, s, z in zip(drift.names, drift.baseline, drift.current, drift.drift,
-                                drift.sigma, drift.z, strict=True):  # fmt: skip
-        if b or c:
-            label = f"{n} drift (A {b:.3f}, B {c:.3f}, sigma {s:.3f}, z {z:+.2f})"
-            stats.append({"label": label, "value": float(d), "unit": "arcsec"})
-    if args.out is not None:
-        atomic_write_json(args.out, {"baseline": args.baseline, "current": args.current}
-                          | drift.to_json())  # fmt: skip
-    headline = f"{args.current} against {args.baseline}: drift verdict {drift.verdict}"
-    print_summary(args, table_summary("compare", headline, stats, notes=[drift.reason]))
-    if drift.verdict != "holds":
-        raise NotTrustedError(f"drift verdict {drift.verdict}: {drift.reason}")
-    return 0
+    return finish(args, workflows.compare.run(args.baseline, args.current))

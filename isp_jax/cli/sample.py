@@ -1,8 +1,8 @@
 """``isp-jax sample``: the Bayesian uncertainty of a fit, with diagnostics that guard the user.
 
-A thin shell: :func:`isp_jax.data.load_input` -> :func:`isp_jax.build.build_problem`
--> :func:`isp_jax.fitting.fit` (the walkers' start) -> :func:`isp_jax.bayes.sample`
--> :func:`isp_jax.report.posterior_report.write_posterior_report`. The chain is
+A thin shell over :func:`isp_jax.workflows.sample.run` (several nights:
+:func:`isp_jax.workflows.sample_nights.run`): parse the options, call it, write its
+folder and print its summary (:func:`isp_jax.cli.options.finish`). The chain is
 checkpointed beside the result, to ``DIR.chain-checkpoint.npz``, while it is
 drawn (``--resume`` continues it), so a killed run leaves DIR exactly as it
 was; when the run completes the chain becomes ``DIR/chain.npz`` and DIR is
@@ -14,24 +14,25 @@ Exit 0 on success, 2 on bad input, 3 when the chain is not to be trusted yet
 from __future__ import annotations
 
 import argparse
-import os
-from pathlib import Path
 
+from isp_jax import workflows  # light: each workflow loads on first use (--help stays fast)
+from isp_jax._progress import showing
+from isp_jax.bayes.priors import SIGMA_PRIORS
+from isp_jax.bayes.registry import MOVES, SAMPLERS
 from isp_jax.cli.options import (
     add_format_option,
     add_model_option,
     add_setup_option,
+    finish,
     parse_fixed,
     parse_names,
-    print_summary,
     registry_option,
     say,
 )
-from isp_jax.errors import InputError, NotConvergedError
+from isp_jax.data import example_grid_path
+from isp_jax.errors import InputError
 
-__all__ = ["add_parser", "run", "parse_priors", "CHAIN_FILE"]
-
-CHAIN_FILE = "chain.npz"
+__all__ = ["add_parser", "run"]
 
 DESCRIPTION = """\
 Sample the posterior of the error terms of a measured grid (CSV) or a TPOINT run
@@ -78,8 +79,6 @@ def _add_input_options(parser) -> None:
         help="prior of one term, e.g. platform_el_tilt_y='normal(0,120)' or "
         "ac_zero_az='uniform(-600,600)' (repeatable; default normal(0,600) on [-36000,36000])",
     )  # fmt: skip
-    from isp_jax.bayes.priors import SIGMA_PRIORS
-
     registry_option(
         parser, "--sigma-prior", SIGMA_PRIORS, default="log-uniform",
         what="prior of a sampled noise sigma",
@@ -87,8 +86,6 @@ def _add_input_options(parser) -> None:
 
 
 def _add_sampler_options(parser) -> None:
-    from isp_jax.bayes.registry import MOVES, SAMPLERS
-
     registry_option(parser, "--sampler", SAMPLERS, default="emcee", what="sampler")
     parser.add_argument("--walkers", type=int, default=None, metavar="N",
                         help="emcee walkers (default max(32, 4 x parameters))")  # fmt: skip
@@ -151,199 +148,51 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-def parse_priors(items: list[str]) -> dict:
-    """``["a=normal(0,1)", ...]`` -> ``{"a": Normal(0, 1)}`` (the names are checked later)."""
-    from isp_jax.bayes import parse_prior
-
-    out = {}
-    for item in items:
-        name, sep, spec = item.partition("=")
-        if not sep or not name.strip() or not spec.strip():
-            raise InputError(f"--prior: expected NAME=SPEC such as a='normal(0,600)', got {item!r}")
-        out[name.strip()] = parse_prior(spec.strip())
-    return out
-
-
-def _problem(args):
-    """(problem, source, provenance) from the command line, as ``isp-jax fit`` builds it."""
-    from isp_jax.build import build_problem
-    from isp_jax.data import Grid, example_grid_path, load_input
-    from isp_jax.kinds import default_kind
-
-    path = args.input
-    if path is None:
-        path = example_grid_path()
-        say(args, f"no input file given: sampling the embedded SIMULATED example grid {path}")
-    source = load_input(path, format=args.format)
-    is_grid = isinstance(source, Grid)
-    model = args.model or default_kind("grid" if is_grid else "run").name
-    free = parse_names(args.free, "--free")
-    if not is_grid and args.terms is not None:
-        free = parse_names(args.terms, "--terms")
-    problem = build_problem(
-        source,
-        model=model,
-        setup=args.setup,
-        free=free,
-        fixed=parse_fixed(args.fix),
-        sigma_arcsec=args.sigma_arcsec,
-    )
-    provenance = {"input": f"`{path}`" + (" (embedded SIMULATED example)" if args.input is None
-                                          else ""),
-                  "format": "grid" if is_grid else "tpoint"}  # fmt: skip
-    return problem, provenance
+def _refuse_one_run_options(args) -> None:
+    """The one-run options that have no meaning for several nights: InputError."""
+    given = [opt for opt, value in (
+        ("--free", args.free), ("--fix", args.fix), ("--prior", args.prior),
+        ("--sigma-arcsec", args.sigma_arcsec), ("--resume", args.resume),
+        ("--netcdf", args.netcdf),
+        ("--sampler nuts", args.sampler != "emcee"), ("--moves stretch", args.moves != "de"),
+    ) if value]  # fmt: skip
+    if given:
+        raise InputError(f"{', '.join(given)}: for one run; several nights take --terms, "
+                         "--noise, --walkers, --steps, --max-steps, --burn and --seed")  # fmt: skip
 
 
-def _start(args, problem):
-    """The least-squares fit the walkers start from (``problem.theta0`` if it failed)."""
-    import numpy as np
-
-    from isp_jax.fitting.single import fit
-
-    result = fit(problem)
-    if not np.all(np.isfinite(result.value)):
-        say(args, "least-squares fit failed: starting the walkers at the model's start values")
-        return None
-    if not result.converged:
-        say(args, f"least-squares fit did not converge ({result.message}); starting there anyway")
-    return result
-
-
-def _check_netcdf() -> None:
-    """Fail before sampling, not after, when ``--netcdf`` cannot be written."""
-    import importlib.util
-
-    missing = [m for m in ("arviz", "h5netcdf") if importlib.util.find_spec(m) is None]
-    if missing:
-        raise InputError(f"--netcdf needs {' and '.join(missing)}: pip install 'isp_jax[arviz]'")
-
-
-def _write(out: Path, posterior, provenance, netcdf: bool = False, chain_file=None) -> None:
-    import os
-    import shutil
-
-    from isp_jax.outputs import atomic_write_json, staged_output_dir
-    from isp_jax.report.posterior_report import write_posterior_report
-
-    with staged_output_dir(out) as stage:
-        if chain_file is not None:
-            shutil.copyfile(chain_file, stage / CHAIN_FILE)
-            os.chmod(stage / CHAIN_FILE, 0o644)
-        atomic_write_json(stage / "posterior.json", posterior.to_json())
-        write_posterior_report(posterior, stage, provenance)
-        from isp_jax.apply.model import CalibrationModel
-
-        CalibrationModel.from_posterior(posterior).save(stage / "model.json")
-        if netcdf:
-            posterior.to_arviz().to_netcdf(str(stage / "posterior.nc"), engine="h5netcdf")
-    if chain_file is not None:
-        chain_file.unlink(missing_ok=True)  # the result holds the chain now
-
-
-def checkpoint_path(out) -> Path:
-    """Where the chain of a running ``sample --out DIR`` is checkpointed: beside DIR (a long
-    name shortened as the result's hidden siblings are, :func:`isp_jax.outputs.short_name`)."""
-    from isp_jax.outputs import short_name
-
-    out = Path(out)
-    return out.parent / f"{short_name(out.name)}.chain-checkpoint.npz"
-
-
-def _check_checkpoint(path: Path) -> None:
-    """InputError when the checkpoint's name is taken by something that is not a chain
-    checkpoint of isp-jax (a user's file, a folder, a device): it is never replaced."""
-    from isp_jax.bayes.emcee_driver import load_checkpoint
-
-    if not os.path.lexists(path):
-        return
-    why = None
-    if path.is_symlink() or not path.is_file():
-        why = "is not a regular file"
-    else:
-        try:
-            load_checkpoint(path)
-        except InputError:
-            why = "is not a chain checkpoint that isp-jax wrote"
-    if why:
-        raise InputError(f"--out: the checkpoint beside the result {why}: refusing to replace "
-                         "it; move it or name another folder", path=path)  # fmt: skip
-
-
-def _checkpoint(args, out: Path) -> Path | None:
-    """The checkpoint file; ``--resume`` of a completed run starts from DIR/chain.npz."""
-    import shutil
-
-    if args.sampler != "emcee":
-        return None
-    path = checkpoint_path(out)
-    _check_checkpoint(path)
-    if args.resume and not path.is_file() and (out / CHAIN_FILE).is_file():
-        shutil.copyfile(out / CHAIN_FILE, path)
-    return path
-
-
-def _progress(args) -> bool:
-    """The sampler's bar: on a terminal only (``isp_jax._progress``), not with --no-progress."""
-    from isp_jax._progress import showing
-
-    return not args.no_progress and showing()
-
-
-def _check_args(args) -> None:
-    if args.seed < 0:
-        raise InputError(f"--seed must be an integer >= 0, got {args.seed}")
-    if args.checkpoint_every < 1:
-        raise InputError(f"--checkpoint-every must be at least 1, got {args.checkpoint_every}")
-    for option in ("steps", "walkers"):
-        value = getattr(args, option)
-        if value is not None and value < 1:
-            raise InputError(f"--{option} must be at least 1, got {value}")
-    if args.burn is not None and args.burn < 0:
-        raise InputError(f"--burn must be >= 0, got {args.burn}")
+def _nights(args) -> int:
+    """``isp-jax sample A.dat B.dat ...``: the hierarchical model of the nights."""
+    _refuse_one_run_options(args)
+    result = workflows.sample_nights.run(
+        args.input, terms=args.terms, noise=args.noise, walkers=args.walkers, steps=args.steps,
+        burn=args.burn, max_steps=args.max_steps, seed=args.seed, format=args.format,
+        model=args.model, progress=not args.no_progress and showing(),
+    )  # fmt: skip
+    return finish(args, result)
 
 
 def run(args) -> int:
-    from isp_jax.bayes import sample
-    from isp_jax.outputs import check_output_dir
-
     if len(args.input) > 1:
-        from isp_jax.cli.sample_nights import run_nights
-
-        return run_nights(args)
-    args.input = args.input[0] if args.input else None
-    out = check_output_dir(args.out)  # before any work
-    _check_args(args)
+        return _nights(args)
     given = [o for o, v in (("--noise", args.noise), ("--max-steps", args.max_steps)) if v]
     if given:
         raise InputError(f"{', '.join(given)}: for several nights (isp-jax sample A.dat "
                          "B.dat ...)")  # fmt: skip
-    if args.netcdf:
-        _check_netcdf()
-    priors = parse_priors(args.prior)
-    problem, provenance = _problem(args)
-    noise = "sampled" if args.sigma_arcsec is None else "known"
-    start = _start(args, problem)
-    chain_file = _checkpoint(args, out)
-    try:
-        posterior = sample(
-            problem, start=start, sampler=args.sampler, walkers=args.walkers,
-            steps=args.steps, burn=args.burn, seed=args.seed,
-            priors=priors, noise=noise, sigma_prior=args.sigma_prior,
-            moves=args.moves, resume=args.resume, progress=_progress(args),
-            checkpoint=chain_file,
-            checkpoint_every=args.checkpoint_every,
-        )  # fmt: skip
-    except KeyboardInterrupt as exc:
-        said = str(exc) or "stopped"
-        if chain_file is not None and chain_file.is_file():
-            said += "; run the same command with --resume to continue it"
-        raise KeyboardInterrupt(f"{said}; {out} is unchanged") from None
-    provenance["noise"] = "known" if noise == "known" else "sampled per channel"
-    _write(out, posterior, provenance, netcdf=args.netcdf, chain_file=chain_file)
-    from isp_jax.report.summary import posterior_summary
-
-    print_summary(args, posterior_summary(posterior.to_json(), out))
-    d = posterior.diagnostics
-    if not d.converged:
-        raise NotConvergedError(f"{d.message}; results written to {out} (converged false)")
-    return 0
+    source = args.input[0] if args.input else None
+    if source is None:
+        say(args, "no input file given: sampling the embedded SIMULATED example grid "
+                  f"{example_grid_path()}")  # fmt: skip
+    result = workflows.sample.run(
+        source, format=args.format, model=args.model, setup=args.setup,
+        free=parse_names(args.free, "--free"), fixed=parse_fixed(args.fix),
+        terms=parse_names(args.terms, "--terms"), sigma_arcsec=args.sigma_arcsec,
+        prior=args.prior, sigma_prior=args.sigma_prior, sampler=args.sampler,
+        walkers=args.walkers, steps=args.steps, burn=args.burn, seed=args.seed,
+        resume=args.resume, moves=args.moves, checkpoint_every=args.checkpoint_every,
+        progress=not args.no_progress and showing(), netcdf=args.netcdf,
+        checkpoint_for=args.out,
+    )  # fmt: skip
+    for note in result.notes:
+        say(args, note)
+    return finish(args, result)

@@ -1,16 +1,17 @@
 """``isp-jax validate``: leave-one-night-out validation of pointing models over many nights.
 
-A thin shell over :func:`isp_jax.selection.nights.validate_nights`: the nights are read
-(:func:`isp_jax.data.load_input`), each is held out in turn, the models made without it
-are refreshed on its first K stars and scored on the others; the table is printed and
-written atomically as JSON.
+A thin shell over :func:`isp_jax.workflows.validate.run`: the nights are read, each is
+held out in turn, the models made without it are refreshed on its first K stars and
+scored on the others; the table is printed and written atomically as JSON
+(:func:`isp_jax.cli.options.finish`).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+from isp_jax import workflows  # light: each workflow loads on first use (--help stays fast)
+from isp_jax.cli.options import finish, say
 
-__all__ = ["add_parser", "run", "table"]
+__all__ = ["add_parser", "run"]
 
 #: the hierarchical model's default noise (:data:`isp_jax.selection.hierarchical.DEFAULT_NOISE`,
 #: not imported here so that ``--help`` stays light)
@@ -76,71 +77,11 @@ def add_parser(subparsers):
     return parser
 
 
-def table(rows: list[dict]) -> str:
-    """The rows as a fixed-width text table (columns as wide as their longest label)."""
-    wide_held = max([len("held out"), *(len(r["held_out"]) for r in rows)])
-    wide_model = max([len("model"), *(len(_model_label(r)) for r in rows)])
-    lines = [f"{'held out':>{wide_held}s} {'model':>{wide_model}s} stars RMS (arcsec)   68 %"
-             "   95 %"]  # fmt: skip
-    for r in rows:
-        lines.append(
-            f"{r['held_out']:>{wide_held}s} {_model_label(r):>{wide_model}s} {r['n_stars']:5d} "
-            f"{r['rms_arcsec']:12.3f} {r['inside_68']:6.2f} {r['inside_95']:6.2f}"
-            + ("  (not converged)" if r.get("converged") is False else "")
-        )
-    return "\n".join(lines)
-
-
-def _model_label(row: dict) -> str:
-    return f"{row['model']} ({row['chosen']})" if "chosen" in row else row["model"]
-
-
 def run(args) -> int:
-    from isp_jax.cli.validation import read_nights
-    from isp_jax.errors import InputError
-    from isp_jax.outputs import atomic_write_json
-    from isp_jax.selection.nights import HIERARCHICAL_STEPS, summarise, validate_nights
-
-    if Path(args.out).is_dir():
-        raise InputError("--out must be a file (JSON), not a folder", path=args.out)
-    runs = read_nights(args, args.nights)  # no grid, no night twice
-    labels = [Path(p).stem for p in args.nights]
-    if len(set(labels)) != len(labels):
-        labels = [str(p) for p in args.nights]
-    if args.max_steps is not None and args.max_steps < HIERARCHICAL_STEPS:
-        raise InputError(f"--max-steps must be at least {HIERARCHICAL_STEPS} (the chain's "
-                         f"first length), got {args.max_steps}")  # fmt: skip
-    rows = validate_nights(runs, refresh=args.refresh, terms=args.terms,
-                           per_night=args.per_night, labels=labels,
-                           hierarchical=not args.no_hierarchical, noise=args.noise,
-                           max_steps=args.max_steps)  # fmt: skip
-    means = summarise(rows)
-    atomic_write_json(args.out, {"refresh_stars": args.refresh, "terms": args.terms,
-                                 "per_night": args.per_night, "nights": list(args.nights),
-                                 "noise": args.noise, "rows": rows, "summary": means})  # fmt: skip
-    from isp_jax.cli.options import print_summary, say
-    from isp_jax.report.summary import table_summary
-
-    say(args, table(rows))
-    stats = []
-    for m in means:
-        if m["rms_arcsec"] is None:
-            continue
-        stats += [{"label": f"{m['model']}: RMS", "value": m["rms_arcsec"], "unit": "arcsec"},
-                  {"label": f"{m['model']}: inside 68 %", "value": m["inside_68"], "unit": ""},
-                  {"label": f"{m['model']}: inside 95 %", "value": m["inside_95"],
-                   "unit": ""}]  # fmt: skip
-    headline = (f"leave-one-night-out over {len(runs)} nights, refreshed from the first "
-                f"{args.refresh} stars; mean over held-out nights:")  # fmt: skip
-    unsure = [r["held_out"] for r in rows if r.get("converged") is False]
-    notes = [f"written: {args.out}"]
-    if unsure:
-        notes.insert(0, "NOT TRUSTED: the hierarchical chain did not converge (within "
-                        "--max-steps) for " + ", ".join(unsure)
-                        + "; left out of the means")  # fmt: skip
-    print_summary(args, table_summary("validate", headline, stats, notes=notes))
-    if unsure:
-        from isp_jax.errors import NotConvergedError
-
-        raise NotConvergedError(f"{notes[0]}; the table is written to {args.out}")
-    return 0
+    result = workflows.validate.run(
+        args.nights, refresh=args.refresh, terms=args.terms, per_night=args.per_night,
+        hierarchical=not args.no_hierarchical, noise=args.noise, max_steps=args.max_steps,
+        format=args.format,
+    )  # fmt: skip
+    say(args, workflows.validate.table(result.rows))
+    return finish(args, result)
