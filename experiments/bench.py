@@ -473,7 +473,8 @@ def wrap(module, name, phase):
     setattr(module, name, timed_call)
 wrap(isp_jax.build, "build_problem", "build_and_fit")
 wrap(isp_jax.fitting.single, "fit", "build_and_fit")  # the CLI imports fit from there
-wrap(isp_jax.report, "write_fit_outputs", "figures_and_report")
+import isp_jax.workflows.fit
+wrap(isp_jax.workflows.fit, "render_fit_folder", "figures_and_report")
 from isp_jax.cli.process import start_command_process
 start_command_process()  # as the isp-jax command does (isp_jax.cli.run)
 t1 = time.perf_counter()

@@ -26,6 +26,8 @@ from isp_jax.outputs import (
     atomic_write_json,
     check_output_dir,
     check_output_file,
+    current_command,
+    current_output_file,
     staged_output_dir,
 )
 
@@ -64,7 +66,14 @@ class WorkflowResult:
                 self.render(stage)
             return target
         target = check_output_file(out)
-        self.render_file(target)
+        # stamped as the command's --out FILE is, so that a later write may replace it
+        file_token = current_output_file.set(str(target))
+        command_token = current_command.set(self.command or current_command.get())
+        try:
+            self.render_file(target)
+        finally:
+            current_command.reset(command_token)
+            current_output_file.reset(file_token)
         return target
 
     def summary(self, out: Path | None = None) -> dict:
