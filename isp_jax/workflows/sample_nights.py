@@ -15,6 +15,7 @@ Not converged (exit 3) when the chain is not to be trusted.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 from collections.abc import Sequence
@@ -65,7 +66,7 @@ class NightsPosterior(WorkflowResult):
     mod_sigmas: list
 
     def to_json(self) -> dict:
-        return self.posterior_json
+        return copy.deepcopy(self.posterior_json)
 
     def render(self, folder: Path) -> None:
         post, result, model = self.posterior, self.posterior_json, self.model
