@@ -103,7 +103,8 @@ BOUNDS: dict = {
     "checkpoint_every": Bound(1, 100_000_000, integer=True),
     "noise_arcsec": Bound(0.0, _ARCSEC_10_DEG),
     ("design", "noise_arcsec"): Bound(0.0, _ARCSEC_10_DEG, above=True),
-    "n_poses": Bound(1, 100_000, integer=True),
+    # a design's poses: the exchange and refinement hold an n_poses x candidates problem
+    "n_poses": Bound(1, 2_000, integer=True),
     "check_poses": Bound(0, 100_000, integer=True),
     "min_spacing": Bound(0.0, 360.0),
     "target_arcsec": Bound(0.0, 3_600_000.0, above=True),

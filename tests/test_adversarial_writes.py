@@ -361,12 +361,12 @@ def test_a_long_legal_out_is_written(tmp_path, capsys):
 
 
 def test_a_summary_that_cannot_be_printed_says_so_after_the_result(tmp_path, capsys, monkeypatch):
-    import isp_jax.cli.simulate as simulate
+    import isp_jax.cli.options as options
 
     def full(*args, **kwargs):
         raise OSError(28, "No space left on device")  # what print gives on > /dev/full
 
-    monkeypatch.setattr(simulate, "print_summary", full)
+    monkeypatch.setattr(options, "print_summary", full)
     out = tmp_path / "g.csv"
     code, err, _ = _run(["simulate", GRID_SPEC, "--out", out], capsys)
     _refused(code, err, "results are written to", "No space left")

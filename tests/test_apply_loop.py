@@ -84,7 +84,7 @@ def test_corrected_commands_sd_matches_monte_carlo_over_the_covariance(narrow):
 
 def test_predict_flags_extrapolation_and_readouts_outside_the_field(narrow):
     _, model = narrow
-    from isp_jax.cli.predict import prediction_table
+    from isp_jax.workflows.predict import prediction_table
 
     commands = {
         "turntable_az": np.deg2rad([0.0, 100.0, 0.0]),

@@ -49,6 +49,7 @@ import numpy as np
 from isp_jax._float64 import float64
 from isp_jax.apply import extent
 from isp_jax.apply.calibration import Calibration
+from isp_jax.apply.forward import readout_fn
 from isp_jax.errors import InputError
 from isp_jax.information.covariance import propagate
 from isp_jax.runtime.caches import bounded_cache
@@ -135,8 +136,6 @@ def _solver(model: Calibration):
 def _compiled_solver(key: tuple, names: tuple[str, str]):
     """The jitted, vmapped Newton solve of one model structure (cached: one compile)."""
     import optimistix as optx
-
-    from isp_jax.apply.forward import readout_fn
 
     forward = readout_fn(*key)
     solver = optx.Newton(rtol=1e-13, atol=1e-9)

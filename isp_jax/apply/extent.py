@@ -22,6 +22,7 @@ import jax
 import numpy as np
 
 from isp_jax.data import MAX_READOUT_DEG
+from isp_jax.kinds import MOUNTS
 
 __all__ = ["ENVELOPE_KEY", "MARGIN_DEG", "measured_envelope", "extrapolated", "in_field"]
 
@@ -45,8 +46,6 @@ def measured_envelope(problem) -> dict[str, list[float]] | None:
     if "commands" in data:
         commands = dict(data["commands"])
     elif "raw_az" in data and "raw_el" in data:
-        from isp_jax.kinds import MOUNTS
-
         first, second = MOUNTS[problem.meta.get("mount") or "altaz"].commands
         commands = {first: data["raw_az"], second: data["raw_el"]}
     else:

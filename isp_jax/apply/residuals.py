@@ -32,8 +32,12 @@ from types import SimpleNamespace
 import numpy as np
 
 from isp_jax.apply.calibration import Calibration
+from isp_jax.data import Grid
 from isp_jax.kinds import mount_of
 from isp_jax.outputs import atomic_write_text
+from isp_jax.pointing.offsets import constant_offset
+from isp_jax.pointing.sky_stats import sky_stats
+from isp_jax.stats import compensation_table
 from isp_jax.units import ARCSEC_PER_DEG
 
 __all__ = ["residual_table", "write_residuals", "problem_for", "evaluate", "Evaluation"]
@@ -71,8 +75,6 @@ def residual_table(
     ``FitResult.residuals``), else they are evaluated. Returns column name -> values, in
     file order.
     """
-    from isp_jax.data import Grid
-
     if residuals is None:
         residuals = problem.residuals(np.asarray(theta, dtype=np.float64))
     raw = np.asarray(residuals)
@@ -154,18 +156,12 @@ class Evaluation:
 
 def evaluate(model: Calibration, source) -> Evaluation:
     """The saved ``model`` on ``source`` (a Grid or a PointingRun), without refitting."""
-    from isp_jax.data import Grid
-    from isp_jax.stats import compensation_table
-
     problem = problem_for(model, source)
     residuals = np.asarray(problem.residuals(model.values))
     table = compensation_table(problem, SimpleNamespace(residuals=residuals))
     stats = {"residuals": {ch: {stage: st.to_json() for stage, st in stages.items()}
                            for ch, stages in table.items()}}  # fmt: skip
     if not isinstance(source, Grid):
-        from isp_jax.pointing.offsets import constant_offset
-        from isp_jax.pointing.sky_stats import sky_stats
-
         sky = sky_stats(problem, model.values)
         stats |= {k: (v if isinstance(v, int) else (v if np.isfinite(v) else None))
                   for k, v in sky.items()}  # fmt: skip

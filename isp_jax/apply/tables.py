@@ -25,9 +25,10 @@ import numpy as np
 
 from isp_jax._textfile import read_user_text
 from isp_jax.apply.calibration import Calibration
+from isp_jax.data import parse_grid_spec
 from isp_jax.errors import InputError
 
-__all__ = ["read_angle_table", "poses_from_spec", "pose_table", "PoseTable",
+__all__ = ["read_angle_table", "poses_from_spec", "pose_table", "PoseTable", "flag_column",
            "KNOWN_EXTRA", "UNSOLVED"]  # fmt: skip
 
 #: the non-angle columns of predict's and correct's outputs, skipped when read back
@@ -92,8 +93,6 @@ def read_angle_table(path: str | os.PathLike, *, ignore=KNOWN_EXTRA) -> dict[str
 def poses_from_spec(model: Calibration, spec: str) -> dict[str, np.ndarray]:
     """The model's commands over a grid spec: its setup's envelope commands (paper: the
     turntable's (Ω, α), the platform at its defaults); a telescope's two axes."""
-    from isp_jax.data import parse_grid_spec
-
     first, second = parse_grid_spec(spec)
     if model.setup is None:
         return dict(zip(model.commands, (first, second), strict=True))
@@ -115,6 +114,13 @@ class PoseTable:
     commands: dict[str, np.ndarray]
     predicted: np.ndarray
     status: np.ndarray | None = None
+
+
+def flag_column(values, shape) -> np.ndarray:
+    """``true``/``false`` text cells of a flag, all empty when ``values`` is None (unknown)."""
+    if values is None:
+        return np.full(shape, "", dtype=object)
+    return np.where(np.asarray(values, bool), "true", "false").astype(object)
 
 
 def _rows(path) -> list[tuple[int, str]]:

@@ -1,19 +1,13 @@
 """``isp-jax apply``: check a saved calibration on a grid or a TPOINT run, without refitting.
 
-A thin shell: :func:`isp_jax.apply.load_model` -> :func:`isp_jax.data.load_input` ->
-:func:`isp_jax.apply.residuals.evaluate` (and, with ``--baseline``,
-:func:`isp_jax.apply.drift.compare`) -> the folder of
-:func:`isp_jax.report.apply_report.write_apply_outputs`, staged by
-:func:`isp_jax.outputs.staged_output_dir`. Exit 3 when the drift verdict is not ``holds``.
+A thin shell: the options -> :func:`isp_jax.workflows.apply.run` ->
+:func:`isp_jax.cli.options.finish` (the folder, the summary and the check's verdict; exit 3
+when the check says recalibrate or the drift verdict is not ``holds``).
 """
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-from isp_jax.cli.options import add_format_option, print_summary, say
-from isp_jax.errors import InputError, NotTrustedError
+from isp_jax.cli.options import add_format_option, finish, options_of
 
 __all__ = ["add_parser", "run"]
 
@@ -56,74 +50,7 @@ def add_parser(subparsers):
     return parser
 
 
-def _run_latitude(args) -> float | None:
-    """The site latitude of a TPOINT run (what an equatorial ``.mod`` model needs); None
-    for a model.json (it stores its own) or a grid."""
-    from isp_jax.data import Grid, load_input
-
-    if Path(args.model).suffix.lower() == ".json":
-        return None
-    try:
-        source = load_input(args.data, args.format)
-    except InputError:
-        return None  # read again below with the model's setup, and reported there
-    return None if isinstance(source, Grid) else source.site.get("latitude_deg")
-
-
-def check_alpha(alpha: float | None) -> float:
-    """``--alpha``: a false-alarm rate strictly between 0 and 1 (default 0.01)."""
-    from isp_jax.apply.forecast import ALPHA
-
-    if alpha is None:
-        return ALPHA
-    if not 0.0 < alpha < 1.0:
-        raise InputError(f"--alpha must be a false-alarm rate between 0 and 1, got {alpha:g}")
-    return float(alpha)
-
-
 def run(args) -> int:
-    from isp_jax.apply.drift import compare
-    from isp_jax.apply.model import load_model
-    from isp_jax.apply.residuals import evaluate
-    from isp_jax.data import load_input
-    from isp_jax.outputs import staged_output_dir
-    from isp_jax.report.apply_report import write_apply_outputs
+    from isp_jax.workflows import apply  # the workflow's imports (JAX), once parsed
 
-    if Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InputError("--out must be a folder; this is a file", path=args.out)
-    alpha = check_alpha(args.alpha)
-    model = load_model(args.model, latitude_deg=_run_latitude(args))
-    baseline = None if args.baseline is None else load_model(args.baseline)
-    setup = model.setup if model.setup is not None else "paper"
-    source = load_input(args.data, args.format, setup=setup)
-    evaluation = evaluate(model, source)
-    drift = None if baseline is None else compare(baseline, model)
-    header = {"model": str(args.model), "kind": model.kind, "source": str(args.data),
-              "n_free": len(model.names)}  # fmt: skip
-    if baseline is not None:
-        header["baseline"] = str(args.baseline)
-    with staged_output_dir(args.out) as stage:
-        out = write_apply_outputs(stage, model=model, source=source, evaluation=evaluation,
-                                  header=header, drift=drift, alpha=alpha)  # fmt: skip
-    if "constant_offset" in evaluation.statistics:
-        from isp_jax.pointing.offsets import offset_warning
-
-        warning = offset_warning(evaluation.statistics["constant_offset"])
-        if warning:
-            print(warning, file=sys.stderr)
-    from isp_jax.report.summary import apply_summary
-
-    print_summary(args, apply_summary(out, args.out))
-    check = out["check"]
-    say(args, f"check: {check['verdict']} ({check['reason']})")
-    note = model.statistics.get("covariance_note")
-    if note:
-        say(args, f"note: {note}")
-    if drift is not None:
-        say(args, f"drift against {args.baseline}: {drift.verdict} ({drift.reason})")
-    failed = [f"check recalibrate, {check['reason']}"] if check["verdict"] == "recalibrate" else []
-    failed += [f"drift {drift.verdict}"] if drift is not None and drift.verdict != "holds" else []
-    if failed:
-        raise NotTrustedError(f"the calibration does not hold: {'; '.join(failed)}; see "
-                              f"{args.out}/report.md")  # fmt: skip
-    return 0
+    return finish(args, apply.run(**options_of(args)))

@@ -1,18 +1,15 @@
 """``isp-jax design``: plan the poses that identify an error model best.
 
-A thin shell over :func:`isp_jax.design.design` (or
-:func:`isp_jax.design.smallest_design` with ``--target-arcsec``) and
-:func:`isp_jax.report.design_report.write_design`.
+A thin shell: the options -> :func:`isp_jax.workflows.design.run` ->
+:func:`isp_jax.cli.options.finish` (the folder, the summary, exit 3 when NOT TRUSTED).
 """
 
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
-from pathlib import Path
 
-from isp_jax.cli.options import add_model_option, add_setup_option, print_summary
-from isp_jax.errors import InputError, NotTrustedError
+from isp_jax.cli.options import add_model_option, add_setup_option, finish, options_of
+from isp_jax.design.criteria import CRITERIA
 
 __all__ = ["add_parser", "run"]
 
@@ -38,8 +35,6 @@ OUT/report.md, OUT/report.html with the poses plotted over the envelope."""
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from isp_jax.design.criteria import CRITERIA
-
     parser = subparsers.add_parser(
         "design",
         help="plan the poses that identify an error model best",
@@ -175,95 +170,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-def _given(path, setup, model):
-    if path is None:
-        return None
-    from isp_jax._textfile import read_user_text
-    from isp_jax.data import Grid, load_input, sniff_format
-    from isp_jax.kinds import MOUNTS, get_kind
-
-    kind = get_kind(model)
-    on_sky = not kind.needs_setup or str(setup) in MOUNTS  # a telescope's stars, not poses
-    text = read_user_text(Path(path), "a grid or a pointing run", latin1_fallback=True)
-    is_grid = sniff_format(text) == "grid"
-    if is_grid == on_sky:  # the measured poses must be of the kind planned
-        given = "a grid of poses" if is_grid else "a pointing run"
-        wanted = "a pointing run" if on_sky else f"a grid of the {setup} setup"
-        raise InputError(f"--given is {given}; this design plans {wanted}", path=path)
-    source = load_input(path, setup=setup if kind.needs_setup else kind.default_setup)
-    if isinstance(source, Grid) != is_grid:
-        raise InputError(f"--given is not {'a grid' if is_grid else 'a pointing run'}",
-                         path=path)  # fmt: skip
-    return source
-
-
-def _constraints(args):
-    from isp_jax.design import robust
-
-    exclude = tuple(robust.parse_exclude(e) for e in args.exclude)
-    res = args.resolution_deg
-    if res is not None and not (res > 0 and res < 90):
-        raise InputError(f"--resolution-deg {res!r} must be a positive number of degrees")
-    if args.from_model is not None and args.given is None:
-        raise InputError("--from MODEL plans the next poses after the --given ones: give "
-                         "--given MEASURED.csv (the poses MODEL was fitted to)")  # fmt: skip
-    source = args.prior if args.prior is not None else args.from_model
-    if source is None and args.prior_arcsec is None:
-        if res is None and not exclude:
-            return None
-        return robust.Constraints(resolution_deg=res, exclude=exclude)
-    if source is not None:
-        from isp_jax.apply.model import load_model
-
-        model = load_model(source)
-
-        def prior(names):
-            return robust.prior_from_model(model, names)
-    else:
-
-        def prior(names):
-            return robust.prior_from_arcsec(args.prior_arcsec, names)
-
-    return lambda names: robust.Constraints(prior(names), res, exclude)
-
-
 def run(args) -> int:
-    from isp_jax.design.plan import candidate_poses, design, smallest_design
-    from isp_jax.kinds import default_kind, get_kind
-    from isp_jax.report.design_report import write_design
+    from isp_jax.workflows import design  # the workflow's imports (JAX), once parsed
 
-    model = args.model or default_kind("grid").name
-    setup = args.setup or get_kind(model).default_setup
-    if args.target_arcsec is None and args.n_poses is None:
-        raise InputError("give --n-poses N (or --target-arcsec T to find the smallest N)")
-    if args.restarts < 1:
-        raise InputError(f"--restarts {args.restarts} must be at least 1")
-    kwargs = dict(
-        setup=setup,
-        model=model,
-        free=args.free,
-        envelope=args.envelope,
-        noise_arcsec=args.noise_arcsec,
-        criterion=args.criterion,
-        min_spacing_deg=args.min_spacing,
-        given=_given(args.given, setup, model),
-        restarts=args.restarts,
-        seed=args.seed,
-        constraints=_constraints(args),
-        check_poses=args.check_poses,
-    )
-    if args.target_arcsec is not None:
-        d = smallest_design(args.target_arcsec, max_poses=args.n_poses or 200, **kwargs)
-    else:
-        d = design(n_poses=args.n_poses, **kwargs)
-    d = replace(d, require_arcsec=args.require_arcsec)
-    candidates = candidate_poses(d.dm, d.envelope, constraints=d.constraints)
-    write_design(d, args.out, candidates=candidates)
-    from isp_jax.report.summary import design_summary
-
-    design_json = d.to_json()
-    print_summary(args, design_summary(design_json, args.out))
-    if not design_json["verdict"]["trusted"]:
-        raise NotTrustedError(f"the plan is NOT TRUSTED (the reason above); it is written to "
-                              f"{args.out}")  # fmt: skip
-    return 0
+    return finish(args, design.run(**options_of(args)))

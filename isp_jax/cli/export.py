@@ -1,19 +1,13 @@
 """``isp-jax export``: a saved calibration as a controller loads it (no JAX needed there).
 
-A thin shell: :func:`isp_jax.apply.load_model` -> the grid (:func:`isp_jax.export.grid_axes`)
--> :func:`isp_jax.export.correction_table` -> the folder of
-:func:`isp_jax.export.write_export`, staged by :func:`isp_jax.outputs.staged_output_dir`.
-Exit 3 when a node of the grid is not ``ok`` (the folder is written; those rows say why).
+A thin shell: the options -> :func:`isp_jax.workflows.export.run` ->
+:func:`isp_jax.cli.options.finish`. Exit 3 when a node of the grid is not ``ok`` (the
+folder is written; those rows say why).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import numpy as np
-
-from isp_jax.cli.options import print_summary
-from isp_jax.errors import InputError, NotConvergedError
+from isp_jax.cli.options import finish, options_of
 
 __all__ = ["add_parser", "run"]
 
@@ -52,32 +46,6 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    from isp_jax.apply.model import load_model
-    from isp_jax.export.table import correction_table, grid_axes, write_export
-    from isp_jax.outputs import staged_output_dir
+    from isp_jax.workflows import export  # the workflow's imports (JAX), once parsed
 
-    if Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InputError("--out must be a folder; this is a file", path=args.out)
-    model = load_model(args.model, latitude_deg=args.latitude_deg)
-    axes = grid_axes(model, args.grid, args.step_deg)
-    table = correction_table(model, axes)
-    with staged_output_dir(args.out) as stage:
-        write_export(stage, model, table)
-    n, bad = table.status.size, int(np.sum(table.status != "ok"))
-    worst = max(table.interpolation_error.values())
-    from isp_jax.report.summary import table_summary
-
-    (a, b) = axes
-    headline = (f"exported {n} nodes ({table.names[0]} {a[0]:g}:{a[-1]:g}:{a[1] - a[0]:g}, "
-                f"{table.names[1]} {b[0]:g}:{b[-1]:g}:{b[1] - b[0]:g} deg)")  # fmt: skip
-    stats = [{"label": "nodes", "value": int(n), "unit": ""},
-             {"label": "nodes not ok", "value": bad, "unit": ""},
-             {"label": "largest interpolation error", "value": float(worst),
-              "unit": "arcsec"}]  # fmt: skip
-    kinds = ", ".join(f"{int(np.sum(table.status == s))} {s}"
-                      for s in np.unique(table.status) if s != "ok")  # fmt: skip
-    notes = [f"{bad} of {n} nodes not ok ({kinds}); see 'status'"] if bad else []
-    print_summary(args, table_summary("export", headline, stats, args.out, notes=notes))
-    if bad:
-        raise NotConvergedError(f"{bad} nodes not ok; folder written to {args.out}")
-    return 0
+    return finish(args, export.run(**options_of(args)))

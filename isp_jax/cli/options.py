@@ -23,6 +23,7 @@ __all__ = [
     "say",
     "print_summary",
     "finish",
+    "options_of",
 ]
 
 
@@ -140,12 +141,27 @@ def print_summary(args, summary: dict) -> None:
     print(render_summary(summary))
 
 
+#: what the command line parses that is not a keyword of the command's workflow
+_CLI_ONLY = ("command", "func", "out", "quiet", "json")
+
+
+def options_of(args, *, leave_out=()) -> dict:
+    """The parsed options of ``args`` as the keywords of the command's workflow ``run``
+    (by their ``dest``), without the CLI's own (``--out``, ``--quiet``, ``--json``)."""
+    return {k: v for k, v in vars(args).items() if k not in (*_CLI_ONLY, *leave_out)}
+
+
 def finish(args, result) -> int:
     """The end of every command: the workflow's ``result`` written to ``--out`` (when the
-    command has one and it is given), its summary printed, its failure raised (exit 3)."""
+    command has one and it is given), its summary printed, then its remarks (as ``say``)
+    and warnings (stderr), its failure raised (exit 3)."""
     out = getattr(args, "out", None)
     written = result.write(out) if out is not None else None
     print_summary(args, result.summary(written))
+    for line in result.remarks(written):
+        say(args, line)
+    for line in result.warnings(written):
+        print(line, file=sys.stderr)
     failure = result.failure(written)
     if failure is not None:
         raise failure

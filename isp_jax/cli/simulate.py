@@ -1,20 +1,17 @@
 """``isp-jax simulate``: write a simulated grid from the exact forward model.
 
-A thin shell over :func:`isp_jax.simulate.simulate_grid` and
-:func:`isp_jax.data.write_grid`; the file's ``#`` comments say it is
-simulated, with the setup, truth, noise and seed.
+A thin shell: the options -> :func:`isp_jax.workflows.simulate.run` ->
+:func:`isp_jax.cli.options.finish`; the file's ``#`` comments say it is simulated, with
+the setup, truth, noise and seed.
 """
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from isp_jax.cli.options import add_setup_option, print_summary
-from isp_jax.errors import InputError
-from isp_jax.workflow import read_truth
+from isp_jax.cli.options import add_setup_option, finish, options_of
 
-__all__ = ["add_parser", "run", "read_truth"]
+__all__ = ["add_parser", "run"]
 
 DESCRIPTION = """\
 Simulate a measured grid: SETUP commanded at the poses of --grid (its two envelope
@@ -60,48 +57,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-def _table_poses(args):
-    """The envelope commands of a CSV of poses (a design.csv), radians, rows in order."""
-    import numpy as np
-
-    from isp_jax.apply.tables import read_angle_table
-    from isp_jax.models.setups import load_setup
-
-    setup = load_setup(args.setup)
-    ignore = ("order", "readout_az_arcsec", "readout_el_arcsec", "readout_az_deg",
-              "readout_el_deg", "readout_az_rad", "readout_el_rad")  # fmt: skip
-    table = read_angle_table(args.grid, ignore=ignore)
-    missing = [c for c in setup.envelope if c not in table]
-    if missing:
-        raise InputError(f"no column {', '.join(f'{c}_deg' for c in missing)}: a table of "
-                         f"poses gives {' and '.join(setup.envelope)}", path=args.grid)  # fmt: skip
-    first, second = (table[c] for c in setup.envelope)
-    if not (np.all(np.isfinite(first)) and np.all(np.isfinite(second))):
-        raise InputError("an empty or non-finite angle: every pose needs both commands",
-                         path=args.grid)  # fmt: skip
-    return first, second
-
-
 def run(args) -> int:
-    from isp_jax.data import parse_grid_spec, write_grid
-    from isp_jax.simulate import simulate_grid
+    from isp_jax.workflows import simulate  # the workflow's imports (JAX), once parsed
 
-    if Path(args.out).is_dir():
-        raise InputError("--out must be a file name; this is a folder", path=args.out)
-    truth = read_truth(args.truth) if args.truth else None
-    poses = _table_poses(args) if Path(args.grid).is_file() else parse_grid_spec(args.grid)
-    grid = simulate_grid(
-        setup=args.setup,
-        truth_arcsec=truth,
-        noise_arcsec=args.noise_arcsec,
-        seed=args.seed,
-        poses=poses,
-    )
-    path = write_grid(args.out, grid, comments=(f"simulated: grid={args.grid}",), setup=args.setup)
-    from isp_jax.report.summary import simulate_summary
-
-    info = {"n_poses": grid.n_poses, "setup": getattr(args.setup, "name", args.setup),
-            "grid": args.grid, "noise_arcsec": args.noise_arcsec, "seed": args.seed,
-            "truth_arcsec": truth}  # fmt: skip
-    print_summary(args, simulate_summary(info, path))
-    return 0
+    return finish(args, simulate.run(**options_of(args)))

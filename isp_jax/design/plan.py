@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from isp_jax._arguments import BOUNDS
 from isp_jax._progress import progress
 from isp_jax.design import criteria
 from isp_jax.design.exchange import Candidates, exchange, greedy_start, random_start
@@ -58,7 +59,7 @@ MAX_CANDIDATES = 1200
 EVAL_POSES = 300
 #: two poses closer than this (deg) are one pose (the grid reader rejects duplicates)
 DISTINCT_DEG = 1e-3
-MAX_POSES = 2000
+MAX_POSES = int(BOUNDS["n_poses"].high)  # the one bound of the CLI and the library
 #: the default envelope of a TPOINT design: stars above the horizon (TX = cot E) and below
 #: the zenith (where azimuth is undefined), degrees
 TPOINT_ENVELOPE = "-180:180,15:85"

@@ -29,8 +29,11 @@ from isp_jax.apply import extent
 from isp_jax.apply.calibration import Calibration
 from isp_jax.apply.correction import correct
 from isp_jax.apply.forward import ideal_readout
+from isp_jax.apply.modelfile import model_to_json
+from isp_jax.apply.residuals import write_residuals
 from isp_jax.errors import InputError
 from isp_jax.export import standalone
+from isp_jax.outputs import atomic_write_json, atomic_write_text
 from isp_jax.units import ARCSEC, wrap_angle
 
 __all__ = ["ExportTable", "correction_table", "grid_axes", "coefficients", "table_columns",
@@ -164,8 +167,7 @@ def _rule(model: Calibration, name: str) -> str:
 
 def coefficients(model: Calibration, table: ExportTable) -> dict:
     """The ``coefficients.json`` dict (module docstring)."""
-    import isp_jax
-    from isp_jax.apply.modelfile import model_to_json
+    import isp_jax  # the version: the package root sits above every layer, so not at the top
 
     saved = model_to_json(model)
     ok = table.status == "ok"
@@ -217,10 +219,8 @@ def table_columns(table: ExportTable) -> dict[str, np.ndarray]:
 
 
 def write_export(out_dir, model: Calibration, table: ExportTable) -> Path:
-    """Write the three files of an export into ``out_dir`` (a staging folder); the path."""
-    from isp_jax.apply.residuals import write_residuals
-    from isp_jax.outputs import atomic_write_json, atomic_write_text
-
+    """Write the three files of an export into ``out_dir`` (a staging folder: the renderer of
+    :class:`isp_jax.workflows.export.ExportResult`); the path."""
     out_dir = Path(out_dir)
     comments = (f"isp-jax export: {CONVENTION}",
                 f"grid {table.names[0]} x {table.names[1]} (degrees), second outer; see "

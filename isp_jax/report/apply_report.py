@@ -1,6 +1,8 @@
 """The ``isp-jax apply`` folder: a saved calibration checked on new data, without refitting.
 
-:func:`write_apply_outputs` writes into a staging folder ``residuals.csv``, the figures
+:func:`render_apply` writes the folder of an :class:`isp_jax.workflows.apply.ApplyResult`
+into a (staged, empty) folder (:func:`apply_json` is its ``apply.json``): ``residuals.csv``,
+the figures
 (grids: the residual maps of the saved model and, before it, of the ideal gimbal; runs:
 the residuals against both coordinates), ``apply.json`` and ``report.md`` /
 ``report.html``: the before/after statistics (before: observed minus the ideal gimbal,
@@ -16,20 +18,32 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax.apply.residuals import write_residuals
+from isp_jax.data import Grid
+from isp_jax.kinds import mount_of
+from isp_jax.outputs import atomic_write_json, atomic_write_text
 from isp_jax.report.fit_report import fmt
+from isp_jax.report.html import markdown_to_html
+from isp_jax.report.plot_common import command_label
+from isp_jax.report.plot_grid import plot_residual_maps
+from isp_jax.report.plot_pointing import plot_residuals_vs_axes
 
-__all__ = ["write_apply_outputs", "drift_lines", "forecast_lines", "AFTER_TITLE", "BEFORE_TITLE"]
+__all__ = ["render_apply", "apply_json", "figure_files", "drift_lines", "forecast_lines",
+           "AFTER_TITLE", "BEFORE_TITLE"]  # fmt: skip
 
 AFTER_TITLE = "residual of the saved model (not refitted)"
 BEFORE_TITLE = "readout minus the ideal gimbal (no correction)"
 
 
-def _figures(evaluation, source, stage: Path) -> dict[str, str]:
-    from isp_jax.data import Grid
-    from isp_jax.kinds import mount_of
-    from isp_jax.report.plot_common import command_label
-    from isp_jax.report.plot_grid import plot_residual_maps
+def figure_files(source) -> dict[str, str]:
+    """The figures of the folder: title -> file name (a grid's maps, a run's residuals)."""
+    if isinstance(source, Grid):
+        return {f"Before: {BEFORE_TITLE}, arcsec": "before_maps.png",
+                f"After: {AFTER_TITLE}, arcsec": "residual_maps.png"}  # fmt: skip
+    return {f"After: {AFTER_TITLE}, against both coordinates": "residuals_vs_axes.png"}
 
+
+def _figures(evaluation, source, stage: Path) -> None:
     table = evaluation.table
     if isinstance(source, Grid):
         first, second = list(source.commands)[:2]
@@ -45,16 +59,12 @@ def _figures(evaluation, source, stage: Path) -> dict[str, str]:
                            what=BEFORE_TITLE)  # fmt: skip
         plot_residual_maps(x, y, after, stage / "residual_maps.png", labels=labels,
                            what=AFTER_TITLE)  # fmt: skip
-        return {f"Before: {BEFORE_TITLE}, arcsec": "before_maps.png",
-                f"After: {AFTER_TITLE}, arcsec": "residual_maps.png"}  # fmt: skip
-    from isp_jax.report.plot_pointing import plot_residuals_vs_axes
-
+        return
     r_az = np.nan_to_num(table["residual_az_sky_arcsec"])
     r_el = np.nan_to_num(table["residual_el_arcsec"])
     plot_residuals_vs_axes(source.obs_az, source.obs_el, r_az, r_el,
                            stage / "residuals_vs_axes.png", masked=source.masked,
                            labels=mount_of(source).labels)  # fmt: skip
-    return {f"After: {AFTER_TITLE}, against both coordinates": "residuals_vs_axes.png"}
 
 
 def _table(header, rows) -> list[str]:
@@ -116,41 +126,36 @@ def drift_lines(drift) -> list[str]:
     return lines + _table(header, rows) + [""]
 
 
-def write_apply_outputs(
-    stage, *, model, source, evaluation, header: dict, drift=None, alpha: float | None = None
-) -> dict:
-    """``residuals.csv``, figures, ``apply.json``, ``report.md`` and ``report.html``; the json.
+def apply_json(result) -> dict:
+    """``apply.json`` of an :class:`~isp_jax.workflows.apply.ApplyResult`: the header, the
+    statistics, the forecast check, the figures and, with a baseline, the drift."""
+    out = dict(result.header) | dict(result.evaluation.statistics) | {"check": result.check}
+    out["figures"] = figure_files(result.source)
+    if result.drift is not None:
+        out["drift"] = result.drift.to_json()
+        out["baseline"] = result.header.get("baseline")
+    return out
 
-    ``alpha``: the false-alarm rate of the forecast check (default
-    :data:`isp_jax.apply.forecast.ALPHA`)."""
-    from isp_jax.apply.residuals import write_residuals
-    from isp_jax.outputs import atomic_write_json, atomic_write_text
-    from isp_jax.report.html import markdown_to_html
 
-    stage = Path(stage)
-    write_residuals(stage / "residuals.csv", evaluation.table,
+def render_apply(result, folder) -> None:
+    """``residuals.csv``, the figures, ``apply.json``, ``report.md`` and ``report.html`` of
+    ``result`` (:class:`~isp_jax.workflows.apply.ApplyResult`) into ``folder``."""
+    folder, header, model = Path(folder), result.header, result.model
+    write_residuals(folder / "residuals.csv", result.evaluation.table,
                     (f"isp-jax apply {header['model']} {header['source']}",))  # fmt: skip
-    files = _figures(evaluation, source, stage)
-    from isp_jax.apply.forecast import ALPHA, forecast_check
-
-    check = forecast_check(model, evaluation.problem, evaluation.residuals,
-                           alpha=ALPHA if alpha is None else alpha)  # fmt: skip
-    out = dict(header) | dict(evaluation.statistics) | {"check": check}
-    out["figures"] = files
+    _figures(result.evaluation, result.source, folder)
+    out = apply_json(result)
     lines = ["# isp-jax apply report", "",
              f"- model: `{header['model']}` ({model.kind}, {len(model.names)} free terms)",
              f"- data: `{header['source']}`", ""]  # fmt: skip
     lines += _statistics_lines(out, model)
-    if drift is not None:
-        out["drift"] = drift.to_json()
-        out["baseline"] = header.get("baseline")
-        lines += drift_lines(drift)
+    if result.drift is not None:
+        lines += drift_lines(result.drift)
     lines += ["## Figures", ""]
-    for title, name in files.items():
+    for title, name in out["figures"].items():
         lines += [f"{title}:", "", f"![{title}]({name})", ""]
     markdown = "\n".join(lines)
-    atomic_write_text(stage / "report.md", markdown)
-    page = markdown_to_html(markdown, title="isp-jax apply report", base_dir=stage)
-    atomic_write_text(stage / "report.html", page)
-    atomic_write_json(stage / "apply.json", out)
-    return out
+    atomic_write_text(folder / "report.md", markdown)
+    page = markdown_to_html(markdown, title="isp-jax apply report", base_dir=folder)
+    atomic_write_text(folder / "report.html", page)
+    atomic_write_json(folder / "apply.json", out)

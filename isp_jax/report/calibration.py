@@ -14,12 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax.apply.envelope import around, envelope_map
+from isp_jax.apply.model import CalibrationModel
+from isp_jax.apply.residuals import residual_table, write_residuals
+from isp_jax.data import Grid
+from isp_jax.report.envelope import envelope_section, render_envelope
+
 __all__ = ["calibration_outputs", "model_outputs"]
 
 
 def _measured(model, source):
-    from isp_jax.data import Grid
-
     if isinstance(source, Grid):
         names = model.setup.envelope if model.setup is not None else ()
         if all(n in source.commands for n in names) and names:
@@ -35,9 +39,6 @@ def model_outputs(model, source, out_dir) -> tuple[dict[str, str], list[str], di
     worker running it exists after :func:`isp_jax.report.figure_worker.wait_rendered`, which
     :func:`isp_jax.report.write_fit_outputs` calls before its folder is moved into place.
     """
-    from isp_jax.apply.envelope import around, envelope_map
-    from isp_jax.report.envelope import envelope_section, render_envelope
-
     out_dir = Path(out_dir)
     model.save(out_dir / "model.json")
     extra = {"model_file": "model.json"}
@@ -45,8 +46,6 @@ def model_outputs(model, source, out_dir) -> tuple[dict[str, str], list[str], di
         note = ("No envelope figure: the fit did not determine the covariance of its free "
                 "terms, so the predicted error has no band.")  # fmt: skip
         return {}, ["## Envelope after compensation", "", note, ""], extra
-    from isp_jax.data import Grid
-
     measured = _measured(model, source)
     grid = isinstance(source, Grid) and measured is not None
     env = envelope_map(model, limits=around(model, *measured) if grid else None)
@@ -59,9 +58,6 @@ def model_outputs(model, source, out_dir) -> tuple[dict[str, str], list[str], di
 
 def calibration_outputs(result, source, out_dir) -> tuple[dict[str, str], list[str], dict]:
     """``model.json``, ``residuals.csv`` and the envelope figure of a fit (module docstring)."""
-    from isp_jax.apply.model import CalibrationModel
-    from isp_jax.apply.residuals import residual_table, write_residuals
-
     model = CalibrationModel.from_fit(result)
     table = residual_table(result.problem, result.value, source, weights=result.weights,
                            residuals=result.residuals)  # fmt: skip

@@ -1,6 +1,7 @@
 """The result folder of ``isp-jax design``: the plan, its predictions, a report.
 
-Written through :func:`isp_jax.outputs.staged_output_dir` (nothing partial is left):
+:func:`render_design` writes into a (staged, empty) folder
+(:meth:`isp_jax.workflows.design.DesignResult.write` stages it):
 
 - ``design.csv``: the poses in the grid CSV format of the setup, readout columns
   empty (:func:`isp_jax.data.write_grid`); for TPOINT the mount positions of the
@@ -22,11 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from isp_jax.outputs import atomic_write_json, atomic_write_text, staged_output_dir
+from isp_jax.data import Grid
+from isp_jax.design.robust import slew_order
+from isp_jax.outputs import atomic_write_json, atomic_write_text
 from isp_jax.report.html import markdown_to_html
 from isp_jax.report.plot_common import command_label, new_figure, save_png
 
-__all__ = ["write_design", "plot_design_poses", "plot_design_stderr", "render_design_markdown"]
+__all__ = ["render_design", "plot_design_poses", "plot_design_stderr", "render_design_markdown"]
 
 
 def plot_design_poses(d, path, candidates=None) -> Path:
@@ -148,9 +151,6 @@ def _decimals(d) -> int:
 
 def write_poses(path, d, first, second, comments) -> Path:
     """A pose set as the setup's grid CSV, empty readouts, in slewing order with ``order``."""
-    from isp_jax.data import Grid
-    from isp_jax.design.robust import slew_order
-
     order = slew_order(d.dm.setup, first, second)
     first, second = np.asarray(first)[order], np.asarray(second)[order]
     nan = np.full(first.size, np.nan)
@@ -168,27 +168,25 @@ def write_poses(path, d, first, second, comments) -> Path:
     return Path(path)
 
 
-def write_design(d, out_dir, *, candidates=None) -> Path:
-    """Write the folder (module docstring) atomically; returns ``out_dir``."""
-    out_dir = Path(out_dir)
-    with staged_output_dir(out_dir) as stage:
-        comments = (
-            f"calibration design: {d.criterion}-optimal, {d.result.n_poses} poses, model "
-            f"{d.dm.model}, setup {d.dm.setup.name}; measure in the 'order' and fill the "
-            "readout columns",
-        )
-        write_poses(stage / "design.csv", d, d.first_rad, d.second_rad, comments)
-        for name, ev in d.baselines.items():
-            if ev is not None:
-                write_poses(stage / f"baseline_{name}.csv", d, ev.first_rad, ev.second_rad,
-                            (f"baseline {name} of the design: {ev.n_poses} poses",))  # fmt: skip
-        atomic_write_json(stage / "design.json", d.to_json())
-        figures = {
-            "poses": plot_design_poses(d, stage / "design_poses.png", candidates).name,
-            "standard errors": plot_design_stderr(d, stage / "design_stderr.png").name,
-        }
-        markdown = render_design_markdown(d, figures)
-        atomic_write_text(stage / "report.md", markdown)
-        html = markdown_to_html(markdown, title="isp-jax design", base_dir=stage)
-        atomic_write_text(stage / "report.html", html)
-    return out_dir
+def render_design(d, folder, *, candidates=None) -> None:
+    """Write the files (module docstring) of the plan ``d`` into ``folder``."""
+    folder = Path(folder)
+    comments = (
+        f"calibration design: {d.criterion}-optimal, {d.result.n_poses} poses, model "
+        f"{d.dm.model}, setup {d.dm.setup.name}; measure in the 'order' and fill the "
+        "readout columns",
+    )
+    write_poses(folder / "design.csv", d, d.first_rad, d.second_rad, comments)
+    for name, ev in d.baselines.items():
+        if ev is not None:
+            write_poses(folder / f"baseline_{name}.csv", d, ev.first_rad, ev.second_rad,
+                        (f"baseline {name} of the design: {ev.n_poses} poses",))  # fmt: skip
+    atomic_write_json(folder / "design.json", d.to_json())
+    figures = {
+        "poses": plot_design_poses(d, folder / "design_poses.png", candidates).name,
+        "standard errors": plot_design_stderr(d, folder / "design_stderr.png").name,
+    }
+    markdown = render_design_markdown(d, figures)
+    atomic_write_text(folder / "report.md", markdown)
+    html = markdown_to_html(markdown, title="isp-jax design", base_dir=folder)
+    atomic_write_text(folder / "report.html", html)

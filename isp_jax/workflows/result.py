@@ -11,7 +11,9 @@ A command's result is a frozen dataclass subclassing :class:`WorkflowResult`:
   result's data and compute nothing;
 - ``summary(out)``: the terminal summary (:mod:`isp_jax.report.summary`) the CLI prints;
 - ``failure(out)``: the exception the CLI raises after writing (``NotConvergedError``,
-  ``NotTrustedError``: exit 3), or None when the result is fine.
+  ``NotTrustedError``: exit 3), or None when the result is fine;
+- ``remarks(out)`` and ``warnings(out)``: lines the CLI says after the summary (on stdout,
+  as the summary) and warns on stderr; none by default.
 
 The CLI's part is then the same for every command (:func:`isp_jax.cli.options.finish`).
 """
@@ -26,6 +28,8 @@ from isp_jax.outputs import (
     atomic_write_json,
     check_output_dir,
     check_output_file,
+    current_command,
+    current_output_file,
     staged_output_dir,
 )
 
@@ -64,7 +68,15 @@ class WorkflowResult:
                 self.render(stage)
             return target
         target = check_output_file(out)
-        self.render_file(target)
+        # the one output file is stamped as the CLI stamps its --out FILE, so that a later
+        # write (from Python or the CLI) may replace it
+        named = current_output_file.set(str(target))
+        command = current_command.set(self.command or current_command.get())
+        try:
+            self.render_file(target)
+        finally:
+            current_command.reset(command)
+            current_output_file.reset(named)
         return target
 
     def summary(self, out: Path | None = None) -> dict:
@@ -74,3 +86,11 @@ class WorkflowResult:
     def failure(self, out: Path | None = None) -> Exception | None:
         """The error to raise once written (exit 3), or None when the result is fine."""
         return None
+
+    def remarks(self, out: Path | None = None) -> list[str]:
+        """Lines said after the summary (the verdict's reason, a note); none by default."""
+        return []
+
+    def warnings(self, out: Path | None = None) -> list[str]:
+        """Warnings for stderr (whatever the summary's form); none by default."""
+        return []
