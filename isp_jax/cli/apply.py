@@ -51,6 +51,6 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    from isp_jax.workflows import apply  # the workflow's imports (JAX), once parsed
+    from isp_jax.workflows import apply  # not at the top: --help imports every parser module
 
     return finish(args, apply.run(**options_of(args)))

@@ -49,6 +49,6 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    from isp_jax.workflows import correct  # the workflow's imports (JAX), once parsed
+    from isp_jax.workflows import correct  # not at the top: --help imports every parser module
 
     return finish(args, correct.run(**options_of(args)))

@@ -171,6 +171,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from isp_jax.workflows import design  # the workflow's imports (JAX), once parsed
+    from isp_jax.workflows import design  # not at the top: --help imports every parser module
 
     return finish(args, design.run(**options_of(args)))

@@ -46,6 +46,6 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    from isp_jax.workflows import export  # the workflow's imports (JAX), once parsed
+    from isp_jax.workflows import export  # not at the top: --help imports every parser module
 
     return finish(args, export.run(**options_of(args)))

@@ -50,6 +50,6 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    from isp_jax.workflows import predict  # the workflow's imports (JAX), once parsed
+    from isp_jax.workflows import predict  # not at the top: --help imports every parser module
 
     return finish(args, predict.run(**options_of(args)))

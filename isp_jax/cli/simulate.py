@@ -58,6 +58,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from isp_jax.workflows import simulate  # the workflow's imports (JAX), once parsed
+    from isp_jax.workflows import simulate  # not at the top: --help imports every parser module
 
     return finish(args, simulate.run(**options_of(args)))

@@ -76,6 +76,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from isp_jax.workflows import sweep  # the workflow's imports (JAX), once parsed
+    from isp_jax.workflows import sweep  # not at the top: --help imports every parser module
 
     return finish(args, sweep.run(**options_of(args)))

@@ -20,6 +20,7 @@ import stat
 
 from isp_jax._arguments import BOUNDS, MAX_DRAWS, Bound, bound_of
 from isp_jax.errors import InputError
+from isp_jax.outputs import check_output_dir, check_output_file, current_output_file
 
 __all__ = [
     "Bound",
@@ -105,8 +106,6 @@ def _check_value(command: str, dest: str, value, flag: str) -> None:
 def check_arguments(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
     """InputError for the first value of ``args`` (of the subcommand ``args.command``)
     that is blank or out of :data:`BOUNDS`, or for an unusable ``--out``."""
-    from isp_jax.outputs import check_output_dir, check_output_file, current_output_file
-
     flags = _flags(_subparser(parser, args.command))
     for dest, value in vars(args).items():
         if dest in ("command", "func"):
