@@ -60,12 +60,13 @@ def check_path(name: str, value):
 @dataclass(frozen=True)
 class Bound:
     """The values a numeric option accepts: ``low <= x <= high`` (``low < x`` when
-    ``above``), finite, an integer when ``integer``."""
+    ``above``, ``x < high`` when ``below``), finite, an integer when ``integer``."""
 
     low: float
     high: float
     integer: bool = False
     above: bool = False
+    below: bool = False
 
     def admits(self, value) -> bool:
         if self.integer and not (isinstance(value, int) and not isinstance(value, bool)):
@@ -73,10 +74,13 @@ class Bound:
         if not isinstance(value, int | float) or not math.isfinite(value):
             return False
         low_ok = value > self.low if self.above else value >= self.low
-        return low_ok and value <= self.high
+        high_ok = value < self.high if self.below else value <= self.high
+        return low_ok and high_ok
 
     def text(self) -> str:
         kind, shown = ("an integer", "{:,}") if self.integer else ("a number", "{:g}")
+        if self.above and self.below:
+            return f"{kind} between {shown.format(self.low)} and {shown.format(self.high)}"
         if self.above and self.low == 0:
             return f"a positive number, at most {shown.format(self.high)}"
         low = ("above " if self.above else "from ") + shown.format(self.low)
@@ -91,8 +95,8 @@ BOUNDS: dict = {
     "latitude_deg": Bound(-90.0, 90.0),
     "harmonic_order": Bound(1, 12, integer=True),  # 12: about 1,900 candidate terms
     "reject": Bound(0.0, 1_000.0, above=True),
-    # a false-alarm rate (apply refuses 1 itself); sweep's --alpha is an axis "DEG0:DEG1:N"
-    ("apply", "alpha"): Bound(0.0, 1.0, above=True),
+    # a false-alarm rate, 0 < alpha < 1; sweep's --alpha is an axis "DEG0:DEG1:N"
+    ("apply", "alpha"): Bound(0.0, 1.0, above=True, below=True),
     "sigma_arcsec": Bound(0.0, _ARCSEC_10_DEG, above=True),
     "require_arcsec": Bound(0.0, 3_600_000.0, above=True),
     "max_steps": Bound(1, 1_000_000, integer=True),

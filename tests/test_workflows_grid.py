@@ -200,7 +200,8 @@ FILE_OUT = ("predict", "correct", "simulate")
 
 
 def _out_of_bounds():
-    """(command, flag, dest, value) for every bounded option: just above and just below."""
+    """(command, flag, dest, value) for every bounded option: values above and below its
+    bound, and an open bound's end itself."""
     cases = []
     for command in BASE:
         parser = _subparser(_build_parser([command]), command)
@@ -211,6 +212,7 @@ def _out_of_bounds():
             kind = int if bound.integer else float
             values = [kind(bound.high + 1 if bound.integer else 2 * bound.high + 1)]
             values.append(kind(bound.low if bound.above else bound.low - 1))
+            values += [kind(bound.high)] if bound.below else []
             cases += [(command, action.option_strings[-1], action.dest, v) for v in values]
     return cases
 

@@ -93,10 +93,7 @@ def check_alpha(alpha: float | None) -> float:
     :data:`isp_jax.apply.forecast.ALPHA`)."""
     if alpha is None:
         return ALPHA
-    check_option("alpha", alpha, command="apply", name="--alpha")
-    if not alpha < 1.0:  # the table's bound is closed: 1 is no false-alarm rate
-        raise InputError(f"--alpha must be a false-alarm rate between 0 and 1, got {alpha:g}")
-    return float(alpha)
+    return float(check_option("alpha", alpha, command="apply", name="--alpha"))
 
 
 def _is_path(value) -> bool:
