@@ -8,10 +8,12 @@ manifest's times and hashes aside), and refuse the same out-of-bounds values of 
 bounded option with the same message (:data:`isp_jax._arguments.BOUNDS`).
 """
 
+import ast
 import csv
 import io
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,7 +25,10 @@ from isp_jax.cli import _build_parser, main
 from isp_jax.cli.validation import _subparser
 from isp_jax.data import write_grid
 from isp_jax.errors import InputError
+from isp_jax.report.summary import summary_json
 from isp_jax.simulate import simulate_grid
+
+ROOT = Path(__file__).parent.parent / "isp_jax"
 
 TRUTH = {"ac_zero_az": -30.0, "ac_zero_el": 40.0, "platform_el_tilt_y": 50.0}
 #: keys whose values differ between two writes of the same result (when, and file hashes)
@@ -109,9 +114,16 @@ def _files(path):
 
 def _both_ways(tmp_path, capsys, argv, workflow, kwargs, name, code=0):
     cli_out, api_out = tmp_path / "cli" / name, tmp_path / "api" / name
-    assert main([*argv, "--out", str(cli_out), "--quiet"]) == code, capsys.readouterr().err
+    assert main([*argv, "--out", str(cli_out), "--json"]) == code, capsys.readouterr().err
+    printed = json.loads(capsys.readouterr().out)
     result = workflow.run(**kwargs)
     written = result.write(api_out)
+    # the same summary, but for where the files are
+    summary = summary_json(result.summary(written))
+    for key in ("files", "report"):
+        assert (key in printed) == (key in summary)
+        printed.pop(key, None), summary.pop(key, None)
+    _same_json(printed, summary, "summary")
     cli_files, api_files = _files(cli_out), _files(written)
     assert [p.relative_to(cli_out.parent) for p in cli_files] == [
         p.relative_to(api_out.parent) for p in api_files
@@ -240,3 +252,22 @@ def test_the_cli_and_the_workflow_refuse_the_same_values(command, flag, dest, va
         getattr(workflows, command).run(**kwargs | {dest: value})
     assert said == f"isp-jax {command}: error: {refused.value}"
     assert not out.exists()
+
+
+# ---------------------------------------------------------------- a thin shell
+
+#: what writes or stages a file
+WRITERS = {"open", "staged_output_dir", "atomic_write_text", "atomic_write_json", "atomic_file",
+           "write_residuals", "write_grid", "savez", "write_text", "write_bytes", "mkdir",
+           "print_summary"}  # fmt: skip
+
+
+@pytest.mark.parametrize("command", sorted(BASE))
+def test_the_cli_module_writes_nothing_itself(command):
+    """The command's CLI module parses and hands the result to ``finish``: it opens, stages
+    and writes no file and prints no summary of its own."""
+    tree = ast.parse((ROOT / "cli" / f"{command}.py").read_text(encoding="utf-8"))
+    called = {getattr(n.func, "id", getattr(n.func, "attr", None))
+              for n in ast.walk(tree) if isinstance(n, ast.Call)}  # fmt: skip
+    assert not called & WRITERS
+    assert "finish" in called
