@@ -4,6 +4,7 @@ same numbers in every JSON and CSV, the same text of every report and model file
 bytes and the manifest's times and hashes aside), and ``to_json()`` is the main JSON
 written, whether or not anything was written."""
 
+import ast
 import csv
 import json
 import math
@@ -163,3 +164,21 @@ def test_sample_of_several_nights_both_ways(tmp_path):
     assert code == (0 if result.failure() is None else 3)
     result.write(lib)
     _same_folder(cli, lib)
+
+
+#: what opens, stages or writes a file, or prints a summary
+WRITERS = {"open", "staged_output_dir", "atomic_write_text", "atomic_write_json", "atomic_file",
+           "write_model", "write_mod", "write_residuals", "savez", "copyfile", "write_text",
+           "write_bytes", "mkdir", "unlink", "print_summary"}  # fmt: skip
+
+
+@pytest.mark.parametrize("command", ["fit", "sample", "validate", "compare"])
+def test_the_cli_module_writes_nothing_itself(command):
+    """The command's CLI module parses, calls one workflow and hands its result to
+    ``finish``: it opens, stages and writes no file and prints no summary of its own."""
+    path = Path(workflows.__file__).parent.parent / "cli" / f"{command}.py"
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    called = {getattr(n.func, "id", getattr(n.func, "attr", None))
+              for n in ast.walk(tree) if isinstance(n, ast.Call)}  # fmt: skip
+    assert not called & WRITERS
+    assert "finish" in called

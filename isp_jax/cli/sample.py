@@ -193,6 +193,4 @@ def run(args) -> int:
         progress=not args.no_progress and showing(), netcdf=args.netcdf,
         checkpoint_for=args.out,
     )  # fmt: skip
-    for note in result.notes:
-        say(args, note)
     return finish(args, result)

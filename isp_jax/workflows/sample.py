@@ -87,6 +87,10 @@ class SampleResult(WorkflowResult):
     def summary(self, out: Path | None = None) -> dict:
         return posterior_summary(self.to_json(), out)
 
+    def remarks(self, out: Path | None = None) -> list[str]:
+        """What the user is told of the walkers' start."""
+        return list(self.notes)
+
     def failure(self, out: Path | None = None) -> Exception | None:
         d = self.posterior.diagnostics
         if d.converged:
