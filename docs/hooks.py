@@ -52,7 +52,7 @@ SECTIONS = {
     "fit": "Least squares",
     "fit_batch": "Least squares",
     "fitting": "Least squares",
-    "workflow": "The workflow of isp-jax fit",
+    "workflows": "The workflow of isp-jax fit",
     "bayes": "Bayesian uncertainty",
     "apply": "Using a calibration",
     "sweep": "Sweeps",
