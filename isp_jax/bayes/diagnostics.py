@@ -124,16 +124,17 @@ def split_rhat(x: np.ndarray) -> float:
 MIN_ACCEPTANCE = 0.05  # below this the walkers are stuck, whatever τ says
 
 
-def _verdict(sampler, n_draws, n_burn, tau, rhat, acceptance):
-    """(converged, message): every reason the chain is not to be trusted yet, with a remedy."""
+def _verdict(sampler, n_draws, n_burn, tau, rhat, acceptance, resumable=True):
+    """(converged, message): every reason the chain is not to be trusted yet, with a remedy
+    (``resumable``: the chain can be continued, and the message says how)."""
     tau_max = float(np.max(tau))
     reasons = []
     if not np.isfinite(tau_max) or n_draws < MIN_TAU_MULTIPLE * tau_max:
         more = ""
         if np.isfinite(tau_max):
             need = int(np.ceil(1.2 * MIN_TAU_MULTIPLE * tau_max)) + n_burn
-            more = (f"; rerun with steps={need} or more (the command line's --steps; "
-                    "resume=True, --resume, continues this chain)")  # fmt: skip
+            how = "; resume=True, --resume, continues this chain" if resumable else ""
+            more = f"; rerun with steps={need} or more (the command line's --steps{how})"
         reasons.append(
             f"the chain after burn-in ({n_draws} steps) is shorter than {MIN_TAU_MULTIPLE} "
             f"autocorrelation times ({MIN_TAU_MULTIPLE} x tau_max = "
@@ -160,13 +161,15 @@ def diagnose(
     sampler: str,
     n_burn: int,
     extra: dict | None = None,
+    resumable: bool = True,
 ) -> Diagnostics:
-    """Diagnostics of the post-burn ``(n_draws, n_chains, ndim)`` chain."""
+    """Diagnostics of the post-burn ``(n_draws, n_chains, ndim)`` chain; ``resumable``: the
+    message names ``--resume`` (a chain that cannot be continued is told otherwise)."""
     n_draws, n_chains, _ = chain.shape
     tau = autocorr_time(chain) if n_draws > 1 else np.full(chain.shape[2], np.inf)
     rhat = {n: split_rhat(chain[:, :, i]) for i, n in enumerate(names)}
     n_eff = n_draws * n_chains / tau
-    converged, message = _verdict(sampler, n_draws, n_burn, tau, rhat, acceptance)
+    converged, message = _verdict(sampler, n_draws, n_burn, tau, rhat, acceptance, resumable)
     return Diagnostics(
         sampler=sampler,
         acceptance=float(acceptance),
