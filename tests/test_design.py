@@ -9,7 +9,9 @@ import pytest
 from isp_jax.build import build_problem
 from isp_jax.data import Grid, paper_poses
 from isp_jax.design import criteria
-from isp_jax.design.exchange import Candidates, exchange, random_start
+from isp_jax.design.candidates import Candidates
+from isp_jax.design.criteria import CRITERIA
+from isp_jax.design.exchange import exchange, random_start
 from isp_jax.design.plan import design, evaluate
 from isp_jax.information.covariance import predicted_covariance
 from isp_jax.models import chain
@@ -36,17 +38,17 @@ def test_criteria_match_independent_numpy_formulas(seed):
         "G": max(sum(s @ inv @ s for s in pose) for pose in sens),
     }
     for name, want in expected.items():
-        assert criteria.values(name, info, sens) == pytest.approx(want, rel=1e-9)
-        traced = criteria.traced_value(name, jnp.asarray(info), jnp.asarray(sens))
+        assert CRITERIA[name].values(info, sens) == pytest.approx(want, rel=1e-9)
+        traced = CRITERIA[name].traced(jnp.asarray(info), jnp.asarray(sens))
         assert float(traced) == pytest.approx(want, rel=1e-9)
 
 
 def test_criteria_are_inf_for_a_singular_set():
     jac = _random_jac(3)
     jac[:, 2] = jac[:, 0] - 2 * jac[:, 1]
-    for name in criteria.CRITERIA:
+    for criterion in CRITERIA.values():
         sens = np.ones((2, 1, jac.shape[1]))
-        assert criteria.values(name, jac.T @ jac, sens) == np.inf
+        assert criterion.values(jac.T @ jac, sens) == np.inf
 
 
 def test_observability_indices_as_the_literature_defines_them():
@@ -84,7 +86,7 @@ def _candidates():
     f, s = f.ravel(), s.ravel()
     dm = design_model("paper", "kinematic", None, 1.0, f, s)
     keep = dm.visible(f, s)
-    return Candidates(f[keep], s[keep], dm.numpy_rows(f[keep], s[keep]))
+    return Candidates.of(f[keep], s[keep], dm.numpy_rows(f[keep], s[keep]))
 
 
 @pytest.mark.parametrize("name", ["D", "A", "E"])
@@ -92,18 +94,18 @@ def test_exchange_improves_a_random_start_and_never_worsens(name):
     cand = _candidates()
     rng = np.random.default_rng(5)
     start = random_start(cand, 12, 0.0, rng)
-    before = criteria.values(name, cand.info[start].sum(axis=0))
-    idx, value, history = exchange(cand, start, name)
+    before = CRITERIA[name].values(cand.info[start].sum(axis=0))
+    idx, value, history = exchange(cand, start, CRITERIA[name])
     assert value < before
     assert np.all(np.diff(history) <= 0)
     assert len(set(idx.tolist())) == 12
-    assert value == pytest.approx(criteria.values(name, cand.info[idx].sum(axis=0)), rel=1e-9)
+    assert value == pytest.approx(CRITERIA[name].values(cand.info[idx].sum(axis=0)), rel=1e-9)
 
 
 def test_exchange_keeps_the_minimum_spacing():
     cand = _candidates()
     start = random_start(cand, 10, 12.0, np.random.default_rng(1))
-    idx, _, _ = exchange(cand, start, "D", min_spacing=12.0)
+    idx, _, _ = exchange(cand, start, CRITERIA["D"], min_spacing=12.0)
     d = cand.distance[np.ix_(idx, idx)] + np.diag(np.full(len(idx), np.inf))
     assert d.min() >= 12.0
 

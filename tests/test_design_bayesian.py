@@ -5,12 +5,20 @@ and ``inv`` per draw), the zero-width prior (the local design), and an example w
 averaging the criterion gives another, better design than the criterion of the averaged
 information (judged also on independent draws: out of sample)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from isp_jax.design import bayesian, robust
-from isp_jax.design.exchange import Candidates, exchange, greedy_start
-from isp_jax.design.plan import _prepare, design
+from isp_jax.design.candidates import Candidates
+from isp_jax.design.criteria import CRITERIA
+from isp_jax.design.exchange import exchange, greedy_start
+from isp_jax.design.plan import design
+from isp_jax.design.setting import prepare
+
+#: the criteria the exchange averages over a prior's draws by rank updates
+AVERAGED = [name for name, c in CRITERIA.items() if c.averaged_over_prior]
 
 
 @pytest.fixture(autouse=True)
@@ -41,7 +49,11 @@ def _random_problem(seed, draws=5, k=30, c=2, p=5):
     return rows, given, rng
 
 
-@pytest.mark.parametrize("name", bayesian.NAMES)
+def test_d_and_a_are_averaged_over_a_prior_e_and_g_take_the_mean_information():
+    assert AVERAGED == ["D", "A"]
+
+
+@pytest.mark.parametrize("name", AVERAGED)
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("n", [3, 4])
 def test_rank_update_swaps_equal_brute_force_per_draw(name, seed, n):
@@ -50,7 +62,7 @@ def test_rank_update_swaps_equal_brute_force_per_draw(name, seed, n):
     rows, given, rng = _random_problem(seed)
     given[:] = 0.0
     design = rng.choice(rows.shape[1], n, replace=False)
-    state = bayesian.DrawState(name, rows, given, design)
+    state = bayesian.DrawState(CRITERIA[name], bayesian.PriorDraws.of(rows, given), design)
     np.testing.assert_allclose(state.value, _brute(name, rows[:, design], given), rtol=1e-12)
     for i in range(len(design)):
         ok = np.ones(rows.shape[1], dtype=bool)
@@ -69,20 +81,20 @@ def test_a_swap_that_makes_a_draw_singular_is_infinite():
     rows, _, _ = _random_problem(3, k=6, p=4)
     rows[:, 5] = rows[:, 0]
     given = np.zeros((rows.shape[0], 4, 4))
-    state = bayesian.DrawState("D", rows, given, np.array([0, 1]))
+    state = bayesian.DrawState(CRITERIA["D"], bayesian.PriorDraws.of(rows, given), np.array([0, 1]))
     assert np.isfinite(state.value)
     assert np.isinf(state.swaps(1, np.ones(6, dtype=bool))[5])
 
 
-@pytest.mark.parametrize("name", bayesian.NAMES)
+@pytest.mark.parametrize("name", AVERAGED)
 def test_exchange_on_draws_never_worsens_and_matches_brute_force(name):
     rows, given, rng = _random_problem(4, k=40)
-    cand = Candidates(np.linspace(-1, 1, 40), np.zeros(40), rows.mean(axis=0))
-    cand.draw_rows, cand.given_draws = rows, given
-    cand.info = np.einsum("skcp,skcq->kpq", rows, rows) / rows.shape[0]
-    cand.given_info = given.mean(axis=0)
+    cand = Candidates.of(np.linspace(-1, 1, 40), np.zeros(40), rows.mean(axis=0))
+    cand = cand.with_prior(bayesian.PriorDraws.of(rows, given))
+    np.testing.assert_allclose(cand.info, np.einsum("skcp,skcq->kpq", rows, rows) / len(rows))
+    np.testing.assert_allclose(cand.given_info, given.mean(axis=0))
     start = rng.choice(40, 6, replace=False)
-    idx, value, history = exchange(cand, start, name)
+    idx, value, history = exchange(cand, start, CRITERIA[name])
     assert np.all(np.diff(history) <= 0) and history[-1] < history[0]
     np.testing.assert_allclose(value, _brute(name, rows[:, idx], given), rtol=1e-10)
 
@@ -140,21 +152,20 @@ def _local(resolution=2.0):
 def wide_prior():
     """An alt-az mount (no readout field), 8 poses, every term within +-2 deg: the rows
     change enough over the prior that the two objectives choose different poses."""
-    prepared = _prepare("altaz", "kinematic", None, 1.0, "-180:180,0:80", None, _box(7200.0))
-    return prepared
+    return prepare("altaz", "kinematic", None, 1.0, "-180:180,0:80", None, _box(7200.0))
 
 
 def test_averaging_the_criterion_beats_the_criterion_of_the_mean_information(wide_prior):
-    dm, _, cand, _, constraints = wide_prior
-    start = greedy_start(cand, 8, "D", None, 0.0, np.random.default_rng(0))
-    mean_only = Candidates(cand.first, cand.second, cand.rows)
-    mean_only.info, mean_only.given_info = cand.info, cand.given_info
-    old = exchange(mean_only, start, "D")[0]  # the E[M] design: log det of the mean information
-    new = exchange(cand, start, "D")[0]
+    dm, cand, constraints = wide_prior.dm, wide_prior.candidates, wide_prior.constraints
+    d_optimal = CRITERIA["D"]
+    start = greedy_start(cand, 8, d_optimal, None, 0.0, np.random.default_rng(0))
+    mean_only = replace(cand, draws=None)  # the mean information, without the draws
+    old = exchange(mean_only, start, d_optimal)[0]  # the E[M] design: log det of the mean
+    new = exchange(cand, start, d_optimal)[0]
     assert set(old.tolist()) != set(new.tolist())
     p = len(dm.names)
     thetas = constraints.prior.draws(robust.N_CHECK_DRAWS, seed=1)
     rows = robust.prior_rows(dm, thetas, cand.first, cand.second)
-    for draw_rows in (cand.draw_rows, rows):  # the optimised draws, then independent ones
+    for draw_rows in (cand.draws.rows, rows):  # the optimised draws, then independent ones
         zero = np.zeros((len(draw_rows), p, p))
         assert _brute("D", draw_rows[:, new], zero) < _brute("D", draw_rows[:, old], zero) - 0.01

@@ -18,12 +18,12 @@ def test_check_pose_choice_is_maximin_in_degrees():
     farthest from both, the next the farthest from all three (numpy, here)."""
     from types import SimpleNamespace
 
-    from isp_jax.design.plan import _check_poses
+    from isp_jax.design.candidates import choose_check_poses
 
     a, b = np.meshgrid(np.radians(np.arange(-20, 21, 10.0)), np.radians(np.arange(-20, 21, 10.0)))
     cand = SimpleNamespace(first=a.ravel(), second=b.ravel())
     taken = np.radians([[-20.0, -20.0], [5.0, -10.0]])
-    check = np.degrees(_check_poses(cand, taken, 2))
+    check = np.degrees(choose_check_poses(cand, taken, 2))
     np.testing.assert_allclose(check[0], [-20.0, 20.0])  # 39.1 deg from (5, -10)
     points = np.degrees(np.stack([cand.first, cand.second], 1))
     nearest = np.min(np.linalg.norm(points[:, None] - np.vstack([np.degrees(taken), check[:1]]),

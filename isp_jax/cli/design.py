@@ -85,7 +85,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         choices=tuple(CRITERIA),
         default="D",
         help="what to optimise ("
-        + "; ".join(f"{k}: {v}" for k, v in CRITERIA.items())
+        + "; ".join(f"{k}: {v.help}" for k, v in CRITERIA.items())
         + "; default D)",
     )
     parser.add_argument(

@@ -7,7 +7,8 @@ Bayesian criterion is the criterion averaged over the prior (Chaloner and Verdin
 "Bayesian experimental design: a review", Statist. Sci. 10, 1995, sec. 2.2), estimated
 on a fixed set of ``S`` draws ``θ_1 .. θ_S``:
 
-    ``Φ = (1/S) Σ_s φ(M(θ_s))``,   ``φ`` = D (``-log det M / p``) or A (``trace M⁻¹``).
+    ``Φ = (1/S) Σ_s φ(M(θ_s))``,   ``φ`` a criterion ``averaged_over_prior``:
+    D (``-log det M / p``) or A (``trace M⁻¹``).
 
 :func:`objective` is that mean, each draw by the rule of :mod:`isp_jax.design.criteria`
 (``inf`` when any draw is not identifiable). The exchange swaps one pose ``o`` for a
@@ -21,29 +22,30 @@ candidate ``k`` at every draw at once: ``M' = M + Vᵀ S V`` with ``V = [R_k; R_
 determinant by its ``c x c`` Schur complement), never a ``p x p`` factorisation per
 swap. Where the design without the leaving pose, ``W = M - F_o``, is regular at every draw
 (the usual case) the same is done in two steps through ``W⁻¹``, with ``c x c``
-matrices only. A swap the exchange accepts is checked by :func:`objective` on the new
-design before it is kept.
+matrices only. The criterion reads each swapped design through :class:`Swapped` (its
+``of_update``), which forms ``log det M'`` or ``trace M'⁻¹`` only when asked. A swap the
+exchange accepts is checked by :func:`objective` on the new design before it is kept.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from isp_jax.design import criteria
+from isp_jax.design.criteria import Criterion
 
-__all__ = ["NAMES", "objective", "information", "DrawState"]
+__all__ = ["PriorDraws", "objective", "information", "DrawState", "Swapped"]
 
-#: criteria whose prior average the exchange optimises by rank updates
-NAMES = ("D", "A")
 #: a swap whose ``det M' / det M`` (any draw) is below this is singular there
 _RATIO_FLOOR = 1e-12
 #: below this ``det(M - F_o) / det(M)`` (any draw) a swap is not evaluated through ``M - F_o``
 _REST_FLOOR = 1e-6
 
 
-def objective(name: str, info_draws, sens=None) -> float:
+def objective(criterion: Criterion, info_draws, sens=None) -> float:
     """``(1/S) Σ_s criterion(M_s)`` of the information at each draw ``(S, p, p)``."""
-    vals = criteria.values(name, np.asarray(info_draws, dtype=np.float64), sens)
+    vals = criterion.values(np.asarray(info_draws, dtype=np.float64), sens)
     return float(np.mean(vals)) if np.all(np.isfinite(vals)) else float("inf")
 
 
@@ -52,26 +54,57 @@ def information(rows) -> np.ndarray:
     return np.einsum("skcp,skcq->skpq", rows, rows)
 
 
+@dataclass(frozen=True)
+class PriorDraws:
+    """The candidates at the prior's draws: their whitened rows ``(S, K, c, p)``, their
+    information ``(S, K, p, p)`` (:func:`information`) and the given poses' information
+    ``(S, p, p)``."""
+
+    rows: np.ndarray
+    info: np.ndarray
+    given: np.ndarray
+
+    @classmethod
+    def of(cls, rows, given) -> PriorDraws:
+        rows = np.asarray(rows, dtype=np.float64)
+        return cls(rows, information(rows), np.asarray(given, dtype=np.float64))
+
+
+class Swapped:
+    """The design's information after each swap ``(S, K)``, as a criterion asks for it
+    (:meth:`isp_jax.design.criteria.Criterion.of_update`): ``log_det()`` and
+    ``trace_inverse()``, each formed only when asked for."""
+
+    def __init__(self, p: int, log_det, trace_inverse):
+        self.p = p
+        self._log_det, self._trace_inverse = log_det, trace_inverse
+
+    def log_det(self) -> np.ndarray:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return self._log_det()
+
+    def trace_inverse(self) -> np.ndarray:
+        return self._trace_inverse()
+
+
 class DrawState:
     """A design's information ``M_s`` at every draw, with ``M_s⁻¹`` for the swaps.
 
-    ``rows`` are the candidates' whitened rows at every draw ``(S, K, c, p)``,
-    ``given`` the given poses' information at every draw ``(S, p, p)``; ``info`` the
-    candidates' ``F_k`` at every draw (:func:`information`), when already formed.
+    ``draws`` holds the candidates' rows and information and the given poses'
+    information at every draw (:class:`PriorDraws`); ``criterion`` is averaged over
+    them by rank updates (its ``averaged_over_prior``).
     """
 
-    def __init__(self, name: str, rows, given, design, info=None):
-        self.name = name
-        self.rows = np.asarray(rows, dtype=np.float64)
-        self.info = information(self.rows) if info is None else info
-        self.given = np.asarray(given, dtype=np.float64)
+    def __init__(self, criterion: Criterion, draws: PriorDraws, design):
+        self.criterion = criterion
+        self.rows, self.info, self.given = draws.rows, draws.info, draws.given
         self.set(np.asarray(design, dtype=np.int64))
 
     def set(self, design) -> None:
         """Make ``design`` (candidate indices) the current design."""
         self.design = np.asarray(design, dtype=np.int64).copy()
         self.m = self.given + self.info[:, self.design].sum(axis=1)
-        self.value = objective(self.name, self.m)
+        self.value = objective(self.criterion, self.m)
         self._in = None  # the candidates' products with M⁻¹, made on first use
         if np.isfinite(self.value):
             self.inv = np.linalg.inv(self.m)
@@ -102,10 +135,8 @@ class DrawState:
         q_oo = np.matmul(u_out, np.swapaxes(r_out, 1, 2))  # (S, c, c)
         ratio = _swap_ratio(q_in, q_io, q_oo)
         singular = np.any(ratio <= _RATIO_FLOOR, axis=0)
-        if self.name == "D":
-            with np.errstate(invalid="ignore", divide="ignore"):
-                vals = -(self.logdet[:, None] + np.log(ratio)) / p
-        else:
+
+        def trace_inverse():
             sign = np.concatenate([np.ones(c), -np.ones(c)])
             t = np.empty((s_count, k_count, 2 * c, 2 * c))
             t[:, :, :c, :c], t[:, :, :c, c:] = q_in, q_io
@@ -120,8 +151,10 @@ class DrawState:
             pm[:, :, c:, c:] = np.matmul(u_out, np.swapaxes(u_out, 1, 2))[:, None]
             t = np.where(singular[None, :, None, None], np.eye(2 * c), t)
             drop = np.trace(np.linalg.solve(t, pm), axis1=-2, axis2=-1)
-            vals = np.trace(self.inv, axis1=-2, axis2=-1)[:, None] - drop
-        out = np.mean(vals, axis=0)
+            return np.trace(self.inv, axis1=-2, axis2=-1)[:, None] - drop
+
+        swapped = Swapped(p, lambda: self.logdet[:, None] + np.log(ratio), trace_inverse)
+        out = np.mean(self.criterion.of_update(swapped), axis=0)
         return np.where(np.asarray(ok) & ~singular & np.isfinite(out), out, np.inf)
 
     def _swaps_downdated(self, r_out, u_out, rest, ok) -> np.ndarray:
@@ -136,15 +169,15 @@ class DrawState:
         g = np.eye(c) + np.matmul(u, np.swapaxes(self.rows, -1, -2))  # (S, K, c, c)
         ratio = _det(g)
         singular = np.any(ratio <= _RATIO_FLOOR, axis=0)
-        if self.name == "D":
-            with np.errstate(invalid="ignore", divide="ignore"):
-                vals = -(w_logdet[:, None] + np.log(ratio)) / p
-        else:
+
+        def trace_inverse():
             pm = np.matmul(u, np.swapaxes(u, -1, -2))  # R_k W⁻² R_kᵀ
-            g = np.where(singular[None, :, None, None], np.eye(c), g)
-            drop = np.sum(_inv(g) * np.swapaxes(pm, -1, -2), axis=(-2, -1))
-            vals = np.trace(w_inv, axis1=-2, axis2=-1)[:, None] - drop
-        out = np.mean(vals, axis=0)
+            safe = np.where(singular[None, :, None, None], np.eye(c), g)
+            drop = np.sum(_inv(safe) * np.swapaxes(pm, -1, -2), axis=(-2, -1))
+            return np.trace(w_inv, axis1=-2, axis2=-1)[:, None] - drop
+
+        swapped = Swapped(p, lambda: w_logdet[:, None] + np.log(ratio), trace_inverse)
+        out = np.mean(self.criterion.of_update(swapped), axis=0)
         return np.where(np.asarray(ok) & ~singular & np.isfinite(out), out, np.inf)
 
 

@@ -8,8 +8,8 @@ envelope) and ``u`` follows Adam (Kingma and Ba, ICLR 2015) on
     L(u) = log-criterion(M(x)) + w · (Σ visibility excess² + Σ spacing deficit²),
 
 with ``M(x) = M_given + Σ_i J_i(x)ᵀ J_i(x)`` from the exact model's Jacobian
-(:meth:`isp_jax.design.model.DesignModel.rows`), the criterion of
-:func:`isp_jax.design.criteria.traced_value` (its log; D is already a log), the
+(:meth:`isp_jax.design.model.DesignModel.rows`), the criterion's
+:meth:`~isp_jax.design.criteria.Criterion.log_traced` (its log; D is already one), the
 autocollimator's field as a soft penalty (degrees beyond
 :data:`isp_jax.data.MAX_READOUT_DEG`) and the minimum spacing likewise. All
 restarts run in one ``vmap``-ed, ``jit``-ed ``lax.scan`` (the step decays linearly to a
@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from isp_jax.design import criteria
+from isp_jax.design.criteria import Criterion
 from isp_jax.runtime.caches import bounded_cache
 
 __all__ = ["refine", "REFINE_STEPS"]
@@ -58,13 +58,12 @@ def _spacing_deficit(x, given, min_spacing_deg):
     return own + jnp.sum(jnp.maximum(min_spacing_deg - _gaps_deg(x, given), 0.0) ** 2)
 
 
-def _loss_fn(dm, name, given_info, given, sens, lo, hi, min_spacing):
+def _loss_fn(dm, criterion, given_info, given, sens, lo, hi, min_spacing):
     def loss(u):
         x = _angles(u, lo, hi)
         rows = dm.rows(x[:, 0], x[:, 1])
         info = given_info + jnp.einsum("kcp,kcq->pq", rows, rows)
-        value = criteria.traced_value(name, info, sens, smooth=50.0)
-        value = value if name == "D" else jnp.log(value)
+        value = criterion.log_traced(info, sens, smooth=50.0)
         excess = dm.readout_excess_deg(x[:, 0], x[:, 1], margin_deg=MARGIN_DEG)
         spacing = _spacing_deficit(x, given, min_spacing * (1.0 + SPACING_MARGIN))
         penalty = jnp.sum(excess**2) + spacing
@@ -74,9 +73,9 @@ def _loss_fn(dm, name, given_info, given, sens, lo, hi, min_spacing):
 
 
 @bounded_cache(16)
-def _program(dm, name: str, steps: int, min_spacing: float):
+def _program(dm, criterion: Criterion, steps: int, min_spacing: float):
     def run(u0, given_info, given, sens, lo, hi):
-        loss = _loss_fn(dm, name, given_info, given, sens, lo, hi, min_spacing)
+        loss = _loss_fn(dm, criterion, given_info, given, sens, lo, hi, min_spacing)
         grad = jax.value_and_grad(loss, has_aux=True)
 
         def step(carry, t):
@@ -102,7 +101,7 @@ def _program(dm, name: str, steps: int, min_spacing: float):
 
 def refine(
     dm,
-    name: str,
+    criterion: Criterion,
     starts,
     given_info,
     given,
@@ -116,13 +115,13 @@ def refine(
     """Refined poses ``(R, N, 2)`` (rad) from starts ``(R, N, 2)``; see the module docstring.
 
     ``given`` ``(n_given, 2)`` (rad) are poses already measured (kept apart by the
-    spacing); ``sens`` is G's envelope (``(n_eval, n_channels, n_free)``; ignored by
-    D, A, E).
+    spacing); ``sens`` is the envelope of a criterion that ``needs_envelope``
+    (``(n_eval, n_channels, n_free)``; ignored by the others).
     """
     lo, hi = (jnp.asarray(v, dtype=jnp.float64) for v in (lo, hi))
     frac = np.clip((np.asarray(starts) - np.asarray(lo)) / np.asarray(hi - lo), EDGE, 1 - EDGE)
     u0 = jnp.asarray(np.log(frac) - np.log1p(-frac))
     sens = jnp.zeros((1, 1, len(dm.names))) if sens is None else jnp.asarray(sens)
-    program = _program(dm, name, int(steps), float(min_spacing))
+    program = _program(dm, criterion, int(steps), float(min_spacing))
     given = jnp.asarray(np.asarray(given, dtype=np.float64).reshape(-1, 2))
     return np.asarray(program(u0, jnp.asarray(given_info), given, sens, lo, hi))

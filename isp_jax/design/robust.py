@@ -42,7 +42,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from isp_jax.data import MAX_READOUT_DEG
+from isp_jax.design.bayesian import objective
+from isp_jax.design.criteria import Criterion
 from isp_jax.errors import InputError
+from isp_jax.models import chain
 
 __all__ = ["Prior", "Constraints", "prior_from_arcsec", "prior_from_model", "parse_exclude",
            "allowed", "dedupe_azimuth", "prior_rows", "prior_criterion", "slew_order",
@@ -177,8 +180,6 @@ def _joint_ranges_ok(setup, first, second) -> np.ndarray:
 
 def _margin_deg(dm, prior: Prior, first, second) -> np.ndarray:
     """``(n, 2)``: the worst readout over the prior (degrees), per channel (module docstring)."""
-    from isp_jax.models import chain
-
     rows = dm.numpy_rows(first, second) * dm.noise_arcsec  # (n, channels, p): arcsec/arcsec
     az, el = (np.degrees(np.asarray(r)) for r in
               chain.readout(dm.setup, {}, dm.setup.pose_commands(first, second)))  # fmt: skip
@@ -227,13 +228,11 @@ def prior_rows(dm, thetas, first, second) -> np.ndarray:
     return dm.numpy_rows_at(thetas, first, second)
 
 
-def prior_criterion(name: str, rows_draws: np.ndarray, given_draws, sens) -> float:
+def prior_criterion(criterion: Criterion, rows_draws: np.ndarray, given_draws, sens) -> float:
     """``E[criterion]`` over the draws of a design's rows ``(S, n, c, p)``, the given poses'
     information at the same draws ``(S, p, p)`` (or one ``(p, p)`` for all) added."""
-    from isp_jax.design.bayesian import objective
-
     info = np.asarray(given_draws) + np.einsum("skcp,skcq->spq", rows_draws, rows_draws)
-    return objective(name, info, sens)
+    return objective(criterion, info, sens)
 
 
 def slew_order(setup, first, second) -> np.ndarray:
