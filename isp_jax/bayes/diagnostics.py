@@ -10,7 +10,9 @@
   are split in halves, draws replaced by normal scores of their pooled
   ranks, and the larger of the bulk and the folded (tail) R-hat is kept.
   Written here (30 lines) rather than importing ArviZ: ArviZ 1.x needs
-  Python >= 3.12 and the 0.x line brings pandas and xarray (110 MB).
+  Python >= 3.12 and the 0.x line brings pandas and xarray (110 MB). The largest
+  R-hat of a converged chain is the sampler's own (``rhat_max``,
+  :mod:`isp_jax.bayes.registry`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import jax
 import numpy as np
 from jax.scipy.special import ndtri
 
+from isp_jax.bayes.registry import get_sampler
+
 __all__ = [
     "Diagnostics",
     "autocorr_time",
@@ -30,14 +34,9 @@ __all__ = [
     "rank_normal_scores",
     "diagnose",
     "MIN_TAU_MULTIPLE",
-    "RHAT_MAX",
 ]
 
 MIN_TAU_MULTIPLE = 50
-# emcee's walkers are each short (an ensemble of N walkers of length L has only
-# ~L/τ draws per walker), so split R-hat across walkers is ~1 + τ/L even for a
-# perfect ensemble: 1.01 would demand 100 τ. 1.05 for emcee; Vehtari's 1.01 for NUTS.
-RHAT_MAX = {"emcee": 1.05, "nuts": 1.01}
 
 _ndtri = jax.jit(ndtri)  # one compilation per shape, instead of one per eager primitive
 
@@ -140,8 +139,9 @@ def _verdict(sampler, n_draws, n_burn, tau, rhat, acceptance):
             f"{MIN_TAU_MULTIPLE * tau_max:.0f}){more}"
         )
     worst = max(rhat.values()) if rhat else float("nan")
-    if not worst <= RHAT_MAX[sampler]:
-        reasons.append(f"split R-hat {worst:.3f} > {RHAT_MAX[sampler]} (chains disagree)")
+    rhat_max = get_sampler(sampler).rhat_max  # each sampler's own (bayes/registry.py)
+    if not worst <= rhat_max:
+        reasons.append(f"split R-hat {worst:.3f} > {rhat_max} (chains disagree)")
     if not acceptance >= MIN_ACCEPTANCE:
         reasons.append(f"acceptance fraction {acceptance:.3f} < {MIN_ACCEPTANCE} (walkers stuck)")
     if not reasons:

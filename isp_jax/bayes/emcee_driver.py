@@ -44,8 +44,7 @@ import emcee
 import numpy as np
 
 from isp_jax.bayes.logpost import LogPosterior
-from isp_jax.bayes.moves import FusedDEMove
-from isp_jax.bayes.registry import MOVES
+from isp_jax.bayes.moves import MOVES, get_move
 from isp_jax.errors import InputError
 from isp_jax.outputs import atomic_file
 
@@ -53,18 +52,13 @@ __all__ = ["ChainRun", "run_emcee", "make_moves", "MOVES", "load_checkpoint"]
 
 
 def make_moves(name: str, log_prob=None):
-    """emcee moves by name: ``"de"`` (default, see the module docstring) or ``"stretch"``.
+    """emcee moves by name (:data:`isp_jax.bayes.moves.MOVES`): ``"de"`` (default, see the
+    module docstring) or ``"stretch"``.
 
     With a JAX ``log_prob`` (scalar, jittable), ``"de"`` is the same mixture of
     :class:`~isp_jax.bayes.moves.FusedDEMove`: the same chain, one call per step.
     """
-    if name == "de":
-        if log_prob is not None:
-            return [(FusedDEMove(log_prob), 0.9), (FusedDEMove(log_prob, gamma0=1.0), 0.1)]
-        return [(emcee.moves.DEMove(), 0.9), (emcee.moves.DEMove(gamma0=1.0), 0.1)]
-    if name == "stretch":
-        return emcee.moves.StretchMove()
-    raise InputError(f"moves: unknown {name!r}; use one of {list(MOVES)}")
+    return get_move(name).build(log_prob)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,12 @@
-"""emcee's differential-evolution move in one compiled call per step.
+"""emcee's moves as objects (the registry :data:`MOVES`), and the differential-evolution
+move in one compiled call per step.
+
+A :class:`Move` of :data:`MOVES` (name -> object; the command line's ``--moves`` choices
+and help) builds the emcee move, or weighted mixture of moves, of its name
+(:meth:`Move.build`); adding a move is one subclass here and one entry of :data:`MOVES`.
+``de`` is differential evolution (ter Braak 2006) with 10% of the steps at ``γ = 1``
+(ter Braak's mode-jumping steps; why this mixture: :mod:`isp_jax.bayes.emcee_driver`),
+``stretch`` emcee's default stretch move.
 
 emcee's ``DEMove`` is a red-blue move (Foreman-Mackey et al. 2013): the ensemble is
 split at random into two halves, and each half in turn proposes
@@ -19,15 +27,19 @@ move mixture, the state, the backend and the random state are emcee's.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import ClassVar
 
 import emcee
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from isp_jax.errors import InputError
 from isp_jax.runtime.caches import bounded_cache
 
-__all__ = ["FusedDEMove"]
+__all__ = ["Move", "DifferentialEvolution", "Stretch", "MOVES", "DEFAULT_MOVES", "get_move",
+           "FusedDEMove"]  # fmt: skip
 
 
 @bounded_cache(8)
@@ -117,3 +129,54 @@ class FusedDEMove(emcee.moves.DEMove):
             raise ValueError("Probability function returned NaN")
         new = emcee.State(out[:, :ndim].copy(), log_prob=out[:, ndim].copy(), blobs=state.blobs)
         return new, flag > 0.5
+
+
+@dataclass(frozen=True)
+class Move:
+    """An emcee move by name: :meth:`build` makes it (a move or ``[(move, weight), ...]``)."""
+
+    name: ClassVar[str]
+    help: ClassVar[str]
+
+    def build(self, log_prob: Callable | None = None):
+        """The emcee move; ``log_prob`` (a JAX log-density, scalar and jittable) lets a move
+        compile its proposals with the density (the same chain, fewer calls)."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class DifferentialEvolution(Move):
+    """emcee's ``DEMove`` at ``γ = 2.38 / sqrt(2 ndim)`` (90%) and ``γ = 1`` (10%); with a
+    JAX ``log_prob``, the same mixture of :class:`FusedDEMove`."""
+
+    name = "de"
+    help = "differential evolution (default; mixes 2-3x better per step here)"
+
+    def build(self, log_prob: Callable | None = None):
+        if log_prob is not None:
+            return [(FusedDEMove(log_prob), 0.9), (FusedDEMove(log_prob, gamma0=1.0), 0.1)]
+        return [(emcee.moves.DEMove(), 0.9), (emcee.moves.DEMove(gamma0=1.0), 0.1)]
+
+
+@dataclass(frozen=True)
+class Stretch(Move):
+    """emcee's default stretch move (Goodman and Weare 2010)."""
+
+    name = "stretch"
+    help = "emcee's default stretch move"
+
+    def build(self, log_prob: Callable | None = None):
+        return emcee.moves.StretchMove()
+
+
+#: emcee move name -> move (the command line's --moves choices and help)
+MOVES: dict[str, Move] = {m.name: m for m in (DifferentialEvolution(), Stretch())}
+#: the moves of :func:`isp_jax.bayes.sample` and ``--moves`` when none is named
+DEFAULT_MOVES = DifferentialEvolution.name
+
+
+def get_move(name: str) -> Move:
+    """The registered move of ``name``; InputError otherwise."""
+    if name not in MOVES:
+        raise InputError(f"moves: unknown {name!r}; use one of {list(MOVES)}")
+    return MOVES[name]

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import html
 import math
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -15,6 +17,7 @@ from isp_jax.bayes.diagnostics import Diagnostics
 from isp_jax.bayes.logpost import channel_index
 from isp_jax.bayes.priors import Normal, Prior, Uniform
 from isp_jax.bayes.shape import QUANTILES, ShapeCheck, shape_checks
+from isp_jax.errors import InputError
 from isp_jax.problem import Problem
 
 __all__ = ["Posterior", "prior_sd"]
@@ -132,8 +135,6 @@ class Posterior:
                 f"{self.samples.shape[0]} samples, {status})")  # fmt: skip
 
     def _repr_html_(self) -> str:
-        import html
-
         head = "<tr><th>parameter</th><th>median</th><th>68 %</th><th>unit</th></tr>"
         rows = "".join(
             f"<tr><td>{html.escape(n)}</td><td>{r['median']:+.4f}</td>"
@@ -198,10 +199,6 @@ class Posterior:
         Raises:
             InputError: arviz (or its netCDF writer) is not installed.
         """
-        import warnings
-
-        from isp_jax.errors import InputError
-
         try:
             with warnings.catch_warnings():  # arviz 0.2x announces its 1.x refactor on import
                 warnings.simplefilter("ignore", FutureWarning)

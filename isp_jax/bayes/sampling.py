@@ -5,15 +5,15 @@ from __future__ import annotations
 import hashlib
 import os
 from collections.abc import Mapping
+from dataclasses import replace
 
 import jax
 import numpy as np
 
 from isp_jax._float64 import float64
 from isp_jax.bayes.diagnostics import diagnose
-from isp_jax.bayes.emcee_driver import MOVES, run_emcee
 from isp_jax.bayes.logpost import LogPosterior, channel_index, make_log_posterior
-from isp_jax.bayes.nuts_driver import run_nuts
+from isp_jax.bayes.moves import DEFAULT_MOVES
 from isp_jax.bayes.posterior import Posterior
 from isp_jax.bayes.priors import (
     DEFAULT_TERM_PRIOR,
@@ -21,16 +21,16 @@ from isp_jax.bayes.priors import (
     Prior,
     resolve_priors,
 )
-from isp_jax.bayes.registry import SAMPLERS
-from isp_jax.bayes.start import Start, initial_walkers
+from isp_jax.bayes.registry import DEFAULT_SAMPLER, SAMPLERS, Request, get_sampler
+from isp_jax.bayes.start import initial_walkers
 from isp_jax.errors import InputError
 from isp_jax.problem import Problem
 
 __all__ = ["sample", "SAMPLERS", "DEFAULTS"]
 
 # Defaults: emcee ``steps`` ensemble steps of which ``burn`` are discarded; NUTS
-# ``steps`` draws per chain after ``burn`` warm-up steps.
-DEFAULTS = {"emcee": {"steps": 4000, "burn": 1000}, "nuts": {"steps": 1000, "burn": 500}}
+# ``steps`` draws per chain after ``burn`` warm-up steps (each sampler's own).
+DEFAULTS = {name: {"steps": s.steps, "burn": s.burn} for name, s in SAMPLERS.items()}
 
 
 def _fingerprint(problem: Problem, logpost: LogPosterior) -> str:
@@ -91,66 +91,9 @@ def _noise(problem, noise) -> str:
     return noise
 
 
-def _check_sizes(sampler, n_walkers, ndim, steps, burn) -> None:
-    if sampler not in SAMPLERS:
-        raise InputError(f"sampler: expected one of {list(SAMPLERS)}, got {sampler!r}")
+def _check_sizes(burn: int, steps: int) -> None:
     if not 0 <= burn < steps:
         raise InputError(f"burn ({burn}) must be >= 0 and below steps ({steps})")
-    if sampler == "emcee" and n_walkers < 2 * ndim + 2:
-        raise InputError(
-            f"walkers ({n_walkers}) must be at least 2 x parameters + 2 = {2 * ndim + 2}"
-        )
-
-
-def _run_emcee(logpost, start: Start, fingerprint, *, steps, burn, seed, options) -> tuple:
-    run = run_emcee(
-        logpost, start.walkers, steps=steps, seed=seed, fingerprint=fingerprint, **options
-    )
-    extra = {
-        "moves": options["moves"],
-        "n_walkers": start.walkers.shape[0],
-        "wall_s": run.wall_s,
-        "resumed_from": run.resumed_from,
-    }
-    diag = diagnose(
-        run.chain[burn:],
-        names=logpost.names,
-        acceptance=run.acceptance,
-        sampler="emcee",
-        n_burn=burn,
-        extra=extra,
-    )
-    return run.chain, run.log_prob, burn, diag
-
-
-def _run_nuts(logpost, start: Start, *, steps, burn, seed) -> tuple:
-    run = run_nuts(
-        logpost, start.walkers, start.covariance, n_warmup=burn, n_draws=steps, seed=seed
-    )
-    extra = {
-        "n_warmup": burn,
-        "divergences": run.divergences,
-        "wall_s": run.wall_s,
-        "mean_tree_depth": run.mean_tree_depth,
-    }
-    diag = diagnose(
-        run.chain,
-        names=logpost.names,
-        acceptance=run.acceptance,
-        sampler="nuts",
-        n_burn=0,
-        extra=extra,
-    )
-    return run.chain, run.log_prob, 0, diag
-
-
-def _steps_and_burn(sampler: str, steps: int | None, burn: int | None) -> tuple[int, int]:
-    """Defaults; an emcee run shorter than the default burns a quarter of its steps."""
-    default = DEFAULTS.get(sampler, DEFAULTS["emcee"])
-    steps = int(default["steps"] if steps is None else steps)
-    if burn is None:
-        burn = min(default["burn"], steps // 4) if sampler == "emcee" else default["burn"]
-    return steps, int(burn)
 
 
 @float64
@@ -158,7 +101,7 @@ def sample(
     problem: Problem,
     *,
     start=None,
-    sampler: str = "emcee",
+    sampler: str = DEFAULT_SAMPLER,
     walkers: int | None = None,
     steps: int | None = None,
     burn: int | None = None,
@@ -166,7 +109,7 @@ def sample(
     priors: Mapping[str, Prior | str] | None = None,
     noise: str | None = None,
     sigma_prior: str = "log-uniform",
-    moves: str = "de",
+    moves: str = DEFAULT_MOVES,
     chains: int = 4,
     checkpoint: str | os.PathLike | None = None,
     checkpoint_every: int = 500,
@@ -182,7 +125,8 @@ def sample(
             mapping name -> value, an array of the terms, an ``(n_walkers, ndim)``
             array of walker positions, or ``None``: the least-squares fit of
             ``problem`` (:func:`isp_jax.fitting.fit`; ``problem.theta0`` if it fails).
-        sampler: ``"emcee"`` (default; no gradients) or ``"nuts"`` (blackjax).
+        sampler: a name of :data:`~isp_jax.bayes.registry.SAMPLERS`: ``"emcee"``
+            (default; no gradients) or ``"nuts"`` (blackjax).
         walkers: emcee walkers (default ``max(32, 4 ndim)``).
         steps, burn: emcee: total steps per walker and how many to discard
             (defaults 4000, 1000); NUTS: draws per chain and warm-up steps
@@ -194,7 +138,8 @@ def sample(
             channel, ``sigma_prior`` ``"log-uniform"`` or ``"half-normal"``);
             default ``None``: sampled unless ``problem`` was built with a stated
             ``sigma_arcsec`` (as ``isp-jax sample`` does with ``--sigma-arcsec``).
-        moves: emcee moves, ``"de"`` (default: differential evolution) or ``"stretch"``.
+        moves: emcee moves, a name of :data:`~isp_jax.bayes.moves.MOVES`: ``"de"``
+            (default: differential evolution) or ``"stretch"``.
         chains: NUTS chains (vmapped).
         checkpoint, checkpoint_every, resume: emcee only; write the chain to the
             ``.npz`` file every so many steps and continue it with ``resume``.
@@ -207,39 +152,22 @@ def sample(
             not belong to this run.
     """
     _check_arguments(problem, seed, steps, burn, walkers, checkpoint_every, chains)
+    chosen = get_sampler(sampler)
     noise = _noise(problem, noise)
     logpost = _posterior_model(problem, priors, noise, sigma_prior)
-    steps, burn = _steps_and_burn(sampler, steps, burn)
+    steps, burn = chosen.steps_and_burn(steps, burn)
     n_walkers = int(walkers or max(32, 4 * logpost.ndim))
-    _check_sizes(sampler, n_walkers, logpost.ndim, steps, burn)
-    if sampler == "nuts" and resume:
-        raise InputError("resume: only emcee chains are checkpointed; NUTS runs in one go")
+    _check_sizes(burn, steps)
+    request = Request(steps, burn, seed, moves, checkpoint, checkpoint_every, resume, progress)
+    chosen.check(request, n_walkers, logpost.ndim)
+    if chosen.checkpoints:  # a checkpoint belongs to one run
+        request = replace(request, fingerprint=_fingerprint(problem, logpost))
     rng = np.random.default_rng(seed)
-    start_ = initial_walkers(
-        logpost, problem, start, n_walkers if sampler == "emcee" else chains, rng
-    )
-    if sampler == "emcee":
-        options = {
-            "moves": moves,
-            "checkpoint": checkpoint,
-            "resume": resume,
-            "checkpoint_every": checkpoint_every,
-            "progress": progress,
-        }
-        if moves not in MOVES:
-            raise InputError(f"moves: expected one of {MOVES}, got {moves!r}")
-        out = _run_emcee(
-            logpost,
-            start_,
-            _fingerprint(problem, logpost),
-            steps=steps,
-            burn=burn,
-            seed=seed,
-            options=options,
-        )
-    else:
-        out = _run_nuts(logpost, start_, steps=steps, burn=burn, seed=seed)
-    chain, log_prob, n_burn, diag = out
+    start_ = initial_walkers(logpost, problem, start, chosen.n_starts(n_walkers, chains), rng)
+    drawn = chosen.draw(logpost, start_, request)
+    chain, log_prob, n_burn = drawn.chain, drawn.log_prob, drawn.n_burn
+    diag = diagnose(chain[n_burn:], names=logpost.names, acceptance=drawn.acceptance,
+                    sampler=chosen.name, n_burn=n_burn, extra=drawn.extra)  # fmt: skip
     return Posterior(
         names=logpost.names,
         units=logpost.units,
@@ -254,5 +182,5 @@ def sample(
         priors=logpost.priors,
         problem=problem,
         n_terms=logpost.n_terms,
-        meta={"sampler": sampler, "seed": seed, "noise": noise, "start": start_.source},
+        meta={"sampler": chosen.name, "seed": seed, "noise": noise, "start": start_.source},
     )

@@ -23,6 +23,7 @@ import numpy as np
 from isp_jax.bayes.logpost import LogPosterior, channel_index
 from isp_jax.bayes.priors import Normal, Uniform
 from isp_jax.errors import InputError
+from isp_jax.fitting.single import fit
 from isp_jax.information.covariance import predicted_covariance
 from isp_jax.information.jacobian import jacobian
 from isp_jax.problem import Problem
@@ -105,8 +106,6 @@ def _center_from(start, problem: Problem):
 
 def _least_squares(problem: Problem):
     """The least-squares fit of ``problem`` (``None`` if it gave no finite solution)."""
-    from isp_jax.fitting.single import fit  # the sibling inference verb; imported when needed
-
     result = fit(problem)
     return result if np.all(np.isfinite(result.value)) else None
 

@@ -273,7 +273,9 @@ def _checkpoint(args, out: Path) -> Path | None:
     """The checkpoint file; ``--resume`` of a completed run starts from DIR/chain.npz."""
     import shutil
 
-    if args.sampler != "emcee":
+    from isp_jax.bayes.registry import SAMPLERS
+
+    if not SAMPLERS[args.sampler].checkpoints:
         return None
     path = checkpoint_path(out)
     _check_checkpoint(path)

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax.bayes.moves import DEFAULT_MOVES
+from isp_jax.bayes.registry import DEFAULT_SAMPLER
 from isp_jax.errors import InputError, NotConvergedError
 
 __all__ = ["run_nights", "DEFAULT_STEPS"]
@@ -32,7 +34,8 @@ def _refuse(args) -> None:
         ("--free", args.free), ("--fix", args.fix), ("--prior", args.prior),
         ("--sigma-arcsec", args.sigma_arcsec), ("--resume", args.resume),
         ("--netcdf", args.netcdf),
-        ("--sampler nuts", args.sampler != "emcee"), ("--moves stretch", args.moves != "de"),
+        (f"--sampler {args.sampler}", args.sampler != DEFAULT_SAMPLER),
+        (f"--moves {args.moves}", args.moves != DEFAULT_MOVES),
     ) if value]  # fmt: skip
     if given:
         raise InputError(f"{', '.join(given)}: for one run; several nights take --terms, "
