@@ -123,3 +123,22 @@ def test_every_move_builds_an_emcee_move_or_a_weighted_mixture():
         mixture = built if isinstance(built, list) else [(built, 1.0)]
         assert all(isinstance(m, emcee.moves.Move) for m, _ in mixture)
         assert sum(w for _, w in mixture) == pytest.approx(1.0)
+
+
+def test_registry_option_takes_registries_of_objects_and_of_help_strings():
+    import argparse
+
+    from isp_jax.cli.options import registry_option
+
+    parser = argparse.ArgumentParser()
+    registry_option(parser, "--criterion", CRITERIA, default="D", what="criterion",
+                    type=str.upper)  # fmt: skip
+    registry_option(parser, "--colour", {"red": "warm", "blue": "cold"}, default=None,
+                    what="colour")  # fmt: skip
+    args = parser.parse_args(["--criterion", "g", "--colour", "blue"])
+    assert (args.criterion, args.colour) == ("G", "blue")
+    text = " ".join(parser.format_help().split())  # argparse wraps the help
+    assert all(f"{c.name}: {c.help}" in text for c in CRITERIA.values())
+    assert "red: warm" in text
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--criterion", "Z"])

@@ -47,14 +47,14 @@ def add_setup_option(parser, *, default: str | None = "paper", extra: str = "") 
     )
 
 
-def registry_option(parser, flag: str, registry, *, default, what: str) -> None:
+def registry_option(parser, flag: str, registry, *, default, what: str, type=None) -> None:
     """An option whose choices and help are the entries of ``registry`` (name -> help text,
-    or objects with a ``help`` attribute)."""
+    or objects with a ``help`` attribute: the criteria, samplers and moves); ``type``
+    converts the value before it is checked (``str.upper``: ``--criterion a``)."""
     entries = "; ".join(f"{k}: {getattr(v, 'help', v)}" for k, v in registry.items())
     shown = "none" if default is None else default
-    parser.add_argument(
-        flag, choices=tuple(registry), default=default, help=f"{what} ({entries}; default {shown})"
-    )
+    parser.add_argument(flag, type=type, choices=tuple(registry), default=default,
+                        help=f"{what} ({entries}; default {shown})")  # fmt: skip
 
 
 def add_format_option(parser) -> None:
