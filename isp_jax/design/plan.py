@@ -35,6 +35,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from isp_jax._arguments import BOUNDS
 from isp_jax._progress import progress
 from isp_jax.design.candidates import candidate_poses, choose_check_poses, uniform_poses
 from isp_jax.design.criteria import Criterion, get_criterion
@@ -59,7 +60,7 @@ __all__ = [
     "smallest_design",
 ]
 
-MAX_POSES = 2000
+MAX_POSES = int(BOUNDS["n_poses"].high)  # the one bound of the CLI and the library
 
 
 def design(
