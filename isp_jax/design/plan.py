@@ -144,7 +144,7 @@ def _plan(setting: Setting, crit: Criterion, sens, found: Searched, check: np.nd
         result=result,
         baselines=baselines(
             dm, setting.envelope, setting.candidates, result.n_poses, crit, sens, given.rows
-        ),  # fmt: skip
+        ),
         exchange_value=found.exchange_value,
         refined=found.refined,
         min_spacing_deg=spacing,
