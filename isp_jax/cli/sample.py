@@ -17,8 +17,9 @@ import argparse
 
 from isp_jax import workflows  # light: each workflow loads on first use (--help stays fast)
 from isp_jax._progress import showing
+from isp_jax.bayes.moves import DEFAULT_MOVES
 from isp_jax.bayes.priors import SIGMA_PRIORS
-from isp_jax.bayes.registry import MOVES, SAMPLERS
+from isp_jax.bayes.registry import DEFAULT_SAMPLER, MOVES, SAMPLERS
 from isp_jax.cli.options import (
     add_format_option,
     add_model_option,
@@ -86,7 +87,7 @@ def _add_input_options(parser) -> None:
 
 
 def _add_sampler_options(parser) -> None:
-    registry_option(parser, "--sampler", SAMPLERS, default="emcee", what="sampler")
+    registry_option(parser, "--sampler", SAMPLERS, default=DEFAULT_SAMPLER, what="sampler")
     parser.add_argument("--walkers", type=int, default=None, metavar="N",
                         help="emcee walkers (default max(32, 4 x parameters))")  # fmt: skip
     parser.add_argument(
@@ -105,7 +106,7 @@ def _add_sampler_options(parser) -> None:
         help="continue the chain (same input, options and seed) to --steps: the checkpoint "
         "DIR.chain-checkpoint.npz of an interrupted run, else DIR/chain.npz",
     )  # fmt: skip
-    registry_option(parser, "--moves", MOVES, default="de", what="emcee moves")
+    registry_option(parser, "--moves", MOVES, default=DEFAULT_MOVES, what="emcee moves")
     parser.add_argument("--checkpoint-every", type=int, default=500, metavar="N",
                         help="write the chain every N steps (default 500)")  # fmt: skip
     parser.add_argument("--no-progress", action="store_true",
@@ -154,7 +155,8 @@ def _refuse_one_run_options(args) -> None:
         ("--free", args.free), ("--fix", args.fix), ("--prior", args.prior),
         ("--sigma-arcsec", args.sigma_arcsec), ("--resume", args.resume),
         ("--netcdf", args.netcdf),
-        ("--sampler nuts", args.sampler != "emcee"), ("--moves stretch", args.moves != "de"),
+        (f"--sampler {args.sampler}", args.sampler != DEFAULT_SAMPLER),
+        (f"--moves {args.moves}", args.moves != DEFAULT_MOVES),
     ) if value]  # fmt: skip
     if given:
         raise InputError(f"{', '.join(given)}: for one run; several nights take --terms, "

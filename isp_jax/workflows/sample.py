@@ -28,6 +28,8 @@ from isp_jax._arguments import check_option
 from isp_jax.apply.model import CalibrationModel
 from isp_jax.bayes import parse_prior, sample
 from isp_jax.bayes.emcee_driver import load_checkpoint
+from isp_jax.bayes.moves import DEFAULT_MOVES
+from isp_jax.bayes.registry import DEFAULT_SAMPLER, SAMPLERS
 from isp_jax.build import build_problem
 from isp_jax.data import Grid, example_grid_path, load_input
 from isp_jax.errors import InputError, NotConvergedError
@@ -141,7 +143,7 @@ def _check_checkpoint(path: Path) -> None:
 def _checkpoint(sampler: str, folder, resume: bool) -> Path | None:
     """The checkpoint file of the result folder ``folder``; ``resume`` of a completed run
     starts from ``folder/chain.npz``."""
-    if sampler != "emcee" or folder is None:
+    if not SAMPLERS[sampler].checkpoints or folder is None:
         return None
     folder = Path(folder)
     path = checkpoint_path(folder)
@@ -206,13 +208,13 @@ def run(
     sigma_arcsec: float | None = None,
     prior: Sequence[str] | Mapping | None = None,
     sigma_prior: str = "log-uniform",
-    sampler: str = "emcee",
+    sampler: str = DEFAULT_SAMPLER,
     walkers: int | None = None,
     steps: int | None = None,
     burn: int | None = None,
     seed: int = 0,
     resume: bool = False,
-    moves: str = "de",
+    moves: str = DEFAULT_MOVES,
     checkpoint_every: int = 500,
     progress: bool = False,
     netcdf: bool = False,
