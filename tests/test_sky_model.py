@@ -7,6 +7,7 @@ from scipy import stats
 
 from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.models.tpoint.terms import corrections, lookup
+from isp_jax.runtime.blas_threads import single_blas_thread
 from isp_jax.selection import choice, fdr, sky_model
 from isp_jax.selection.selection import candidate_terms
 from isp_jax.units import ARCSEC
@@ -194,13 +195,71 @@ def test_fdr_false_additions_on_pure_noise_are_rare():
     assert np.mean(added) < 0.5
 
 
+def brute_structure_statistic(x, z, orders, y, decays):
+    """2 (max log L - log L(tau = 0)) by the textbook REML likelihood above, sigma^2 at its
+    closed-form maximum for each lambda = tau^2 / sigma^2 of the grid and decay pair."""
+    n, p = x.shape
+
+    def profiled(d, lam):
+        v0 = np.eye(n) + lam * z @ np.diag(d) @ z.T
+        vi = np.linalg.inv(v0)
+        r = y - x @ np.linalg.solve(x.T @ vi @ x, x.T @ vi @ y)
+        sigma2 = r @ vi @ r / (n - p)
+        return brute_reml(x, z, d, y, lam * sigma2, sigma2)
+
+    lambdas = np.exp(sky_model._LOG_LAMBDA)
+    best = max(profiled(sky_model.prior_variance(orders, a, e), lam)
+               for a in decays for e in decays for lam in lambdas)  # fmt: skip
+    return 2 * (best - profiled(np.zeros(len(orders)), 0.0))
+
+
+def test_structure_statistic_matches_the_brute_force_likelihood_ratio(small):
+    x, z = small.matrix(small.standard, range(24)), small.matrix(small.harmonics, range(24))
+    orders = sky_model.harmonic_orders(small.harmonics)
+    with single_blas_thread():
+        found = sky_model.structure_test(x, z, orders, small.y, decays=(1.0,), draws=50)
+        want = brute_structure_statistic(x, z, orders, small.y, (1.0,))
+    np.testing.assert_allclose(found.statistic, want, rtol=1e-8)
+    assert want > 10 and found.p_value == 1 / 51  # the simulated harmonics are found
+
+
+def test_auto_is_the_akaike_weighted_average_of_the_standard_terms_and_the_sky_model(small):
+    train, test = np.arange(18), np.arange(18, 24)
+    with single_blas_thread():
+        predict, info = choice.fit_auto(small, train)
+        smooth = choice.fit_smooth(small, train)[0](test)
+    w = info["weight"]
+    np.testing.assert_allclose(w, 1 / (1 + np.exp(3 - info["likelihood_ratio"] / 2)), rtol=1e-12)
+    x = small.matrix(small.standard, train)
+    standard = small.matrix(small.standard, test) @ np.linalg.lstsq(
+        x, small.y[small.rows(train)], rcond=None)[0]  # fmt: skip
+    np.testing.assert_allclose(predict(test), (1 - w) * standard + w * smooth, atol=1e-9)
+    assert 0 < w < 1
+
+
 @pytest.mark.slow
-def test_choice_keeps_the_standard_terms_when_nothing_beats_them():
-    rng = np.random.default_rng(2)
-    data = choice.run_data(simulated_run(rng, 20, noise=2.0), order=2)
-    picked = choice.choose(data)
-    assert picked.method == "standard"
-    assert set(picked.inner_rms_arcsec) == set(choice.METHODS)
+def test_structure_test_false_alarm_rate_and_the_weight_without_harmonics():
+    # no structure beyond the standard terms: the test's p-value is uniform (the statistic
+    # does not depend on sigma, and the null is simulated on each run's own design), and
+    # the sky model's Akaike weight stays small
+    rng = np.random.default_rng(21)
+    runs, alarms, weights = 150, 0, []
+    with single_blas_thread():
+        for _ in range(runs):
+            data = choice.run_data(simulated_run(rng, 20, noise=2.0), order=2)
+            args = (data.matrix(data.standard, range(20)), data.matrix(data.harmonics, range(20)),
+                    sky_model.harmonic_orders(data.harmonics), data.y)  # fmt: skip
+            alarms += sky_model.structure_test(*args, draws=100).p_value < 0.05
+            weights.append(1 / (1 + np.exp(3 - sky_model.likelihood_ratio(*args) / 2)))
+    # binomial(150, 0.05): mean 7.5, SD 2.7; [1, 16] holds 99.8 % of it
+    assert 1 <= alarms <= 16, alarms
+    assert np.median(weights) < 0.2, np.median(weights)
+
+
+def test_the_outlier_threshold_is_the_bonferroni_chi_square_quantile():
+    for n in (30, 54, 86):
+        t = sky_model.clip_sigma(n)
+        np.testing.assert_allclose(stats.chi2.sf(t**2, 2), sky_model.CLIP_ALPHA / n, rtol=1e-12)
 
 
 def test_vectorised_harmonics_match_each_terms_basis():

@@ -340,6 +340,11 @@ def method_markdown(record: dict) -> str:
         lines.append(f"Inner {record['inner_folds']}-fold cross-validation RMS (arcsec): {cells}"
                      "; another method replaces the standard terms only when it beats them by"
                      " more than one paired standard error.")  # fmt: skip
+    if record.get("smooth_weight") is not None:
+        lines.append(f"The standard terms and the sky model averaged by their Akaike weights: the"
+                     f" sky model's {record['smooth_weight']:.3f} (its harmonics scaled by it);"
+                     f" REML's test of harmonics beyond the standard terms: p ="
+                     f" {record['structure_test']['p_value']:.3f}.")  # fmt: skip
     if record.get("nested_loo_rms_arcsec") is not None:
         lines += ["", "| out of sample (arcsec RMS) | this method | standard terms |",
                   "|---|---:|---:|",
@@ -361,7 +366,8 @@ def method_markdown(record: dict) -> str:
             f" matrix's trace); its LOO RMS {smooth['loo_rms_arcsec']:.4f} arcsec; the posterior"
             f" SD of the model on the sky at the stars (RMS over them)"
             f" {smooth['posterior_sd_at_stars_arcsec']:.3f} arcsec. Stars clipped"
-            f" (beyond 3.5 sigma, file lines): {clipped}. **The harmonics' coefficients are"
+            f" (beyond {smooth.get('clip_sigma', 3.5):.2f} sigma, file lines): {clipped}."
+            " **The harmonics' coefficients are"
             " shrunk toward 0 by the prior**: they are posterior means, held in the fit of the"
             " standard terms and written to `model.mod` as TPOINT terms; their uncertainty is"
             " not in the fit's covariance (`model.json` holds the standard terms' only)."

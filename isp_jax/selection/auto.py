@@ -195,6 +195,11 @@ def method_worse_than_standard(record: dict) -> str | None:
 def method_line(record: dict) -> str:
     """The terminal's line of a method's choice and its out-of-sample figures."""
     text = f"--terms {record['method']}: {record['chosen']}"
+    if record.get("smooth_weight") is not None:
+        test = record["structure_test"]
+        text += (f" (the standard terms and the sky model averaged, the sky model's Akaike"
+                 f" weight {record['smooth_weight']:.2f}; REML's test of harmonics beyond the"
+                 f" standard terms: p = {test['p_value']:.3f})")  # fmt: skip
     if record.get("nested_loo_rms_arcsec") is not None:
         text += (f"; out of sample {record['nested_loo_rms_arcsec']:.3f} arcsec (nested LOO),"
                  f" the standard terms' LOO {record['standard_loo_rms_arcsec']:.3f}; leave"

@@ -11,16 +11,21 @@ prediction of other stars:
 - ``stepwise``: the stepwise LOO selection of :mod:`isp_jax.selection.selection`, then
   least squares.
 
-**The choice** (:func:`choose`, ``--terms auto``): each method is scored by an inner
-cross-validation on the given stars, :data:`INNER_FOLDS` folds (star j in fold j mod K),
-every method's own tuning redone inside each fold. The method with the lowest mean squared
-error wins, but another method replaces the standard terms only when it beats them by
-more than one standard error of the per-star paired difference (the one-standard-error
-rule of cross-validation, Hastie, Tibshirani & Friedman, *Elements of Statistical
-Learning*, 7.10): on a run where nothing beats them clearly, the standard terms are kept.
+**The automatic model** (:func:`fit_auto`, ``--terms auto``): the standard terms and the
+regularised sky model averaged by their Akaike weights (Burnham & Anderson, *Model
+Selection and Multimodel Inference*, 6.2): with ``T = 2 (log L_smooth - log L_standard)``
+REML's likelihood ratio (:func:`isp_jax.selection.sky_model.likelihood_ratio`; the sky
+model has :data:`EXTRA_HYPERPARAMETERS` more, tau and the two decays), the sky model's
+weight is ``w = 1 / (1 + exp(k - T / 2))``. The prediction is ``(1 - w)`` times the
+standard terms' plus ``w`` times the sky model's: its harmonics scaled by ``w``, the
+standard terms refitted given them (both on the stars the sky model kept). Where the stars
+show no harmonics (``T`` small, a small run) the weight is near 0 and the standard terms
+are returned nearly as they are; a hard choice between the two near the threshold made
+the prediction of the star that decided it worse than either. The weight, like REML and
+the clipping, is redone on the training stars of every fold that scores it.
 
-**Scores** of any procedure (the choice included): :func:`nested_loo` leaves each star out,
-runs the whole procedure (the choice with its inner cross-validation) on the others and
+**Scores** of any procedure (``auto`` with its weight included): :func:`nested_loo` leaves
+each star out, runs the whole procedure (weight, REML, clipping) on the others and
 predicts it: no choice is made on the star it is scored on. :func:`leave_block_out` holds
 out :data:`BLOCKS` contiguous blocks in observation order (sky neighbours are time
 neighbours in these runs, so leave-one-out partly rewards interpolation). Both are on-sky
@@ -35,12 +40,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from isp_jax._progress import progress
+from isp_jax.selection import sky_model
 
-__all__ = ["RunData", "run_data", "METHODS", "choose", "nested_loo", "leave_block_out",
-           "cross_validate", "INNER_FOLDS", "BLOCKS", "Choice"]  # fmt: skip
+__all__ = ["RunData", "run_data", "METHODS", "fit_auto", "smooth_weight", "nested_loo",
+           "leave_block_out", "BLOCKS", "EXTRA_HYPERPARAMETERS"]  # fmt: skip
 
-#: folds of the inner cross-validation of the choice
-INNER_FOLDS = 5
 #: blocks of leave-block-out
 BLOCKS = 10
 
@@ -124,8 +128,6 @@ def fit_standard(data: RunData, train) -> tuple[Predictor, dict]:
 
 
 def fit_smooth(data: RunData, train) -> tuple[Predictor, dict]:
-    from isp_jax.selection import sky_model
-
     orders = sky_model.harmonic_orders(data.harmonics)
     x, z = data.matrix(data.standard, train), data.matrix(data.harmonics, train)
     fit, kept = sky_model.fit_clipped(x, z, orders, data.y[data.rows(train)])
@@ -161,7 +163,7 @@ def fit_stepwise(data: RunData, train) -> tuple[Predictor, dict]:
     return _least_squares(data, chosen.names, train), {"selection": chosen}
 
 
-#: the methods ``--terms auto`` chooses among, simplest first (module docstring)
+#: the methods, simplest first (module docstring)
 METHODS = {"standard": fit_standard, "fdr": fit_fdr, "stepwise": fit_stepwise,
            "smooth": fit_smooth}  # fmt: skip
 
@@ -174,45 +176,37 @@ def _errors(data: RunData, method, train, test) -> np.ndarray:
     return e[:m] ** 2 + e[m:] ** 2
 
 
-def cross_validate(data: RunData, method, stars, folds: int = INNER_FOLDS) -> np.ndarray:
-    """Per-star squared errors of ``method`` by ``folds``-fold cross-validation on ``stars``
-    (star j of ``stars`` in fold j mod ``folds``)."""
-    stars = np.asarray(stars, int)
-    out = np.empty(stars.size)
-    for k in range(folds):
-        held = np.arange(stars.size) % folds == k
-        if held.any():
-            out[held] = _errors(data, method, stars[~held], stars[held])
-    return out
+#: the hyperparameters the sky model adds to the standard terms (tau, sA, sE): the Akaike
+#: weights' penalty (module docstring)
+EXTRA_HYPERPARAMETERS = 3
 
 
-@dataclass(frozen=True)
-class Choice:
-    """The chosen method and each method's inner cross-validation RMS (arcsec)."""
-
-    method: str
-    inner_rms_arcsec: dict
-
-
-def choose(data: RunData, stars=None, methods: Sequence[str] = tuple(METHODS),
-           folds: int = INNER_FOLDS) -> Choice:  # fmt: skip
-    """The method of ``methods`` chosen by inner cross-validation on ``stars`` (module
-    docstring)."""
-    stars = np.arange(data.n_stars) if stars is None else np.asarray(stars, int)
-    errors = {m: cross_validate(data, METHODS[m], stars, folds) for m in methods}
-    best = min(methods, key=lambda m: errors[m].mean())
-    if "standard" in methods and best != "standard":
-        diff = errors["standard"] - errors[best]
-        if not diff.mean() > diff.std(ddof=1) / np.sqrt(diff.size):
-            best = "standard"
-    return Choice(best, {m: float(np.sqrt(e.mean())) for m, e in errors.items()})
+def smooth_weight(data: RunData, train) -> tuple[float, float]:
+    """The sky model's Akaike weight on the ``train`` stars, and REML's likelihood ratio
+    ``T`` (module docstring)."""
+    ratio = sky_model.likelihood_ratio(data.matrix(data.standard, train),
+                                       data.matrix(data.harmonics, train),
+                                       sky_model.harmonic_orders(data.harmonics),
+                                       data.y[data.rows(train)])  # fmt: skip
+    return float(1.0 / (1.0 + np.exp(EXTRA_HYPERPARAMETERS - ratio / 2.0))), ratio
 
 
 def fit_auto(data: RunData, train) -> tuple[Predictor, dict]:
-    """The choice on ``train`` (:func:`choose`), then the chosen method fitted on it."""
-    choice = choose(data, train)
-    predict, info = METHODS[choice.method](data, train)
-    return predict, {**info, "choice": choice}
+    """The standard terms and the sky model averaged by their Akaike weights (module
+    docstring); ``info``: the sky model's ``fit`` and ``kept`` stars, its ``weight``, the
+    likelihood ratio, the standard terms' coefficients ``b`` and the harmonics' ``c``."""
+    weight, ratio = smooth_weight(data, train)
+    _, info = METHODS["smooth"](data, train)
+    fit, kept = info["fit"], np.asarray(train, int)[info["kept"]]
+    c = weight * fit.c
+    x = data.matrix(data.standard, kept)
+    rest = data.y[data.rows(kept)] - data.matrix(data.harmonics, kept) @ c
+    b = np.linalg.lstsq(x, rest, rcond=None)[0]  # = (1 - w) b_standard + w b_smooth
+
+    def predict(test):
+        return data.matrix(data.standard, test) @ b + data.matrix(data.harmonics, test) @ c
+
+    return predict, {**info, "weight": weight, "likelihood_ratio": ratio, "b": b, "c": c}
 
 
 def nested_loo(data: RunData, method, *, desc: str | None = None) -> float:

@@ -11,8 +11,11 @@ stars and says what to fit:
   ``model.json`` and ``model.mod`` carry every harmonic as a TPOINT term. The stars it
   clipped are masked. Its coefficients are shrunk toward 0 by the prior, which the report
   says;
-- ``auto``: the method chosen by inner cross-validation (:func:`~isp_jax.selection.choice.choose`),
-  then as above (``stepwise`` through :mod:`isp_jax.selection.selection`).
+- ``auto``: the standard terms and the sky model averaged by their Akaike weights
+  (:func:`~isp_jax.selection.choice.fit_auto`): as ``smooth``, its harmonics held at their
+  posterior means scaled by the sky model's weight (``"smooth_weight"``), the standard
+  terms fitted given them; ``"structure_test"`` records REML's test of harmonic structure
+  on all the stars (its p-value by simulation on the run's design).
 
 Each plan records, in ``meta["sky_model"]`` (fit.json ``"sky_model"``), the procedure's
 nested leave-one-out and leave-block-out RMS beside the standard terms' on the same stars.
@@ -27,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.selection import sky_model
 
 __all__ = ["MethodPlan", "method_plan", "METHOD_WORDS"]
 
@@ -84,6 +88,7 @@ def _smooth(run, data, info) -> tuple[PointingRun, tuple, dict, dict]:
         "posterior_sd_at_stars_arcsec": h.sigma_arcsec * float(
             np.sqrt(np.mean(fit.hat_diag[:, 0] + fit.hat_diag[:, 2]))),
         "n_harmonics": len(data.harmonics), "shrunk": True,
+        "clip_sigma": sky_model.clip_sigma(data.n_stars),
         "clipped": [{"index": int(i), "line": line} for i, line in
                     zip(clipped, lines or [None] * len(clipped), strict=True)],
     }  # fmt: skip
@@ -116,15 +121,23 @@ def _plan(run, method, base, held, order, score) -> MethodPlan:
     record = {"method": method}
     chosen = method
     if method == "auto":
-        picked = choice.choose(data)
-        chosen = picked.method
-        record |= {"chosen": chosen, "inner_cv_rms_arcsec": picked.inner_rms_arcsec,
-                   "inner_folds": choice.INNER_FOLDS}  # fmt: skip
+        _, info = choice.fit_auto(data, stars)
+        chosen = "average"  # of the standard terms and the sky model
+        test = sky_model.structure_test(
+            data.matrix(data.standard, stars),
+            data.matrix(data.harmonics, stars),
+            sky_model.harmonic_orders(data.harmonics),
+            data.y,
+        )
+        record |= {"smooth_weight": info["weight"], "structure_test": test.to_json()}
     else:
-        record["chosen"] = chosen
-    _, info = choice.METHODS[chosen](data, stars)
+        _, info = choice.METHODS[chosen](data, stars)
+    record["chosen"] = chosen
     fixed, out_run = {}, run
-    if chosen == "smooth":
+    if method == "auto":
+        out_run, terms, fixed, record["smooth"] = _smooth(run, data, info)
+        fixed = {n: v * info["weight"] for n, v in fixed.items()}
+    elif chosen == "smooth":
         out_run, terms, fixed, record["smooth"] = _smooth(run, data, info)
     elif chosen == "standard":
         terms = data.standard

@@ -37,7 +37,8 @@ hyperparameters) are ``(I - H_ii)^-1 e_i`` (the 2x2 block form, exact for a line
 from a penalised least-squares fit).
 
 **Outliers** (:func:`fit_clipped`): on runs of at least :data:`CLIP_MIN_STARS` stars, the
-star whose leave-one-out residual exceeds :data:`CLIP_SIGMA` sigma is dropped, the
+star whose leave-one-out residual exceeds :func:`clip_sigma` sigma is dropped (an outlier
+test at family-wise level :data:`CLIP_ALPHA` over the run's stars, Bonferroni), the
 hyperparameters are estimated again, and so on, at most a tenth of the stars. Scored out
 of sample (:mod:`isp_jax.selection.choice`) this is redone inside every fold, and the
 dropped stars are still predicted and scored.
@@ -53,17 +54,21 @@ import numpy as np
 
 __all__ = ["Hyper", "SkyFit", "harmonic_orders", "prior_variance",
            "reml_log_likelihood", "reml", "posterior", "coefficient_covariance", "fit_clipped",
-           "predict", "DECAYS", "CLIP_SIGMA", "CLIP_MIN_STARS"]  # fmt: skip
+           "predict", "DECAYS", "CLIP_ALPHA", "clip_sigma", "CLIP_MIN_STARS", "StructureTest",
+           "structure_test", "TEST_DRAWS", "likelihood_ratio"]  # fmt: skip
 
 #: the decay exponents searched for each axis (module docstring)
 DECAYS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
 #: the grid of ``lambda = tau^2 / sigma^2`` searched before refining
 _LOG_LAMBDA = np.linspace(np.log(1e-6), np.log(1e6), 97)
-#: outliers: the leave-one-out residual, in sigmas, beyond which a star is dropped
-CLIP_SIGMA = 3.5
+#: outliers: the family-wise level of the outlier test over a run's stars (:func:`clip_sigma`)
+CLIP_ALPHA = 0.05
 #: outliers are dropped only on runs of at least this many stars
 CLIP_MIN_STARS = 30
 _CLIP_FRACTION = 0.1
+#: draws of the simulated null distribution of :func:`structure_test`
+TEST_DRAWS = 200
+_TEST_SEED = 20260101
 _FACTOR = re.compile(r"([SC])([AEZHD])([0-9]*)")
 
 
@@ -124,10 +129,9 @@ def reml_log_likelihood(x, z, d, y, tau2: float, sigma2: float) -> float:
     return float(-0.5 * (w.size * np.log(2 * np.pi) + logdet + w @ np.linalg.solve(cov, w)))
 
 
-def reml(x, z, orders, y, decays: Sequence[float] = DECAYS) -> Hyper:
-    """The hyperparameters maximising the REML log-likelihood (module docstring)."""
-    from scipy.optimize import minimize_scalar
-
+def _decompose(x, z, orders, y, decays: Sequence[float]):
+    """REML's contrasts ``w = Q2^T y`` and, for every decay pair of ``decays``, the
+    eigendecomposition of ``Q2^T Z D Z^T Q2`` (which does not depend on ``y``)."""
     q2 = _complement(x)
     zq, w = q2.T @ z, q2.T @ y
     # harmonics of the same (nA, nE) share their prior variance: one Gram matrix per pair
@@ -139,7 +143,15 @@ def reml(x, z, orders, y, decays: Sequence[float] = DECAYS) -> Hyper:
     grid = [(a, e) for a in decays for e in decays]
     d = np.stack([prior_variance(pairs, a, e) for a, e in grid])
     eigens, u = np.linalg.eigh((d @ gram.reshape(len(pairs), -1)).reshape(-1, *gram.shape[1:]))
-    eigens, z2s = np.maximum(eigens, 0.0), np.einsum("gij,i->gj", u, w) ** 2
+    return grid, np.maximum(eigens, 0.0), u, w
+
+
+def reml(x, z, orders, y, decays: Sequence[float] = DECAYS) -> Hyper:
+    """The hyperparameters maximising the REML log-likelihood (module docstring)."""
+    from scipy.optimize import minimize_scalar
+
+    grid, eigens, u, w = _decompose(x, z, orders, y, decays)
+    z2s = np.einsum("gij,i->gj", u, w) ** 2
     values = np.stack([_profile(e, z, _LOG_LAMBDA)[0] for e, z in zip(eigens, z2s, strict=True)])
     g, k = np.unravel_index(int(np.argmax(values)), values.shape)  # first maximum, as a loop
     best = (values[g, k], *grid[g], int(k), eigens[g], z2s[g])
@@ -152,6 +164,53 @@ def reml(x, z, orders, y, decays: Sequence[float] = DECAYS) -> Hyper:
     sigma2 = float(s2[0])
     return Hyper(decay_az, decay_el, float(np.sqrt(np.exp(log_lambda) * sigma2)),
                  float(np.sqrt(sigma2)), float(value[0]))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class StructureTest:
+    """REML's test of harmonic structure beyond the standard terms (:func:`structure_test`):
+    the likelihood-ratio statistic, its p-value under no structure, the simulated draws."""
+
+    statistic: float
+    p_value: float
+    draws: int
+
+    def to_json(self) -> dict:
+        return {"statistic": self.statistic, "p_value": self.p_value, "draws": self.draws}
+
+
+def _ratio_statistics(grid, eigens, u, w) -> np.ndarray:
+    """``2 (max log L - log L(tau = 0))`` over the decay pairs and the lambda grid, for each
+    column of ``w`` (contrast vectors)."""
+    m = w.shape[0]
+    lam = np.exp(_LOG_LAMBDA)
+    best = np.full(w.shape[1], -np.inf)
+    for eigen, vectors in zip(eigens, u, strict=True):
+        z2 = (vectors.T @ w) ** 2
+        v = 1.0 + lam[:, None] * eigen[None, :]
+        value = -0.5 * (m * np.log((1.0 / v) @ z2 / m) + np.sum(np.log(v), axis=1)[:, None])
+        best = np.maximum(best, value.max(axis=0))
+    return 2.0 * (best + 0.5 * m * np.log(np.sum(w**2, axis=0) / m))
+
+
+def likelihood_ratio(x, z, orders, y, decays: Sequence[float] = DECAYS) -> float:
+    """REML's likelihood ratio ``2 (max log L - log L(tau = 0))`` of harmonic structure
+    beyond the standard terms (the maximum over the decay pairs and the lambda grid)."""
+    grid, eigens, u, w = _decompose(x, z, orders, y, decays)
+    return float(_ratio_statistics(grid, eigens, u, w[:, None])[0])
+
+
+def structure_test(x, z, orders, y, *, draws: int = TEST_DRAWS,
+                   decays: Sequence[float] = DECAYS) -> StructureTest:  # fmt: skip
+    """REML's likelihood-ratio test of ``tau = 0`` (no harmonic structure beyond the
+    standard terms), its null distribution simulated on the run's own design (module
+    docstring)."""
+    grid, eigens, u, w = _decompose(x, z, orders, y, decays)
+    rng = np.random.default_rng(_TEST_SEED)  # the same draws on every call: a repeatable rule
+    null = _ratio_statistics(grid, eigens, u, rng.standard_normal((w.size, draws)))
+    observed = float(_ratio_statistics(grid, eigens, u, w[:, None])[0])
+    p_value = (1 + int(np.sum(null >= observed))) / (draws + 1)
+    return StructureTest(observed, float(p_value), int(draws))
 
 
 @dataclass(frozen=True)
@@ -230,9 +289,17 @@ def fit_clipped(x, z, orders, y, *, clip: bool = True, decays: Sequence[float] =
             return fit, kept
         size = _standardised(fit)
         worst = int(np.argmax(size))
-        if size[worst] <= CLIP_SIGMA:
+        if size[worst] <= clip_sigma(n):
             return fit, kept
         kept[np.flatnonzero(kept)[worst]] = False
+
+
+def clip_sigma(n_stars: int, alpha: float = CLIP_ALPHA) -> float:
+    """The standardised leave-one-out residual beyond which one of ``n_stars`` stars is an
+    outlier: ``P(chi2_2 > t^2) = exp(-t^2 / 2) = alpha / n`` (its square is chi-squared
+    with 2 degrees of freedom, :func:`_standardised`; Bonferroni over the stars): 3.74
+    for 54 stars, 3.86 for 86. A fixed threshold drops more good stars the larger the run."""
+    return float(np.sqrt(-2.0 * np.log(alpha / n_stars)))
 
 
 def _standardised(fit: SkyFit) -> np.ndarray:
