@@ -52,6 +52,9 @@ def test_the_table_scores_every_method_on_every_run():
             cell = row["methods"][method]
             assert np.isfinite(cell["nested_loo_rms_arcsec"])
             assert np.isfinite(cell["leave_block_out_rms_arcsec"])
+        # the goal on every run: auto within 10 % of the best method measured
+        best = min(row["methods"][m]["nested_loo_rms_arcsec"] for m in METHODS)
+        assert row["methods"]["auto"]["nested_loo_rms_arcsec"] <= 1.10 * best, row["run"]
         if row["n_stars"] < 20:  # the goal on small runs: never 5 % worse than the standard
             auto, standard = (
                 row["methods"][m]["nested_loo_rms_arcsec"] for m in ("auto", "standard")

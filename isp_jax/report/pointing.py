@@ -334,12 +334,6 @@ def _harmonics_map(run, problem, out_dir) -> str | None:
 def method_markdown(record: dict) -> str:
     """The chosen method of ``--terms auto|smooth|fdr`` and its out-of-sample scores."""
     lines = [f"Method asked: `--terms {record['method']}`; chosen: **{record['chosen']}**."]
-    inner = record.get("inner_cv_rms_arcsec")
-    if inner:
-        cells = ", ".join(f"{m} {v:.3f}" for m, v in inner.items())
-        lines.append(f"Inner {record['inner_folds']}-fold cross-validation RMS (arcsec): {cells}"
-                     "; another method replaces the standard terms only when it beats them by"
-                     " more than one paired standard error.")  # fmt: skip
     if record.get("smooth_weight") is not None:
         lines.append(f"The standard terms and the sky model averaged by their Akaike weights: the"
                      f" sky model's {record['smooth_weight']:.3f} (its harmonics scaled by it);"

@@ -21,11 +21,13 @@ from isp_jax.kinds import mount_of
 from isp_jax.models.tpoint.terms import split_fixed
 from isp_jax.selection.selection import DEFAULT_ORDER, Selection, out_of_sample, select_terms
 
-__all__ = ["Plan", "plan", "flag_outliers", "reject", "annotate", "AUTO", "STEPWISE",
-           "worse_than_standard", "out_of_sample_line", "method_word",
+__all__ = ["Plan", "plan", "METHOD_WORDS", "flag_outliers", "reject", "annotate", "AUTO",
+           "STEPWISE", "worse_than_standard", "out_of_sample_line", "method_word",
            "method_worse_than_standard", "method_line"]  # fmt: skip
 
 AUTO = "auto"
+#: the ``--terms`` words of the methods (``stepwise`` is the LOO stepwise selection)
+METHOD_WORDS = ("auto", "smooth", "fdr", "stepwise")
 #: the fewest stars ``--terms auto|smooth|fdr`` scores out of sample
 MIN_METHOD_STARS = 10
 #: the ``--terms`` word of the LOO stepwise selection (:mod:`isp_jax.selection.selection`)
@@ -83,8 +85,6 @@ def plan(run: PointingRun, terms: str | None, *, mask: str | None = None, score:
 def method_word(terms: str | None) -> str | None:
     """The method a ``--terms`` value names (``auto``, ``smooth``, ``fdr``, ``stepwise``,
     each optionally ``:BASE``), or None for a term list."""
-    from isp_jax.selection.model_plan import METHOD_WORDS
-
     if terms is None:
         return None
     word = terms.strip().lower().partition(":")[0].strip()
@@ -93,6 +93,8 @@ def method_word(terms: str | None) -> str | None:
 
 def _method_plan(run, word, base, held, order) -> Plan:
     """The plan of ``--terms smooth|fdr|auto`` (:mod:`isp_jax.selection.model_plan`)."""
+    # the methods' machinery (choice, sky model, FDR) is imported only when one is asked:
+    # every plain fit passes through plan()
     from isp_jax.selection.model_plan import method_plan
 
     if run.n_used < MIN_METHOD_STARS:  # the inner folds of the nested LOO fit 8 terms

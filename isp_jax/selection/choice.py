@@ -40,7 +40,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from isp_jax._progress import progress
+from isp_jax.models.tpoint.harmonics import harmonic_basis, harmonic_term
+from isp_jax.models.tpoint.terms import MOUNT_DEFAULT_TERMS, lookup
+from isp_jax.pointing.refresh import DEFAULT_REFIT
 from isp_jax.selection import sky_model
+from isp_jax.selection.fdr import fdr_select, stages
+from isp_jax.selection.selection import DEFAULT_ORDER, _select, candidate_terms, design
 
 __all__ = ["RunData", "run_data", "METHODS", "fit_auto", "smooth_weight", "nested_loo",
            "leave_block_out", "BLOCKS", "EXTRA_HYPERPARAMETERS"]  # fmt: skip
@@ -81,18 +86,12 @@ def run_data(run, *, base: Sequence[str] | None = None, order: int = 8,
              exclude: Sequence[str] = ()) -> RunData:  # fmt: skip
     """The :class:`RunData` of a run's fitted stars (harmonics up to multiple ``order``;
     the terms of ``exclude``, held at 0, left out)."""
-    from isp_jax.models.tpoint.harmonics import harmonic_term
-    from isp_jax.models.tpoint.terms import MOUNT_DEFAULT_TERMS, lookup
-    from isp_jax.selection.selection import candidate_terms, design
-
     mount = getattr(run, "mount", "altaz")
     out = {lookup(n, mount).name for n in exclude}
     standard = tuple(n for n in MOUNT_DEFAULT_TERMS[mount] if n not in out)
     others = tuple(c for c in candidate_terms(mount, order) if c not in standard and c not in out)
     harmonics = tuple(c for c in others if harmonic_term(c, mount) is not None)
     if base is None:
-        from isp_jax.pointing.refresh import DEFAULT_REFIT
-
         base = DEFAULT_REFIT[mount]  # the index terms: IA, IE (IH, ID equatorial)
     base = tuple(lookup(b, mount).name for b in base)
     rest = tuple(c for c in others if c not in harmonics)  # the other standard terms
@@ -105,8 +104,6 @@ def run_data(run, *, base: Sequence[str] | None = None, order: int = 8,
 def _harmonic_columns(run, harmonics, mount) -> np.ndarray:
     """The harmonics' on-sky columns at the fitted stars (as ``design``'s), evaluated
     together (:func:`isp_jax.models.tpoint.harmonics.harmonic_basis`)."""
-    from isp_jax.models.tpoint.harmonics import harmonic_basis
-
     used = ~np.asarray(run.masked, bool)
     x, y = run.obs_az[used], run.obs_el[used]
     if not harmonics:
@@ -145,8 +142,6 @@ def _columns(data: RunData, train) -> dict:
 
 
 def fit_fdr(data: RunData, train) -> tuple[Predictor, dict]:
-    from isp_jax.selection.fdr import fdr_select, stages
-
     pool = [n for n in data.names if n not in data.base]
     chosen = fdr_select(_columns(data, train), data.y[data.rows(train)], data.base,
                         stages(pool, data.mount))  # fmt: skip
@@ -154,8 +149,6 @@ def fit_fdr(data: RunData, train) -> tuple[Predictor, dict]:
 
 
 def fit_stepwise(data: RunData, train) -> tuple[Predictor, dict]:
-    from isp_jax.selection.selection import DEFAULT_ORDER, _select
-
     pool = [n for n in data.names if n not in data.base]
     chosen = _select(_columns(data, train), data.y[data.rows(train)], data.base, pool,
                      score="loo", threshold_se=1.0, max_terms=None, order=DEFAULT_ORDER,

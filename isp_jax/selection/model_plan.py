@@ -30,12 +30,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from isp_jax.io.tpoint_file import PointingRun
-from isp_jax.selection import sky_model
+from isp_jax.runtime.blas_threads import single_blas_thread
+from isp_jax.selection import choice, sky_model
+from isp_jax.selection.selection import loo_rms
 
-__all__ = ["MethodPlan", "method_plan", "METHOD_WORDS"]
-
-#: the ``--terms`` words of the methods (``stepwise`` is the LOO stepwise selection)
-METHOD_WORDS = ("auto", "smooth", "fdr", "stepwise")
+__all__ = ["MethodPlan", "method_plan"]
 
 
 @dataclass(frozen=True)
@@ -49,16 +48,11 @@ class MethodPlan:
 
 
 def _procedure(method: str):
-    from isp_jax.selection import choice
-
     return choice.fit_auto if method == "auto" else choice.METHODS[method]
 
 
 def _scores(data, method: str) -> dict:
     """The procedure's nested LOO and leave-block-out, and the standard terms' on the same stars."""
-    from isp_jax.selection import choice
-    from isp_jax.selection.selection import loo_rms
-
     stars = np.arange(data.n_stars)
     procedure = _procedure(method)
     return {
@@ -100,22 +94,19 @@ def method_plan(
     run: PointingRun, method: str, *, base: Sequence[str] | None = None,
     held: Sequence[str] = (), order: int = 8, score: bool = True,
 ) -> MethodPlan:  # fmt: skip
-    """The plan of ``method`` (:data:`METHOD_WORDS`) on ``run`` (module docstring).
+    """The plan of ``method`` (a word of :data:`isp_jax.selection.auto.METHOD_WORDS`) on
+    ``run`` (module docstring).
 
     ``base``: the selections' forced terms; ``held``: terms held at 0 (left out of every
     method); ``score``: compute the out-of-sample scores (nested LOO: n fits of the
     procedure).
     """
-    from isp_jax.runtime.blas_threads import single_blas_thread
-
     # the choice and its scores are many small eigendecompositions: one BLAS thread each
     with single_blas_thread():
         return _plan(run, method, base, held, order, score)
 
 
 def _plan(run, method, base, held, order, score) -> MethodPlan:
-    from isp_jax.selection import choice
-
     data = choice.run_data(run, base=base, order=order, exclude=held)
     stars = np.arange(data.n_stars)
     record = {"method": method}
