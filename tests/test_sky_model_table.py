@@ -1,6 +1,7 @@
 """The pointing guide states the out-of-sample table of experiments/sky_model_table.py from
 its JSON: every figure of the section is in the JSON, and the table holds every method."""
 
+import importlib.util
 import json
 import re
 from pathlib import Path
@@ -60,3 +61,43 @@ def test_the_table_scores_every_method_on_every_run():
                 row["methods"][m]["nested_loo_rms_arcsec"] for m in ("auto", "standard")
             )
             assert auto <= 1.05 * standard
+
+
+def _table_script():
+    spec = importlib.util.spec_from_file_location(
+        "sky_model_table", ROOT / "experiments" / "sky_model_table.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_prior_refresh_loo_matches_brute_force_refits_without_each_star():
+    # the table's refresh under the carried posterior (IA, IE free, the rest with the
+    # model's covariance as prior, stars weighted by its noise), left out star by star
+    from isp_jax.selection.selection import design
+
+    script = _table_script()
+    model = script._carried("auxtel_20200125", "standard")
+    night = script._run("auxtel_20200219")
+    names, cov = model["covariance"]
+    constrained = [n for n in names if n not in ("IA", "IE")]
+    free = ["IA", "IE", *constrained]
+    matrix, target = design(night, free)
+    mean = np.array([model["terms"][n] for n in constrained])
+    precision = np.linalg.inv(cov[np.ix_(*[[names.index(n) for n in constrained]] * 2)])
+    s2 = model["sigma"] ** 2
+    n = target.size // 2
+    errors = []
+    for i in range(n):
+        keep = np.ones(2 * n, bool)
+        keep[[i, n + i]] = False
+        a, y = matrix[keep], target[keep]
+        # the MAP: (A^T A / s^2 + P) theta = A^T y / s^2 + P mu, P on the constrained terms
+        lhs, rhs = a.T @ a / s2, a.T @ y / s2
+        lhs[2:, 2:] += precision
+        rhs[2:] += precision @ mean
+        left = target[[i, n + i]] - matrix[[i, n + i]] @ np.linalg.solve(lhs, rhs)
+        errors.append(left @ left)
+    got = script._prior_refreshed_loo(model["terms"], model["covariance"], model["sigma"], night)
+    np.testing.assert_allclose(got, np.sqrt(np.mean(errors)), rtol=1e-9)
