@@ -21,11 +21,13 @@ from isp_jax.kinds import mount_of
 from isp_jax.models.tpoint.terms import split_fixed
 from isp_jax.selection.selection import DEFAULT_ORDER, Selection, out_of_sample, select_terms
 
-__all__ = ["Plan", "plan", "flag_outliers", "reject", "annotate", "AUTO", "STEPWISE",
-           "worse_than_standard", "out_of_sample_line", "method_word",
+__all__ = ["Plan", "plan", "METHOD_WORDS", "flag_outliers", "reject", "annotate", "AUTO",
+           "STEPWISE", "worse_than_standard", "out_of_sample_line", "method_word",
            "method_worse_than_standard", "method_line"]  # fmt: skip
 
 AUTO = "auto"
+#: the ``--terms`` words of the methods (``stepwise`` is the LOO stepwise selection)
+METHOD_WORDS = ("auto", "smooth", "fdr", "stepwise")
 #: the fewest stars ``--terms auto|smooth|fdr`` scores out of sample
 MIN_METHOD_STARS = 10
 #: the ``--terms`` word of the LOO stepwise selection (:mod:`isp_jax.selection.selection`)
@@ -83,8 +85,6 @@ def plan(run: PointingRun, terms: str | None, *, mask: str | None = None, score:
 def method_word(terms: str | None) -> str | None:
     """The method a ``--terms`` value names (``auto``, ``smooth``, ``fdr``, ``stepwise``,
     each optionally ``:BASE``), or None for a term list."""
-    from isp_jax.selection.model_plan import METHOD_WORDS
-
     if terms is None:
         return None
     word = terms.strip().lower().partition(":")[0].strip()
@@ -93,6 +93,8 @@ def method_word(terms: str | None) -> str | None:
 
 def _method_plan(run, word, base, held, order) -> Plan:
     """The plan of ``--terms smooth|fdr|auto`` (:mod:`isp_jax.selection.model_plan`)."""
+    # the methods' machinery (choice, sky model, FDR) is imported only when one is asked:
+    # every plain fit passes through plan()
     from isp_jax.selection.model_plan import method_plan
 
     if run.n_used < MIN_METHOD_STARS:  # the inner folds of the nested LOO fit 8 terms
@@ -195,6 +197,11 @@ def method_worse_than_standard(record: dict) -> str | None:
 def method_line(record: dict) -> str:
     """The terminal's line of a method's choice and its out-of-sample figures."""
     text = f"--terms {record['method']}: {record['chosen']}"
+    if record.get("smooth_weight") is not None:
+        test = record["structure_test"]
+        text += (f" (the standard terms and the sky model averaged, the sky model's Akaike"
+                 f" weight {record['smooth_weight']:.2f}; REML's test of harmonics beyond the"
+                 f" standard terms: p = {test['p_value']:.3f})")  # fmt: skip
     if record.get("nested_loo_rms_arcsec") is not None:
         text += (f"; out of sample {record['nested_loo_rms_arcsec']:.3f} arcsec (nested LOO),"
                  f" the standard terms' LOO {record['standard_loo_rms_arcsec']:.3f}; leave"

@@ -6,7 +6,7 @@ The steps, in order (each a library function, :mod:`isp_jax.workflows._fit_steps
    a :class:`~isp_jax.data.Grid` or ``PointingRun`` already in memory, or none (the
    embedded SIMULATED example grid);
 2. a pointing run's plan: the ``mask`` lines masked, ``terms="auto[:BASE]"`` resolved by
-   stepwise selection (:func:`isp_jax.selection.auto.plan`);
+   its method (:func:`isp_jax.selection.auto.plan`);
 3. the problem (:func:`isp_jax.build.build_problem`) and its least-squares fit
    (:func:`isp_jax.fitting.single.fit`);
 4. ``reject=K`` (pointing runs): the stars beyond ``K`` popn SDs masked, the problem
@@ -236,8 +236,8 @@ def run(
         terms: TPOINT terms of a pointing run (``"IA,IE,..."`` or a list; ``=NAME`` holds
             one at 0), or a method (:mod:`isp_jax.selection.model_plan`): ``"smooth"``
             (the regularised sky model), ``"fdr"`` (staged FDR selection), ``"stepwise"``
-            (stepwise selection by ``score``), ``"auto"`` (the one of these and the standard
-            terms an inner cross-validation prefers), each optionally ``":IA,IE"`` (the
+            (stepwise selection by ``score``), ``"auto"`` (the standard terms and the sky
+            model averaged by their Akaike weights), each optionally ``":IA,IE"`` (the
             selections' base), over the standard terms and harmonics up to
             ``harmonic_order``.
         reject: pointing runs: mask the stars beyond ``reject`` popn SDs and refit.
