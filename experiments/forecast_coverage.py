@@ -190,8 +190,9 @@ def readme_block(result: dict) -> str:
         )
     return (f"Held out in turn and refreshed on {result['refresh_stars']} stars, the "
             f"hierarchical model ({result['default_noise']} noise) predicted " + "; ".join(bits) +
-            " ([pointing guide](docs/guides/pointing-tpoint.md), section 10; "
-            "`experiments/forecast_coverage.py`).")  # fmt: skip
+            ". Against the goal (68 % bands holding 60-76 %, 95 % bands 90-98 %): "
+            + goal_sentence(result) + " ([pointing guide](docs/guides/pointing-tpoint.md), "
+            "section 10; `experiments/forecast_coverage.py`).")  # fmt: skip
 
 
 def spread_sentence(result: dict) -> str:

@@ -33,17 +33,33 @@ funnel between ``lambda`` and ``omega``) and drawn back per draw from its condit
 
 **Sampling.** Given the spreads and the noise, ``mu`` is Gaussian too, and integrating it
 out as well (:func:`isp_jax.selection.night_marginal.collapsed_log_marginal`) leaves a
-density of ``(log tau, log s)`` alone (or ``log tau, log s_n, log omega``).
-emcee's differential-evolution moves (:mod:`isp_jax.bayes.emcee_driver`, fixed seed)
-sample it from the mode's Laplace approximation, and each kept draw gets its ``mu`` drawn
-from its exact conditional (:func:`isp_jax.selection.night_marginal.mean_posterior`): the
+density of ``(log tau, log s)`` alone (or ``log tau, log s_n, log omega``), sampled by an
+ensemble (:mod:`isp_jax.selection.night_sampler`, fixed seed, its steps compiled together)
+from the mode's Laplace approximation: emcee's differential-evolution moves, and on half
+the steps independence moves from a Student-t (4 degrees of freedom) on that
+approximation, its scale widened by 1.2 (autocorrelation times of 14-21 steps on the MMT
+nights against 40-60 with the DE moves alone). Each kept draw gets its ``mu`` drawn from
+its exact conditional (:func:`isp_jax.selection.night_marginal.mean_posterior`): the
 draws are of the joint posterior of ``(mu, log tau, log s)``. (Sampling ``mu`` with the
-spreads mixed three to five times slower per step on the MMT nights: autocorrelation times
-of 130-190 steps against 41.) The chain is judged by
-:func:`isp_jax.bayes.diagnostics.diagnose` (50 autocorrelation times, split R-hat) and,
+spreads mixed three to five times slower per step on the MMT nights.) The chain is judged
+by :func:`isp_jax.bayes.diagnostics.diagnose` (50 autocorrelation times, split R-hat) and,
 while it fails, **lengthened** (the same chain continued, a quarter burned) up to a bound
 (``max_steps``, default four times the steps asked for); a chain still failing there is
 not to be trusted and says so, with the bound and the lengths tried.
+
+**The refresh stars and the rest of the night.** A night's first stars are observed before
+the rest, and its zero points move during the night: on the MMT nights the first 5 stars
+sit 1-2 sigma off, all one way, from a fit of the night's other stars (and so on the
+AuxTel night of 2022-04-06). Refreshed on them as if they were the night's terms, the
+index terms inherit that offset and the bands miss it (the held-out nights' terms lay at
+Mahalanobis distances of 9-23 from the refreshed prediction, against 8 expected of 8
+terms). With ``start_stars`` K (:func:`predict_night` sets it to the refresh's K) every
+night's first K stars get their own **start-of-night offsets** of the index terms, two
+more terms of the model (``start_IA``, ``start_IE``: the index terms' columns on those
+stars only) drawn like the others from a population, mean and spread learned from the
+nights (half-Cauchy(0, 10") on the spread): on the training nights the other stars tell
+the offsets from the terms; on the refreshed night they widen, and shift, what its first
+stars say of the rest of it.
 
 **Each night's terms**: per draw, Gaussian conditioning
 (:func:`isp_jax.selection.night_marginal.night_terms`).
@@ -70,9 +86,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from isp_jax.bayes.diagnostics import MIN_TAU_MULTIPLE
+from isp_jax.bayes.diagnostics import MIN_TAU_MULTIPLE, diagnose
 from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.runtime.caches import bounded_cache
 from isp_jax.selection.night_marginal import (
     MU_SCALE,
     collapsed_log_marginal,
@@ -81,6 +98,7 @@ from isp_jax.selection.night_marginal import (
     night_terms,
     pad_nights,
 )
+from isp_jax.selection.night_sampler import run_chain
 from isp_jax.selection.selection import design
 
 __all__ = ["HierarchicalPosterior", "sample_nights", "predict_night", "predict_unseen",
@@ -98,6 +116,12 @@ DRAWS = 2000  # posterior draws kept for the predictions
 #: the default bound of a lengthened chain, in multiples of the steps asked for
 MAX_STEPS_FACTOR = 4
 DEFAULT_NOISE = "shared"
+#: the independence moves' Student-t proposal: the Laplace approximation at the mode, its
+#: scale widened by this factor, with these degrees of freedom (heavier tails than the
+#: posterior's, as an independence sampler needs)
+PROPOSAL_SCALE, PROPOSAL_DF = 1.2, 4.0
+#: the start-of-night offsets' names: this prefix and the index term's
+START_PREFIX = "start_"
 
 
 # ---------------------------------------------------------------- the posterior
@@ -153,33 +177,41 @@ def _box(layout: _Layout):
     return lo, hi
 
 
-@dataclass(frozen=True)
-class _Density:
-    """What :func:`isp_jax.bayes.emcee_driver.run_emcee` needs of a log-posterior."""
+@bounded_cache(8)
+def _log_density(layout: _Layout):
+    """The sampled log-posterior of ``layout``, ``log_prob(x, data)`` with ``data =
+    (stats, scales, lo, hi)`` (:func:`_data`): one function per layout, so that its
+    compiled programs are reused for every set of nights of that shape."""
 
-    names: tuple[str, ...]
-    log_prob: object
-    batch_jax: object
-
-    def batch(self, xs) -> np.ndarray:
-        return np.asarray(self.batch_jax(np.asarray(xs, dtype=np.float64)), dtype=np.float64)
-
-
-def _density(layout: _Layout, stats: dict, scales: np.ndarray) -> _Density:
-    stats = {k: jnp.asarray(v) for k, v in stats.items()}
-    scales = jnp.asarray(scales)
-    lo, hi = (jnp.asarray(b) for b in _box(layout))
-    safe = 0.5 * (lo + hi)
-
-    def log_prob(x):
+    def log_prob(x, data):
+        stats, scales, lo, hi = data
         x = jnp.asarray(x, dtype=jnp.float64)
         inside = jnp.all((x >= lo) & (x <= hi))
-        xs = jnp.where(inside, x, safe)
+        xs = jnp.where(inside, x, 0.5 * (lo + hi))
         tau, s, _ = layout.split(xs)
         lp = collapsed_log_marginal(tau, s, stats) + _log_prior(layout, xs, scales)
         return jnp.where(inside & jnp.isfinite(lp), lp, -jnp.inf)
 
-    return _Density(layout.names, jax.jit(log_prob), jax.jit(jax.vmap(log_prob)))
+    return log_prob
+
+
+def _data(layout: _Layout, stats: dict, scales: np.ndarray) -> tuple:
+    """The arguments of :func:`_log_density`'s function."""
+    lo, hi = _box(layout)
+    return ({k: jnp.asarray(v) for k, v in stats.items()}, jnp.asarray(scales),
+            jnp.asarray(lo), jnp.asarray(hi))  # fmt: skip
+
+
+@bounded_cache(8)
+def _mode_programs(layout: _Layout):
+    """The negative log-posterior's value and gradient, and its Hessian, compiled once per
+    layout."""
+    log_prob = _log_density(layout)
+
+    def neg(x, data):
+        return -log_prob(x, data)
+
+    return jax.jit(jax.value_and_grad(neg)), jax.jit(jax.hessian(neg))
 
 
 @dataclass(frozen=True)
@@ -218,6 +250,13 @@ class HierarchicalPosterior:
     mode: np.ndarray | None = None
     seed: int = 0
     meta: dict = field(default_factory=dict)
+    #: the terms' start-of-night offsets (``start_<term>``, the last of ``terms``), if any
+    start_offsets: tuple[str, ...] = ()
+
+    @property
+    def base_terms(self) -> tuple[str, ...]:
+        """The TPOINT terms, without the start-of-night offsets."""
+        return self.terms[: len(self.terms) - len(self.start_offsets)]
 
     @property
     def layout(self) -> _Layout:
@@ -275,7 +314,17 @@ class HierarchicalPosterior:
         return mu.mean(axis=0), cov
 
 
-def _nights(runs, terms, per_night):
+def _with_start_offsets(x: np.ndarray, columns: Sequence[int], first: int) -> np.ndarray:
+    """``x`` with the ``columns`` again, zero but on the rows of the night's ``first``
+    stars (both coordinates): the start-of-night offsets of those terms."""
+    n = x.shape[0] // 2
+    rows = np.zeros(x.shape[0], bool)
+    rows[: min(first, n)] = True
+    rows[n : n + min(first, n)] = True
+    return np.hstack([x, x[:, list(columns)] * rows[:, None]])
+
+
+def _nights(runs, terms, per_night, start_stars: int = 0):
     from isp_jax.models.tpoint.terms import parse_terms
     from isp_jax.pointing.refresh import DEFAULT_REFIT
 
@@ -290,10 +339,15 @@ def _nights(runs, terms, per_night):
     for run, (x, _) in zip(runs, designs, strict=True):
         if x.shape[0] < 2:
             raise InputError("a night without fitted stars", path=getattr(run, "source", None))
-    return mount, terms, wide, designs
+    start = ()
+    if start_stars:
+        columns = [terms.index(t) for t in wide]
+        designs = [(_with_start_offsets(x, columns, start_stars), y) for x, y in designs]
+        start = tuple(START_PREFIX + t for t in wide)
+    return mount, (*terms, *start), wide, designs, start
 
 
-def _mode(density: _Density, layout: _Layout, designs, scales):
+def _mode(data: tuple, layout: _Layout, designs, scales):
     """The posterior mode (L-BFGS from the nights' own least-squares fits) and the Laplace
     covariance there."""
     from scipy.optimize import minimize
@@ -314,17 +368,17 @@ def _mode(density: _Density, layout: _Layout, designs, scales):
     x0 = np.concatenate(x0)
     lo, hi = _box(layout)
     x0 = np.clip(x0, lo + 1e-6, hi - 1e-6)
-    value_grad = jax.jit(jax.value_and_grad(lambda x: -density.log_prob(x)))
+    value_grad, hessian = _mode_programs(layout)
 
     def fun(x):
-        v, g = value_grad(x)
+        v, g = value_grad(x, data)
         return float(v), np.asarray(g, dtype=np.float64)
 
     bounds = list(zip(lo, hi, strict=True))
     best = minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=bounds,
                     options={"maxiter": 5000})  # fmt: skip
     centre = best.x if np.isfinite(best.fun) else x0
-    hess = np.asarray(jax.jit(jax.hessian(lambda x: -density.log_prob(x)))(jnp.asarray(centre)))
+    hess = np.asarray(hessian(jnp.asarray(centre), data))
     try:
         cov = np.linalg.inv(0.5 * (hess + hess.T))
         np.linalg.cholesky(cov)
@@ -333,15 +387,22 @@ def _mode(density: _Density, layout: _Layout, designs, scales):
     return centre, cov
 
 
-def _draw_means(layout: _Layout, stats: dict, sampled: np.ndarray, seed: int) -> np.ndarray:
-    """Per sampled draw, ``mu`` drawn from its exact conditional (:func:`mean_posterior`)."""
-    stats = {k: jnp.asarray(v) for k, v in stats.items()}
+@bounded_cache(8)
+def _means_program(layout: _Layout):
+    """Per sampled draw, the means' conditional (:func:`mean_posterior`), compiled once per
+    layout."""
 
-    def one(x):
+    def one(x, stats):
         tau, s, _ = layout.split(x)
         return mean_posterior(tau, s, stats)
 
-    mean, cov = (np.asarray(a) for a in jax.jit(jax.vmap(one))(jnp.asarray(sampled)))
+    return jax.jit(jax.vmap(one, in_axes=(0, None)))
+
+
+def _draw_means(layout: _Layout, stats: dict, sampled: np.ndarray, seed: int) -> np.ndarray:
+    """Per sampled draw, ``mu`` drawn from its exact conditional (:func:`mean_posterior`)."""
+    stats = {k: jnp.asarray(v) for k, v in stats.items()}
+    mean, cov = (np.asarray(a) for a in _means_program(layout)(jnp.asarray(sampled), stats))
     z = np.random.default_rng(seed + 4).standard_normal(mean.shape)
     return mean + np.einsum("dij,dj->di", np.linalg.cholesky(cov), z)
 
@@ -363,30 +424,23 @@ def _lengthened(steps: int, tau_max: float, bound: int) -> int:
     return int(min(bound, max(2 * steps, np.ceil(need))))
 
 
-def _run_until_converged(density, start, *, steps, max_steps, burn, seed, progress, names):
-    """emcee from ``start`` for ``steps``; while the diagnostics (50 tau, split R-hat) fail
-    and the chain is shorter than ``max_steps``, the same chain is continued
-    (:func:`isp_jax.bayes.emcee_driver.run_emcee`'s exact resume through a scratch
-    checkpoint), its burn-in a quarter of its length unless ``burn`` is given. Returns the
-    chain, the burn-in, the diagnostics and the lengths tried."""
-    import tempfile
-    from pathlib import Path
-
-    from isp_jax.bayes.diagnostics import diagnose
-    from isp_jax.bayes.emcee_driver import run_emcee
-
-    lengths = [steps]
-    with tempfile.TemporaryDirectory(prefix="isp_jax_nights_") as scratch:
-        checkpoint = Path(scratch) / "chain.npz"
-        while True:
-            chain = run_emcee(density, start, steps=lengths[-1], seed=seed, progress=progress,
-                              checkpoint=checkpoint, resume=len(lengths) > 1)  # fmt: skip
-            n_burn = lengths[-1] // 4 if burn is None else burn
-            diagnostics = diagnose(chain.chain[n_burn:], names=names, sampler="emcee",
-                                   acceptance=chain.acceptance, n_burn=n_burn)  # fmt: skip
-            if diagnostics.converged or lengths[-1] >= max_steps:
-                return chain, n_burn, diagnostics, lengths
-            lengths.append(_lengthened(lengths[-1], diagnostics.tau_max, max_steps))
+def _run_until_converged(layout, data, start, proposal, *, steps, max_steps, burn, seed, progress):
+    """The ensemble sampler (:func:`isp_jax.selection.night_sampler.run_chain`) from
+    ``start`` for ``steps``; while the diagnostics (50 tau, split R-hat) fail and the chain
+    is shorter than ``max_steps``, the same chain is continued, its burn-in a quarter of its
+    length unless ``burn`` is given. Returns the chain, the burn-in, the diagnostics and the
+    lengths tried."""
+    lengths, chain = [steps], None
+    while True:
+        chain = run_chain(_log_density(layout), data, start, steps=lengths[-1], seed=seed,
+                          proposal=proposal, resume=chain, progress=progress)  # fmt: skip
+        n_burn = lengths[-1] // 4 if burn is None else burn
+        # the moves are emcee's (DE, red-blue): judged by emcee's rules
+        diagnostics = diagnose(chain.chain[n_burn:], names=layout.names, sampler="emcee",
+                               acceptance=chain.acceptance, n_burn=n_burn)  # fmt: skip
+        if diagnostics.converged or lengths[-1] >= max_steps:
+            return chain, n_burn, diagnostics, lengths
+        lengths.append(_lengthened(lengths[-1], diagnostics.tau_max, max_steps))
 
 
 def _bound_message(diagnostics, lengths: list[int], max_steps: int) -> str:
@@ -411,12 +465,15 @@ def sample_nights(
     burn: int | None = None,
     seed: int = 0,
     progress: bool = False,
+    start_stars: int = 0,
 ) -> HierarchicalPosterior:
     """Sample the hierarchical model of ``runs`` (module docstring): ``terms`` default the
     mount's standard terms; ``per_night`` the index terms with the wide spread prior
     (default IA, IE alt-az, IH, ID equatorial). The chain is ``steps`` long, lengthened
     until its diagnostics pass up to ``max_steps`` (default :data:`MAX_STEPS_FACTOR` x
-    ``steps``; ``max_steps = steps``: never lengthened)."""
+    ``steps``; ``max_steps = steps``: never lengthened). With ``start_stars`` K, each
+    night's first K stars get start-of-night offsets of the index terms (module docstring:
+    the refresh model)."""
     import dataclasses
 
     if noise not in NOISE_MODELS:
@@ -428,12 +485,12 @@ def sample_nights(
         raise InputError(f"max_steps must be at least steps = {steps}, got {max_steps}")
     if burn is not None and not 0 <= burn < steps:
         raise InputError(f"burn must be from 0 to steps - 1 = {steps - 1}, got {burn}")
-    mount, terms, wide, designs = _nights(runs, terms, per_night)
+    mount, terms, wide, designs, offsets = _nights(runs, terms, per_night, start_stars)
     scales = np.array([INDEX_SPREAD_SCALE if t in wide else PHYSICAL_SPREAD_SCALE for t in terms])
     layout = _Layout(terms, len(runs), noise)
     stats = {k: np.asarray(v) for k, v in night_statistics(*pad_nights(designs)).items()}
-    density = _density(layout, stats, scales)
-    centre, cov = _mode(density, layout, designs, scales)
+    data = _data(layout, stats, scales)
+    centre, cov = _mode(data, layout, designs, scales)
     ndim = len(layout.names)
     walkers = walkers or 2 * max(16, 2 * ndim)
     if walkers < 2 * ndim:
@@ -443,9 +500,11 @@ def sample_nights(
     lo, hi = _box(layout)
     start = rng.multivariate_normal(centre, cov, size=walkers, method="cholesky")
     start = np.clip(start, lo + 1e-9, hi - 1e-9)
+    proposal = (jnp.asarray(centre), jnp.asarray(PROPOSAL_SCALE * np.linalg.cholesky(cov)),
+                PROPOSAL_DF)  # fmt: skip
     chain, burn, diagnostics, lengths = _run_until_converged(
-        density, start, steps=steps, max_steps=max_steps, burn=burn, seed=seed,
-        progress=progress, names=layout.names)  # fmt: skip
+        layout, data, start, proposal, steps=steps, max_steps=max_steps, burn=burn, seed=seed,
+        progress=progress)  # fmt: skip
     diagnostics = dataclasses.replace(
         diagnostics, message=_bound_message(diagnostics, lengths, max_steps),
         extra={"max_steps": max_steps, "lengths": lengths})  # fmt: skip
@@ -462,6 +521,7 @@ def sample_nights(
         draws=np.concatenate(columns, axis=1), diagnostics=diagnostics,
         stats=stats, spread_scales=scales, n_stars=tuple(int(x.shape[0] // 2) for x, _ in designs),
         mount=mount, latitude_rad=float(runs[0].latitude_rad), mode=centre, seed=seed,
+        start_offsets=offsets,
         meta={"walkers": walkers, "steps": lengths[-1], "wall_s": chain.wall_s,
               "max_steps": max_steps},
     )  # fmt: skip
@@ -498,11 +558,17 @@ def _score(mean: np.ndarray, var: np.ndarray, yb: np.ndarray) -> dict:
     }
 
 
+def _later_stars(post: HierarchicalPosterior, run: PointingRun):
+    """``(X, y)`` of stars after the first ones: the start-of-night offsets' columns zero."""
+    x, y = design(run, post.base_terms)
+    return np.hstack([x, np.zeros((x.shape[0], len(post.start_offsets)))]), y
+
+
 def predict_unseen(post: HierarchicalPosterior, run: PointingRun) -> dict:
     """The bare unseen-night prediction of every fitted star of ``run`` (no refresh stars):
     per draw ``theta ~ N(mu, T)`` and the new night's noise; ``{"rms_arcsec", "inside_68",
     "inside_95", "n_stars", "residuals", "pit"}``."""
-    xb, yb = design(run, post.terms)
+    xb, yb = _later_stars(post, run)
     part = post.parts()
     p = len(post.terms)
     mean, var = _predictive_draws(part["mu"], part["tau"], post.new_night_noise(),
@@ -511,7 +577,12 @@ def predict_unseen(post: HierarchicalPosterior, run: PointingRun) -> dict:
 
 
 def predict_night(
-    others: Sequence[PointingRun], head: PointingRun, tail: PointingRun, **options
+    others: Sequence[PointingRun],
+    head: PointingRun,
+    tail: PointingRun,
+    *,
+    start_offsets: bool = True,
+    **options,
 ) -> tuple[HierarchicalPosterior, dict]:
     """A new night refreshed on the stars of ``head`` and scored on those of ``tail`` (the
     night's first K stars and the others, as the validation splits it):
@@ -520,9 +591,13 @@ def predict_night(
     terms with shrinkage, and the population, the spreads and the noise learn from its
     stars as from any night's; ``tail``'s residuals are predicted by the mixture over draws
     of ``N(x^T m, x^T V x + s^2)`` (``m``, ``V`` the new night's conditional terms, ``s``
-    its noise). Returns the posterior and :func:`predict_unseen`'s dictionary."""
-    post = sample_nights([*others, head], **options)
-    xb, yb = design(tail, post.terms)
+    its noise). With ``start_offsets`` (default), every night's first K stars (K those of
+    ``head``) carry the start-of-night offsets of the index terms (module docstring), so
+    that how far a night's first stars mislead about the rest of it is learned from the
+    other nights. Returns the posterior and :func:`predict_unseen`'s dictionary."""
+    first = int(np.sum(~np.asarray(head.masked, bool))) if start_offsets else 0
+    post = sample_nights([*others, head], start_stars=first, **options)
+    xb, yb = _later_stars(post, tail)
     part = post.parts()
     stats = {k: v[-1] for k, v in post.stats.items()}
     noise = part["s"][:, -1]  # the new night's own noise (per-night: from its stars too)

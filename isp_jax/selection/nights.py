@@ -53,9 +53,11 @@ __all__ = ["PooledFit", "fit_pooled", "fit_night", "validate_nights", "pooled_js
            "summarise", "carry", "choose_single", "DEFAULT_PER_NIGHT"]  # fmt: skip
 
 DEFAULT_PER_NIGHT = ("IA", "IE")
-#: emcee steps of the hierarchical model per held-out night (50 autocorrelation times of
-#: the MMT and AuxTel nights' chains after a quarter burned)
-HIERARCHICAL_STEPS = 8000
+#: the hierarchical model's chain per held-out night: its first length (50 autocorrelation
+#: times of the MMT and AuxTel nights' chains after a quarter burned) and the bound it is
+#: lengthened to while its diagnostics fail
+HIERARCHICAL_STEPS = 2000
+HIERARCHICAL_MAX_STEPS = 32000
 
 
 @dataclass(frozen=True)
@@ -294,6 +296,7 @@ def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed, noise, ma
     from isp_jax.selection.hierarchical import DEFAULT_NOISE, predict_night
 
     others = [r for i, r in enumerate(runs) if i != j]
+    max_steps = HIERARCHICAL_MAX_STEPS if max_steps is None else max_steps
     post, got = predict_night(others, *_split(runs[j], refresh), terms=terms,
                               per_night=per_night, seed=seed, steps=HIERARCHICAL_STEPS,
                               noise=noise or DEFAULT_NOISE, max_steps=max_steps)  # fmt: skip
