@@ -204,14 +204,13 @@ def _data(layout: _Layout, stats: dict, scales: np.ndarray) -> tuple:
 
 @bounded_cache(8)
 def _mode_programs(layout: _Layout):
-    """The negative log-posterior's value and gradient, and its Hessian, compiled once per
-    layout."""
+    """The negative log-posterior's value and gradient, compiled once per layout."""
     log_prob = _log_density(layout)
 
     def neg(x, data):
         return -log_prob(x, data)
 
-    return jax.jit(jax.value_and_grad(neg)), jax.jit(jax.hessian(neg))
+    return jax.jit(jax.value_and_grad(neg))
 
 
 @dataclass(frozen=True)
@@ -368,7 +367,7 @@ def _mode(data: tuple, layout: _Layout, designs, scales):
     x0 = np.concatenate(x0)
     lo, hi = _box(layout)
     x0 = np.clip(x0, lo + 1e-6, hi - 1e-6)
-    value_grad, hessian = _mode_programs(layout)
+    value_grad = _mode_programs(layout)
 
     def fun(x):
         v, g = value_grad(x, data)
@@ -378,8 +377,10 @@ def _mode(data: tuple, layout: _Layout, designs, scales):
     best = minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=bounds,
                     options={"maxiter": 5000})  # fmt: skip
     centre = best.x if np.isfinite(best.fun) else x0
-    hess = np.asarray(hessian(jnp.asarray(centre), data))
+    hess = _hessian(lambda x: fun(x)[1], centre, lo, hi)
     try:
+        if not np.all(np.isfinite(hess)):
+            raise np.linalg.LinAlgError("a Hessian that is not finite")
         cov = np.linalg.inv(0.5 * (hess + hess.T))
         np.linalg.cholesky(cov)
     except np.linalg.LinAlgError:
@@ -405,6 +406,17 @@ def _draw_means(layout: _Layout, stats: dict, sampled: np.ndarray, seed: int) ->
     mean, cov = (np.asarray(a) for a in _means_program(layout)(jnp.asarray(sampled), stats))
     z = np.random.default_rng(seed + 4).standard_normal(mean.shape)
     return mean + np.einsum("dij,dj->di", np.linalg.cholesky(cov), z)
+
+
+def _hessian(grad, x: np.ndarray, lo, hi, step: float = 1e-4) -> np.ndarray:
+    """Central differences of ``grad`` at ``x`` (log scales, of order one; one-sided at the
+    box ``lo, hi``): the Laplace approximation's Hessian from the compiled gradient, without
+    compiling a Hessian."""
+    rows = []
+    for e in np.eye(x.size):
+        up, down = np.minimum(x + step * e, hi), np.maximum(x - step * e, lo)
+        rows.append((grad(up) - grad(down)) / max(float(e @ (up - down)), 1e-12))
+    return np.asarray(rows)
 
 
 def _draw_log_noise_mean(layout: _Layout, sampled: np.ndarray, seed: int) -> np.ndarray:
