@@ -94,7 +94,8 @@ def test_validate_has_a_hierarchical_row_per_held_out_night(tmp_path):
     rows = [r for r in result["rows"] if r["model"] == "hierarchical"]
     assert [r["held_out"] for r in rows] == [p.stem for p in MMT[2:]]
     assert all(r["converged"] and 0 <= r["inside_95"] <= 1 for r in rows)
-    assert all(r["steps"] >= HIERARCHICAL_STEPS and r["noise_from"] == "shared by the nights" for r in rows)
+    assert all(r["steps"] >= HIERARCHICAL_STEPS for r in rows)
+    assert all(r["noise_from"] == "shared by the nights" for r in rows)
     single = [r for r in result["rows"] if r["model"].startswith("night ")]
     assert all(r["noise_from"] == "refresh stars" and r["noise_dof"] == 8 for r in single)
     means = {m["model"]: m for m in result["summary"]}

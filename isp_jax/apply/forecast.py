@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from isp_jax.apply.noise import channel_sigma
+from isp_jax.information.jacobian import jacobian
 
 __all__ = ["ALPHA", "DRAWS", "SEED", "Forecast", "predictive", "forecast_check", "check_night"]
 
@@ -120,8 +121,6 @@ def _factor(cov: np.ndarray) -> np.ndarray:
 def predictive(model, problem) -> Forecast | None:
     """The predictive distribution of ``problem``'s measured residuals under ``model`` (the
     problem of :func:`isp_jax.apply.residuals.problem_for`); None when the noise is unknown."""
-    from isp_jax.information.jacobian import jacobian
-
     if model.noise is None:
         return None
     used = np.asarray(problem.mask) > 0

@@ -89,6 +89,8 @@ import numpy as np
 from isp_jax.bayes.diagnostics import MIN_TAU_MULTIPLE, diagnose
 from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.models.tpoint.terms import parse_terms
+from isp_jax.pointing.refresh import DEFAULT_REFIT
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.selection.night_marginal import (
     MU_SCALE,
@@ -324,9 +326,6 @@ def _with_start_offsets(x: np.ndarray, columns: Sequence[int], first: int) -> np
 
 
 def _nights(runs, terms, per_night, start_stars: int = 0):
-    from isp_jax.models.tpoint.terms import parse_terms
-    from isp_jax.pointing.refresh import DEFAULT_REFIT
-
     if len(runs) < 2:
         raise InputError("a hierarchical model needs at least two nights")
     mount = getattr(runs[0], "mount", "altaz")

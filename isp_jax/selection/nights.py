@@ -42,11 +42,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from isp_jax._progress import progress
 from isp_jax.errors import InputError
 from isp_jax.fitting.verdict import REPLICA_FACTOR, run_replication
 from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.models.tpoint.drift import pooled_centres, term_unit
 from isp_jax.models.tpoint.terms import parse_terms
+from isp_jax.selection.hierarchical import DEFAULT_NOISE, predict_night
 from isp_jax.selection.selection import design
 
 __all__ = ["PooledFit", "fit_pooled", "fit_night", "validate_nights", "pooled_json",
@@ -271,8 +273,6 @@ def validate_nights(
     labels = [str(k) for k in range(len(runs))] if labels is None else list(labels)
     own = [fit_night(r, terms, per_night) for r in runs]
     rows = []
-    from isp_jax._progress import progress
-
     for j, held in enumerate(progress(runs, desc="nights held out", unit="night")):
         others = [i for i in range(len(runs)) if i != j]
         carried = {}
@@ -293,8 +293,6 @@ def validate_nights(
 
 
 def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed, noise, max_steps) -> dict:
-    from isp_jax.selection.hierarchical import DEFAULT_NOISE, predict_night
-
     others = [r for i, r in enumerate(runs) if i != j]
     max_steps = HIERARCHICAL_MAX_STEPS if max_steps is None else max_steps
     post, got = predict_night(others, *_split(runs[j], refresh), terms=terms,
