@@ -203,7 +203,8 @@ def test_unseen_night_bands_of_the_posterior_cover_simulated_held_out_nights(sim
 @pytest.mark.slow
 def test_refreshed_hierarchical_model_beats_the_nights_carried_on_a_real_mmt_night():
     """Held out: MMT 2023-07-02, refreshed on its first 5 stars. Measured: hierarchical
-    5.68" RMS, 95 % bands covering 86 % of its residuals; the three other nights carried
+    (with the start-of-night offsets) 4.54" RMS, 95 % bands covering 96 % of its residuals
+    (5.68" and 86 % without the offsets); the three other nights carried
     13.8-15.9", their pooled model 13.97" (with the night's noise from its refresh stars,
     95 % bands covering at most 69 %)."""
     from isp_jax.selection.nights import _split, carry, fit_night, fit_pooled
