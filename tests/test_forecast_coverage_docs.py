@@ -63,3 +63,12 @@ def test_the_json_means_are_its_rows_means_and_its_default_the_packages():
                 assert m["n_nights"] == len(rows) == len(got["nights"]) - len(m["excluded"])
                 for key in ("rms_arcsec", "inside_68", "inside_95"):
                     assert m[key] == np.mean([r[key] for r in rows])
+
+
+def test_the_validate_help_states_the_librarys_defaults():
+    from isp_jax.cli import validate
+    from isp_jax.selection import hierarchical, nights
+
+    assert validate.DEFAULT_NOISE == hierarchical.DEFAULT_NOISE
+    assert validate.HIERARCHICAL_STEPS == nights.HIERARCHICAL_STEPS
+    assert validate.HIERARCHICAL_MAX_STEPS == nights.HIERARCHICAL_MAX_STEPS

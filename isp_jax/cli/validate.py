@@ -16,6 +16,9 @@ __all__ = ["add_parser", "run"]
 #: the hierarchical model's default noise (:data:`isp_jax.selection.hierarchical.DEFAULT_NOISE`,
 #: not imported here so that ``--help`` stays light)
 DEFAULT_NOISE = "shared"
+#: a hierarchical chain's first length and its bound (:data:`isp_jax.selection.nights.
+#: HIERARCHICAL_STEPS`, ``HIERARCHICAL_MAX_STEPS``; copied for the same reason, tested equal)
+HIERARCHICAL_STEPS, HIERARCHICAL_MAX_STEPS = 2000, 32000
 
 DESCRIPTION = """\
 Leave-one-night-out validation of pointing models: for each held-out night, every model
@@ -67,9 +70,10 @@ def add_parser(subparsers):
     )  # fmt: skip
     parser.add_argument(
         "--max-steps", type=int, default=None, metavar="N",
-        help="the bound on each hierarchical chain: it is lengthened from 8000 steps until "
-             "its diagnostics pass (50 autocorrelation times, split R-hat), up to N steps "
-             "(default 4 x 8000); a chain still failing is NOT TRUSTED (exit 3)",
+        help=f"the bound on each hierarchical chain: it is lengthened from {HIERARCHICAL_STEPS} "
+             "steps until its diagnostics pass (50 autocorrelation times, split R-hat), up to N "
+             f"steps (default {HIERARCHICAL_MAX_STEPS}); a chain still failing is NOT TRUSTED "
+             "(exit 3)",
     )  # fmt: skip
     parser.add_argument("--format", default=None, help="input format (default: by content)")
     parser.add_argument("--out", required=True, metavar="FILE.json", help="output JSON")

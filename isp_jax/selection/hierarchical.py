@@ -448,7 +448,8 @@ def _run_until_converged(layout, data, start, proposal, *, steps, max_steps, bur
         n_burn = lengths[-1] // 4 if burn is None else burn
         # the moves are emcee's (DE, red-blue): judged by emcee's rules
         diagnostics = diagnose(chain.chain[n_burn:], names=layout.names, sampler="emcee",
-                               acceptance=chain.acceptance, n_burn=n_burn)  # fmt: skip
+                               acceptance=chain.acceptance, n_burn=n_burn,
+                               resumable=False)  # fmt: skip
         if diagnostics.converged or lengths[-1] >= max_steps:
             return chain, n_burn, diagnostics, lengths
         lengths.append(_lengthened(lengths[-1], diagnostics.tau_max, max_steps))
@@ -456,7 +457,7 @@ def _run_until_converged(layout, data, start, proposal, *, steps, max_steps, bur
 
 def _bound_message(diagnostics, lengths: list[int], max_steps: int) -> str:
     """The diagnostics' message with the lengthening said (and the bound when reached)."""
-    text = diagnostics.message.replace(" (--resume continues this chain)", "")
+    text = diagnostics.message
     if diagnostics.converged:
         grown = f" (lengthened from {lengths[0]} steps)" if len(lengths) > 1 else ""
         return text + grown
