@@ -176,6 +176,10 @@ def _fit_notes(fit_json: dict) -> list[str]:
             f"{fit_json['nested_loo_rms_arcsec']:.4g} arcsec RMS (nested LOO)"
             + ("" if standard is None else f", the standard terms to {standard:.4g} (LOO)")
         )
+        if "paired_t" in fit_json:  # the paired test of the same stars' errors
+            from isp_jax.selection.auto import within_noise_text
+
+            notes += [n for n in [within_noise_text(fit_json)] if n]
     rejected = fit_json.get("rejected")
     if rejected:
         lines = ", ".join(str(s.get("line")) for s in rejected["stars"])

@@ -19,11 +19,17 @@ from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun, mask_lines
 from isp_jax.kinds import mount_of
 from isp_jax.models.tpoint.terms import split_fixed
-from isp_jax.selection.selection import DEFAULT_ORDER, Selection, out_of_sample, select_terms
+from isp_jax.selection.selection import (
+    DEFAULT_ORDER,
+    WORSE_ALPHA,
+    Selection,
+    out_of_sample,
+    select_terms,
+)
 
 __all__ = ["Plan", "plan", "METHOD_WORDS", "flag_outliers", "reject", "annotate", "AUTO",
            "STEPWISE", "worse_than_standard", "out_of_sample_line", "method_word",
-           "method_worse_than_standard", "method_line"]  # fmt: skip
+           "method_worse_than_standard", "method_line", "within_noise_text"]  # fmt: skip
 
 AUTO = "auto"
 #: the ``--terms`` words of the methods (``stepwise`` is the LOO stepwise selection)
@@ -163,41 +169,70 @@ def annotate(problem, plan: Plan, rejected: list[dict] | None = None, k: float |
 
 def worse_than_standard(selection: Selection) -> str | None:
     """The verdict's reason when the selection predicts worse out of sample (nested LOO)
-    than the standard terms (their LOO), else None; None too when it chose them."""
-    nested, standard = selection.nested_loo_rms_arcsec, selection.standard_loo_rms_arcsec
-    if not (np.isfinite(nested) and np.isfinite(standard)) or nested <= standard:
-        return None
+    than the standard terms (their LOO) by more than its noise (the paired test of
+    :func:`~isp_jax.selection.selection.paired_comparison`), else None; None too when it
+    chose them."""
     if set(selection.names) == set(selection.standard_terms):
+        return None
+    paired = selection.paired()
+    if paired is None or not paired["worse_beyond_noise"]:
         return None
     return (
         f"the selected terms predict worse out of sample than the standard terms: the selection"
-        f" redone without each star predicts it to {nested:.3f} arcsec RMS (nested LOO), the"
-        f" standard terms to {standard:.3f} (LOO); fit the standard terms (--terms without"
-        " auto) or observe more stars"
+        f" redone without each star predicts it to {selection.nested_loo_rms_arcsec:.3f} arcsec"
+        f" RMS (nested LOO), the standard terms to {selection.standard_loo_rms_arcsec:.3f}"
+        f" (LOO), {_paired_text(paired)}; fit the standard terms (--terms without auto) or"
+        " observe more stars"
     )
 
 
 def method_worse_than_standard(record: dict) -> str | None:
     """The verdict's reason when a method (``--terms auto|smooth|fdr``) predicts worse out of
-    sample (nested LOO) than the standard terms (their exact LOO, the same stars), unless it
-    chose them."""
-    nested, standard = record.get("nested_loo_rms_arcsec"), record.get("standard_loo_rms_arcsec")
-    if nested is None or standard is None or not nested > standard:
-        return None
-    if record.get("chosen") == "standard":
+    sample (nested LOO) than the standard terms (their exact LOO, the same stars) by more than
+    its noise (``record["worse_beyond_noise"]``, the paired test of
+    :func:`~isp_jax.selection.selection.paired_comparison`), unless it chose them."""
+    if record.get("chosen") == "standard" or not record.get("worse_beyond_noise"):
         return None
     return (
         f"--terms {record['method']} predicts worse out of sample than the standard terms: the"
-        f" procedure redone without each star predicts it to {nested:.3f} arcsec RMS (nested"
-        f" LOO), the standard terms to {standard:.3f} (LOO); fit the standard terms or"
-        " observe more stars"
+        f" procedure redone without each star predicts it to"
+        f" {record['nested_loo_rms_arcsec']:.3f} arcsec RMS (nested LOO), the standard terms"
+        f" to {record['standard_loo_rms_arcsec']:.3f} (LOO), {_paired_text(record)}; fit the"
+        " standard terms or observe more stars"
+    )
+
+
+def _paired_text(paired: dict) -> str:
+    """The paired comparison in words: the mean difference of squared errors, its SE, t, p."""
+    mean, se = paired["paired_difference_arcsec2"], paired["paired_difference_se_arcsec2"]
+    if mean is None or se is None:  # an infinite error
+        return "a fit without some star rank deficient"
+    return (
+        f"the same stars' squared errors {mean:+.4g} ± {se:.2g} arcsec² apart on average"
+        f" (paired t = {paired['paired_t']:.2f}, one-sided p = {paired['paired_p_value']:.3f})"
+    )
+
+
+def within_noise_text(paired: dict) -> str | None:
+    """The note of a procedure worse than the standard terms out of sample but within its
+    noise (no verdict reason), else None."""
+    mean = paired.get("paired_difference_arcsec2")
+    if mean is None or not mean > 0 or paired.get("worse_beyond_noise"):
+        return None
+    return (
+        f"worse than the standard terms out of sample only within noise: {_paired_text(paired)}"
+        f", not worse beyond the one-sided {WORSE_ALPHA:g} level"
     )
 
 
 def method_line(record: dict) -> str:
     """The terminal's line of a method's choice and its out-of-sample figures."""
     text = f"--terms {record['method']}: {record['chosen']}"
-    if record.get("smooth_weight") is not None:
+    if record.get("smooth_weight") == 0.0:
+        text += (f" (REML's test of harmonics beyond the standard terms: p ="
+                 f" {record['structure_test']['p_value']:.3f}, no evidence of them: the sky"
+                 " model's weight 0)")  # fmt: skip
+    elif record.get("smooth_weight") is not None:
         test = record["structure_test"]
         text += (f" (the standard terms and the sky model averaged, the sky model's Akaike"
                  f" weight {record['smooth_weight']:.2f}; REML's test of harmonics beyond the"
@@ -207,7 +242,8 @@ def method_line(record: dict) -> str:
                  f" the standard terms' LOO {record['standard_loo_rms_arcsec']:.3f}; leave"
                  f" {record['blocks']} blocks out {record['leave_block_out_rms_arcsec']:.3f}"
                  f" against {record['standard_leave_block_out_rms_arcsec']:.3f}")  # fmt: skip
-    return text
+    note = None if record.get("chosen") == "standard" else within_noise_text(record)
+    return text if note is None else f"{text}; {note}"
 
 
 def out_of_sample_line(selection: dict) -> str | None:
@@ -217,9 +253,11 @@ def out_of_sample_line(selection: dict) -> str | None:
         return None
     last = selection["selection_path"][-1]
     standard = selection.get("standard_loo_rms_arcsec")
+    note = within_noise_text(selection) if "paired_t" in selection else None
     return (
         f"--terms auto: {len(selection['selected_terms'])} terms, in sample sky RMS"
         f" {last['sky_rms_arcsec']:.3f} and LOO {last['loo_rms_arcsec']:.3f} arcsec; out of"
         f" sample (selection redone without each star) {nested:.3f} arcsec"
         + ("" if standard is None else f", the standard terms' LOO {standard:.3f}")
+        + ("" if note is None else f"; {note}")
     )

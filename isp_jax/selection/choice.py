@@ -19,10 +19,16 @@ model has :data:`EXTRA_HYPERPARAMETERS` more, tau and the two decays), the sky m
 weight is ``w = 1 / (1 + exp(k - T / 2))``. The prediction is ``(1 - w)`` times the
 standard terms' plus ``w`` times the sky model's: its harmonics scaled by ``w``, the
 standard terms refitted given them (both on the stars the sky model kept). Where the stars
-show no harmonics (``T`` small, a small run) the weight is near 0 and the standard terms
-are returned nearly as they are; a hard choice between the two near the threshold made
-the prediction of the star that decided it worse than either. The weight, like REML and
-the clipping, is redone on the training stars of every fold that scores it.
+show no evidence of harmonics the Akaike weight is ramped to 0 (:func:`smooth_weight`):
+times ``(T - T0) / (T1 - T0)`` clipped to [0, 1], with :data:`NO_STRUCTURE_BELOW` ``T0 =
+2`` and :data:`STRUCTURE_FROM` ``T1 = 5`` the upper quartile and the 95 % quantile of
+``T``'s null distribution (simulated on the designs of AuxTel 2020-01-25, 2020-02-19,
+2022-04-06 and MMT 2023-07-02: 1.6-2.3 and 5.0-5.6), so at ``T <= T0`` (REML's test's
+p-value about 0.25 or more) the standard terms are returned exactly (least squares on
+every star, no clipping). The ramp is continuous in ``T``: a hard switch between the
+two near a threshold made the prediction of the star that decided it worse than either
+(MMT 2023-07-02's folds have ``T`` from 4.3 to 7.5). The weight, like REML and the
+clipping, is redone on the training stars of every fold that scores it.
 
 **Scores** of any procedure (``auto`` with its weight included): :func:`nested_loo` leaves
 each star out, runs the whole procedure (weight, REML, clipping) on the others and
@@ -48,7 +54,9 @@ from isp_jax.selection.fdr import fdr_select, stages
 from isp_jax.selection.selection import DEFAULT_ORDER, _select, candidate_terms, design
 
 __all__ = ["RunData", "run_data", "METHODS", "fit_auto", "smooth_weight", "nested_loo",
-           "leave_block_out", "BLOCKS", "EXTRA_HYPERPARAMETERS"]  # fmt: skip
+           "nested_loo_errors",
+           "leave_block_out", "BLOCKS", "EXTRA_HYPERPARAMETERS", "weight_of",
+           "NO_STRUCTURE_BELOW", "STRUCTURE_FROM"]  # fmt: skip
 
 #: blocks of leave-block-out
 BLOCKS = 10
@@ -174,21 +182,38 @@ def _errors(data: RunData, method, train, test) -> np.ndarray:
 EXTRA_HYPERPARAMETERS = 3
 
 
+#: REML's likelihood ratio at or below which the stars show no evidence of harmonics (the
+#: sky model's weight 0), and from which its Akaike weight is used in full (module docstring)
+NO_STRUCTURE_BELOW = 2.0
+STRUCTURE_FROM = 5.0
+
+
+def weight_of(ratio: float) -> float:
+    """The sky model's weight at REML's likelihood ratio ``T``: its Akaike weight, ramped to
+    0 where ``T`` shows no evidence of harmonics (module docstring)."""
+    akaike = 1.0 / (1.0 + np.exp(EXTRA_HYPERPARAMETERS - ratio / 2.0))
+    ramp = (ratio - NO_STRUCTURE_BELOW) / (STRUCTURE_FROM - NO_STRUCTURE_BELOW)
+    return float(akaike * np.clip(ramp, 0.0, 1.0))
+
+
 def smooth_weight(data: RunData, train) -> tuple[float, float]:
-    """The sky model's Akaike weight on the ``train`` stars, and REML's likelihood ratio
-    ``T`` (module docstring)."""
+    """The sky model's weight on the ``train`` stars (:func:`weight_of`), and REML's
+    likelihood ratio ``T`` (module docstring)."""
     ratio = sky_model.likelihood_ratio(data.matrix(data.standard, train),
                                        data.matrix(data.harmonics, train),
                                        sky_model.harmonic_orders(data.harmonics),
                                        data.y[data.rows(train)])  # fmt: skip
-    return float(1.0 / (1.0 + np.exp(EXTRA_HYPERPARAMETERS - ratio / 2.0))), ratio
+    return weight_of(ratio), ratio
 
 
 def fit_auto(data: RunData, train) -> tuple[Predictor, dict]:
     """The standard terms and the sky model averaged by their Akaike weights (module
     docstring); ``info``: the sky model's ``fit`` and ``kept`` stars, its ``weight``, the
-    likelihood ratio, the standard terms' coefficients ``b`` and the harmonics' ``c``."""
+    likelihood ratio, the standard terms' coefficients ``b`` and the harmonics' ``c``.
+    At weight 0, the standard terms themselves (``info`` the weight and the ratio only)."""
     weight, ratio = smooth_weight(data, train)
+    if weight == 0.0:
+        return fit_standard(data, train)[0], {"weight": 0.0, "likelihood_ratio": ratio}
     _, info = METHODS["smooth"](data, train)
     fit, kept = info["fit"], np.asarray(train, int)[info["kept"]]
     c = weight * fit.c
@@ -204,6 +229,11 @@ def fit_auto(data: RunData, train) -> tuple[Predictor, dict]:
 
 def nested_loo(data: RunData, method, *, desc: str | None = None) -> float:
     """On-sky RMS of ``method`` predicting each star from a fit without it (module docstring)."""
+    return float(np.sqrt(nested_loo_errors(data, method, desc=desc).mean()))
+
+
+def nested_loo_errors(data: RunData, method, *, desc: str | None = None) -> np.ndarray:
+    """Each star's squared on-sky error (arcsec^2) of :func:`nested_loo`."""
     n = data.n_stars
     errors = np.empty(n)
     bar = progress(total=n, desc=desc or "nested leave-one-out", unit="star")
@@ -211,7 +241,7 @@ def nested_loo(data: RunData, method, *, desc: str | None = None) -> float:
         errors[i] = _errors(data, method, np.delete(np.arange(n), i), np.array([i]))[0]
         bar.update()
     bar.close()
-    return float(np.sqrt(errors.mean()))
+    return errors
 
 
 def leave_block_out(data: RunData, method, blocks: int = BLOCKS) -> float:

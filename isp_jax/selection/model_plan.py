@@ -14,8 +14,10 @@ stars and says what to fit:
 - ``auto``: the standard terms and the sky model averaged by their Akaike weights
   (:func:`~isp_jax.selection.choice.fit_auto`): as ``smooth``, its harmonics held at their
   posterior means scaled by the sky model's weight (``"smooth_weight"``), the standard
-  terms fitted given them; ``"structure_test"`` records REML's test of harmonic structure
-  on all the stars (its p-value by simulation on the run's design).
+  terms fitted given them (``"chosen": "average"``), or the standard terms themselves where
+  the weight is 0 (``"standard"``: the stars show no evidence of harmonics);
+  ``"structure_test"`` records REML's test of harmonic structure on all the stars (its
+  p-value by simulation on the run's design).
 
 Each plan records, in ``meta["sky_model"]`` (fit.json ``"sky_model"``), the procedure's
 nested leave-one-out and leave-block-out RMS beside the standard terms' on the same stars.
@@ -32,7 +34,7 @@ import numpy as np
 from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.runtime.blas_threads import single_blas_thread
 from isp_jax.selection import choice, sky_model
-from isp_jax.selection.selection import loo_rms
+from isp_jax.selection.selection import loo_errors, paired_comparison
 
 __all__ = ["MethodPlan", "method_plan"]
 
@@ -52,13 +54,20 @@ def _procedure(method: str):
 
 
 def _scores(data, method: str) -> dict:
-    """The procedure's nested LOO and leave-block-out, and the standard terms' on the same stars."""
+    """The procedure's nested LOO and leave-block-out, and the standard terms' on the same
+    stars; each star's squared errors of both LOOs and their paired comparison
+    (:func:`isp_jax.selection.selection.paired_comparison`)."""
     stars = np.arange(data.n_stars)
     procedure = _procedure(method)
-    return {
-        "nested_loo_rms_arcsec": choice.nested_loo(data, procedure,
-                                                   desc=f"--terms {method}: nested LOO"),
-        "standard_loo_rms_arcsec": loo_rms(data.matrix(data.standard, stars), data.y),
+    nested = choice.nested_loo_errors(data, procedure, desc=f"--terms {method}: nested LOO")
+    standard = loo_errors(data.matrix(data.standard, stars), data.y)
+    paired = {k: v if isinstance(v, bool) or np.isfinite(v) else None
+              for k, v in paired_comparison(nested, standard).items()}  # fmt: skip
+    return paired | {
+        "nested_loo_rms_arcsec": float(np.sqrt(nested.mean())),
+        "standard_loo_rms_arcsec": float(np.sqrt(standard.mean())),
+        "nested_loo_errors_arcsec2": [float(e) for e in nested],
+        "standard_loo_errors_arcsec2": [float(e) for e in standard],
         "leave_block_out_rms_arcsec": choice.leave_block_out(data, procedure),
         "standard_leave_block_out_rms_arcsec": choice.leave_block_out(data, choice.fit_standard),
         "blocks": choice.BLOCKS,
@@ -113,7 +122,9 @@ def _plan(run, method, base, held, order, score) -> MethodPlan:
     chosen = method
     if method == "auto":
         _, info = choice.fit_auto(data, stars)
-        chosen = "average"  # of the standard terms and the sky model
+        # of the standard terms and the sky model; the standard terms where the stars show
+        # no evidence of harmonics (weight 0)
+        chosen = "average" if info["weight"] > 0 else "standard"
         test = sky_model.structure_test(
             data.matrix(data.standard, stars),
             data.matrix(data.harmonics, stars),
@@ -125,7 +136,7 @@ def _plan(run, method, base, held, order, score) -> MethodPlan:
         _, info = choice.METHODS[chosen](data, stars)
     record["chosen"] = chosen
     fixed, out_run = {}, run
-    if method == "auto":
+    if method == "auto" and chosen == "average":
         out_run, terms, fixed, record["smooth"] = _smooth(run, data, info)
         fixed = {n: v * info["weight"] for n, v in fixed.items()}
     elif chosen == "smooth":

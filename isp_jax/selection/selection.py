@@ -75,7 +75,8 @@ from isp_jax.units import ARCSEC
 
 __all__ = [
     "Selection", "design", "loo_rms", "bic", "select_terms", "candidate_terms",
-    "product_harmonic_names", "nested_loo_rms", "out_of_sample", "harmonic_threshold",
+    "product_harmonic_names", "nested_loo_rms", "nested_loo_errors", "out_of_sample",
+    "loo_errors", "paired_comparison", "WORSE_ALPHA", "harmonic_threshold",
 ]  # fmt: skip
 
 #: the default harmonic order and threshold of ``--terms auto`` (module docstring)
@@ -115,8 +116,19 @@ class Selection:
     nested_loo_rms_arcsec: float = float("nan")
     standard_loo_rms_arcsec: float = float("nan")
     standard_terms: tuple[str, ...] = ()
+    #: each star's squared out-of-sample error (arcsec^2): the nested LOO's, the standard
+    #: terms' exact LOO (:func:`out_of_sample`)
+    nested_loo_errors: tuple[float, ...] = ()
+    standard_loo_errors: tuple[float, ...] = ()
+
+    def paired(self) -> dict | None:
+        """:func:`paired_comparison` of the nested LOO against the standard terms, or None."""
+        if not self.nested_loo_errors:
+            return None
+        return paired_comparison(self.nested_loo_errors, self.standard_loo_errors)
 
     def to_json(self) -> dict:
+        paired = self.paired()
         return {
             "selected_terms": list(self.names),
             "selection_score": self.score,
@@ -129,7 +141,16 @@ class Selection:
             "selection_path": self.path,
             "nested_loo_rms_arcsec": _finite(self.nested_loo_rms_arcsec),
             "standard_loo_rms_arcsec": _finite(self.standard_loo_rms_arcsec),
-        }
+        } | ({} if paired is None else {
+            **{k: _json_number(v) for k, v in paired.items()},
+            "nested_loo_errors_arcsec2": [_json_number(e) for e in self.nested_loo_errors],
+            "standard_loo_errors_arcsec2": [_json_number(e) for e in self.standard_loo_errors],
+        })  # fmt: skip
+
+
+def _json_number(x):
+    """A paired figure for JSON: infinities (rank-deficient fits) as None."""
+    return x if isinstance(x, bool) or np.isfinite(x) else None
 
 
 def _finite(x: float) -> float | None:
@@ -184,12 +205,55 @@ def _loo_errors(q, e, u=None, xp=np):
     return la**2 + le**2
 
 
-def loo_rms(matrix: np.ndarray, target: np.ndarray) -> float:
-    """Exact leave-one-star-out on-sky RMS (module docstring); rows: n azimuths, n elevations."""
+def loo_errors(matrix: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Each star's exact squared leave-one-out on-sky error, arcsec^2 (module docstring);
+    infinite when ``matrix`` is rank deficient."""
     solved = _solve(matrix, target)
     if solved is None:
-        return float("inf")
-    return float(np.sqrt(np.mean(_loo_errors(solved[1], solved[0]))))
+        return np.full(target.size // 2, np.inf)
+    return _loo_errors(solved[1], solved[0])
+
+
+def loo_rms(matrix: np.ndarray, target: np.ndarray) -> float:
+    """Exact leave-one-star-out on-sky RMS (module docstring); rows: n azimuths, n elevations."""
+    return float(np.sqrt(np.mean(loo_errors(matrix, target))))
+
+
+#: the one-sided level of :func:`paired_comparison`: a procedure is called worse than the
+#: standard terms out of sample only beyond this
+WORSE_ALPHA = 0.05
+
+
+def paired_comparison(errors, standard_errors) -> dict:
+    """A procedure's out-of-sample squared errors against the standard terms' on the same
+    stars: a one-sided paired t test of "the procedure predicts worse".
+
+    With ``d_i`` the difference of star i's squared errors (arcsec^2), ``mean`` and its
+    standard error ``se = sd(d) / sqrt(n)``, ``t = mean / se`` against Student's t with
+    ``n - 1`` degrees of freedom: ``worse`` when ``p = P(T > t) < WORSE_ALPHA``. Paired,
+    because the stars' own noise is common to both errors and cancels in ``d``; Student's
+    t, not the normal, because the SD is estimated from as few as 10 stars. Squared errors
+    are right-skewed; that makes the t statistic's upper tail lighter (mean and SD rise
+    together), so the test errs toward "not worse" (a false alarm rate of at most about
+    ``WORSE_ALPHA`` on runs without structure, tests/test_sky_model_paired.py). A
+    difference inside its noise is not evidence that the procedure is worse.
+    """
+    from scipy.stats import t as student_t  # scipy costs import time; only a scored run needs it
+
+    d = np.asarray(errors, float) - np.asarray(standard_errors, float)
+    n = d.size
+    with np.errstate(invalid="ignore"):  # an infinite error: no spread to speak of
+        mean = float(d.mean())
+    finite = bool(np.all(np.isfinite(d))) and n > 1
+    se = float(d.std(ddof=1) / np.sqrt(n)) if finite else float("inf")
+    if np.isfinite(mean) and se > 0:
+        stat = mean / se
+        p = float(student_t.sf(stat, n - 1))
+    else:  # an infinite error (a rank-deficient fit), or no spread to judge the mean by
+        stat, p = float(np.sign(mean) * np.inf) if mean else 0.0, 0.0 if mean > 0 else 1.0
+    return {"paired_difference_arcsec2": mean, "paired_difference_se_arcsec2": se,
+            "paired_t": float(stat), "paired_p_value": float(p), "paired_stars": n,
+            "worse_beyond_noise": bool(p < WORSE_ALPHA)}  # fmt: skip
 
 
 def sky_rms(matrix: np.ndarray, target: np.ndarray) -> float:
@@ -533,6 +597,25 @@ def nested_loo_rms(
     """The on-sky RMS of the whole procedure out of sample: for each star, the selection
     (:func:`select_terms`, same options) redone on the other stars, whose fit then
     predicts that star. n selections: an experiment's score, not the CLI's."""
+    return float(np.sqrt(np.mean(nested_loo_errors(
+        run, base=base, candidates=candidates, order=order, products=products, score=score,
+        threshold_se=threshold_se, harmonic_threshold_se=harmonic_threshold_se,
+        max_terms=max_terms))))  # fmt: skip
+
+
+def nested_loo_errors(
+    run: PointingRun,
+    *,
+    base: Sequence[str] = ("IA", "IE"),
+    candidates: Sequence[str] | None = None,
+    order: int = DEFAULT_ORDER,
+    products: bool = True,
+    score: str = "loo",
+    threshold_se: float = DEFAULT_THRESHOLD_SE,
+    harmonic_threshold_se: float | None = None,
+    max_terms: int | None = None,
+) -> np.ndarray:
+    """Each star's squared on-sky error (arcsec^2) of :func:`nested_loo_rms`."""
     base, pool, columns, target = _prepare(run, base, candidates, order, products)
     n = target.size // 2
     search = _Search(columns, target, score, pool)
@@ -549,7 +632,7 @@ def nested_loo_rms(
         theta = np.linalg.lstsq(matrix[keep], target[keep], rcond=None)[0]
         left = target[[i, n + i]] - matrix[[i, n + i]] @ theta
         errors.append(left @ left)
-    return float(np.sqrt(np.mean(errors)))
+    return np.asarray(errors)
 
 
 def out_of_sample(run: PointingRun, selection: Selection, **options) -> Selection:
@@ -557,9 +640,12 @@ def out_of_sample(run: PointingRun, selection: Selection, **options) -> Selectio
     :func:`select_terms`) and the exact LOO of the mount's standard terms on ``run``."""
     from isp_jax.models.tpoint.terms import parse_terms
 
-    nested = nested_loo_rms(run, base=selection.base, order=selection.order,
-                            products=selection.products, score=selection.score,
-                            threshold_se=selection.threshold_se, **options)  # fmt: skip
+    nested = nested_loo_errors(run, base=selection.base, order=selection.order,
+                               products=selection.products, score=selection.score,
+                               threshold_se=selection.threshold_se, **options)  # fmt: skip
     names = parse_terms(None, getattr(run, "mount", "altaz"))
-    return replace(selection, nested_loo_rms_arcsec=nested, standard_terms=tuple(names),
-                   standard_loo_rms_arcsec=loo_rms(*design(run, names)))  # fmt: skip
+    standard = loo_errors(*design(run, names))
+    return replace(selection, nested_loo_rms_arcsec=float(np.sqrt(nested.mean())),
+                   standard_terms=tuple(names), standard_loo_rms_arcsec=float(
+                       np.sqrt(standard.mean())), nested_loo_errors=tuple(map(float, nested)),
+                   standard_loo_errors=tuple(map(float, standard)))  # fmt: skip
