@@ -128,6 +128,8 @@ def _carried(name: str, method: str) -> dict:
     data = choice.run_data(_run(name))
     stars = np.arange(data.n_stars)
     _, info = (choice.fit_auto if method == "auto" else choice.METHODS[method])(data, stars)
+    if method == "auto" and info["weight"] == 0.0:  # no evidence of harmonics: the standard terms
+        method = "standard"
     if method in ("smooth", "auto"):
         fit, kept = info["fit"], np.flatnonzero(info["kept"])
         weight = info.get("weight", 1.0)

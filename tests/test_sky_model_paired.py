@@ -9,14 +9,27 @@ import pytest
 from scipy import stats
 
 from isp_jax.io import read_tpoint
+from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.models.tpoint.terms import corrections
 from isp_jax.runtime.blas_threads import single_blas_thread
 from isp_jax.selection import choice
 from isp_jax.selection.auto import method_line, method_worse_than_standard
 from isp_jax.selection.model_plan import method_plan
 from isp_jax.selection.selection import WORSE_ALPHA, design, loo_errors, paired_comparison
-from tests.test_sky_model import simulated_run
+from isp_jax.units import ARCSEC
 
 RUN_0125 = Path(__file__).parent / "data" / "auxtel_20200125.dat"
+STANDARD = {"IA": 30.0, "IE": -20.0, "CA": 8.0, "AN": 5.0, "AW": -4.0, "NPAE": 3.0}
+
+
+def structureless_run(rng, n, noise):
+    """``n`` stars whose offsets are standard terms and Gaussian noise (arcsec per
+    coordinate) only: no harmonic structure."""
+    az, el = rng.uniform(0, 2 * np.pi, n), rng.uniform(np.radians(20), np.radians(80), n)
+    d_x, d_y = corrections(np.array(list(STANDARD.values())), list(STANDARD), az, el)
+    d_x = np.asarray(d_x) + rng.normal(0, noise, n) / np.cos(el)
+    d_y = np.asarray(d_y) + rng.normal(0, noise, n)
+    return PointingRun(az, el, az - d_x * ARCSEC, el - d_y * ARCSEC, np.zeros(n, bool))
 
 
 def test_paired_comparison_is_scipys_one_sided_paired_t_test():
@@ -97,7 +110,7 @@ def test_auto_is_rarely_called_worse_than_the_standard_terms_on_runs_without_str
     runs, alarms = 100, 0
     with single_blas_thread():
         for _ in range(runs):
-            data = choice.run_data(simulated_run(rng, 20, noise=2.0), order=3)
+            data = choice.run_data(structureless_run(rng, 20, noise=2.0), order=3)
             stars = np.arange(data.n_stars)
             nested = choice.nested_loo_errors(data, choice.fit_auto)
             standard = loo_errors(data.matrix(data.standard, stars), data.y)

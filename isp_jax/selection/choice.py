@@ -27,7 +27,7 @@ times ``(T - T0) / (T1 - T0)`` clipped to [0, 1], with :data:`NO_STRUCTURE_BELOW
 p-value about 0.25 or more) the standard terms are returned exactly (least squares on
 every star, no clipping). The ramp is continuous in ``T``: a hard switch between the
 two near a threshold made the prediction of the star that decided it worse than either
-(MMT 2023-07-02's folds have ``T`` from 4.3 to 7.5). The weight, like REML and the
+(MMT 2023-07-02's folds have ``T`` from 4.2 to 7.5). The weight, like REML and the
 clipping, is redone on the training stars of every fold that scores it.
 
 **Scores** of any procedure (``auto`` with its weight included): :func:`nested_loo` leaves
