@@ -137,3 +137,14 @@ def test_the_sky_models_weight_is_ramped_to_zero_without_evidence_of_harmonics()
     x = data.matrix(data.standard, stars)
     b = np.linalg.lstsq(x, data.y, rcond=None)[0]
     np.testing.assert_allclose(predict(stars), x @ b, atol=1e-9)
+
+
+def test_auto_without_evidence_of_harmonics_says_it_is_the_standard_terms():
+    from isp_jax.report.pointing import method_markdown
+
+    rng = np.random.default_rng(8)
+    standard = rng.chisquare(2, 20)
+    record = _record(standard + rng.normal(0, 0.01, 20), standard, "standard")
+    record |= {"smooth_weight": 0.0, "structure_test": {"p_value": 0.37}}
+    assert "the model is the standard terms" in method_markdown(record)
+    assert "averaged" not in method_line(record) and "weight 0" in method_line(record)

@@ -243,7 +243,11 @@ def _harmonics_map(run, problem, out_dir) -> str | None:
 def method_markdown(record: dict) -> str:
     """The chosen method of ``--terms auto|smooth|fdr`` and its out-of-sample scores."""
     lines = [f"Method asked: `--terms {record['method']}`; chosen: **{record['chosen']}**."]
-    if record.get("smooth_weight") is not None:
+    if record.get("smooth_weight") == 0.0:  # auto without evidence of harmonics
+        lines.append(f"REML's test of harmonics beyond the standard terms: p ="
+                     f" {record['structure_test']['p_value']:.3f}; no evidence of them, so the"
+                     " sky model's weight is 0 and the model is the standard terms.")  # fmt: skip
+    elif record.get("smooth_weight") is not None:
         lines.append(f"The standard terms and the sky model averaged by their Akaike weights: the"
                      f" sky model's {record['smooth_weight']:.3f} (its harmonics scaled by it);"
                      f" REML's test of harmonics beyond the standard terms: p ="

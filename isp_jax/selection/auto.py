@@ -242,7 +242,7 @@ def method_line(record: dict) -> str:
                  f" the standard terms' LOO {record['standard_loo_rms_arcsec']:.3f}; leave"
                  f" {record['blocks']} blocks out {record['leave_block_out_rms_arcsec']:.3f}"
                  f" against {record['standard_leave_block_out_rms_arcsec']:.3f}")  # fmt: skip
-    note = None if record.get("chosen") == "standard" else within_noise_text(record)
+    note = within_noise_text(record)
     return text if note is None else f"{text}; {note}"
 
 
