@@ -20,7 +20,7 @@ _enable_default_cache()
 from isp_jax.algebra import Octonion, Quaternion  # noqa: E402
 from isp_jax.errors import InputError, NotConvergedError  # noqa: E402
 
-__version__ = "0.1.0"
+from isp_jax._version import __version__  # noqa: E402
 
 # public name -> module that defines it (loaded lazily, PEP 562)
 _LAZY = {

@@ -875,6 +875,10 @@ EXAMPLES = {
 }
 
 
+#: the package's embedded examples (``isp_jax/examples/``)
+_EXAMPLES_DIR = Path(__file__).parent / "examples"
+
+
 def example_grid_path(name: str = "paper_grid") -> Path:
     """An embedded simulated example grid (the paper's 63 poses), ``NAME_simulated.csv``.
 
@@ -882,20 +886,16 @@ def example_grid_path(name: str = "paper_grid") -> Path:
     ``"paper_table2"``: the imitation of the paper's Table 2 (0.2° of noise).
     Its truth is :func:`example_truth_path` ``(name)``.
     """
-    import isp_jax
-
     if name not in EXAMPLES:
         raise InputError(f"example: expected one of {sorted(EXAMPLES)}, got {name!r}")
-    return Path(isp_jax.__file__).parent / "examples" / f"{name}_simulated.csv"
+    return _EXAMPLES_DIR / f"{name}_simulated.csv"
 
 
 def example_run_path() -> Path:
     """The real TPOINT run shipped with the package: the MMT's run of 2021-08-21
     (``mmt_k_and_e_20210821.dat``, from MMTObservatory/pytelpoint, BSD licence beside it),
     the one the pointing guide and tutorial fit; it is found wherever isp_jax is installed."""
-    import isp_jax
-
-    return Path(isp_jax.__file__).parent / "examples" / "mmt_k_and_e_20210821.dat"
+    return _EXAMPLES_DIR / "mmt_k_and_e_20210821.dat"
 
 
 def example_truth_path(grid_path: str | os.PathLike | None = None) -> Path:

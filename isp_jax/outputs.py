@@ -73,6 +73,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
+from isp_jax._version import __version__
 from isp_jax.errors import InputError
 
 __all__ = [
@@ -224,9 +225,7 @@ def _is_stamped_output(path: str | os.PathLike) -> bool:
 
 
 def _command_and_version() -> tuple[str, str]:
-    import isp_jax
-
-    return current_command.get(), isp_jax.__version__
+    return current_command.get(), __version__
 
 
 def _stamp_text(text: str) -> str:
@@ -516,13 +515,11 @@ def check_output_file(path: str | os.PathLike, *, option: str = "--out") -> Path
 
 
 def _manifest(stage: Path, command: str) -> dict:
-    import isp_jax
-
     files = sorted(p.relative_to(stage).as_posix() for p in stage.rglob("*") if p.is_file())
     files = [f for f in files if f not in (MANIFEST, STAGE_MARK)]
     return {
         "command": command,
-        "version": isp_jax.__version__,
+        "version": __version__,
         "files": files,
         "sha256": {f: _file_sha256(stage / f) for f in files},
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

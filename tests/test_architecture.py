@@ -1,8 +1,10 @@
 """The package's layers, as ARCHITECTURE.md states them: imports go one way, no cycles.
 
 Every ``import`` in every module (module level and inside functions) is parsed. A module
-may import modules of its own layer or of layers to its left; the package root
-(``isp_jax/__init__.py``, lazy re-exports only) is exempt. A cycle among modules fails.
+may import modules of its own layer or of layers to its left. The package root
+(``isp_jax/__init__.py``) re-exports the public names up to the workflow (``calibrate``),
+so a bare ``import isp_jax`` (or ``from isp_jax import name``) counts as an import of the
+workflow layer: no lower layer may do it. A cycle among modules fails.
 Each package (a folder with ``__init__.py``) lies in one layer: all its modules share it.
 """
 
@@ -18,7 +20,7 @@ ROOT = Path(__file__).parent.parent / "isp_jax"
 LAYERS = (
     ("base", ("isp_jax._float64", "isp_jax.errors", "isp_jax.units", "isp_jax.outputs",
               "isp_jax._textfile", "isp_jax._lazy", "isp_jax.runtime",
-              "isp_jax._progress", "isp_jax._arguments")),
+              "isp_jax._progress", "isp_jax._arguments", "isp_jax._version")),
     ("algebra", ("isp_jax.algebra",)),
     ("models", ("isp_jax.rotation", "isp_jax.models")),
     ("io", ("isp_jax.data", "isp_jax.io")),
@@ -41,7 +43,13 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+#: the layer of the package root itself: it re-exports ``calibrate`` (isp_jax.workflow)
+ROOT_LAYER = "workflow"
+
+
 def _layer(module: str, layers=None) -> int | None:
+    if module == "isp_jax":
+        return [name for name, _ in layers or LAYERS].index(ROOT_LAYER)
     best, found = -1, None
     for index, (_, prefixes) in enumerate(layers or LAYERS):
         for prefix in prefixes:
@@ -66,7 +74,7 @@ def _imports(path: Path, module: str, modules) -> set[str]:
             subs = {f"{base}.{a.name}" for a in node.names} & set(modules)
             names_only = len(subs) < len(node.names)
             found |= subs | ({base} if names_only else set())
-    return {m for m in found if m.startswith("isp_jax.")}
+    return {m for m in found if m == "isp_jax" or m.startswith("isp_jax.")}
 
 
 def _modules() -> dict[str, set[str]]:
@@ -90,7 +98,7 @@ def test_every_module_has_a_layer():
 @pytest.mark.parametrize("module", sorted(GRAPH))
 def test_imports_go_one_way(module):
     own = _layer(module)
-    against = sorted(m for m in GRAPH[module] if m != "isp_jax" and (_layer(m) or 0) > own)
+    against = sorted(m for m in GRAPH[module] if (_layer(m) or 0) > own)
     names = {i: n for i, (n, _) in enumerate(LAYERS)}
     assert not against, (
         f"{module} ({names[own]}) imports {[(m, names[_layer(m)]) for m in against]}"
@@ -134,6 +142,18 @@ def test_the_checker_sees_a_cycle_and_a_wrong_direction():
         GRAPH.clear()
         GRAPH.update(saved)
     assert _layer("isp_jax.cli.fit") > _layer("isp_jax.fitting.single") > _layer("isp_jax.data")
+
+
+def test_a_bare_package_import_counts_as_the_workflow_layer(tmp_path):
+    """``import isp_jax`` or ``from isp_jax import name`` in a lower layer is an upward
+    import (the root loads the workflow's names), whether at module level or in a function."""
+    planted = tmp_path / "planted.py"
+    for text in ("import isp_jax\n", "def f():\n    from isp_jax import __version__\n"):
+        planted.write_text(text, encoding="utf-8")
+        found = _imports(planted, "isp_jax.outputs", {"isp_jax": None})
+        assert found == {"isp_jax"}
+        assert _layer("isp_jax") > _layer("isp_jax.outputs")
+    assert _layer("isp_jax") == _layer("isp_jax.workflow") < _layer("isp_jax.cli")
 
 
 def _packages() -> list[str]:

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax._version import __version__
 from isp_jax.apply.calibration import Calibration
 from isp_jax.apply.noise import noise_of_mod, read_noise
 from isp_jax.errors import InputError
@@ -65,7 +66,6 @@ def _clean(obj):
 
 def model_to_json(model: Calibration) -> dict:
     """The ``model.json`` dict of ``model`` (module docstring)."""
-    import isp_jax
     from isp_jax.models.tpoint.drift import term_unit  # arcsec; a drift rate's arcsec/hour
 
     err = model.stderr
@@ -83,7 +83,7 @@ def model_to_json(model: Calibration) -> dict:
     if model.draws is not None:
         posterior = {"names": list(model.names), "unit": "arcsec", "draws": model.draws.tolist()}
     provenance = {
-        "isp_jax_version": isp_jax.__version__,
+        "isp_jax_version": __version__,
         "written": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     } | dict(model.provenance)
     return _clean({

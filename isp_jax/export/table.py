@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from isp_jax.apply import extent
+from isp_jax._version import __version__
 from isp_jax.apply.calibration import Calibration
 from isp_jax.apply.correction import correct
 from isp_jax.apply.forward import ideal_readout
@@ -164,7 +165,6 @@ def _rule(model: Calibration, name: str) -> str:
 
 def coefficients(model: Calibration, table: ExportTable) -> dict:
     """The ``coefficients.json`` dict (module docstring)."""
-    import isp_jax
     from isp_jax.apply.modelfile import model_to_json
 
     saved = model_to_json(model)
@@ -192,7 +192,7 @@ def coefficients(model: Calibration, table: ExportTable) -> dict:
         "table": standalone.TABLE, "evaluator": EVALUATOR,
         "model": {k: saved[k] for k in ("kind", "setup", "mount", "latitude_deg", "commands",
                                         "terms", "free", "covariance")},
-        "provenance": {"isp_jax_version": isp_jax.__version__,
+        "provenance": {"isp_jax_version": __version__,
                        "written": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
                        "model": dict(model.provenance)},
     }  # fmt: skip
