@@ -17,10 +17,9 @@ from isp_jax.runtime.persistent import enable_default_cache as _enable_default_c
 _enable_global_x64()
 _enable_default_cache()
 
+from isp_jax._version import __version__  # noqa: E402
 from isp_jax.algebra import Octonion, Quaternion  # noqa: E402
 from isp_jax.errors import InputError, NotConvergedError  # noqa: E402
-
-from isp_jax._version import __version__  # noqa: E402
 
 # public name -> module that defines it (loaded lazily, PEP 562)
 _LAZY = {

@@ -3,7 +3,7 @@
 The model is a registered kind (:data:`isp_jax.kinds.KINDS`): the kind builds the
 problem from its one forward model. The residual layout of a grid is
 :mod:`isp_jax.kinds.grid`'s, that of a pointing run
-:func:`isp_jax.pointing.problem.run_problem`'s. Default free sets (``free=None``) are
+:func:`isp_jax.kinds.run.run_problem`'s. Default free sets (``free=None``) are
 each kind's (:mod:`isp_jax.kinds.kinematic`, :mod:`isp_jax.kinds.paper`,
 :mod:`isp_jax.kinds.tpoint`).
 """
@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from isp_jax.errors import InputError
+from isp_jax.io.source import is_source
 from isp_jax.kinds import get_kind, kinds_for
 from isp_jax.kinds.kinematic import DEFAULT_SELECT_RTOL, kinematic_candidates
 from isp_jax.problem import Problem
@@ -67,14 +68,9 @@ def build_problem(
             valid ones), a term both free and fixed, or fewer usable readouts
             than free terms.
     """
-    from isp_jax.data import Grid
-    from isp_jax.io.tpoint_file import PointingRun
-
-    what = (
-        "grid" if isinstance(source, Grid) else "run" if isinstance(source, PointingRun) else None
-    )
-    if what is None:
+    if not is_source(source):
         raise InputError(f"source must be a Grid or a PointingRun, got {type(source).__name__}")
+    what = source.source_kind
     kind = get_kind(model) if model in kinds_for(what) else None
     if kind is None:
         where = "a grid" if what == "grid" else "a pointing run"

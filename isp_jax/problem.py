@@ -30,7 +30,9 @@ from typing import Any
 import numpy as np
 from jax import Array
 
+from isp_jax.models.setups import load_setup, setup_from_dict
 from isp_jax.runtime.caches import bounded_cache
+from isp_jax.runtime.compile_options import small_program_jit
 
 __all__ = ["Problem"]
 
@@ -98,7 +100,6 @@ class Problem:
     @property
     def setup(self):
         """The kinematic :class:`~isp_jax.models.setups.Setup` of the problem, or None."""
-        from isp_jax.models.setups import load_setup, setup_from_dict
 
         definition = self.meta.get("setup_definition")
         if definition is not None:
@@ -120,6 +121,5 @@ class Problem:
 def _masked_residuals(residual_fn):
     """``mask * residual_fn``, compiled once per residual function (the runtime layer's
     :func:`~isp_jax.runtime.compile_options.small_program_jit`)."""
-    from isp_jax.runtime.compile_options import small_program_jit
 
     return small_program_jit(lambda theta, data: data["mask"] * residual_fn(theta, data))

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from isp_jax.errors import InputError
+from isp_jax.io.source import is_source
 
 __all__ = ["PointingSession"]
 
@@ -40,12 +41,11 @@ class PointingSession:
 
     def __init__(self, source, terms: str | Sequence[str] | None = None):
         from isp_jax.data import load_input
-        from isp_jax.io.tpoint_file import PointingRun
         from isp_jax.kinds import mount_of
         from isp_jax.models.tpoint.terms import parse_terms
 
-        run = source if isinstance(source, PointingRun) else load_input(source)
-        if not isinstance(run, PointingRun):
+        run = source if is_source(source) else load_input(source)
+        if run.source_kind != "run":
             raise InputError("a PointingSession needs a pointing run (TPOINT file or MMT log)")
         self.run = run
         self.mount = mount_of(run).name

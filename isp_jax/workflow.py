@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from isp_jax.errors import InputError
+from isp_jax.io.source import is_source
 
 __all__ = [
     "calibrate",
@@ -250,19 +251,16 @@ def _check_numbers(*, max_steps, require_arcsec, harmonic_order=8, sigma_arcsec=
             check_number(_arg("mask") + " line", line, low=1, integer=True)
     if out is not None:
         check_path("out", out)
-    from isp_jax.data import Grid
-    from isp_jax.io.tpoint_file import PointingRun
 
-    if source is not None and not isinstance(source, Grid | PointingRun):
+    if source is not None and not is_source(source):
         check_path("source", source)
 
 
 def _load(source, format, setup):
     """The Grid or PointingRun of ``source`` (module docstring, step 1)."""
-    from isp_jax.data import Grid, example_grid_path, load_input
-    from isp_jax.io.tpoint_file import PointingRun
+    from isp_jax.data import example_grid_path, load_input
 
-    if isinstance(source, Grid | PointingRun):
+    if is_source(source):
         return source
     path = example_grid_path() if source is None else Path(source)
     try:
@@ -307,9 +305,7 @@ def recorded_setup(path) -> str | None:
 
 
 def _input_kind(source) -> str:
-    from isp_jax.data import Grid
-
-    return "grid" if isinstance(source, Grid) else "run"
+    return source.source_kind
 
 
 def _model(model, kind: str, terms) -> str:

@@ -18,16 +18,16 @@ from isp_jax import build_problem, fit
 from isp_jax.cli import main
 from isp_jax.errors import InputError
 from isp_jax.io import read_tpoint
-from isp_jax.models.chain import error_names, readout
-from isp_jax.models.tpoint import corrections
-from isp_jax.pointing import equat_kinematic_problem, tpoint_problem
-from isp_jax.pointing.equat_kinematic import (
+from isp_jax.kinds.mounts.equat import (
     DEFAULT_FREE,
     TPOINT_FROM_CHAIN,
     from_tpoint,
     polar_axis_offsets,
     to_tpoint,
 )
+from isp_jax.models.chain import error_names, readout
+from isp_jax.models.tpoint import corrections
+from isp_jax.pointing import equat_kinematic_problem, tpoint_problem
 from isp_jax.units import ARCSEC
 
 CHAIN_NAMES = error_names("equat")

@@ -11,15 +11,15 @@ import pytest
 from isp_jax import fit
 from isp_jax.errors import InputError
 from isp_jax.io import read_tpoint
-from isp_jax.models.chain import readout
-from isp_jax.models.tpoint import DEFAULT_TERMS, corrections, parse_terms
-from isp_jax.pointing import altaz_kinematic_problem, sky_stats, tpoint_problem
-from isp_jax.pointing.altaz_kinematic import (
+from isp_jax.kinds.mounts.altaz import (
     DEFAULT_FREE,
     TPOINT_FROM_CHAIN,
     from_tpoint,
     to_tpoint,
 )
+from isp_jax.models.chain import readout
+from isp_jax.models.tpoint import DEFAULT_TERMS, corrections, parse_terms
+from isp_jax.pointing import altaz_kinematic_problem, sky_stats, tpoint_problem
 from isp_jax.report.plot_pointing import plot_sky_residuals
 from isp_jax.report.pointing import (
     coefficient_table,

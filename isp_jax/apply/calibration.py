@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from isp_jax.apply.extent import ENVELOPE_KEY, measured_envelope
+from isp_jax.apply.noise import noise_of_fit, noise_of_posterior
 from isp_jax.errors import InputError
 from isp_jax.kinds import KINDS, get_kind
 
@@ -146,7 +148,6 @@ class Calibration:
     @classmethod
     def from_problem(cls, problem, theta=None, *, covariance=None, draws=None, **kwargs):
         """The calibration of ``problem`` at ``theta`` (arcsec; default ``problem.theta0``)."""
-        from isp_jax.apply.extent import ENVELOPE_KEY, measured_envelope
 
         theta = np.asarray(problem.theta0 if theta is None else theta, dtype=np.float64)
         provenance = dict(kwargs.pop("provenance", None) or {})
@@ -170,7 +171,6 @@ class Calibration:
     @classmethod
     def from_fit(cls, result, *, provenance=None):
         """The calibration a :class:`~isp_jax.fitting.FitResult` found."""
-        from isp_jax.apply.noise import noise_of_fit
 
         problem = result.problem
         sigma = problem.meta.get("sigma_arcsec")
@@ -206,7 +206,6 @@ class Calibration:
             "n_draws_kept": int(draws.shape[0]),
             "sampler": str(posterior.diagnostics.sampler),
         }
-        from isp_jax.apply.noise import noise_of_posterior
 
         prov = {"source": str(posterior.problem.meta.get("source")), "from": "posterior"}
         cov = np.cov(samples.T).reshape(k, k)

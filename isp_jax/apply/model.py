@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 
+from isp_jax._arguments import check_path
 from isp_jax.apply import correction, modelfile, prediction
 from isp_jax.apply.calibration import Calibration
 
@@ -44,7 +45,6 @@ def load_model(path: str | os.PathLike, *, latitude_deg: float | None = None) ->
     ``latitude_deg`` is used by equatorial ``.mod`` files only (``model.json`` stores it);
     they need it (InputError without it).
     """
-    from isp_jax._arguments import check_path
 
     check_path("path", path)
     return CalibrationModel(**modelfile.read_model_fields(path, latitude_deg=latitude_deg))

@@ -48,6 +48,7 @@ import numpy as np
 
 from isp_jax.errors import InputError
 from isp_jax.io.modfile import MAX_TERM_ARCSEC
+from isp_jax.kinds import KINDS, MOUNTS
 
 __all__ = ["check_model_json", "NOISE_STATISTICS", "DRAWS_SD"]
 
@@ -196,12 +197,9 @@ def _statistics(c: _Checker, obj: dict) -> None:
 
 
 def _envelope_names(obj: dict) -> tuple[str, ...]:
-    from isp_jax.kinds import MOUNTS
-
     setup = obj.get("setup")
     if isinstance(setup, dict) and isinstance(setup.get("envelope"), list):
         return tuple(n for n in setup["envelope"] if isinstance(n, str))
-    from isp_jax.kinds import KINDS
 
     kind = KINDS.get(obj.get("kind"))
     if obj.get("setup") is not None or kind is None or kind.needs_setup:

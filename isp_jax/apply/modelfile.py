@@ -34,12 +34,18 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax._textfile import read_user_text
 from isp_jax._version import __version__
-from isp_jax.apply.calibration import Calibration
+from isp_jax.apply.calibration import MODEL_KINDS, Calibration
+from isp_jax.apply.model_schema import check_model_json
 from isp_jax.apply.noise import noise_of_mod, read_noise
 from isp_jax.errors import InputError
-from isp_jax.io.modfile import MAX_TERM_ARCSEC
-from isp_jax.kinds import MOUNTS
+from isp_jax.io.katpoint import is_katpoint_text, katpoint_to_tpoint, read_katpoint
+from isp_jax.io.modfile import MAX_TERM_ARCSEC, read_mod
+from isp_jax.kinds import MOUNTS, get_kind
+from isp_jax.models.setups import setup_from_dict
+from isp_jax.models.tpoint.drift import term_unit
+from isp_jax.models.tpoint.terms import lookup, parse_terms
 from isp_jax.outputs import atomic_write_json
 
 __all__ = ["FORMAT", "VERSION", "MAX_TERM_ARCSEC", "model_to_json", "fields_from_json",
@@ -66,7 +72,6 @@ def _clean(obj):
 
 def model_to_json(model: Calibration) -> dict:
     """The ``model.json`` dict of ``model`` (module docstring)."""
-    from isp_jax.models.tpoint.drift import term_unit  # arcsec; a drift rate's arcsec/hour
 
     err = model.stderr
     terms = {
@@ -240,7 +245,6 @@ def check_term_names(kind: str, setup, mount: str, names, path=None) -> None:
     (:meth:`isp_jax.kinds.base.ModelKind.unknown_terms`): TPOINT terms for a TPOINT model;
     the setup's chain terms (and TPOINT terms added to a chain, as pointing runs use them)
     for a kinematic one; the paper model's terms."""
-    from isp_jax.kinds import get_kind
 
     unknown, valid = get_kind(kind).unknown_terms(list(names), setup, mount)
     if unknown:
@@ -260,10 +264,6 @@ def fields_from_json(obj: dict, *, path="<model.json>") -> dict:
     """The fields of a :class:`Calibration` of a ``model.json`` dict; InputError naming what
     is malformed (types, shapes, finite values, a symmetric positive semi-definite
     covariance, the latitude, the term names of the model kind)."""
-    from isp_jax.apply.calibration import MODEL_KINDS
-    from isp_jax.apply.model_schema import check_model_json
-    from isp_jax.kinds import get_kind
-    from isp_jax.models.setups import setup_from_dict
 
     if not isinstance(obj, dict):
         raise InputError(f"the file holds {_json_type(obj)}, not a JSON object: not an "
@@ -318,7 +318,6 @@ def _mount_of(names, path=None) -> str:
     the names that do belong to one mount only (IA, AN, ... or IH, MA, ...), alt-az on a
     tie, and the error lists that mount's terms.
     """
-    from isp_jax.models.tpoint.terms import lookup, parse_terms
 
     def known(mount):
         found = set()
@@ -351,7 +350,6 @@ def fields_from_mod(path, *, latitude_deg: float | None = None) -> dict:
     terms of the mount the others point to (:func:`_mount_of`). An equatorial model needs
     ``latitude_deg`` (TF, TX and DAF depend on it): InputError without it, never a silent 0.
     """
-    from isp_jax.io.modfile import read_mod
 
     mod = read_mod(path)
     mount = _mount_of(mod.names, path)
@@ -402,7 +400,6 @@ def fields_from_katpoint(path) -> dict:
     """A TPOINT alt-az model's fields from katpoint's ``PointingModel`` file (config file or
     description line; :mod:`isp_jax.io.katpoint`): the nonzero parameters as TPOINT terms,
     no covariance (katpoint's files carry none). InputError for a parameter without one."""
-    from isp_jax.io.katpoint import katpoint_to_tpoint, read_katpoint
 
     params, header = read_katpoint(path)
     try:
@@ -433,11 +430,9 @@ def read_model_fields(path: str | os.PathLike, *, latitude_deg: float | None = N
     ``latitude_deg`` is used by equatorial ``.mod`` files only (``model.json`` stores it);
     they need it.
     """
-    from isp_jax._textfile import read_user_text
 
     path = Path(path)
     text = read_user_text(path, "a model (model.json or TPOINT .mod)", latin1_fallback=True)
-    from isp_jax.io.katpoint import is_katpoint_text
 
     if path.suffix.lower() == ".katpoint" or is_katpoint_text(text):
         return fields_from_katpoint(path)

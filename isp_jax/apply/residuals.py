@@ -71,7 +71,6 @@ def residual_table(
     ``FitResult.residuals``), else they are evaluated. Returns column name -> values, in
     file order.
     """
-    from isp_jax.data import Grid
 
     if residuals is None:
         residuals = problem.residuals(np.asarray(theta, dtype=np.float64))
@@ -80,7 +79,7 @@ def residual_table(
     r_az, used_az = _per_pose(problem, raw, "az", n)
     r_el, used_el = _per_pose(problem, raw, "el", n)
     weight = _weights(problem, weights, n)
-    if isinstance(source, Grid):
+    if source.source_kind == "grid":
         table = {f"{c}_deg": _deg(v) for c, v in source.commands.items()}
         obs_az = _deg(source.readout_az) if source.readout_az is not None else np.full(n, np.nan)
         obs_el = _deg(source.readout_el) if source.readout_el is not None else np.full(n, np.nan)
@@ -154,7 +153,6 @@ class Evaluation:
 
 def evaluate(model: Calibration, source) -> Evaluation:
     """The saved ``model`` on ``source`` (a Grid or a PointingRun), without refitting."""
-    from isp_jax.data import Grid
     from isp_jax.stats import compensation_table
 
     problem = problem_for(model, source)
@@ -162,7 +160,7 @@ def evaluate(model: Calibration, source) -> Evaluation:
     table = compensation_table(problem, SimpleNamespace(residuals=residuals))
     stats = {"residuals": {ch: {stage: st.to_json() for stage, st in stages.items()}
                            for ch, stages in table.items()}}  # fmt: skip
-    if not isinstance(source, Grid):
+    if source.source_kind == "run":
         from isp_jax.pointing.offsets import constant_offset
         from isp_jax.pointing.sky_stats import sky_stats
 

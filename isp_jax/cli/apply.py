@@ -59,7 +59,7 @@ def add_parser(subparsers):
 def _run_latitude(args) -> float | None:
     """The site latitude of a TPOINT run (what an equatorial ``.mod`` model needs); None
     for a model.json (it stores its own) or a grid."""
-    from isp_jax.data import Grid, load_input
+    from isp_jax.data import load_input
 
     if Path(args.model).suffix.lower() == ".json":
         return None
@@ -67,7 +67,7 @@ def _run_latitude(args) -> float | None:
         source = load_input(args.data, args.format)
     except InputError:
         return None  # read again below with the model's setup, and reported there
-    return None if isinstance(source, Grid) else source.site.get("latitude_deg")
+    return None if source.source_kind == "grid" else source.site.get("latitude_deg")
 
 
 def check_alpha(alpha: float | None) -> float:

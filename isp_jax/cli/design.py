@@ -179,7 +179,7 @@ def _given(path, setup, model):
     if path is None:
         return None
     from isp_jax._textfile import read_user_text
-    from isp_jax.data import Grid, load_input, sniff_format
+    from isp_jax.data import load_input, sniff_format
     from isp_jax.kinds import MOUNTS, get_kind
 
     kind = get_kind(model)
@@ -191,7 +191,7 @@ def _given(path, setup, model):
         wanted = "a pointing run" if on_sky else f"a grid of the {setup} setup"
         raise InputError(f"--given is {given}; this design plans {wanted}", path=path)
     source = load_input(path, setup=setup if kind.needs_setup else kind.default_setup)
-    if isinstance(source, Grid) != is_grid:
+    if (source.source_kind == "grid") != is_grid:
         raise InputError(f"--given is not {'a grid' if is_grid else 'a pointing run'}",
                          path=path)  # fmt: skip
     return source

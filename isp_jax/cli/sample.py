@@ -167,7 +167,7 @@ def parse_priors(items: list[str]) -> dict:
 def _problem(args):
     """(problem, source, provenance) from the command line, as ``isp-jax fit`` builds it."""
     from isp_jax.build import build_problem
-    from isp_jax.data import Grid, example_grid_path, load_input
+    from isp_jax.data import example_grid_path, load_input
     from isp_jax.kinds import default_kind
 
     path = args.input
@@ -175,7 +175,7 @@ def _problem(args):
         path = example_grid_path()
         say(args, f"no input file given: sampling the embedded SIMULATED example grid {path}")
     source = load_input(path, format=args.format)
-    is_grid = isinstance(source, Grid)
+    is_grid = source.source_kind == "grid"
     model = args.model or default_kind("grid" if is_grid else "run").name
     free = parse_names(args.free, "--free")
     if not is_grid and args.terms is not None:
@@ -190,7 +190,7 @@ def _problem(args):
     )
     provenance = {"input": f"`{path}`" + (" (embedded SIMULATED example)" if args.input is None
                                           else ""),
-                  "format": "grid" if is_grid else "tpoint"}  # fmt: skip
+                  "format": source.format}  # fmt: skip
     return problem, provenance
 
 

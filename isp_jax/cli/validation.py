@@ -156,13 +156,13 @@ def read_nights(args: argparse.Namespace, paths=None) -> list:
     or by content): InputError naming the file when one is a grid, or when a night is
     given twice (the same file, or the same observations): its stars would count twice,
     as independent, and a held-out night would be scored with its own copy."""
-    from isp_jax.data import Grid, load_input
+    from isp_jax.data import load_input
 
     paths = args.input if paths is None else paths
     runs = []
     for i, path in enumerate(paths):
         source = load_input(path, args.format, setup="altaz")
-        if isinstance(source, Grid):
+        if source.source_kind == "grid":
             raise InputError("several inputs are nights of pointing runs, not grids", path=path)
         for earlier, run in zip(paths[:i], runs, strict=True):
             same_file = os.path.realpath(earlier) == os.path.realpath(path)

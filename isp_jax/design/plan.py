@@ -519,14 +519,9 @@ def _given_draws(dm: DesignModel, thetas, given_poses, given) -> np.ndarray:
 
 def _given_mask(dm: DesignModel, given) -> np.ndarray:
     """``(n, channels)``: the measured readouts of ``given``'s used poses."""
-    from isp_jax.data import Grid
-
     if given is None:
         return np.ones((0, len(dm.channels)), dtype=bool)
-    if isinstance(given, Grid):
-        mask = np.stack([given.mask(c) for c in dm.channels], axis=1)
-    else:
-        mask = np.repeat(~given.masked[:, None], len(dm.channels), axis=1)
+    mask = given.used_readouts(dm.channels)
     return mask[mask.any(axis=1)]
 
 
@@ -534,15 +529,11 @@ def _given(dm: DesignModel, given):
     """``(first, second, rows)`` of the measured poses of ``given`` (a grid or run, or None)."""
     if given is None:
         return np.zeros(0), np.zeros(0), None
-    from isp_jax.data import Grid
-
-    if isinstance(given, Grid):
+    if given.source_kind == "grid":
         first, second = (given.command(c) for c in dm.setup.envelope)
-        mask = np.stack([given.mask(c) for c in dm.channels], axis=1)
     else:
         first, second = given.obs_az, given.obs_el
-        mask = np.repeat(~given.masked[:, None], len(dm.channels), axis=1)
-    used = mask.any(axis=1)
+    used = given.used_readouts(dm.channels).any(axis=1)
     first, second = first[used], second[used]
     rows = dm.numpy_rows(first, second) * _given_mask(dm, given)[..., None] if first.size else None
     return first, second, rows

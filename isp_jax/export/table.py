@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from isp_jax.apply import extent
 from isp_jax._version import __version__
+from isp_jax.apply import extent
 from isp_jax.apply.calibration import Calibration
 from isp_jax.apply.correction import correct
 from isp_jax.apply.forward import ideal_readout

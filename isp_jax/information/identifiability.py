@@ -54,6 +54,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from isp_jax.errors import InputError
+
 __all__ = [
     "Determination",
     "determined",
@@ -407,8 +409,6 @@ def determined(names, units, stderr, *, require_arcsec: float | None = None) -> 
     or hold ``inf``/NaN for terms without an error.
     """
     if require_arcsec is not None and not (np.isfinite(require_arcsec) and require_arcsec > 0):
-        from isp_jax.errors import InputError
-
         raise InputError(f"require_arcsec must be a positive number (arcsec), got {require_arcsec}")
     scale = DETERMINED_SCALE_ARCSEC if require_arcsec is None else float(require_arcsec)
     errors = np.full(len(names), np.inf) if stderr is None else np.asarray(stderr, dtype=float)

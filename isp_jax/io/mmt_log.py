@@ -34,11 +34,12 @@ import numpy as np
 
 from isp_jax._textfile import read_user_text
 from isp_jax.errors import InputError
+from isp_jax.io.format_base import SURE, InputFormat
 from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.models.tpoint.drift import hours_from_sidereal
 from isp_jax.units import ARCSEC
 
-__all__ = ["read_mmt_log", "MMT_LATITUDE_DEG"]
+__all__ = ["read_mmt_log", "MmtLog", "MMT_LATITUDE_DEG"]
 
 #: the MMT's latitude, +31 41 19.6 (the site record of the TPOINT file made from its log)
 MMT_LATITUDE_DEG = 31.0 + 41.0 / 60.0 + 19.6 / 3600.0
@@ -125,6 +126,7 @@ def read_mmt_log(
         lines=np.array(lines, dtype=np.int64),
         has_end=False,
         mount="altaz",
+        format="mmtlog",
         covariates={} if None in sidereal else {"time": hours_from_sidereal(sidereal)},
     )
 
@@ -142,3 +144,17 @@ def _sidereal_hours(entry, *, path) -> float | None:
     if len(parts) != 3 or not (0 <= h < 24 and 0 <= m < 60 and 0 <= sec < 60):
         raise InputError("LST: expected the sidereal time as hh:mm:ss", path=path, line=line)
     return h + m / 60.0 + sec / 3600.0
+
+
+class MmtLog(InputFormat):
+    """The MMT's raw pointing log (module docstring): a ``CAT:``, ``RAA:`` or ``TAA:`` line
+    decides."""
+
+    name = "mmtlog"
+    help = "MMT mount raw pointing log (CAT:/RAA:/TAA: blocks)"
+
+    def sniff_line(self, line: str) -> int:
+        return SURE if line.startswith(("CAT:", "RAA:", "TAA:")) else 0
+
+    def read(self, path, setup="paper") -> PointingRun:
+        return read_mmt_log(path)

@@ -43,6 +43,7 @@ from pathlib import Path
 from isp_jax._textfile import read_user_text
 from isp_jax.errors import InputError
 from isp_jax.models.tpoint.harmonics import harmonic_term
+from isp_jax.models.tpoint.terms import lookup
 from isp_jax.outputs import atomic_write_text
 
 __all__ = ["TpointModel", "write_mod", "read_mod", "format_mod", "tpoint_sigmas"]
@@ -176,7 +177,6 @@ def _stats(words, path, line):
 def _is_record(line: str) -> bool:
     """``line`` is a ``T`` record or a term of a TPOINT model (a known term's name and a
     number), not a caption."""
-    from isp_jax.models.tpoint.terms import lookup
 
     words = line.split()
     if words[0].upper() in ("T", "S", "END") and (len(words) == 1 or words[1][:1].isdigit()):

@@ -43,11 +43,13 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
 from isp_jax._textfile import read_user_text
 from isp_jax.errors import InputError
+from isp_jax.io.format_base import LIKELY, SURE, InputFormat
 from isp_jax.models.tpoint.drift import hours_from_sidereal
 
 __all__ = [
@@ -101,6 +103,8 @@ class PointingRun:
             the site record's ``"temperature"`` and ``"pressure"``, the same for every star.
         unread_masked: the masked (``;``) lines that hold no observation (a value ``nan``,
             text): ``(file line, text)``, masked whatever they hold and not in the arrays.
+        format: the input format it was read in (``"tpoint"``, ``"mmtlog"``:
+            :data:`isp_jax.io.formats.INPUT_FORMATS`).
     """
 
     obs_az: np.ndarray
@@ -120,10 +124,22 @@ class PointingRun:
     rotator: np.ndarray | None = None
     covariates: dict = field(default_factory=dict)
     unread_masked: tuple[tuple[int, str], ...] = ()
+    format: str = "tpoint"
+    #: the Source protocol (:mod:`isp_jax.io.source`): stars observed on a mount
+    source_kind: ClassVar[str] = "run"
 
     @property
     def n_obs(self) -> int:
         return int(self.obs_az.shape[0])
+
+    def used_readouts(self, channels) -> np.ndarray:
+        """``(n_obs, len(channels))`` bool: both sky channels of every unmasked star."""
+        return np.repeat(~np.asarray(self.masked, bool)[:, None], len(channels), axis=1)
+
+    def describe(self) -> dict:
+        """The input's JSON (``fit.json``'s ``"input"``): format, counts and caption."""
+        return {"format": self.format, "n_poses": self.n_obs, "n_used": self.n_used,
+                "caption": self.caption}  # fmt: skip
 
     @property
     def n_used(self) -> int:
@@ -441,3 +457,36 @@ def read_tpoint(path: str | os.PathLike) -> PointingRun:
         if not _take_line(number, raw, state, path):
             break
     return _to_run(state, path)
+
+
+def _blank_separated_numbers(line: str) -> bool:
+    """``line`` is three or more numbers separated by blanks (no comma): a TPOINT record."""
+    words = line.split()
+    if "," in line or len(words) < 3:
+        return False
+    try:
+        [float(w) for w in words if w.isascii()]
+    except ValueError:
+        return False
+    return all(w.isascii() for w in words)
+
+
+class TpointRun(InputFormat):
+    """TPOINT's run format (module docstring): an option line (``: ALTAZ``) decides; its
+    ``!`` comments and records (blank-separated numbers, ``END``) make it likely."""
+
+    name = "tpoint"
+    help = "TPOINT run (ALTAZ or EQUAT)"
+
+    def sniff_line(self, line: str) -> int:
+        if line.startswith(":") and line[1:].strip()[:1].isalpha():
+            return SURE
+        # TPOINT's records without its caption or option lines: blank-separated numbers
+        # (an observation, the site) or END, never a comma; a stray "!" line alone does not
+        # make a grid a run (a grid header after it decides)
+        if line.startswith("!") or line.upper() == "END" or _blank_separated_numbers(line):
+            return LIKELY
+        return 0
+
+    def read(self, path, setup="paper") -> PointingRun:
+        return read_tpoint(path)

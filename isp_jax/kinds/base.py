@@ -25,12 +25,16 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import jax.numpy as jnp
 
 from isp_jax.errors import InputError
+from isp_jax.io.source import is_source
+from isp_jax.kinds.grid import as_float
+from isp_jax.models.setups import load_setup
 from isp_jax.runtime.caches import bounded_cache
+from isp_jax.runtime.compile_options import small_program_jit
 from isp_jax.units import ARCSEC, wrap_angle
 
 __all__ = ["FIXED_POINT_STEPS", "Term", "UNIT", "Forward", "Mount", "MOUNTS", "mount_of",
@@ -196,7 +200,7 @@ class ModelKind(abc.ABC):
     holds_run_terms: bool = False
 
     def run_problem(self, run, setup, free, sigma_arcsec: float, fixed=None):
-        """*kind*: the Problem of a pointing run (:func:`isp_jax.pointing.problem.run_problem`);
+        """*kind*: the Problem of a pointing run (:func:`isp_jax.kinds.run.run_problem`);
         ``fixed`` (name -> arcsec) only where :attr:`holds_run_terms`."""
         raise InputError(f"model {self.name!r} is not for a pointing run")
 
@@ -206,7 +210,6 @@ class ModelKind(abc.ABC):
 
     def design_setup(self, setup):
         """*kind*: the ``Setup`` its designs use for ``setup`` (None: :attr:`default_setup`)."""
-        from isp_jax.models.setups import load_setup
 
         return load_setup(self.default_setup if setup is None else setup)
 
@@ -230,15 +233,11 @@ class ModelKind(abc.ABC):
 
         What :func:`isp_jax.build.build_problem` returns for ``model=self.name``.
         """
-        from dataclasses import replace
-
-        from isp_jax.data import Grid
-        from isp_jax.io.tpoint_file import PointingRun
-        from isp_jax.kinds.grid import as_float
-
-        if isinstance(source, Grid):
+        if not is_source(source):
+            raise InputError(f"source must be a Grid or a PointingRun, got {type(source).__name__}")
+        if source.source_kind == "grid":
             problem = self.grid_problem(source, setup, free, fixed, sigma_arcsec)
-        elif isinstance(source, PointingRun):
+        else:
             if fixed and not self.holds_run_terms:
                 raise InputError(
                     f"fixed= is not supported for a pointing run's {self.name} model (a model "
@@ -257,8 +256,6 @@ class ModelKind(abc.ABC):
                     f"{name!r} does not apply (give setup={mount!r} or leave it out)"
                 )
             problem = self.run_problem(source, setup, free, sigma, fixed=fixed or None)
-        else:
-            raise InputError(f"source must be a Grid or a PointingRun, got {type(source).__name__}")
         # the plausibility verdict checks a stated sigma only (an argument or a grid's σ column)
         stated = sigma_arcsec is not None or bool(problem.meta.get("sigma_from_grid"))
         return replace(problem, meta={**problem.meta, "sigma_stated": stated})
@@ -293,8 +290,6 @@ class ModelKind(abc.ABC):
         """
         import jax
 
-        from isp_jax.runtime.compile_options import small_program_jit
-
         forward = self.forward(setup, tuple(free), tuple(n for n, _ in fixed), mount)
         values = [v for _, v in fixed]
 
@@ -321,7 +316,6 @@ class ModelKind(abc.ABC):
         ``[wrap(readout_az - az) ..., readout_el - el ...]`` arcsec, the ``channels`` given;
         the held terms' values are ``data["held"]`` (arcsec).
         """
-        from isp_jax.runtime.compile_options import small_program_jit
 
         forward = self.forward  # a bound method: the residuals' key names the kind
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 from isp_jax.errors import InputError
 from isp_jax.kinds import KINDS, get_kind
 from isp_jax.kinds.base import UNIT, Term
+from isp_jax.models.setups import SETUPS
 
 __all__ = ["Term", "UNIT", "MODELS", "catalog", "term", "term_names"]
 
@@ -36,8 +37,6 @@ def term_names(model: str, setup="paper") -> tuple[str, ...]:
 
 
 def _all_terms() -> dict[str, Term]:
-    from isp_jax.models.setups import SETUPS
-
     found: dict[str, Term] = {}
     groups = [k.catalog(s) for k in KINDS.values() for s in SETUPS.values()]
     for group in groups:

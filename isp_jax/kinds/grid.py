@@ -20,9 +20,15 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from isp_jax.data import Grid
 from isp_jax.errors import InputError
+from isp_jax.io.modfile import MAX_TERM_ARCSEC
+from isp_jax.models import chain
+from isp_jax.models.eta import eta
+from isp_jax.models.paper_model import AZ_SIGN
 from isp_jax.problem import Problem
 from isp_jax.runtime.caches import bounded_cache
+from isp_jax.runtime.compile_options import small_program_jit
 from isp_jax.units import ARCSEC
 
 __all__ = ["grid_problem", "as_names", "sigmas", "grid_data", "grid_commands", "grid_directions",
@@ -56,7 +62,6 @@ def check_known(names, valid, what: str, model: str) -> None:
 
 def fixed_values(fixed, valid, model) -> dict[str, float]:
     """``fixed`` (name -> arcsec) checked: known names, finite angles within bounds."""
-    from isp_jax.io.modfile import MAX_TERM_ARCSEC
 
     if fixed is None:
         return {}
@@ -171,15 +176,12 @@ def grid_data(grid, channels, sigma, held_values, commands) -> dict:
 @bounded_cache(1)
 def _eta_program():
     """η (eq. 34) as one small compiled program (instead of five eager operations)."""
-    from isp_jax.models.eta import eta
-    from isp_jax.runtime.compile_options import small_program_jit
 
     return small_program_jit(eta)
 
 
 def _eta_rows(grid, channels) -> np.ndarray | None:
     """The η prediction (eq. 34) of each residual for a counter-rotated paper-setup grid."""
-    from isp_jax.models.paper_model import AZ_SIGN
 
     cmd = grid.commands
     if set(cmd) != set(PAPER_MODEL_COMMANDS):
@@ -274,8 +276,6 @@ def grid_problem(
 
 def grid_template(kind, setup, free, noise_arcsec: float, first, second) -> Problem:
     """The Problem of candidate poses ``(first, second)`` (rad): readouts the ideal ones."""
-    from isp_jax.data import Grid
-    from isp_jax.models import chain
 
     az, el = (np.asarray(x) for x in chain.readout(setup, {}, setup.pose_commands(first, second)))
     grid = Grid.from_poses(setup, first, second, readout_az=az, readout_el=el, source="design")

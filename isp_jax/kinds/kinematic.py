@@ -6,8 +6,8 @@ setup is the mount's (``altaz`` or ``equat``, :data:`MOUNT_MODELS`), read at the
 encoder angles; the TPOINT terms that are no rigid rotation (``TF``, ``TX``, ...) may be
 freed beside the chain terms and are added at the pointed position, as TPOINT does (the
 forward model's ``offset``, :mod:`isp_jax.kinds.base`). Each mount's first-order mapping
-to TPOINT's names is :mod:`isp_jax.pointing.altaz_kinematic` and
-:mod:`isp_jax.pointing.equat_kinematic`.
+to TPOINT's names is :mod:`isp_jax.kinds.mounts.altaz` and
+:mod:`isp_jax.kinds.mounts.equat`.
 
 Default free set of a grid: the platform's own errors and the readout zeros, in this
 order of preference: ``ac_zero_az, ac_zero_el``, then the zero offset of each platform
@@ -44,7 +44,24 @@ from collections.abc import Sequence
 import numpy as np
 
 from isp_jax.errors import InputError
+from isp_jax.information.identifiability import DroppedTerm, dropped_terms, select_independent
+from isp_jax.information.jacobian import jacobian_fn
 from isp_jax.kinds.base import UNIT, Forward, ModelKind, Term, mount_of
+from isp_jax.kinds.grid import (
+    grid_commands,
+    grid_data,
+    grid_design_data,
+    grid_directions,
+    grid_problem,
+    grid_template,
+    sigmas,
+)
+from isp_jax.kinds.mounts import altaz, equat
+from isp_jax.kinds.run import run_problem
+from isp_jax.models.chain import error_names, error_terms, readout
+from isp_jax.models.setups import load_setup
+from isp_jax.models.tpoint.terms import lookup
+from isp_jax.runtime.kept import kept_value
 from isp_jax.units import ARCSEC
 
 __all__ = [
@@ -68,14 +85,11 @@ MOUNT_MODELS = ("altaz", "equat")
 def mount_model(mount: str):
     """The module of ``mount``'s kinematic model: its ``SETUP``, ``DEFAULT_FREE``,
     ``LINEAR_TERMS`` and first-order TPOINT mapping (``TPOINT_FROM_CHAIN``, ``to_tpoint``)."""
-    from isp_jax.pointing import altaz_kinematic, equat_kinematic
-
-    return {"altaz": altaz_kinematic, "equat": equat_kinematic}[mount]
+    return {"altaz": altaz, "equat": equat}[mount]
 
 
 def kinematic_candidates(setup) -> tuple[str, ...]:
     """The default free candidates of a kinematic setup, in order of preference."""
-    from isp_jax.models.setups import load_setup
 
     setup = load_setup(setup)
     joints = setup.joints[setup.mount_after or 0 :]
@@ -90,7 +104,6 @@ def check_free(
     free: Sequence[str] | None, setup: str, default: tuple[str, ...], linear: tuple[str, ...]
 ) -> tuple[str, ...]:
     """The free set: chain error names of ``setup`` and ``linear`` term names, distinct."""
-    from isp_jax.models.chain import error_names
 
     names = default if free is None else tuple(free)
     valid = error_names(setup) + linear
@@ -110,8 +123,6 @@ def _strip_rad(meaning: str) -> str:
 def _zero_jacobian(residual_fn, n_free: int, data) -> np.ndarray:
     import jax
 
-    from isp_jax.information.jacobian import jacobian_fn
-
     with jax.enable_x64(True):
         ones = np.ones(np.shape(data["mask"]), dtype=np.float64)  # numpy in: fitting.single
         return np.asarray(jacobian_fn(residual_fn)(np.zeros(n_free), data, ones))
@@ -126,17 +137,12 @@ class KinematicKind(ModelKind):
     jit_residuals = True
 
     def catalog(self, setup=None) -> tuple:
-        from isp_jax.models.chain import error_terms
-
         return tuple(
             Term(name, UNIT, _strip_rad(meaning), role, (self.name,))
             for name, (meaning, role) in error_terms("paper" if setup is None else setup).items()
         )
 
     def forward(self, setup, free: tuple, held: tuple, mount: str = "altaz") -> Forward:
-        from isp_jax.models.chain import error_names, readout
-        from isp_jax.models.tpoint.terms import lookup
-
         chain_names = set(error_names(setup))
         names, n_free = (*free, *held), len(free)
         rigid = [k for k, n in enumerate(names) if n in chain_names]
@@ -170,17 +176,8 @@ class KinematicKind(ModelKind):
         separate, each a :class:`isp_jax.information.identifiability.DroppedTerm` naming the
         combination and what each kept term absorbs (``Problem.meta["dropped_terms"]``):
         the verdict judges whether they can bias the kept terms."""
-        from isp_jax.data import Grid
-        from isp_jax.information.identifiability import (
-            DroppedTerm,
-            dropped_terms,
-            select_independent,
-        )
-        from isp_jax.kinds.grid import grid_commands, grid_data, grid_directions, sigmas
-        from isp_jax.models.setups import load_setup
-        from isp_jax.runtime.kept import kept_value
 
-        if not isinstance(source, Grid):
+        if source.source_kind == "run":
             return mount_model(mount_of(source).name).DEFAULT_FREE, ()
         grid = source
         setup = load_setup(setup)
@@ -212,9 +209,6 @@ class KinematicKind(ModelKind):
         return tuple(choice["kept"]), tuple(dropped)
 
     def grid_problem(self, grid, setup, free, fixed, sigma_arcsec):
-        from isp_jax.kinds.grid import grid_problem
-        from isp_jax.models.setups import load_setup
-
         setup = load_setup("paper" if setup is None else setup)
         return grid_problem(
             self, grid, setup, free, fixed, sigma_arcsec,
@@ -235,11 +229,9 @@ class KinematicKind(ModelKind):
         return mount_model(name) if name in MOUNT_MODELS else None
 
     def calibration_problem(self, calibration, source):
-        from isp_jax.data import Grid
-
         sigma = calibration.statistics.get("sigma_arcsec")
         held = {k: v for k, v in calibration.fixed.items() if v}
-        if isinstance(source, Grid):
+        if source.source_kind == "grid":
             fixed = {k: v for k, v in held.items() if k not in calibration.names}
             return self.problem(source, calibration.setup, calibration.names, fixed, sigma)
         if held:
@@ -250,20 +242,14 @@ class KinematicKind(ModelKind):
     # ------------------------------------------------------------------ designs
 
     def design_template(self, setup, free, noise_arcsec, first, second):
-        from isp_jax.kinds.grid import grid_template
-
         return grid_template(self, setup, free, noise_arcsec, first, second)
 
     def design_data(self, problem, setup, channels, first, second) -> dict:
-        from isp_jax.kinds.grid import grid_design_data
-
         return grid_design_data(problem, setup, channels, first, second)
 
     def unknown_terms(self, names, setup=None, mount: str = "altaz") -> tuple[list, tuple]:
         """The setup's chain terms, and TPOINT terms added to the chain (as pointing runs
         use them)."""
-        from isp_jax.models.chain import error_names
-        from isp_jax.models.tpoint.terms import lookup
 
         valid = error_names(setup)
         unknown = []
@@ -287,8 +273,6 @@ def mount_problem(run, mount: str, free, sigma_arcsec: float = 1.0):
     default the mount's ``DEFAULT_FREE``. Residuals and masks as in
     :func:`isp_jax.kinds.tpoint.tpoint_problem` (on sky, arcsec).
     """
-    from isp_jax.models.setups import load_setup
-    from isp_jax.pointing.problem import run_problem
 
     model = mount_model(mount)
     names = check_free(free, model.SETUP, model.DEFAULT_FREE, model.LINEAR_TERMS)
@@ -315,7 +299,7 @@ def altaz_kinematic_problem(run, free: Sequence[str] | None = None, *, sigma_arc
 
     ``free``: chain error names (:func:`isp_jax.models.chain.error_names` of ``"altaz"``)
     and optionally ``"TF"``, ``"TX"``; default
-    :data:`isp_jax.pointing.altaz_kinematic.DEFAULT_FREE`.
+    :data:`isp_jax.kinds.mounts.altaz.DEFAULT_FREE`.
     """
     return mount_problem(run, "altaz", free, sigma_arcsec)
 
@@ -324,7 +308,7 @@ def equat_kinematic_problem(run, free: Sequence[str] | None = None, *, sigma_arc
     """The ``kinematic`` Problem (setup ``"equat"``) of an equatorial pointing run.
 
     ``free``: chain error names of ``"equat"`` and optionally
-    :data:`isp_jax.pointing.equat_kinematic.LINEAR_TERMS`; default its ``DEFAULT_FREE``.
+    :data:`isp_jax.kinds.mounts.equat.LINEAR_TERMS`; default its ``DEFAULT_FREE``.
     Residuals: hour-angle offsets times ``cos D``, then declination offsets (arcsec).
     """
     if not mount_of(run).equatorial:

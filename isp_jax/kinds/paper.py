@@ -13,6 +13,9 @@ from __future__ import annotations
 
 from isp_jax.errors import InputError
 from isp_jax.kinds.base import UNIT, Forward, ModelKind, Term
+from isp_jax.kinds.grid import grid_design_data, grid_problem, grid_template
+from isp_jax.models.paper_model import PAPER_TERM_CHANNEL, PAPER_TERMS, predict_az, predict_el
+from isp_jax.models.setups import load_setup
 from isp_jax.units import ARCSEC
 
 __all__ = ["PaperKind", "KIND", "PAPER_AZ_TERMS"]
@@ -35,16 +38,12 @@ class PaperKind(ModelKind):
     )
 
     def catalog(self, setup=None) -> tuple:
-        from isp_jax.models.paper_model import PAPER_TERMS
-
         return tuple(
             Term(name, UNIT, meaning, equation, (self.name,))
             for name, (meaning, equation) in PAPER_TERMS.items()
         )
 
     def forward(self, setup, free: tuple, held: tuple, mount: str = "altaz") -> Forward:
-        from isp_jax.models.paper_model import predict_az, predict_el
-
         def base(theta, held_values, commands):
             terms = {n: theta[i] * ARCSEC for i, n in enumerate(free)}
             terms |= {n: held_values[i] * ARCSEC for i, n in enumerate(held)}
@@ -57,7 +56,6 @@ class PaperKind(ModelKind):
 
     def paper_setup(self, setup=None):
         """The paper setup; InputError for any other."""
-        from isp_jax.models.setups import load_setup
 
         found = load_setup(SETUP if setup is None else setup)
         if found.name != SETUP:
@@ -68,9 +66,6 @@ class PaperKind(ModelKind):
         return PAPER_AZ_TERMS if "az" in grid.channels else ("el_zero",)
 
     def grid_problem(self, grid, setup, free, fixed, sigma_arcsec):
-        from isp_jax.kinds.grid import grid_problem
-        from isp_jax.models.setups import load_setup
-
         def channels(free, fixed):
             return _channels(grid, free, fixed)
 
@@ -80,9 +75,7 @@ class PaperKind(ModelKind):
         )  # fmt: skip
 
     def calibration_problem(self, calibration, source):
-        from isp_jax.data import Grid
-
-        if not isinstance(source, Grid):
+        if source.source_kind != "grid":
             raise InputError("a paper-model calibration applies to grids, not to pointing runs")
         # terms held at 0 change nothing, except that a held term brings its channel in:
         # keep exactly the channels the model was fitted on
@@ -97,19 +90,13 @@ class PaperKind(ModelKind):
         return self.paper_setup(setup)
 
     def design_template(self, setup, free, noise_arcsec, first, second):
-        from isp_jax.kinds.grid import grid_template
-
         return grid_template(self, setup, free, noise_arcsec, first, second)
 
     def design_data(self, problem, setup, channels, first, second) -> dict:
-        from isp_jax.kinds.grid import grid_design_data
-
         return grid_design_data(problem, setup, channels, first, second)
 
 
 def _channels(grid, free, fixed) -> tuple[str, ...]:
-    from isp_jax.models.paper_model import PAPER_TERM_CHANNEL
-
     wanted = {PAPER_TERM_CHANNEL[n] for n in (*free, *fixed)}
     missing = sorted(wanted - set(grid.channels))
     if missing:

@@ -17,7 +17,12 @@ from collections.abc import Sequence
 import numpy as np
 
 from isp_jax.errors import InputError
+from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.kinds.base import MOUNTS, UNIT, Forward, ModelKind, Term, mount_of
+from isp_jax.kinds.run import run_problem, term_columns
+from isp_jax.models.setups import load_setup
+from isp_jax.models.tpoint.drift import split_drift
+from isp_jax.models.tpoint.terms import MOUNT_TERMS, corrections, parse_terms, split_fixed
 
 __all__ = ["TpointKind", "KIND", "tpoint_problem"]
 
@@ -35,7 +40,6 @@ class TpointKind(ModelKind):
 
     def catalog(self, setup=None) -> tuple:
         """The standard terms of the mount named by ``setup`` (alt-az for any other)."""
-        from isp_jax.models.tpoint.terms import MOUNT_TERMS
 
         name = getattr(setup, "name", setup)
         table = MOUNT_TERMS[name if name in MOUNTS else self.default_setup]
@@ -55,8 +59,6 @@ class TpointKind(ModelKind):
 
     def forward(self, setup, free: tuple, held: tuple, mount: str = "altaz") -> Forward:
         import jax.numpy as jnp
-
-        from isp_jax.models.tpoint.terms import corrections
 
         names = (*free, *held)
         first, second = mount_of(mount).commands
@@ -79,24 +81,18 @@ class TpointKind(ModelKind):
         return jnp.broadcast_arrays(jnp.asarray(commands[first]), jnp.asarray(commands[second]))
 
     def default_free(self, source, setup=None, fixed=None, sigma_arcsec=None) -> tuple:
-        from isp_jax.models.tpoint.terms import parse_terms
-
         return parse_terms(None, mount_of(source).name)
 
     holds_run_terms = True
 
     def run_problem(self, run, setup, free, sigma_arcsec: float, fixed=None):
         if fixed and free is None:  # the default terms, less those held
-            from isp_jax.models.tpoint.terms import parse_terms
-
             held = {k.strip().upper() for k in fixed}
             free = [n for n in parse_terms(None, mount_of(run).name) if n not in held]
         return tpoint_problem(run, free, sigma_arcsec=sigma_arcsec, fixed=fixed)
 
     def calibration_problem(self, calibration, source):
-        from isp_jax.data import Grid
-
-        if isinstance(source, Grid):
+        if source.source_kind == "grid":
             raise InputError("a TPOINT model applies to pointing runs, not to grids")
         sigma = calibration.statistics.get("sigma_arcsec")
         sigma = float(sigma) if isinstance(sigma, int | float) else None
@@ -105,8 +101,6 @@ class TpointKind(ModelKind):
         )
 
     def design_setup(self, setup):
-        from isp_jax.models.setups import load_setup
-
         found = load_setup(self.default_setup if setup in (None, "paper") else setup)
         if found.name != self.default_setup:
             raise InputError(
@@ -115,8 +109,6 @@ class TpointKind(ModelKind):
         return found
 
     def design_template(self, setup, free, noise_arcsec, first, second):
-        from isp_jax.io.tpoint_file import PointingRun
-
         run = PointingRun(first, second, first, second, np.zeros(first.shape, dtype=bool))
         return self.problem(run, setup, free, None, noise_arcsec)
 
@@ -128,8 +120,6 @@ class TpointKind(ModelKind):
         return data
 
     def unknown_terms(self, names, setup=None, mount: str = "altaz") -> tuple[list, tuple]:
-        from isp_jax.models.tpoint.terms import parse_terms
-
         parse_terms(list(names), mount)  # InputError naming the unknown ones and the valid
         return [], ()
 
@@ -154,12 +144,9 @@ def tpoint_problem(
     observations have mask 0 in both channels. ``sigma_arcsec`` is the per-coordinate
     noise assumed for both (the fit scales standard errors by the residual variance,
     so it sets only weights). ``prior_rows``: terms a prior will constrain
-    (:func:`isp_jax.pointing.problem.run_problem`).
+    (:func:`isp_jax.kinds.run.run_problem`).
     """
     import jax.numpy as jnp
-
-    from isp_jax.models.tpoint.terms import parse_terms, split_fixed
-    from isp_jax.pointing.problem import run_problem
 
     mount = mount_of(run)
     free, held = split_fixed(terms) if terms is not None else (None, ())
@@ -196,14 +183,11 @@ def _drift_residual_fn(run, names, held, mount: str):
     terms' columns or None.
 
     Drift terms ``NAME:COVARIATE`` (:mod:`isp_jax.models.tpoint.drift`) are linear in their
-    rates: their on-sky columns at every star (:func:`isp_jax.pointing.problem.term_columns`)
+    rates: their on-sky columns at every star (:func:`isp_jax.kinds.run.term_columns`)
     go into ``data["drift"]``, and the residuals of the other terms lose ``columns @ rates``
     (the free rates, then the held ones of ``data["held"]``).
     """
     import jax.numpy as jnp
-
-    from isp_jax.models.tpoint.drift import split_drift
-    from isp_jax.pointing.problem import term_columns
 
     def split(seq):
         drift = [k for k, n in enumerate(seq) if split_drift(n) is not None]

@@ -5,8 +5,8 @@ instead of an autocollimator. Azimuth is counted from North through East here
 (clockwise seen from above); TPOINT files count it from South through East and
 are converted once, on reading (``A_N = 180 deg - A_S``, :mod:`isp_jax.io.tpoint_file`).
 
-:mod:`~isp_jax.pointing.problem` (``run_problem``: the residual layout of a run),
-:mod:`~isp_jax.pointing.altaz_kinematic` and :mod:`~isp_jax.pointing.equat_kinematic`
+:mod:`~isp_jax.kinds.run` (``run_problem``: the residual layout of a run),
+:mod:`~isp_jax.kinds.mounts.altaz` and :mod:`~isp_jax.kinds.mounts.equat`
 (the mounts' kinematic models and their TPOINT mappings), :mod:`~isp_jax.pointing.refresh`
 (``refresh_problem``: a model refreshed on a new night), :mod:`~isp_jax.pointing.offsets`
 (a constant offset between a model and a run) and :mod:`~isp_jax.pointing.sky_stats`.
@@ -26,10 +26,10 @@ from isp_jax._lazy import lazy_exports
 # public name -> module that defines it
 _LAZY = {
     "tpoint_problem": "isp_jax.kinds.tpoint",
-    "run_problem": "isp_jax.pointing.problem",
+    "run_problem": "isp_jax.kinds.run",
     "refresh_problem": "isp_jax.pointing.refresh",
     "altaz_kinematic_problem": "isp_jax.kinds.kinematic",
-    "to_tpoint": "isp_jax.pointing.altaz_kinematic",
+    "to_tpoint": "isp_jax.kinds.mounts.altaz",
     "equat_kinematic_problem": "isp_jax.kinds.kinematic",
     "sky_stats": "isp_jax.pointing.sky_stats",
 }

@@ -37,7 +37,7 @@ import numpy as np
 
 from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun
-from isp_jax.kinds import KINDS
+from isp_jax.kinds import KINDS, mount_of
 from isp_jax.kinds.tpoint import tpoint_problem
 from isp_jax.models.tpoint.terms import parse_terms
 
@@ -103,7 +103,6 @@ def sky_coverage(run) -> dict:
     lo, hi = (float(np.degrees(el.min())), float(np.degrees(el.max()))) if el.size else (0, 0)
     band = np.sin(np.radians(hi)) - np.sin(np.radians(lo))
     fraction = float(min(1.0, np.radians(width) * band / (2 * np.pi)))
-    from isp_jax.kinds import mount_of
 
     equat = mount_of(run).equatorial
     first, second = ("hour angle", "declination") if equat else ("azimuth", "elevation")

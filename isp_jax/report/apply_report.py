@@ -25,13 +25,12 @@ BEFORE_TITLE = "readout minus the ideal gimbal (no correction)"
 
 
 def _figures(evaluation, source, stage: Path) -> dict[str, str]:
-    from isp_jax.data import Grid
     from isp_jax.kinds import mount_of
     from isp_jax.report.plot_common import command_label
     from isp_jax.report.plot_grid import plot_residual_maps
 
     table = evaluation.table
-    if isinstance(source, Grid):
+    if source.source_kind == "grid":
         first, second = list(source.commands)[:2]
         x, y = np.degrees(source.commands[first]), np.degrees(source.commands[second])
         after = {c: table[f"residual_{c}_arcsec"] for c in ("az", "el")

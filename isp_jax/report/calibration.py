@@ -18,9 +18,7 @@ __all__ = ["calibration_outputs", "model_outputs"]
 
 
 def _measured(model, source):
-    from isp_jax.data import Grid
-
-    if isinstance(source, Grid):
+    if source.source_kind == "grid":
         names = model.setup.envelope if model.setup is not None else ()
         if all(n in source.commands for n in names) and names:
             return tuple(np.degrees(source.commands[n]) for n in names)
@@ -45,10 +43,9 @@ def model_outputs(model, source, out_dir) -> tuple[dict[str, str], list[str], di
         note = ("No envelope figure: the fit did not determine the covariance of its free "
                 "terms, so the predicted error has no band.")  # fmt: skip
         return {}, ["## Envelope after compensation", "", note, ""], extra
-    from isp_jax.data import Grid
 
     measured = _measured(model, source)
-    grid = isinstance(source, Grid) and measured is not None
+    grid = source.source_kind == "grid" and measured is not None
     env = envelope_map(model, limits=around(model, *measured) if grid else None)
     setup = model.setup.name if model.setup is not None else None
     render_envelope(env, out_dir / "envelope.png", measured=measured, setup=setup)  # waited for

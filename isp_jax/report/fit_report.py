@@ -481,15 +481,8 @@ def input_provenance(source, *, embedded_example: bool = False, truth: dict | No
 
     ``truth`` (fit.json's ``truth`` block: ``source``, ``truth_arcsec``) names the truth the
     report compares with; the embedded example's is its truth file by default."""
-    from isp_jax.data import Grid
 
-    if isinstance(source, Grid):
-        info = {"format": "grid", "n_poses": source.n_poses, "n_used": source.n_used}
-    else:
-        n_used = int(np.sum(~np.asarray(source.masked)))
-        info = {"format": "tpoint", "n_poses": int(np.size(source.masked)), "n_used": n_used,
-                "caption": source.caption}  # fmt: skip
-    info = {"path": str(source.source), **info, "comments": list(source.comments)}
+    info = {"path": str(source.source), **source.describe(), "comments": list(source.comments)}
     info["embedded_example"] = bool(embedded_example)
     if embedded_example:
         from isp_jax.data import example_truth_path
@@ -528,11 +521,10 @@ def write_fit_outputs(
 
 
 def _write_fit_outputs(stage, result, source, provenance, meanings, truth=None) -> None:
-    from isp_jax.data import Grid
     from isp_jax.report.calibration import calibration_outputs
 
     # the figures first: the worker draws them while fit.json and the envelope are made
-    if isinstance(source, Grid):
+    if source.source_kind == "grid":
         figure_files, extra, sky = grid_figures(result, source, stage), [], {}
     else:
         figure_files, extra, sky = pointing_outputs(result, source, stage)

@@ -67,9 +67,9 @@ from isp_jax._progress import progress
 from isp_jax.errors import InputError
 from isp_jax.fitting.registry import SCORES
 from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.kinds.run import term_columns
 from isp_jax.models.tpoint.harmonics import harmonic_names
 from isp_jax.models.tpoint.terms import STANDARD_TERMS, lookup
-from isp_jax.pointing.problem import term_columns
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.units import ARCSEC
 

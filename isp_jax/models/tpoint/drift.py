@@ -68,7 +68,7 @@ def drift_term(name: str, term: TpointTerm) -> TpointTerm:
 
     Its ``basis`` at bare positions (``predict``, ``correct``, ``export``, the envelope of
     a fit) is zero: there a model is taken at the run's mean covariate, where a drift
-    contributes nothing. On a run, :func:`isp_jax.pointing.problem.term_columns` and the
+    contributes nothing. On a run, :func:`isp_jax.kinds.run.term_columns` and the
     ``tpoint`` problem evaluate it with the run's covariates.
     """
     base, covariate = split_drift(name)

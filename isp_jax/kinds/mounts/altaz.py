@@ -38,7 +38,7 @@ TPOINT does. The exact and the linear models differ at second order in the
 terms: on the MMT run by about (IA in rad) x (other terms), i.e. of order
 0.01 arcsec in the fitted values (measured in the tests).
 
-The problem of a run (:func:`isp_jax.pointing.altaz_kinematic_problem`) is built by
+The problem of a run (:func:`isp_jax.kinds.mounts.altaz_problem`) is built by
 the kinematic kind, :mod:`isp_jax.kinds.kinematic`, from this module's data.
 """
 

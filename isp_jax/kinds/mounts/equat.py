@@ -39,7 +39,7 @@ centring terms HCES, HCEC, DCES, DCEC: :data:`LINEAR_TERMS`) may be freed by
 name beside the chain terms and are added to (H, D) at the observed position,
 with the run's latitude, as TPOINT does.
 
-The problem of a run (:func:`isp_jax.pointing.equat_kinematic_problem`) is built by
+The problem of a run (:func:`isp_jax.kinds.mounts.equat_problem`) is built by
 the kinematic kind, :mod:`isp_jax.kinds.kinematic`, from this module's data.
 """
 
