@@ -206,3 +206,15 @@ def test_no_test_module_imports_another():
                 f"{path.name}: {n}" for n in names if n.split(".")[-1].startswith("test_")
             ]
     assert not offenders, offenders
+
+
+def test_the_kinds_do_not_import_the_pointing_problems():
+    """The mounts' chains are the kinematic kind's data (``kinds/mounts/``) and a run's
+    residual layout is ``kinds/run.py``: ``pointing/`` builds on the kinds, not the reverse."""
+    inside = {m: deps for m, deps in GRAPH.items() if m.startswith("isp_jax.kinds")}
+    upward = sorted((m, d) for m, deps in inside.items() for d in deps
+                    if d.startswith("isp_jax.pointing"))  # fmt: skip
+    assert not upward, upward
+    assert {"isp_jax.kinds.mounts.altaz", "isp_jax.kinds.mounts.equat", "isp_jax.kinds.run"} <= set(
+        GRAPH
+    )
