@@ -73,6 +73,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
+
 from isp_jax._version import __version__
 from isp_jax.errors import InputError
 
@@ -246,15 +248,29 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         results_written.set(str(path))
 
 
+def json_number(x: Any) -> Any:
+    """One number for JSON, the one NaN-to-null rule of every output file ("a number that
+    does not exist is null"): ``None``, NaN and infinities -> ``None``; booleans and
+    integers (numpy's too) stay what they are; other numbers -> a finite Python float."""
+    if x is None:
+        return None
+    if isinstance(x, bool | np.bool_):
+        return bool(x)
+    if isinstance(x, int | np.integer):
+        return int(x)
+    value = float(x)
+    return value if math.isfinite(value) else None
+
+
 def strict_json(obj: Any) -> Any:
-    """``obj`` with every non-finite float (NaN, inf) replaced by ``None``: the JSON contract
-    of every output file ("a number that does not exist is null")."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
+    """``obj`` made strict JSON: every number through :func:`json_number` (non-finite ones
+    ``None``, numpy scalars Python ones), dict keys strings, tuples and arrays lists."""
     if isinstance(obj, dict):
-        return {k: strict_json(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
+        return {str(k): strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple | np.ndarray):
         return [strict_json(v) for v in obj]
+    if isinstance(obj, bool | int | float | np.number | np.bool_):
+        return json_number(obj)
     return obj
 
 

@@ -34,6 +34,7 @@ from pathlib import Path
 
 from isp_jax.errors import InputError
 from isp_jax.io.source import is_source
+from isp_jax.outputs import strict_json
 
 __all__ = [
     "calibrate",
@@ -600,8 +601,7 @@ def _fit_json(result, source, embedded: bool, truth: dict | None) -> dict:
         from isp_jax.pointing.sky_stats import sky_stats
 
         stats = sky_stats(result.problem, result.value)
-        fit_json |= {k: (v if isinstance(v, int) or math.isfinite(v) else None)
-                     for k, v in stats.items()}  # fmt: skip
+        fit_json |= strict_json(stats)
         fit_json |= result.problem.meta.get("selection") or {}
         if result.problem.meta.get("rejected"):
             fit_json["rejected"] = result.problem.meta["rejected"]

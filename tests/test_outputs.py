@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 
 from isp_jax.errors import InputError
@@ -17,9 +18,11 @@ from isp_jax.outputs import (
     MANIFEST,
     atomic_write_text,
     check_output_dir,
+    json_number,
     recover,
     sibling,
     staged_output_dir,
+    strict_json,
 )
 
 
@@ -166,3 +169,30 @@ def test_command_comes_from_the_cli_context(tmp_path):
     finally:
         current_command.reset(token)
     assert json.loads((tmp_path / "r" / MANIFEST).read_text())["command"] == "design"
+
+
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [
+        (None, None),
+        (float("nan"), None),
+        (float("-inf"), None),
+        (1.5, 1.5),
+        (3, 3),
+        (True, True),
+        (np.float32(0.25), 0.25),
+        (np.int64(7), 7),
+        (np.bool_(False), False),
+        (np.float64("nan"), None),
+    ],
+)
+def test_json_number_is_the_one_nan_to_null_rule(value, expected):
+    got = json_number(value)
+    assert got == expected and type(got) is type(expected)
+
+
+def test_strict_json_makes_any_result_dict_strict_json():
+    obj = {1: np.array([1.0, np.nan]), "t": (np.int32(2), float("inf")), "s": "x", "b": np.True_}
+    clean = strict_json(obj)
+    assert clean == {"1": [1.0, None], "t": [2, None], "s": "x", "b": True}
+    assert json.loads(json.dumps(clean, allow_nan=False)) == clean

@@ -79,11 +79,6 @@ def _components(x: Array, n: int) -> tuple:
     return tuple(x[..., i] for i in range(n))
 
 
-def _cross(a: Array, b: Array) -> Array:
-    """``a x b`` over the last axis (:func:`cross_parts` per component)."""
-    return jnp.stack(cross_parts(_components(a, 3), _components(b, 3)), axis=-1)
-
-
 def qmul(p: ArrayLike, q: ArrayLike) -> Array:
     """Hamilton product ``p q`` (eq. 3): ``p0 q0 - p.q + p0 q + q0 p + p x q``
     (:func:`qmul_parts` per component)."""

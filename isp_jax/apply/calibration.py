@@ -23,6 +23,7 @@ from isp_jax.apply.extent import ENVELOPE_KEY, measured_envelope
 from isp_jax.apply.noise import noise_of_fit, noise_of_posterior
 from isp_jax.errors import InputError
 from isp_jax.kinds import KINDS, get_kind
+from isp_jax.outputs import json_number
 
 __all__ = ["Calibration", "MODEL_KINDS", "MAX_DRAWS"]
 
@@ -178,7 +179,7 @@ class Calibration:
             sigma = float(np.max(np.asarray(problem.sigma)))
         statistics = {
             "converged": bool(result.converged),
-            "residual_variance": _finite(result.residual_variance),
+            "residual_variance": json_number(result.residual_variance),
             "dof": int(result.dof),
             "n_used": int(problem.n_used),
             "sigma_arcsec": sigma,
@@ -250,7 +251,3 @@ class Calibration:
             for row in self._rows()
         )
         return f"<p>{html.escape(self._title())}</p><table>{head}{body}</table>"
-
-
-def _finite(x):
-    return float(x) if x is not None and np.isfinite(x) else None

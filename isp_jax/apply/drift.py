@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from isp_jax.apply.calibration import Calibration
+from isp_jax.outputs import json_number
 
 __all__ = ["Drift", "compare", "LEVEL", "Z_FLAG", "VERDICTS"]
 
@@ -64,9 +65,7 @@ class Drift:
     flagged: tuple[str, ...]
 
     def to_json(self) -> dict:
-        def num(x):
-            return float(x) if x is not None and np.isfinite(x) else None
-
+        num = json_number
         return {
             "verdict": self.verdict, "reason": self.reason, "level": LEVEL,
             "chi2": num(self.chi2), "dof": int(self.dof), "p_value": num(self.p_value),

@@ -46,28 +46,13 @@ from isp_jax.kinds import MOUNTS, get_kind
 from isp_jax.models.setups import setup_from_dict
 from isp_jax.models.tpoint.drift import term_unit
 from isp_jax.models.tpoint.terms import lookup, parse_terms
-from isp_jax.outputs import atomic_write_json
+from isp_jax.outputs import atomic_write_json, strict_json
 
 __all__ = ["FORMAT", "VERSION", "MAX_TERM_ARCSEC", "model_to_json", "fields_from_json",
            "fields_from_mod", "write_model", "read_model_fields", "check_covariance",
            "check_term_value", "check_term_names"]  # fmt: skip
 
 FORMAT, VERSION = "isp_jax.model", 1
-
-
-def _clean(obj):
-    """JSON-safe: non-finite floats become ``None``; numpy scalars become Python ones."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple | np.ndarray):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, bool | np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
 
 
 def model_to_json(model: Calibration) -> dict:
@@ -91,7 +76,7 @@ def model_to_json(model: Calibration) -> dict:
         "isp_jax_version": __version__,
         "written": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     } | dict(model.provenance)
-    return _clean({
+    return strict_json({
         "format": FORMAT, "version": VERSION, "kind": model.kind,
         "setup": None if model.setup is None else model.setup.to_dict(),
         "mount": model.mount, "latitude_deg": math.degrees(model.latitude_rad),

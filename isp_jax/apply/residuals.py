@@ -33,7 +33,7 @@ import numpy as np
 
 from isp_jax.apply.calibration import Calibration
 from isp_jax.kinds import mount_of
-from isp_jax.outputs import atomic_write_text
+from isp_jax.outputs import atomic_write_text, strict_json
 from isp_jax.units import ARCSEC_PER_DEG
 
 __all__ = ["residual_table", "write_residuals", "problem_for", "evaluate", "Evaluation"]
@@ -165,8 +165,7 @@ def evaluate(model: Calibration, source) -> Evaluation:
         from isp_jax.pointing.sky_stats import sky_stats
 
         sky = sky_stats(problem, model.values)
-        stats |= {k: (v if isinstance(v, int) else (v if np.isfinite(v) else None))
-                  for k, v in sky.items()}  # fmt: skip
+        stats |= strict_json(sky)
         stats["constant_offset"] = constant_offset(problem, model.values)
     rows = residual_table(problem, model.values, source)
     return Evaluation(problem, residuals, rows, stats)

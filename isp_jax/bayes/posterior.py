@@ -15,6 +15,7 @@ from isp_jax.bayes.diagnostics import Diagnostics
 from isp_jax.bayes.logpost import channel_index
 from isp_jax.bayes.priors import Normal, Prior, Uniform
 from isp_jax.bayes.shape import QUANTILES, ShapeCheck, shape_checks
+from isp_jax.outputs import strict_json
 from isp_jax.problem import Problem
 
 __all__ = ["Posterior", "prior_sd"]
@@ -27,19 +28,6 @@ def prior_sd(prior: Prior) -> float:
     if isinstance(prior, Uniform):
         return (prior.upper - prior.lower) / math.sqrt(12.0)
     return math.inf
-
-
-def _clean(obj):
-    """JSON-safe: non-finite floats become ``None`` (the JSON writer refuses NaN)."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float | np.floating):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,7 +153,7 @@ class Posterior:
             params[name] = {k: row[k] for k in order} | {
                 k: row[k] for k in ("mean", "sd", "laplace_stderr", "prior")
             }
-        return _clean(
+        return strict_json(
             {
                 "parameters": params,
                 "diagnostics": self.diagnostics.to_json(),

@@ -39,6 +39,7 @@ from isp_jax.design.model import DesignModel, Envelope, design_model, parse_enve
 from isp_jax.errors import InputError
 from isp_jax.information.covariance import uncertainty
 from isp_jax.kinds import get_kind
+from isp_jax.outputs import json_number, strict_json
 
 __all__ = [
     "Evaluation",
@@ -91,19 +92,11 @@ class Evaluation:
     def to_json(self) -> dict:
         return {
             "n_poses": self.n_poses,
-            "predicted_stderr_arcsec": _finite_or_none(self.stderr_arcsec),
-            "criterion_value": _number(self.criterion_value),
-            "max_predicted_error_arcsec": _number(self.max_error_arcsec),
-            "observability": _finite_or_none(self.observability),
+            "predicted_stderr_arcsec": strict_json(self.stderr_arcsec),
+            "criterion_value": json_number(self.criterion_value),
+            "max_predicted_error_arcsec": json_number(self.max_error_arcsec),
+            "observability": strict_json(self.observability),
         }
-
-
-def _number(x: float):
-    return float(x) if np.isfinite(x) else None
-
-
-def _finite_or_none(d: dict) -> dict:
-    return {k: _number(v) for k, v in d.items()}
 
 
 @dataclass(frozen=True)
@@ -214,12 +207,12 @@ class Design:
             "criterion": self.criterion,
             "free": list(self.names),
             "n_poses": self.result.n_poses,
-            "predicted_stderr_arcsec": _finite_or_none(self.result.stderr_arcsec),
-            "observability": _finite_or_none(self.result.observability),
+            "predicted_stderr_arcsec": strict_json(self.result.stderr_arcsec),
+            "observability": strict_json(self.result.observability),
             "baselines": {k: (v.to_json() if v else None) for k, v in self.baselines.items()},
-            "criterion_value": _number(self.result.criterion_value),
-            "max_predicted_error_arcsec": _number(self.result.max_error_arcsec),
-            "exchange_criterion_value": _number(self.exchange_value),
+            "criterion_value": json_number(self.result.criterion_value),
+            "max_predicted_error_arcsec": json_number(self.result.max_error_arcsec),
+            "exchange_criterion_value": json_number(self.exchange_value),
             "refined": self.refined,
             "model": self.dm.model,
             "setup": self.dm.setup.name,
@@ -234,10 +227,10 @@ class Design:
             "constraints": None if self.constraints is None else self.constraints.to_json(),
             "prior_criterion_value": None
             if self.prior_value is None
-            else _number(self.prior_value),
+            else json_number(self.prior_value),
             "prior_criterion_value_check": None
             if self.prior_value_check is None
-            else _number(self.prior_value_check),
+            else json_number(self.prior_value_check),
             "prior_objective": self.prior_objective,
             "poses_deg": {
                 self.dm.setup.envelope[0]: np.degrees(self.first_rad).tolist(),

@@ -32,6 +32,7 @@ from isp_jax.apply.correction import correct
 from isp_jax.apply.forward import ideal_readout
 from isp_jax.errors import InputError
 from isp_jax.export import standalone
+from isp_jax.outputs import strict_json
 from isp_jax.units import ARCSEC, wrap_angle
 
 __all__ = ["ExportTable", "correction_table", "grid_axes", "coefficients", "table_columns",
@@ -183,9 +184,7 @@ def coefficients(model: Calibration, table: ExportTable) -> dict:
                                      strict=True)
         },
         "interpolation": "bilinear; NaN outside the grid",
-        "interpolation_error_arcsec": {
-            k: v if math.isfinite(v) else None for k, v in table.interpolation_error.items()
-        },
+        "interpolation_error_arcsec": strict_json(table.interpolation_error),
         "nodes": {"n": int(table.status.size), "ok": int(ok.sum()),
                   "extrapolated": int(np.sum(table.status == "extrapolated")),
                   "not_solved": int(np.sum(~np.isin(table.status, ("ok", "extrapolated"))))},

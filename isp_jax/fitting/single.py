@@ -33,6 +33,7 @@ from isp_jax.fitting.robust import irls
 from isp_jax.information.covariance import residual_variance, uncertainty
 from isp_jax.information.identifiability import Identifiability
 from isp_jax.information.jacobian import jacobian, linearised_fn
+from isp_jax.outputs import json_number
 from isp_jax.problem import Problem
 
 __all__ = ["FitResult", "fit", "fit_to_json", "summarise"]
@@ -384,10 +385,6 @@ def _parameters_json(result: FitResult) -> dict:
     return params
 
 
-def _finite(x):
-    return float(x) if x is not None and np.isfinite(x) else None
-
-
 def fit_to_json(result: FitResult) -> dict:
     """The ``fit.json`` dict of ``result`` (see :meth:`FitResult.to_json`)."""
     from isp_jax.fitting.lack_of_fit import lack_of_fit
@@ -413,16 +410,16 @@ def fit_to_json(result: FitResult) -> dict:
             ch: {stage: st.to_json() for stage, st in stages.items()}
             for ch, stages in table.items()
         },
-        "cost": _finite(result.cost),
+        "cost": json_number(result.cost),
         "dof": int(result.dof),
-        "residual_variance": _finite(result.residual_variance),
+        "residual_variance": json_number(result.residual_variance),
         "sigma_stated": bool(problem.meta.get("sigma_stated")),
         "stderr_method": (
             "sqrt(diag(s2 (J^T J)^-1)), J the Jacobian of the whitened residuals at the "
             "solution, scaled by the residual variance s2 = chi2/dof"
         ),
         "singular_values": [float(v) for v in result.singular_values],
-        "condition_number": _finite(result.condition_number),
+        "condition_number": json_number(result.condition_number),
         "identifiability": result.identifiability.to_json() | {"determined": det.to_json()},
         "verdict": verdict.to_json(),
         "dropped_terms": [dict(d) for d in problem.meta.get("dropped_terms") or ()],

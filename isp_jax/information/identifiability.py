@@ -55,6 +55,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from isp_jax.errors import InputError
+from isp_jax.outputs import json_number
 
 __all__ = [
     "Determination",
@@ -171,16 +172,12 @@ class Identifiability:
             "rank": self.rank,
             "n_params": len(self.names),
             "singular_values": [float(s) for s in self.singular_values],
-            "condition_number": _finite_or_none(self.condition_number),
+            "condition_number": json_number(self.condition_number),
             "rtol": self.rtol,
             "combinations": [c.to_json() for c in self.combinations],
             "verdict": self.verdict,
             "suggestion": self.suggestion,
         }
-
-
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
 
 
 def _scale_columns(jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -397,7 +394,7 @@ class Determination:
             "scale_arcsec": self.scale_arcsec,
             "scale_stated": self.stated,
             "all_determined": self.all_determined,
-            "undetermined": {n: _finite_or_none(e) for n, e in self.undetermined.items()},
+            "undetermined": {n: json_number(e) for n, e in self.undetermined.items()},
             "text": self.text(),
         }
 

@@ -74,10 +74,6 @@ class TpointModel:
     rms_arcsec: float = float("nan")
     popn_sd_arcsec: float = float("nan")
 
-    def as_dict(self) -> dict[str, float]:
-        """``{name: value}`` in file order."""
-        return dict(zip(self.names, self.values, strict=True))
-
 
 def tpoint_sigmas(stderr, n_stars: int, n_free: int) -> list[float]:
     """TPOINT's sigmas of the standard errors ``stderr`` of a fit of ``n_free`` terms to

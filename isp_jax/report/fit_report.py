@@ -565,10 +565,3 @@ def pointing_outputs(result, run, out_dir: Path) -> tuple[dict[str, str], list[s
 
     files, lines, extra = pointing.pointing_fit_outputs(result, run, out_dir)
     return files | _correlation_figure(result, out_dir), lines, extra
-
-
-def _json_number(x):
-    """NaN/inf -> None (fit.json is strict JSON); ints stay ints."""
-    if isinstance(x, int | np.integer):
-        return int(x)
-    return float(x) if np.isfinite(x) else None

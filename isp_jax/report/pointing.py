@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from isp_jax.kinds import MOUNTS, get_kind, mount_of
+from isp_jax.outputs import json_number, strict_json
 from isp_jax.report.figure_worker import render
 from isp_jax.report.plot_pointing import (
     plot_residual_histogram,
@@ -307,7 +308,7 @@ def _loo(run, result) -> float | None:
         held = design(run, list(problem.fixed))[0]
         target = target - held @ np.array([float(v) for v in problem.fixed.values()])
     score = loo_rms(matrix, target)
-    return score if np.isfinite(score) else None
+    return json_number(score)
 
 
 def _harmonics_map(run, problem, out_dir) -> str | None:
@@ -519,10 +520,7 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     lines += masked_lines_markdown(masked_block)
     stars = worst_stars(run, *after)
     lines += [*slist_markdown(stars, labels).splitlines(), ""]
-    extra = {
-        k: (int(v) if isinstance(v, int) else (float(v) if np.isfinite(v) else None))
-        for k, v in stats.items()
-    }
+    extra = strict_json(stats)
     extra |= {"outlier_candidates": outliers, "loo_rms_arcsec": loo,
               "masked_lines": masked_block, "tpoint_sigma_factor": factor,
               "worst_stars": stars[:SLIST_JSON]}  # fmt: skip

@@ -24,6 +24,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from isp_jax.outputs import strict_json
+
 __all__ = [
     "fit_summary",
     "posterior_summary",
@@ -415,14 +417,4 @@ def render_summary(summary: dict) -> str:
 
 def summary_json(summary: dict) -> dict:
     """``summary`` as strict JSON (non-finite numbers as ``null``)."""
-
-    def clean(x):
-        if isinstance(x, float):
-            return x if math.isfinite(x) else None
-        if isinstance(x, dict):
-            return {str(k): clean(v) for k, v in x.items()}
-        if isinstance(x, list | tuple):
-            return [clean(v) for v in x]
-        return x
-
-    return clean(summary)
+    return strict_json(summary)

@@ -70,6 +70,7 @@ from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.kinds.run import term_columns
 from isp_jax.models.tpoint.harmonics import harmonic_names
 from isp_jax.models.tpoint.terms import STANDARD_TERMS, lookup
+from isp_jax.outputs import json_number
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.units import ARCSEC
 
@@ -127,13 +128,9 @@ class Selection:
             "selection_harmonic_threshold_se": self.harmonic_threshold_se,
             "selection_n_candidates": self.n_candidates,
             "selection_path": self.path,
-            "nested_loo_rms_arcsec": _finite(self.nested_loo_rms_arcsec),
-            "standard_loo_rms_arcsec": _finite(self.standard_loo_rms_arcsec),
+            "nested_loo_rms_arcsec": json_number(self.nested_loo_rms_arcsec),
+            "standard_loo_rms_arcsec": json_number(self.standard_loo_rms_arcsec),
         }
-
-
-def _finite(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
 
 
 def design(run: PointingRun, names: Sequence[str], centres: dict | None = None
