@@ -33,7 +33,7 @@ def default_free(grid, *, model="kinematic", setup="paper", fixed=None, sigma_ar
 
 def default_free_choice(grid, *, model="kinematic", setup="paper", fixed=None, sigma_arcsec=None):
     """``(free, dropped)``: the default free set and the candidates the grid cannot separate
-    (:meth:`isp_jax.kinds.base.ModelKind.default_free_choice`); ``Problem.meta["dropped_terms"]``
+    (:meth:`isp_jax.kinds.base.ModelKind.default_free_choice`); ``Problem.info.dropped_terms``
     carries the dropped ones' JSON, which the verdict judges."""
     return get_kind(model).default_free_choice(grid, setup, fixed, sigma_arcsec)
 

@@ -34,7 +34,61 @@ from isp_jax.models.setups import load_setup, setup_from_dict
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.runtime.compile_options import small_program_jit
 
-__all__ = ["Problem"]
+__all__ = ["Problem", "ProblemInfo"]
+
+
+@dataclass(frozen=True, eq=False)
+class ProblemInfo:
+    """What a problem says of itself beyond its arrays: where it came from, how it was built
+    and what term selection, rejection and refreshes decided. Written by the builders
+    (:mod:`isp_jax.kinds`), :mod:`isp_jax.pointing.refresh` and :mod:`isp_jax.selection`;
+    read by the fit's JSON, the reports, the verdict and the saved calibration.
+
+    Attributes:
+        source: the file the data came from (or a description).
+        setup: the setup's name (a run: its mount's).
+        setup_definition: the setup as a dict (:meth:`Setup.to_dict`), for a grid.
+        mount: the mount of a pointing run (``"altaz"``, ``"equat"``); None for a grid.
+        sigma_arcsec: a grid's readout noise per channel (arcsec), as given.
+        units: each catalog term's unit (a grid's problem: all of the kind's terms).
+        pose_index, lines: per residual, its pose and the pose's file line (a grid).
+        readout_arcsec: per residual, the measured readout (arcsec; 0 where not measured).
+        eta_arcsec: per residual, eq. 34's η of the pose (the paper's commands), else None.
+        default_free: whether the free set is the kind's default.
+        dropped_terms: the default candidates left out, each a ``DroppedTerm`` JSON
+            (:mod:`isp_jax.information.identifiability`), judged by the verdict.
+        term_order: the TPOINT terms in the order given (reports list them so).
+        pure_error: a grid's repeated readings' scatter (:func:`isp_jax.kinds.grid.pure_error`).
+        sigma_from_grid: the noise is a grid's own σ columns.
+        sigma_stated: the noise was stated (argument or σ columns), not estimated.
+        refresh: a refreshed model's terms and prior (:mod:`isp_jax.pointing.refresh`).
+        selection: ``--terms stepwise``'s selection (``fit.json`` ``"selection"``).
+        sky_model: the ``--terms`` method's plan (``fit.json`` ``"sky_model"``).
+        rejected: the stars rejected at ``k_sigma`` (``fit.json`` ``"rejected"``).
+        verdict_reasons: reasons a fit is not to be trusted, found before the verdict.
+    """
+
+    source: str | None = None
+    setup: str | None = None
+    setup_definition: dict | None = None
+    mount: str | None = None
+    sigma_arcsec: dict | None = None
+    units: dict | None = None
+    pose_index: np.ndarray | None = None
+    lines: np.ndarray | None = None
+    readout_arcsec: np.ndarray | None = None
+    eta_arcsec: np.ndarray | None = None
+    default_free: bool = False
+    dropped_terms: tuple[dict, ...] = ()
+    term_order: tuple[str, ...] | None = None
+    pure_error: dict | None = None
+    sigma_from_grid: bool = False
+    sigma_stated: bool = False
+    refresh: dict | None = None
+    selection: dict | None = None
+    sky_model: dict | None = None
+    rejected: dict | None = None
+    verdict_reasons: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -53,7 +107,7 @@ class Problem:
         theta0: starting point (display units).
         fixed: values of the terms that are held fixed, by name (display units).
         model: the model's name (``"kinematic"``, ``"paper"``, ``"tpoint"``).
-        meta: free-form description used by reports (setup, source file, ...).
+        info: what the problem says of itself (:class:`ProblemInfo`: setup, source, ...).
     """
 
     names: tuple[str, ...]
@@ -65,7 +119,7 @@ class Problem:
     model: str
     fixed: dict[str, float] = field(default_factory=dict)
     residual_unit: str = "arcsec"
-    meta: dict[str, Any] = field(default_factory=dict)
+    info: ProblemInfo = field(default_factory=ProblemInfo)
 
     @property
     def n_params(self) -> int:
@@ -100,12 +154,14 @@ class Problem:
     @property
     def setup(self):
         """The kinematic :class:`~isp_jax.models.setups.Setup` of the problem, or None."""
-
-        definition = self.meta.get("setup_definition")
+        definition = self.info.setup_definition
         if definition is not None:
-            return setup_from_dict(definition, source=self.meta.get("setup", "<problem>"))
-        name = self.meta.get("setup")
-        return load_setup(name) if name else None
+            return setup_from_dict(definition, source=self.info.setup or "<problem>")
+        return load_setup(self.info.setup) if self.info.setup else None
+
+    def with_info(self, **changes) -> Problem:
+        """The same problem with some of :attr:`info`'s fields changed."""
+        return replace(self, info=replace(self.info, **changes))
 
     def with_data(self, data: dict[str, Any]) -> Problem:
         """The same problem on other data of the same structure (e.g. a simulated grid)."""

@@ -17,7 +17,7 @@ differ by 1.6 %. Population variance keeps the identity
 - ``after``: the residuals of the full fit.
 
 The problem says where its readouts and η prediction are:
-``problem.meta["readout_arcsec"]`` and ``problem.meta["eta_arcsec"]``, arrays
+``problem.info.readout_arcsec`` and ``problem.info.eta_arcsec``, arrays
 aligned with the residuals (``build_problem`` fills both for grids). Without
 them ``before`` falls back to the residuals at ``theta = 0`` and ``eta_only``
 is left out.
@@ -82,16 +82,16 @@ def channel_stats(values, mask=None, *, unit: str = "arcsec") -> ChannelStats:
 
 
 def _stages(problem, fit) -> dict[str, np.ndarray]:
-    meta = problem.meta
+    info = problem.info
     after = np.asarray(fit.residuals)
-    if "readout_arcsec" in meta:
-        before = np.asarray(meta["readout_arcsec"])
+    if info.readout_arcsec is not None:
+        before = np.asarray(info.readout_arcsec)
     else:
         zero = np.zeros(problem.n_params)
         before = np.asarray(problem.residuals(zero))
     stages = {"before": before}
-    if "eta_arcsec" in meta and "readout_arcsec" in meta:
-        stages["eta_only"] = before - np.asarray(meta["eta_arcsec"])
+    if info.eta_arcsec is not None and info.readout_arcsec is not None:
+        stages["eta_only"] = before - np.asarray(info.eta_arcsec)
     stages["after"] = after
     return stages
 

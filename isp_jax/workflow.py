@@ -567,7 +567,7 @@ def _check_truth_names(result, truth, truth_source) -> None:
 
         def tpoint_term(name):
             try:
-                lookup(name, problem.meta.get("mount", "altaz"))
+                lookup(name, (problem.info.mount or "altaz"))
             except InputError:
                 return False
             return True
@@ -602,9 +602,9 @@ def _fit_json(result, source, embedded: bool, truth: dict | None) -> dict:
 
         stats = sky_stats(result.problem, result.value)
         fit_json |= strict_json(stats)
-        fit_json |= result.problem.meta.get("selection") or {}
-        if result.problem.meta.get("rejected"):
-            fit_json["rejected"] = result.problem.meta["rejected"]
+        fit_json |= result.problem.info.selection or {}
+        if result.problem.info.rejected:
+            fit_json["rejected"] = result.problem.info.rejected
     fit_json["input"] = input_provenance(source, embedded_example=embedded, truth=truth)
     if truth is not None:
         fit_json["truth"] = truth

@@ -69,8 +69,8 @@ def test_a_regularised_sky_model_carries_its_reml_noise_with_its_effective_dof(t
 
     _, result, _, _ = trained
     smooth = {"sigma_arcsec": 0.8138, "effective_terms": 41.82}
-    meta = {**result.problem.meta, "sky_model": {"method": "smooth", "smooth": smooth}}
-    smoothed = dataclasses.replace(result, problem=dataclasses.replace(result.problem, meta=meta))
+    problem = result.problem.with_info(sky_model={"method": "smooth", "smooth": smooth})
+    smoothed = dataclasses.replace(result, problem=problem)
     noise = CalibrationModel.from_fit(smoothed).noise
     n = int(np.sum(np.asarray(result.problem.mask) > 0))
     assert noise["statistic"] == "sky_rms" and noise["dof"] == n - 42

@@ -15,7 +15,7 @@ from isp_jax.bayes.moves import FusedDEMove
 from isp_jax.bayes.sampling import _posterior_model
 from isp_jax.errors import InputError
 from isp_jax.outputs import atomic_write_json
-from isp_jax.problem import Problem
+from isp_jax.problem import Problem, ProblemInfo
 
 SIGMA = 2.0
 PRIOR_SD = 600.0
@@ -35,7 +35,7 @@ def linear_problem(n=40, seed=1, sigma=SIGMA, design=None, names=("a", "b", "c")
         names=tuple(names[: X.shape[1]]), units=("arcsec",) * X.shape[1],
         residual_fn=lambda th, d: d["y"] - d["X"] @ th, data=data,
         channels=np.array(["az"] * n), theta0=jnp.zeros(X.shape[1]), model="linear",
-        meta={"sigma_stated": True},  # sigma known: sample() keeps it unless told otherwise
+        info=ProblemInfo(sigma_stated=True),  # sigma known: sample() keeps it unless told otherwise
     )  # fmt: skip
 
 
@@ -295,7 +295,7 @@ def test_sample_returns_float64_with_the_global_x64_flag_off(lin):
 
 def test_noise_is_sampled_unless_the_problem_states_sigma(lin):
     """One set of defaults: the API samples sigma as the CLI does without --sigma-arcsec."""
-    unstated = replace(lin, meta={})
+    unstated = replace(lin, info=ProblemInfo())
     post = sample(unstated, steps=40, burn=10, seed=0, start=START)
     assert post.names[-1] == "sigma_az" and post.meta["noise"] == "sampled"
     assert sample(lin, steps=40, burn=10, seed=0, start=START).meta["noise"] == "known"

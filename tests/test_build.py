@@ -25,7 +25,7 @@ def problem(grid):
 def test_default_kinematic_free_set_on_the_paper_grid(problem):
     assert kinematic_candidates("paper") == DEFAULT_PAPER_SETUP
     assert problem.names == DEFAULT_PAPER_SETUP
-    assert problem.model == "kinematic" and problem.meta["default_free"]
+    assert problem.model == "kinematic" and problem.info.default_free
     assert problem.units == ("arcsec",) * 8
     # every other catalog term is held, at 0
     others = set(term_names("kinematic", "paper")) - set(DEFAULT_PAPER_SETUP)
@@ -38,7 +38,7 @@ def test_residuals_vanish_at_the_truth_and_order_channels_az_then_el(problem):
     assert list(problem.channels) == ["az"] * 63 + ["el"] * 63
     at_zero = np.asarray(problem.residuals(jnp.zeros(8)))
     assert np.max(np.abs(at_zero)) > 10.0  # the terms are seen in the readouts
-    np.testing.assert_array_equal(problem.meta["pose_index"], np.tile(np.arange(63), 2))
+    np.testing.assert_array_equal(problem.info.pose_index, np.tile(np.arange(63), 2))
 
 
 @pytest.mark.slow
@@ -120,7 +120,7 @@ def test_paper_model_residual_is_readout_minus_signed_eta(grid):
         + np.asarray(eta(grid.commands["turntable_az"], grid.commands["turntable_el"]))
     ) / ARCSEC
     np.testing.assert_allclose(p.residuals(jnp.zeros(3)), expect, rtol=1e-12, atol=1e-9)
-    np.testing.assert_allclose(p.meta["readout_arcsec"] - p.meta["eta_arcsec"], expect, atol=1e-9)
+    np.testing.assert_allclose(p.info.readout_arcsec - p.info.eta_arcsec, expect, atol=1e-9)
 
 
 def test_pointing_runs_dispatch_to_the_pointing_problems():

@@ -168,7 +168,7 @@ def test_catalog_names_are_the_problem_names(case):
     assert tuple(problem.names) == tuple(kind.default_free(observed, problem.setup))
     if what == "grid":  # every other term is held: free and fixed are the whole catalog
         assert set(problem.names) | set(problem.fixed) == set(catalog)
-        assert set(problem.meta["units"]) == set(catalog)
+        assert set(problem.info.units) == set(catalog)
 
 
 def test_the_cases_cover_every_kind_and_mount():

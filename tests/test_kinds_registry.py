@@ -84,7 +84,7 @@ def test_no_kind_or_mount_name_is_compared_outside_the_registry(path):
         'if "kinematic" not in names: pass',
         'y = a if m == "altaz" else b',
         'match model:\n    case "tpoint":\n        pass',
-        'if problem.meta.get("setup") == "elevation_outer": pass',
+        'if problem.info.setup == "elevation_outer": pass',
     ],
 )
 def test_the_checker_sees_each_kind_of_switch(code):

@@ -90,7 +90,7 @@ def test_sigma_columns_weight_the_fit_and_round_trip(tmp_path):
     assert read_grid(write_grid(tmp_path / "g.csv", grid)) == grid
     problem = ij.build_problem(grid)
     np.testing.assert_allclose(problem.data["sigma"], np.tile(sigma / ARCSEC, 2))
-    assert problem.meta["sigma_stated"]  # the verdict checks the scatter against it
+    assert problem.info.sigma_stated  # the verdict checks the scatter against it
     result = ij.fit(problem)
     whitened = result.residuals / np.tile(sigma / ARCSEC, 2)
     assert result.cost == pytest.approx(np.sum(whitened**2), rel=1e-9)

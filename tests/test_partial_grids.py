@@ -86,7 +86,7 @@ def _recovered_or_not_trusted(result, truth) -> None:
 @pytest.mark.parametrize("spec", ISSUE_GRIDS.values(), ids=ISSUE_GRIDS)
 def test_issue_grids_name_the_dropped_terms_and_are_not_trusted(spec):
     r = _fit(spec, seed=1)
-    dropped = r.problem.meta["dropped_terms"]
+    dropped = r.problem.info.dropped_terms
     names = [d["name"] for d in dropped]
     assert names and set(names) == set(kinematic_candidates("paper")) - set(r.names)
     assert not r.verdict.trusted
@@ -114,7 +114,7 @@ def test_every_term_within_4_sigma_of_the_truth_or_not_trusted(spec, seed):
 def test_more_partial_grids_recover_or_are_not_trusted(spec, seed):
     r = _fit(spec, seed)
     _recovered_or_not_trusted(r, TRUTH)
-    if r.problem.meta["dropped_terms"]:
+    if r.problem.info.dropped_terms:
         assert all(d["reason"] for d in r.to_json()["dropped_terms"])
 
 
@@ -127,7 +127,7 @@ def test_a_dropped_term_without_effect_is_a_note_not_a_reason():
     # the 7-pose column at azimuth 0: the platform's azimuth-axis tilts do not act there
     truth = {"ac_zero_az": -820.0, "platform_el_tilt_y": 300.0}
     r = _fit("0:0:5,-20:10:5", seed=1, truth=truth)
-    silent = {d["name"] for d in r.problem.meta["dropped_terms"] if not d["absorbed"]}
+    silent = {d["name"] for d in r.problem.info.dropped_terms if not d["absorbed"]}
     assert {"platform_az_tilt_x", "platform_az_tilt_y"} <= silent
     bias = " ".join(s for s in r.verdict.reasons if "were dropped" in s)
     assert not any(f"{n} would shift" in bias for n in silent)
@@ -144,7 +144,7 @@ def test_a_users_toml_gimbal_names_its_dropped_terms(setup_file, tmp_path, reque
     cands = kinematic_candidates(setup)
     truth = {n: 30.0 * (1 + i % 3) * (-1) ** i for i, n in enumerate(cands)}
     r = _fit("-4:4:1,-4:4:1", seed=1, truth=truth, setup=setup, noise=1.0)
-    names = {d["name"] for d in r.problem.meta["dropped_terms"]}
+    names = {d["name"] for d in r.problem.info.dropped_terms}
     assert {"yaw_zero", "pitch_zero"} <= names  # = -ac_zero_az, -ac_zero_el on this grid
     assert not r.verdict.trusted and any("were dropped" in s for s in r.verdict.reasons)
     _recovered_or_not_trusted(r, truth)

@@ -208,7 +208,7 @@ def test_a_misplaced_polar_axis_is_ma_and_me_through_the_latitude(latitude_deg, 
 
 def test_problem_checks_its_run_and_free_set(sim_run, tmp_path):
     assert equat_kinematic_problem(sim_run).names == DEFAULT_FREE
-    assert build_problem(sim_run, model="kinematic").meta["setup"] == "equat"
+    assert build_problem(sim_run, model="kinematic").info.setup == "equat"
     with pytest.raises(InputError, match="unknown terms"):
         equat_kinematic_problem(sim_run, ["ha_zero", "IH"])
     altaz = tmp_path / "altaz.dat"

@@ -52,7 +52,7 @@ def test_prior_refresh_is_the_gaussian_posterior_mode(night):
                               covariance_names=names, prior=True)  # fmt: skip
     result = fit(problem)
     assert result.converged and result.names == tuple(names)
-    s = problem.meta["refresh"]["star_sigma_arcsec"]
+    s = problem.info.refresh["star_sigma_arcsec"]
     x, y = design(night, names)
     precision = np.diag(np.r_[0.0, 0.0, 1.0 / sig[2:] ** 2])
     mu = np.array([MODEL_2021[n] for n in names])
@@ -198,9 +198,8 @@ def test_the_refresh_check_false_alarm_rate_by_simulation(carried):
         r[used] = y - x @ np.linalg.lstsq(x, y, rcond=None)[0]
         noise = {"sigma_arcsec": sigma * np.sqrt(rng.chisquare(nu) / nu), "dof": nu,
                  "statistic": "sky_rms"}  # fmt: skip
-        meta = {**problem.meta, "refresh": {**problem.meta["refresh"], "model_noise": noise}}
-        result = SimpleNamespace(problem=SimpleNamespace(meta=meta, channels=problem.channels,
-                                                         mask=problem.mask),
+        noisy = problem.with_info(refresh={**problem.info.refresh, "model_noise": noise})
+        result = SimpleNamespace(problem=noisy,
                                  residuals=r, converged=True)  # fmt: skip
         fails += bool(refresh_check(result)[0])
     sd = np.sqrt(m * REFRESH_ALPHA * (1 - REFRESH_ALPHA))
@@ -223,17 +222,17 @@ def test_one_star_is_exactly_determined_and_fewer_residuals_than_terms_are_refus
 def test_shrinkage_is_the_default_when_the_model_has_a_covariance(carried, tmp_path):
     run, model = carried
     some = _only(run, range(0, run.n_obs, 5))
-    assert refresh_from_model(some, model, "IA,IE", prior=None).meta["refresh"]["prior"]
+    assert refresh_from_model(some, model, "IA,IE", prior=None).info.refresh["prior"]
     bare = load_model(DATA / "auxtel_20220406_six_terms.mod")
     held = refresh_from_model(some, bare.__class__(**{**bare.__dict__, "covariance": None}),
                               "IA,IE", prior=None)  # fmt: skip
-    assert held.meta["refresh"]["prior"] is False
+    assert held.info.refresh["prior"] is False
     # the prior refresh weighs its stars by the model's noise
     problem = refresh_from_model(some, model, "IA,IE", prior=None)
-    assert problem.meta["refresh"]["star_sigma_arcsec"] == model.noise["sigma_arcsec"]
+    assert problem.info.refresh["star_sigma_arcsec"] == model.noise["sigma_arcsec"]
     # every term refitted: nothing for a prior to constrain, the plain refit (it crashed)
     every = refresh_from_model(some, model, ",".join(model.names), prior=True)
-    assert every.meta["refresh"]["prior"] is False and every.names == model.names
+    assert every.info.refresh["prior"] is False and every.names == model.names
 
 
 def test_the_sky_coverage_of_the_refresh_stars():

@@ -153,7 +153,7 @@ class Calibration:
         theta = np.asarray(problem.theta0 if theta is None else theta, dtype=np.float64)
         provenance = dict(kwargs.pop("provenance", None) or {})
         provenance.setdefault(ENVELOPE_KEY, measured_envelope(problem))
-        mount = problem.meta.get("mount", "altaz")
+        mount = problem.info.mount or "altaz"
         latitude = problem.data.get("latitude", 0.0)
         return cls(
             kind=problem.model,
@@ -174,8 +174,8 @@ class Calibration:
         """The calibration a :class:`~isp_jax.fitting.FitResult` found."""
 
         problem = result.problem
-        sigma = problem.meta.get("sigma_arcsec")
-        if sigma is None and "mount" in problem.meta:  # a run: one sigma on the sky
+        sigma = problem.info.sigma_arcsec
+        if sigma is None and problem.info.mount is not None:  # a run: one sigma on the sky
             sigma = float(np.max(np.asarray(problem.sigma)))
         statistics = {
             "converged": bool(result.converged),
@@ -186,7 +186,7 @@ class Calibration:
             "robust": result.robust,
             "channels": list(dict.fromkeys(np.asarray(problem.channels).tolist())),
         }
-        prov = {"source": str(problem.meta.get("source")), "from": "fit"} | dict(provenance or {})
+        prov = {"source": str(problem.info.source), "from": "fit"} | dict(provenance or {})
         return cls.from_problem(
             problem, result.value, covariance=result.covariance,
             statistics=statistics, provenance=prov, noise=noise_of_fit(result),
@@ -208,7 +208,7 @@ class Calibration:
             "sampler": str(posterior.diagnostics.sampler),
         }
 
-        prov = {"source": str(posterior.problem.meta.get("source")), "from": "posterior"}
+        prov = {"source": str(posterior.problem.info.source), "from": "posterior"}
         cov = np.cov(samples.T).reshape(k, k)
         return cls.from_problem(
             posterior.problem, np.median(samples, axis=0), covariance=cov,

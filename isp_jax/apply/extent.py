@@ -47,7 +47,7 @@ def measured_envelope(problem) -> dict[str, list[float]] | None:
     elif "raw_az" in data and "raw_el" in data:
         from isp_jax.kinds import MOUNTS
 
-        first, second = MOUNTS[problem.meta.get("mount") or "altaz"].commands
+        first, second = MOUNTS[problem.info.mount or "altaz"].commands
         commands = {first: data["raw_az"], second: data["raw_el"]}
     else:
         return None

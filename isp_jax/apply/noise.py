@@ -67,10 +67,10 @@ def noise_of_fit(result) -> dict | None:
     when the fit has no residual variance (no degrees of freedom) and was told no sigma. A
     refresh (``fit --from MODEL``) carries the model's noise, which its check passed."""
     problem = result.problem
-    refresh = problem.meta.get("refresh") or {}
+    refresh = problem.info.refresh or {}
     if refresh.get("model_noise") is not None:
         return dict(refresh["model_noise"])  # a few refresh stars: the carried noise holds
-    stated = bool(problem.meta.get("sigma_stated"))
+    stated = bool(problem.info.sigma_stated)
     weighted = _channel_sigmas(problem)
     n = int(problem.n_used)
     if stated:
@@ -81,8 +81,8 @@ def noise_of_fit(result) -> dict | None:
             return None
         per = {ch: s * math.sqrt(float(s2)) for ch, s in weighted.items()}
         dof = int(result.dof)
-        statistic = "sky_rms" if problem.meta.get("mount") is not None else "residual_rms"
-        smooth = (problem.meta.get("sky_model") or {}).get("smooth")
+        statistic = "sky_rms" if problem.info.mount is not None else "residual_rms"
+        smooth = (problem.info.sky_model or {}).get("smooth")
         if smooth and per:  # a regularised sky model: its REML noise, its effective terms
             per, dof = _smooth_noise(smooth, weighted, n)
     return _block(per, dof, statistic, n)
@@ -124,8 +124,8 @@ def noise_of_posterior(posterior) -> dict | None:
         per = {ch: float(np.median(samples[:, k + i])) for i, ch in enumerate(channels)}
         if not all(math.isfinite(s) and s > 0 for s in per.values()) or n <= k:
             return None
-        dof, statistic = n - k, "sky_rms" if "mount" in problem.meta else "residual_rms"
-    elif problem.meta.get("sigma_stated"):
+        dof, statistic = n - k, "sky_rms" if problem.info.mount is not None else "residual_rms"
+    elif problem.info.sigma_stated:
         per, dof, statistic = _channel_sigmas(problem), None, "given"
     else:
         return None

@@ -87,7 +87,7 @@ def _check_arguments(problem, seed, steps, burn, walkers, checkpoint_every, chai
 def _noise(problem, noise) -> str:
     """``None``: the noise is sampled unless the problem was built with a stated sigma."""
     if noise is None:
-        return "known" if problem.meta.get("sigma_stated") else "sampled"
+        return "known" if problem.info.sigma_stated else "sampled"
     return noise
 
 

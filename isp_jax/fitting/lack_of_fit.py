@@ -117,7 +117,7 @@ class LackOfFit:
 def lack_of_fit(result) -> LackOfFit | None:
     """The test of a fitted grid with repeated readings, or None (no pose read twice, no
     lack-of-fit degrees of freedom, or no residual at all)."""
-    pure = result.problem.meta.get("pure_error")
+    pure = result.problem.info.pure_error
     if not pure or pure["dof"] < 1 or not pure["chi2"] > 0:
         return None
     data = result.problem.data

@@ -98,9 +98,7 @@ class Reweighted:
 
 
 def _downweighted(problem, w, residuals) -> list[dict]:
-    meta = problem.meta
-    pose_index = meta.get("pose_index")
-    lines = meta.get("lines")
+    pose_index, lines = problem.info.pose_index, problem.info.lines
     rows = np.flatnonzero((w < DOWNWEIGHT_BELOW) & (np.asarray(problem.mask) > 0))
     out = []
     for i in rows:

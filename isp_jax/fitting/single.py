@@ -365,7 +365,7 @@ def _linear_solve(problem, theta0, weights) -> dict | None:
 
 
 def _parameters_json(result: FitResult) -> dict:
-    units = result.problem.meta.get("units", {})
+    units = result.problem.info.units or {}
     params = {}
     for i, name in enumerate(result.names):
         err = None if result.stderr is None else float(result.stderr[i])
@@ -397,8 +397,8 @@ def fit_to_json(result: FitResult) -> dict:
     corr = None if result.correlation is None else result.correlation.tolist()
     return {
         "model": problem.model,
-        "setup": problem.meta.get("setup"),
-        "source": problem.meta.get("source"),
+        "setup": problem.info.setup,
+        "source": problem.info.source,
         "converged": bool(result.converged),
         "message": result.message,
         "iterations": int(result.iterations),
@@ -413,7 +413,7 @@ def fit_to_json(result: FitResult) -> dict:
         "cost": json_number(result.cost),
         "dof": int(result.dof),
         "residual_variance": json_number(result.residual_variance),
-        "sigma_stated": bool(problem.meta.get("sigma_stated")),
+        "sigma_stated": bool(problem.info.sigma_stated),
         "stderr_method": (
             "sqrt(diag(s2 (J^T J)^-1)), J the Jacobian of the whitened residuals at the "
             "solution, scaled by the residual variance s2 = chi2/dof"
@@ -422,7 +422,7 @@ def fit_to_json(result: FitResult) -> dict:
         "condition_number": json_number(result.condition_number),
         "identifiability": result.identifiability.to_json() | {"determined": det.to_json()},
         "verdict": verdict.to_json(),
-        "dropped_terms": [dict(d) for d in problem.meta.get("dropped_terms") or ()],
+        "dropped_terms": [dict(d) for d in problem.info.dropped_terms or ()],
         "downweighted": [dict(d) for d in result.downweighted],
         "lack_of_fit": None if (test := lack_of_fit(result)) is None else test.to_json(),
     }

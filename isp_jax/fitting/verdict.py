@@ -238,11 +238,11 @@ def _nominal(result, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _units_hint(result, nominal: np.ndarray) -> str:
     """A likely units mistake of the readout columns, or ''."""
-    meta = result.problem.meta
-    if "readout_arcsec" not in meta:
+    info = result.problem.info
+    if info.readout_arcsec is None:
         return ""
     used = np.asarray(result.problem.mask) > 0
-    readout = np.asarray(meta["readout_arcsec"])[used]
+    readout = np.asarray(info.readout_arcsec)[used]
     predicted = readout - nominal[used]
     big = _rms(predicted)
     if big < 60.0:
@@ -280,7 +280,7 @@ def _domain_reason(result) -> str | None:
 
 def _plausible_reason(result) -> str | None:
     """Terms between the plausible size and the small-angle limit, on a mirror setup."""
-    definition = result.problem.meta.get("setup_definition") or {}
+    definition = result.problem.info.setup_definition or {}
     if definition.get("target") != "mirror":
         return None
     terms = zip(result.names, np.asarray(result.value), result.units, strict=True)
@@ -315,7 +315,7 @@ def _explains_reason(result, scale: float, nominal: np.ndarray) -> str | None:
 
 def _sigma_reason(result) -> str | None:
     s2 = result.residual_variance
-    if not result.problem.meta.get("sigma_stated") or s2 is None:
+    if not result.problem.info.sigma_stated or s2 is None:
         return None
     if np.sqrt(s2) <= SIGMA_FACTOR:
         return None
@@ -327,7 +327,7 @@ def _sigma_reason(result) -> str | None:
 
 
 def _dropped(result) -> tuple[dict, ...]:
-    return tuple(result.problem.meta.get("dropped_terms") or ())
+    return tuple(result.problem.info.dropped_terms or ())
 
 
 def dropped_notes(dropped) -> tuple[str, ...]:
@@ -388,7 +388,7 @@ def plausibility(result, *, require_arcsec: float | None = None) -> Verdict:
         tip = f" Suggestion: {ident.suggestion}." if ident.suggestion else ""
         reasons.append(f"the free set is {ident.verdict.rstrip('.')}.{tip}")
     elif result.dof == 0 and result.converged:
-        if not result.problem.meta.get("refresh"):  # a refresh says it in its own words
+        if not result.problem.info.refresh:  # a refresh says it in its own words
             reasons.append(
                 f"exactly determined: {len(result.names)} free terms from as many residuals (0 "
                 "degrees of freedom), so the data fit exactly and nothing is left to estimate "
@@ -416,7 +416,7 @@ def plausibility(result, *, require_arcsec: float | None = None) -> Verdict:
         reasons.append(repeated.text())
     elif repeated is not None:
         notes += (f"note: {repeated.text()}",)
-    reasons += list(result.problem.meta.get("verdict_reasons", ()))  # e.g. --terms auto's
+    reasons += list(result.problem.info.verdict_reasons)  # e.g. --terms auto's
     refresh_reasons, refresh_notes = refresh_check(result)
     reasons += refresh_reasons
     notes += tuple(refresh_notes)
@@ -437,13 +437,13 @@ REFRESH_ALPHA, SMALL_DOF = 0.01, 5
 
 def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     """A refresh (``fit --from MODEL``): its stars' scatter against the carried model's
-    noise ``s`` (``problem.meta["refresh"]``). With ``n`` star residuals and ``k`` refitted
+    noise ``s`` (``problem.info.refresh``). With ``n`` star residuals and ``k`` refitted
     terms, ``dof = n - k`` and ``chi2 = RSS / s^2``: against ``chi2(dof)`` when the noise was
     given, ``F(dof, nu)`` of ``chi2 / dof`` when it was estimated with ``nu`` degrees of
     freedom, at :data:`REFRESH_ALPHA` (one-sided; the held terms' own uncertainty is left
     out, which errs toward not trusted). Returns (reasons, notes): the failed check, and the
     check's numbers, a small dof and the sky coverage warning."""
-    info = result.problem.meta.get("refresh")
+    info = result.problem.info.refresh
     if not info:
         return [], ()
     from scipy import stats  # here, not at the top: a heavy import every other fit would pay

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import jax.numpy as jnp
 
@@ -77,7 +77,7 @@ class Mount:
         commands: the names of its two coordinates (the commands of its models).
         labels: the coordinates in words (figure axes).
         equatorial: hour angle and declination (no horizon, no sky quiver map).
-        azimuth_convention, residuals: the problem's description (``Problem.meta``).
+        azimuth_convention, residuals: the mount's conventions, for reports.
     """
 
     name: str
@@ -257,8 +257,8 @@ class ModelKind(abc.ABC):
                 )
             problem = self.run_problem(source, setup, free, sigma, fixed=fixed or None)
         # the plausibility verdict checks a stated sigma only (an argument or a grid's σ column)
-        stated = sigma_arcsec is not None or bool(problem.meta.get("sigma_from_grid"))
-        return replace(problem, meta={**problem.meta, "sigma_stated": stated})
+        return problem.with_info(sigma_stated=sigma_arcsec is not None
+                                 or problem.info.sigma_from_grid)  # fmt: skip
 
     def term_names(self, setup=None) -> tuple[str, ...]:
         """The names of :meth:`catalog`'s terms."""

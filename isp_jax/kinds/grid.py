@@ -5,7 +5,7 @@ channel ``el`` for every pose (the channels the grid has and the model predicts)
 measured (NaN) readouts have mask 0. Azimuth residuals are wrapped into [-180°, 180°).
 Each channel has its own σ (default 1 arcsec), or each pose its own: the grid's σ
 columns, and the mean of ``k`` repeated readings is weighted as ``k`` readings
-(:mod:`isp_jax.data`); their scatter is the pure error of ``meta["pure_error"]``, which
+(:mod:`isp_jax.data`); their scatter is the pure error of ``info.pure_error``, which
 the lack-of-fit test uses (:mod:`isp_jax.fitting.lack_of_fit`).
 
 Free and fixed terms (``free=``, ``fixed=``, by catalog name): ``theta`` holds the free
@@ -26,7 +26,7 @@ from isp_jax.io.modfile import MAX_TERM_ARCSEC
 from isp_jax.models import chain
 from isp_jax.models.eta import eta
 from isp_jax.models.paper_model import AZ_SIGN
-from isp_jax.problem import Problem
+from isp_jax.problem import Problem, ProblemInfo
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.runtime.compile_options import small_program_jit
 from isp_jax.units import ARCSEC
@@ -191,23 +191,20 @@ def _eta_rows(grid, channels) -> np.ndarray | None:
     return np.concatenate([eta_az if c == "az" else np.zeros(grid.n_poses) for c in channels])
 
 
-def _meta(grid, channels, setup, sigma, data) -> dict:
+def _info(grid, channels, setup, sigma, data, **more) -> ProblemInfo:
     readouts = np.concatenate([data[f"readout_{c}"] for c in channels]) / ARCSEC
-    meta = {
-        "setup": setup.name,
-        "setup_definition": setup.to_dict(),
-        "source": grid.source,
-        "channels_used": tuple(channels),
-        "sigma_arcsec": dict(sigma),
-        "pose_index": np.tile(np.arange(grid.n_poses), len(channels)),
-        "lines": np.asarray(grid.lines),
-        "readout_arcsec": readouts * data["mask"],
-        "comments": tuple(grid.comments),
-    }
     eta_rows = _eta_rows(grid, channels)
-    if eta_rows is not None:
-        meta["eta_arcsec"] = eta_rows * data["mask"]
-    return meta
+    return ProblemInfo(
+        source=grid.source,
+        setup=setup.name,
+        setup_definition=setup.to_dict(),
+        sigma_arcsec=dict(sigma),
+        pose_index=np.tile(np.arange(grid.n_poses), len(channels)),
+        lines=np.asarray(grid.lines),
+        readout_arcsec=readouts * data["mask"],
+        eta_arcsec=None if eta_rows is None else eta_rows * data["mask"],
+        **more,
+    )
 
 
 def grid_problem(
@@ -225,7 +222,7 @@ def grid_problem(
     """The :class:`Problem` of ``grid`` under ``kind`` on ``setup`` (module docstring).
 
     ``channels(free, fixed)`` gives the channels the structure uses, ``default_free(fixed)``
-    the default free set and the candidates it dropped (``meta["dropped_terms"]``), ``what``
+    the default free set and the candidates it dropped (``info.dropped_terms``), ``what``
     names the model in the commands' error message.
     """
     if grid.n_used == 0:
@@ -253,11 +250,14 @@ def grid_problem(
             "measure more poses or free fewer terms",
             path=grid.source,
         )
-    meta = _meta(grid, used, setup, sigma, data)
-    meta |= {"default_free": is_default, "units": dict.fromkeys(valid, "arcsec")}
-    meta["dropped_terms"] = tuple(d.to_json() for d in dropped)
-    meta["pure_error"] = pure_error(grid, used, sigma)
-    meta["sigma_from_grid"] = any(grid.sigma(c) is not None for c in used)
+    info = _info(
+        grid, used, setup, sigma, data,
+        default_free=is_default,
+        units=dict.fromkeys(valid, "arcsec"),
+        dropped_terms=tuple(d.to_json() for d in dropped),
+        pure_error=pure_error(grid, used, sigma),
+        sigma_from_grid=any(grid.sigma(c) is not None for c in used),
+    )  # fmt: skip
     return Problem(
         names=free,
         units=("arcsec",) * len(free),
@@ -267,7 +267,7 @@ def grid_problem(
         theta0=np.zeros(len(free), dtype=np.float64),
         model=kind.name,
         fixed={n: fixed.get(n, 0.0) for n in valid if n not in free},
-        meta=meta,
+        info=info,
     )
 
 

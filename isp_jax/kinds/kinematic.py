@@ -19,7 +19,7 @@ ones has smallest/largest singular value above ``DEFAULT_SELECT_RTOL`` (1e-3), s
 :func:`isp_jax.information.identifiability.select_independent`. On the paper's 63-pose grid
 with both channels all eight are kept; with the azimuth channel only ``ac_zero_el`` and
 ``platform_el_tilt_z`` go. A candidate left out is never dropped silently:
-``Problem.meta["dropped_terms"]`` names it, the combination it cannot be separated from
+``Problem.info.dropped_terms`` names it, the combination it cannot be separated from
 and how much of it each kept term absorbs (:meth:`KinematicKind.default_free_choice`);
 ``fit.json``, the report and the terminal say so, and the verdict is not trusted when it
 can bias a kept term (:mod:`isp_jax.fitting.verdict`). Why these: the turntable is the
@@ -174,7 +174,7 @@ class KinematicKind(ModelKind):
     def default_free_choice(self, source, setup="paper", fixed=None, sigma_arcsec=None):
         """``(free, dropped)``: the default free set and the candidates the grid cannot
         separate, each a :class:`isp_jax.information.identifiability.DroppedTerm` naming the
-        combination and what each kept term absorbs (``Problem.meta["dropped_terms"]``):
+        combination and what each kept term absorbs (``Problem.info.dropped_terms``):
         the verdict judges whether they can bias the kept terms."""
 
         if source.source_kind == "run":
@@ -277,20 +277,13 @@ def mount_problem(run, mount: str, free, sigma_arcsec: float = 1.0):
     model = mount_model(mount)
     names = check_free(free, model.SETUP, model.DEFAULT_FREE, model.LINEAR_TERMS)
     fn = KIND.run_residual_fn(load_setup(model.SETUP), names, (), mount)
-    described = mount_of(mount)
     return run_problem(
         run,
         names,
         fn,
         model=KIND.name,
         sigma_arcsec=sigma_arcsec,
-        meta={
-            "setup": model.SETUP,
-            "mount": mount,
-            "azimuth_convention": described.azimuth_convention,
-            "residuals": described.residuals,
-            "tpoint_mapping": f"{model.__name__}.TPOINT_FROM_CHAIN",
-        },
+        info={"setup": model.SETUP},
     )
 
 

@@ -17,7 +17,7 @@ from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.kinds.base import mount_of
 from isp_jax.models.tpoint.drift import centred_covariate, split_drift, term_unit
 from isp_jax.models.tpoint.terms import lookup
-from isp_jax.problem import Problem
+from isp_jax.problem import Problem, ProblemInfo
 
 __all__ = ["run_problem", "run_data", "term_columns", "MIN_TX_ELEVATION_RAD"]
 
@@ -111,7 +111,7 @@ def run_problem(
     *,
     model: str,
     sigma_arcsec=1.0,
-    meta=None,
+    info=None,
     check_terms=False,
     prior_rows: int = 0,
 ) -> Problem:
@@ -124,7 +124,8 @@ def run_problem(
     ``prior_rows``: the terms a Gaussian prior will constrain (a refresh's), which the
     stars need not determine.
     """
-    if not mount_of(run).equatorial:
+    mount = mount_of(run)
+    if not mount.equatorial:
         check_tx_elevation(run, names)
     if check_terms:
         check_finite(run, names)
@@ -137,14 +138,7 @@ def run_problem(
         channels=np.array(["az"] * run.n_obs + ["el"] * run.n_obs),
         theta0=jnp.zeros(len(names)),
         model=model,
-        meta={
-            "source": run.source,
-            "caption": run.caption,
-            "setup": "altaz",
-            "azimuth_convention": "North=0, East=90 (A_N = 180 - A_S, TPOINT: South=0, East=90)",
-            "n_obs": run.n_obs,
-            "n_masked": int(np.sum(run.masked)),
-            "residuals": "on sky: dA cos E, dE",
-            **(meta or {}),
-        },
+        info=ProblemInfo(
+            **{"source": run.source, "setup": mount.name, "mount": mount.name, **(info or {})}
+        ),  # fmt: skip
     )

@@ -165,9 +165,7 @@ def tpoint_problem(
     problem = run_problem(
         run, names, residual_fn, model=KIND.name,
         sigma_arcsec=sigma_arcsec, check_terms=True, prior_rows=prior_rows,
-        meta={"setup": mount.name, "mount": mount.name,
-              "azimuth_convention": mount.azimuth_convention, "residuals": mount.residuals,
-              "term_order": order},
+        info={"term_order": tuple(order)},
     )  # fmt: skip
     if drift_data is not None:
         problem = dataclasses.replace(problem, data={**problem.data, "drift": drift_data})

@@ -179,11 +179,11 @@ def refresh_problem(
     _check_stars(run, refit)
     if prior and covariance_names is not None and all(n.upper() in refit for n in covariance_names):
         prior = False  # every term refitted: nothing left for the prior to constrain
-    meta = {"refresh": {"refit": list(refit), "held": sorted(held), "prior": bool(prior),
-                        "model_noise": noise, "coverage": sky_coverage(run)}}  # fmt: skip
+    refresh = {"refit": list(refit), "held": sorted(held), "prior": bool(prior),
+               "model_noise": noise, "coverage": sky_coverage(run)}  # fmt: skip
     if not prior:
         problem = tpoint_problem(run, refit, fixed=held or None, sigma_arcsec=sigma_arcsec)
-        return dataclasses.replace(problem, meta={**problem.meta, **meta, "term_order": order})
+        return problem.with_info(refresh=refresh, term_order=tuple(order))
     if covariance is None or covariance_names is None:
         raise InputError("prior=True (the command line's --prior-from-model): the model has no "
                          "covariance (sigmas) to use")  # fmt: skip
@@ -205,8 +205,8 @@ def refresh_problem(
                              prior_rows=len(constrained))  # fmt: skip
     problem = _with_prior(problem, constrained, [terms[n] for n in constrained],
                           cov[np.ix_(keep, keep)])  # fmt: skip
-    meta["refresh"] |= {"constrained": constrained, "star_sigma_arcsec": scale}
-    return dataclasses.replace(problem, meta={**problem.meta, **meta, "term_order": order})
+    refresh |= {"constrained": constrained, "star_sigma_arcsec": scale}
+    return problem.with_info(refresh=refresh, term_order=tuple(order))
 
 
 def refresh_from_model(

@@ -412,15 +412,15 @@ def _figure_source(grid) -> dict[str, str]:
 def grid_figures(result, grid, out_dir: Path) -> dict[str, str]:
     """The figures of a grid fit in ``out_dir``: caption -> file name."""
     problem, files = result.problem, {}
-    setup = problem.meta.get("setup_definition", {})
+    setup = problem.info.setup_definition or {}
     first, second = setup.get("envelope", list(grid.commands)[:2])
     omega_deg, alpha_deg = np.degrees(grid.commands[first]), np.degrees(grid.commands[second])
     labels = (command_label(first, setup.get("name")), command_label(second, setup.get("name")))
     channels = list(dict.fromkeys(np.asarray(problem.channels).tolist()))
-    meta = problem.meta
-    if "az" in channels and "readout_arcsec" in meta and "eta_arcsec" in meta:
-        before = _per_pose(problem, meta["readout_arcsec"], "az")
-        eta_only = before - _per_pose(problem, meta["eta_arcsec"], "az")
+    info = problem.info
+    if "az" in channels and info.readout_arcsec is not None and info.eta_arcsec is not None:
+        before = _per_pose(problem, info.readout_arcsec, "az")
+        eta_only = before - _per_pose(problem, info.eta_arcsec, "az")
         after = _per_pose(problem, result.residuals, "az")
         panels = {
             "before compensation": (before / ARCSEC_PER_DEG, "°"),

@@ -262,7 +262,7 @@ def refresh_block(result) -> dict | None:
     terms, the carried noise, the sky the stars cover and the check's notes; None otherwise."""
     from isp_jax.fitting.verdict import refresh_check
 
-    info = result.problem.meta.get("refresh")
+    info = result.problem.info.refresh
     if not info:
         return None
     reasons, notes = refresh_check(result)
@@ -298,7 +298,7 @@ def _loo(run, result) -> float | None:
     from isp_jax.selection.selection import design, loo_rms
 
     problem = result.problem
-    smooth = (problem.meta.get("sky_model") or {}).get("smooth")
+    smooth = (problem.info.sky_model or {}).get("smooth")
     if smooth:
         return smooth["loo_rms_arcsec"]
     if not get_kind(problem.model).tpoint_names or "prior" in set(problem.channels):
@@ -383,7 +383,7 @@ def _tpoint_values(result) -> tuple[list[str], list[float], list[float] | None]:
     if kind.tpoint_names:
         sig = None if result.stderr is None else [float(x) for x in result.stderr]
         return list(result.names), [float(v) for v in result.value], sig
-    mapping = kind.tpoint_mapping(problem.meta.get("setup"))
+    mapping = kind.tpoint_mapping(problem.info.setup)
     TPOINT_FROM_CHAIN, to_tpoint = mapping.TPOINT_FROM_CHAIN, mapping.to_tpoint  # noqa: N806
     values = to_tpoint(dict(zip(result.names, np.asarray(result.value), strict=True)))
     sig = None
@@ -466,7 +466,7 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     files["Residuals against both coordinates, arcsec"] = "residuals_vs_axes.png"
     files["Histogram of the residuals, arcsec"] = "residual_histogram.png"
     names, values, sigmas = _tpoint_values(result)
-    order = problem.meta.get("term_order") if get_kind(problem.model).tpoint_names else None
+    order = problem.info.term_order if get_kind(problem.model).tpoint_names else None
     drifts = [n for n in (*names, *problem.fixed) if split_drift(n) is not None]
     if not drifts:  # TPOINT's model files have no drift terms: model.json holds those
         write_mod(
@@ -494,7 +494,7 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
              f"sigma: this library's standard error (s² = χ²/dof, as fit.json and the "
              f"terminal); TPOINT sigma: TPOINT's convention (s² = χ²/n, {factor:.3g} times "
              f"larger here), as model.mod carries.", ""]  # fmt: skip
-    method = problem.meta.get("sky_model")
+    method = problem.info.sky_model
     shown = dict(problem.fixed)
     if method and method.get("smooth"):
         shown = {k: v for k, v in shown.items() if not _is_harmonic(k, mount.name)}
@@ -539,7 +539,7 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
         chart = _harmonics_map(run, problem, out_dir)
         if chart:
             files["What the sky model's harmonics add, over the sky (quiver), arcsec"] = chart
-    selection = problem.meta.get("selection")
+    selection = problem.info.selection
     if selection:
         extra |= selection
         lines += [
@@ -548,7 +548,7 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
             *selection_markdown(selection).splitlines(),
             "",
         ]
-    rejected = problem.meta.get("rejected")
+    rejected = problem.info.rejected
     if rejected:
         extra["rejected"] = rejected
         lines += [

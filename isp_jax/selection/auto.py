@@ -5,7 +5,7 @@
 - :func:`flag_outliers`: TPOINT-style k-sigma flagging: stars whose on-sky
   residual ``sqrt(r_A^2 + r_E^2)`` exceeds ``k`` population SDs;
 - :func:`annotate`: record the selection and the rejected stars in the
-  Problem's ``meta`` (the fit report turns them into ``fit.json`` fields).
+  Problem's ``info`` (the fit report turns them into ``fit.json`` fields).
 """
 
 from __future__ import annotations
@@ -142,21 +142,17 @@ def reject(run: PointingRun, problem, theta, k: float) -> tuple[PointingRun, lis
 
 
 def annotate(problem, plan: Plan, rejected: list[dict] | None = None, k: float | None = None):
-    """``problem`` with the selection and the rejected stars in ``meta`` (for the report)."""
-    meta = dict(problem.meta)
+    """``problem`` with the selection and the rejected stars in its ``info`` (for the report)."""
+    changes, reasons = {}, list(problem.info.verdict_reasons)
     if plan.selection is not None:
-        meta["selection"] = plan.selection.to_json()
-        reason = worse_than_standard(plan.selection)
-        if reason:
-            meta["verdict_reasons"] = [*meta.get("verdict_reasons", ()), reason]
+        changes["selection"] = plan.selection.to_json()
+        reasons.append(worse_than_standard(plan.selection))
     if plan.method is not None:
-        meta["sky_model"] = plan.method
-        reason = method_worse_than_standard(plan.method)
-        if reason:
-            meta["verdict_reasons"] = [*meta.get("verdict_reasons", ()), reason]
+        changes["sky_model"] = plan.method
+        reasons.append(method_worse_than_standard(plan.method))
     if rejected is not None:
-        meta["rejected"] = {"k_sigma": k, "stars": rejected}
-    return dataclasses.replace(problem, meta=meta)
+        changes["rejected"] = {"k_sigma": k, "stars": rejected}
+    return problem.with_info(**changes, verdict_reasons=tuple(r for r in reasons if r))
 
 
 def worse_than_standard(selection: Selection) -> str | None:
