@@ -66,7 +66,7 @@ def draw_campaigns(problem, n: int, noise_arcsec: float, truth_sd_arcsec: float,
     truth = rng.normal(0.0, truth_sd_arcsec, (n, problem.n_params))
     errors = {name: truth[:, i : i + 1] * ARCSEC for i, name in enumerate(problem.names)}
     commands = {k: np.asarray(v)[None, :] for k, v in problem.data["commands"].items()}
-    az, el = (np.asarray(x) for x in chain.readout(problem.meta["setup"], errors, commands))
+    az, el = (np.asarray(x) for x in chain.readout(problem.info.setup, errors, commands))
     noise = rng.normal(0.0, noise_arcsec * ARCSEC, (2, *az.shape))
     stack = dict(problem.data) | {"readout_az": az + noise[0], "readout_el": el + noise[1]}
     return stack, truth

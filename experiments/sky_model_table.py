@@ -120,8 +120,9 @@ def next_night() -> list[dict]:
             )
         mod = DATA / f"{first}_fauto.mod"
         if mod.is_file():
+            saved = read_mod(mod)
             row["carried_refreshed_loo_rms_arcsec"]["tpoint_fauto_mod"] = _refreshed_loo(
-                read_mod(mod).as_dict(), night
+                dict(zip(saved.names, saved.values, strict=True)), night
             )
         print(row, flush=True)
         rows.append(row)

@@ -1,9 +1,12 @@
-"""The io layer's file formats of pointing runs and models: TPOINT runs
-(:mod:`~isp_jax.io.tpoint_file`, ``read_tpoint``), TPOINT model files
-(:mod:`~isp_jax.io.modfile`, ``.mod``) and the MMT's raw mount logs
-(:mod:`~isp_jax.io.mmt_log`). They import only the base and models layers; grids of
-poses are read and written by :mod:`isp_jax.data`. The names below are loaded on first
-use (PEP 562).
+"""The io layer: the input formats as reader objects and their registry
+(:mod:`~isp_jax.io.formats`: ``INPUT_FORMATS``, ``load_input``), the :class:`Source`
+protocol of what is read (:mod:`~isp_jax.io.source`), grids of poses
+(:mod:`~isp_jax.io.grid`, their CSV format :mod:`~isp_jax.io.grid_csv`), TPOINT runs
+(:mod:`~isp_jax.io.tpoint_file`, ``read_tpoint``), the MMT's raw mount logs
+(:mod:`~isp_jax.io.mmt_log`), TPOINT model files (:mod:`~isp_jax.io.modfile`, ``.mod``)
+and katpoint's (:mod:`~isp_jax.io.katpoint`). They import only the base and models
+layers; :mod:`isp_jax.data` gathers the grids' public names. The names below are loaded
+on first use (PEP 562).
 """
 
 from __future__ import annotations
@@ -16,6 +19,10 @@ _LAZY = {
     "read_tpoint": "isp_jax.io.tpoint_file",
     "south_to_north_azimuth": "isp_jax.io.tpoint_file",
     "north_to_south_azimuth": "isp_jax.io.tpoint_file",
+    "INPUT_FORMATS": "isp_jax.io.formats",
+    "load_input": "isp_jax.io.formats",
+    "sniff_format": "isp_jax.io.formats",
+    "Source": "isp_jax.io.source",
 }
 
 __all__ = list(_LAZY)
