@@ -52,7 +52,7 @@ class CalibrationResult:
 
     Attributes:
         fit: the final :class:`~isp_jax.fitting.FitResult` (after rejection and refit;
-            its problem carries the selection and the rejected stars in ``meta``).
+            its problem carries the selection and the rejected stars in ``info``).
         source: the input as fitted (a ``Grid``, or a ``PointingRun`` with the masked
             and rejected stars marked).
         selection: the ``terms="auto"`` selection (``selection.selection.Selection``) or None.

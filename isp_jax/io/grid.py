@@ -70,6 +70,7 @@ class Grid:
         sigma_az, sigma_el: each pose's readout standard deviation (radians; of the mean
             of repeated readings), or None (the fit's ``sigma_arcsec``).
         repeats: the repeated readings averaged into the poses, or None (:class:`Repeats`).
+        format: the input format it was read in (:data:`isp_jax.io.formats.INPUT_FORMATS`).
 
     Two grids are equal (``==``) when they hold the same commands, readouts (bit for
     bit, NaN equal to NaN) and comments; ``source`` and ``lines`` are not compared.
@@ -85,9 +86,9 @@ class Grid:
     sigma_az: np.ndarray | None = None
     sigma_el: np.ndarray | None = None
     repeats: Repeats | None = None
+    format: str = "grid"
     #: the Source protocol (:mod:`isp_jax.io.source`): a grid of commanded poses
     source_kind: ClassVar[str] = "grid"
-    format: ClassVar[str] = "grid"
 
     def __post_init__(self):
         if not isinstance(self.commands, Mapping) or not self.commands:
@@ -294,6 +295,7 @@ def average_repeats(grid: Grid) -> Grid:
         sigma_az=sigmas.get("sigma_az"),
         sigma_el=sigmas.get("sigma_el"),
         repeats=repeats,
+        format=grid.format,
     )
 
 

@@ -426,7 +426,7 @@ def pointing_fit_outputs(result, run, out_dir) -> tuple[dict[str, str], list[str
     (:func:`isp_jax.io.modfile.write_mod`: TPOINT names, layout and sigma
     convention; fit.json keeps this library's standard errors). fit.json gets
     the sky statistics, ``loo_rms_arcsec`` (linear TPOINT fits), the outlier
-    candidates and, when present in the problem's meta, the ``--terms auto``
+    candidates and, when present in the problem's info, the ``--terms auto``
     selection (``selected_terms``, ``selection_path``) and ``rejected`` stars.
     """
     from isp_jax.io.modfile import tpoint_sigmas, write_mod
