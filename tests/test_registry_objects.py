@@ -21,7 +21,7 @@ from isp_jax.bayes.registry import SAMPLERS, Drawn, Sampler
 from isp_jax.cli import _build_parser
 from isp_jax.design import design
 from isp_jax.design.criteria import CRITERIA, Criterion
-from isp_jax.problem import Problem
+from isp_jax.problem import Problem, ProblemInfo
 
 
 @dataclass(frozen=True)
@@ -98,7 +98,7 @@ def _linear_problem(sigma=2.0, n=40):
     problem = Problem(names=("a", "b", "c"), units=("arcsec",) * 3,
                       residual_fn=lambda th, d: d["y"] - d["X"] @ th, data=data,
                       channels=np.array(["az"] * n), theta0=jnp.zeros(3), model="linear",
-                      meta={"sigma_stated": True})  # fmt: skip
+                      info=ProblemInfo(sigma_stated=True))  # fmt: skip
     cov = np.linalg.inv(X.T @ X / sigma**2 + np.eye(3) / 600.0**2)
     return problem, cov @ X.T @ y / sigma**2, cov
 
