@@ -43,7 +43,7 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-#: the layer of the package root itself: it re-exports ``calibrate`` (isp_jax.workflow)
+#: the layer of the package root itself: it re-exports ``calibrate`` (isp_jax.workflows)
 ROOT_LAYER = "workflow"
 
 
@@ -153,7 +153,7 @@ def test_a_bare_package_import_counts_as_the_workflow_layer(tmp_path):
         found = _imports(planted, "isp_jax.outputs", {"isp_jax": None})
         assert found == {"isp_jax"}
         assert _layer("isp_jax") > _layer("isp_jax.outputs")
-    assert _layer("isp_jax") == _layer("isp_jax.workflow") < _layer("isp_jax.cli")
+    assert _layer("isp_jax") == _layer("isp_jax.workflows.fit") < _layer("isp_jax.cli")
 
 
 def _packages() -> list[str]:
