@@ -3,27 +3,31 @@
 The public names, nothing else. Importing the package turns on JAX's float64
 (see ``isp_jax._float64`` for the policy and how to opt out of the global
 switch) and the compile caches kept across processes (``isp_jax.runtime.persistent``;
-``ISP_JAX_CACHE_DIR=off`` or :func:`disable_compile_cache` turn them off). Names other
-than the algebra types are loaded on first use, so that ``import isp_jax`` stays cheap
-(optimistix, emcee and matplotlib are imported only by the parts that need them).
+``ISP_JAX_CACHE_DIR=off`` or :func:`disable_compile_cache` turn them off): both at
+once when JAX is imported already, else when JAX is first imported, by the package or
+the user (:mod:`isp_jax.runtime.after_import`). Every name is loaded on first use, so
+that ``import isp_jax`` imports neither JAX nor numpy (optimistix, emcee and
+matplotlib are imported only by the parts that need them).
 """
 
 from __future__ import annotations
 
 from isp_jax._float64 import enable_global_x64 as _enable_global_x64
 from isp_jax._lazy import lazy_exports
+from isp_jax.errors import InputError, NotConvergedError
+from isp_jax.runtime.after_import import after_import as _after_import
 from isp_jax.runtime.persistent import enable_default_cache as _enable_default_cache
 
-_enable_global_x64()
-_enable_default_cache()
-
-from isp_jax.algebra import Octonion, Quaternion  # noqa: E402
-from isp_jax.errors import InputError, NotConvergedError  # noqa: E402
+_after_import("jax", _enable_global_x64)
+_after_import("jax", _enable_default_cache)
 
 __version__ = "0.1.0"
 
 # public name -> module that defines it (loaded lazily, PEP 562)
 _LAZY = {
+    # the algebra types
+    "Octonion": "isp_jax.algebra",
+    "Quaternion": "isp_jax.algebra",
     # geometry: eqs 30-33 and the exact decomposition
     "paper_decomposition": "isp_jax.rotation",
     "swing_twist": "isp_jax.rotation",
@@ -87,8 +91,6 @@ _LAZY = {
 }
 
 __all__ = [
-    "Octonion",
-    "Quaternion",
     "InputError",
     "NotConvergedError",
     "__version__",

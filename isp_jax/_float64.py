@@ -6,11 +6,13 @@ after a few rotations, so every computation here runs in float64.
 
 Policy, in two layers:
 
-1. ``import isp_jax`` turns on ``jax_enable_x64`` once, at import, unless the
-   environment variable ``ISP_JAX_NO_GLOBAL_X64=1`` is set. This makes the
-   algebra types and kernels float64 by default, as a metrology user expects.
-   It is the one global setting the package touches; it is documented in the
-   README and tested.
+1. ``import isp_jax`` turns on ``jax_enable_x64`` once, unless the environment
+   variable ``ISP_JAX_NO_GLOBAL_X64=1`` is set: at once when JAX is imported
+   already, else the moment JAX is first imported (by the package or by the user;
+   :mod:`isp_jax.runtime.after_import`), so that ``import isp_jax`` itself does
+   not import JAX. This makes the algebra types and kernels float64 by default,
+   as a metrology user expects. It is the one global setting the package touches;
+   it is documented in the README and tested.
 2. The high-level entry points (fit, sample, simulate, sweep, forward) run
    inside :func:`float64`, a ``jax.enable_x64(True)`` context, and cast their
    inputs, so that they return float64 results even when the user has turned
@@ -23,19 +25,21 @@ from __future__ import annotations
 import functools
 import os
 
-import jax
-
 __all__ = ["float64", "enable_global_x64"]
 
 
 def enable_global_x64() -> None:
-    """Turn on JAX's float64 globally (layer 1), unless opted out by env."""
+    """Turn on JAX's float64 globally (layer 1), unless opted out by env (run when JAX is
+    imported: importing this module does not import it)."""
     if os.environ.get("ISP_JAX_NO_GLOBAL_X64", "") not in ("1", "true", "yes"):
+        import jax  # here: `import isp_jax` must not import JAX (runtime/after_import.py)
+
         jax.config.update("jax_enable_x64", True)
 
 
 def float64(fn):
     """Decorator: run ``fn`` with float64 enabled (layer 2), flag restored after."""
+    import jax  # here, at the decoration of a JAX module's function (see above)
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):

@@ -129,3 +129,35 @@ def test_a_reader_that_goes_away_ends_the_command_silently_with_141(tmp_path):
     assert proc.wait(timeout=300) == 141, err
     assert "error" not in err and "Traceback" not in err
     assert json.loads((out / "fit.json").read_text())["converged"] is True
+
+
+def _session_members(sid: int) -> list[int]:
+    """The live processes of session ``sid`` (Linux /proc: field 6 of stat is the session)."""
+    members = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:  # ended while we looked
+                continue
+            if int(fields[3]) == sid and fields[0] != "Z":
+                members.append(int(entry))
+    return members
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_fit_that_fails_after_its_workers_started_leaves_nothing_running(tmp_path):
+    """The figure workers start before the input is read (cli/__init__.py): a run that turns
+    out unreadable ends with exit 2, one line, and no process of its session left."""
+    bad = tmp_path / "run.dat"
+    bad.write_text("not a pointing run\n1 2 3\n", encoding="utf-8")
+    with subprocess.Popen(
+        [sys.executable, "-m", "isp_jax", "fit", str(bad), "--out", str(tmp_path / "res")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    ) as proc:  # fmt: skip
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 2, err
+        assert _session_members(proc.pid) == []  # checked at once: no grace period
+    assert len([line for line in err.splitlines() if line.startswith("isp-jax fit")]) == 1
+    assert "Traceback" not in err and not (tmp_path / "res").exists()

@@ -23,6 +23,7 @@ from isp_jax._progress import ENABLED as PROGRESS
 from isp_jax.cli.options import add_summary_options
 from isp_jax.cli.process import GC_THRESHOLDS, exit_promptly, start_command_process
 from isp_jax.errors import InputError, NotConvergedError, NotTrustedError
+from isp_jax.report.figure_worker import start_worker
 
 __all__ = ["main", "run", "exit_promptly", "GC_THRESHOLDS", "SUBCOMMANDS"]
 
@@ -103,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     written = results_written.set(None)
     try:
         check_arguments(args, parser)  # every value, and --out, before any work
+        if _draws_figures(args):  # matplotlib imported beside JAX, in a second process
+            start_worker()
         return int(args.func(args) or EXIT_OK)
     except InputError as exc:
         return _fail(args, "error", exc, EXIT_INPUT)
@@ -131,6 +134,12 @@ def main(argv: list[str] | None = None) -> int:
         current_output_file.reset(output)
         current_inputs.reset(inputs)
         current_command.reset(token)
+
+
+def _draws_figures(args) -> bool:
+    """The commands that draw figures into ``--out`` (:mod:`isp_jax.report.figure_worker`):
+    ``fit`` of one input (a fit of several nights draws none)."""
+    return args.command == "fit" and args.out is not None and len(args.input) <= 1
 
 
 def run() -> NoReturn:

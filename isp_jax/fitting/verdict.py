@@ -172,12 +172,10 @@ def run_replication(run) -> Replication | None:
 
 def _replication_of(poses) -> Replication | None:
     """The readings among ``poses`` ``(n, k)`` arcsec that repeat another's pose."""
-    from scipy.spatial import cKDTree
-
     if poses is None or len(poses) < 2 or not np.all(np.isfinite(poses)):
         return None
-    pairs = cKDTree(poses).query_pairs(REPLICA_TOL_ARCSEC, p=np.inf, output_type="ndarray")
-    if not len(pairs):
+    first, second = _close_pairs(np.asarray(poses, dtype=np.float64), REPLICA_TOL_ARCSEC)
+    if not len(first):
         return None
     parent = np.arange(len(poses))
 
@@ -187,12 +185,49 @@ def _replication_of(poses) -> Replication | None:
             i = parent[i]
         return i
 
-    for i, j in pairs:
+    for i, j in zip(first.tolist(), second.tolist(), strict=True):
         a, b = root(i), root(j)
         if a != b:
             parent[max(a, b)] = min(a, b)
     distinct = len({root(i) for i in range(len(poses))})
     return Replication(len(poses), distinct)
+
+
+#: candidate pairs compared at once by :func:`_close_pairs` (bounds its memory)
+_PAIRS_PER_CHUNK = 1 << 20
+
+
+def _close_pairs(poses: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs ``i < j`` of rows of ``poses`` within ``tol`` in every coordinate.
+
+    A sweep over the rows sorted by one coordinate (the one giving the fewest candidates):
+    only rows within ``tol`` in it are compared in the others. numpy only, since this runs
+    in every fit and scipy's KD tree costs more to import than a run has poses to compare.
+    """
+    n = len(poses)
+    rows = np.arange(n)
+    best = None
+    for column in poses.T:
+        order = np.argsort(column, kind="stable")
+        ranked = column[order]
+        # nextafter: a difference of exactly tol stays in the window despite rounding
+        ends = np.searchsorted(ranked, np.nextafter(ranked + tol, np.inf), side="right")
+        count = ends - rows - 1
+        if best is None or count.sum() < best[1].sum():
+            best = order, count
+    order, count = best
+    if not count.sum():
+        return np.zeros(0, int), np.zeros(0, int)
+    ranked = poses[order]
+    firsts, seconds = [], []
+    bounds = np.searchsorted(np.cumsum(count), np.arange(0, count.sum(), _PAIRS_PER_CHUNK))
+    for lo, hi in zip(bounds, [*bounds[1:], n], strict=True):
+        i = np.repeat(rows[lo:hi], count[lo:hi])
+        start = np.cumsum(count[lo:hi]) - count[lo:hi]
+        j = i + 1 + np.arange(len(i)) - np.repeat(start, count[lo:hi])
+        close = np.all(np.abs(ranked[i] - ranked[j]) <= tol, axis=1)
+        firsts.append(order[i[close]]), seconds.append(order[j[close]])
+    return np.concatenate(firsts), np.concatenate(seconds)
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,10 @@
 """Figures drawn off the critical path: worker processes that call plotting functions.
 
-``isp-jax fit`` starts the workers at its start (:func:`start_worker`): one process
-imports matplotlib and draws one throwaway figure (:func:`isp_jax.report.plot_common.warm_up`:
-fonts and layout caches) while the command imports JAX and fits, then forks its siblings
+``isp-jax fit`` starts the workers at its start (:func:`start_worker`, called by the
+dispatcher :func:`isp_jax.cli.main` before the command imports JAX, and by
+:func:`isp_jax.calibrate` given ``out``): one process imports matplotlib and draws one
+throwaway figure (:func:`isp_jax.report.plot_common.warm_up`: fonts and layout caches)
+while the command imports JAX and fits, then forks its siblings
 (``ISP_JAX_FIGURE_WORKERS``, default 2 where the platform forks, else 1), so a second
 worker needs no second import. :func:`render` hands a plotting function and its
 arguments (plain numpy arrays, strings, paths) to a worker and returns at once;
