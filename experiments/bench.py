@@ -453,6 +453,8 @@ def two_device_surfaces(eta_n: int, readout_n: int) -> dict:
 CLI_WORKER = r"""
 import json, sys, time
 t0 = time.perf_counter()
+from isp_jax.report.figure_worker import start_worker
+start_worker()  # before JAX is imported, as the isp-jax command does (isp_jax.cli.main)
 events = {}
 import jax.monitoring
 def on_duration(name, secs, **kw):
