@@ -147,13 +147,15 @@ def _session_members(sid: int) -> list[int]:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_a_fit_that_fails_after_its_workers_started_leaves_nothing_running(tmp_path):
-    """The figure workers start before the input is read (cli/__init__.py): a run that turns
-    out unreadable ends with exit 2, one line, and no process of its session left."""
+@pytest.mark.parametrize("extra", [[], ["--max-steps", "-1"]], ids=["bad run", "bad option"])
+def test_a_fit_that_fails_after_its_workers_started_leaves_nothing_running(tmp_path, extra):
+    """The figure workers start before the arguments are parsed (cli/__init__.py:run): a
+    run that turns out unreadable, or a bad option, ends with exit 2, one line, and no
+    process of its session left (the unused workers are killed, not waited for)."""
     bad = tmp_path / "run.dat"
     bad.write_text("not a pointing run\n1 2 3\n", encoding="utf-8")
     with subprocess.Popen(
-        [sys.executable, "-m", "isp_jax", "fit", str(bad), "--out", str(tmp_path / "res")],
+        [sys.executable, "-m", "isp_jax", "fit", str(bad), "--out", str(tmp_path / "res"), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     ) as proc:  # fmt: skip
         _, err = proc.communicate(timeout=300)

@@ -104,8 +104,6 @@ def main(argv: list[str] | None = None) -> int:
     written = results_written.set(None)
     try:
         check_arguments(args, parser)  # every value, and --out, before any work
-        if _draws_figures(args):  # matplotlib imported beside JAX, in a second process
-            start_worker()
         return int(args.func(args) or EXIT_OK)
     except InputError as exc:
         return _fail(args, "error", exc, EXIT_INPUT)
@@ -136,10 +134,14 @@ def main(argv: list[str] | None = None) -> int:
         current_command.reset(token)
 
 
-def _draws_figures(args) -> bool:
-    """The commands that draw figures into ``--out`` (:mod:`isp_jax.report.figure_worker`):
-    ``fit`` of one input (a fit of several nights draws none)."""
-    return args.command == "fit" and args.out is not None and len(args.input) <= 1
+def _draws_figures(argv: list[str]) -> bool:
+    """``argv`` asks for a fit that draws figures into ``--out``: ``fit`` with ``--out``,
+    not for help. Read before parsing, since building ``fit``'s parser imports JAX (the
+    model kinds name its choices); a fit of several nights, which draws none, or one that
+    fails ends the worker it did not use (:func:`~isp_jax.report.figure_worker.stop_workers`)."""
+    words = [w for w in argv if w.startswith("-")]
+    return (bool(argv) and argv[0] == "fit" and not {"-h", "--help"} & set(words)
+            and any(w == "--out" or w.startswith("--out=") for w in words))  # fmt: skip
 
 
 def run() -> NoReturn:
@@ -147,6 +149,8 @@ def run() -> NoReturn:
     on ``sys.argv`` as a process of its own (:mod:`isp_jax.cli.process`: the collector's
     thresholds, the prompt exit) and its exit code."""
     start_command_process()
+    if _draws_figures(sys.argv[1:]):  # matplotlib imported beside JAX, in a second process
+        start_worker()
     exit_promptly(main())
 
 

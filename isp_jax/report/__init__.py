@@ -1,13 +1,20 @@
-"""Reports of fits: figures (matplotlib, Agg) and the Markdown/HTML fit report."""
+"""Reports of fits: figures (matplotlib, Agg) and the Markdown/HTML fit report.
 
-from isp_jax.report.fit_report import (
-    PAPER_TABLE2_DEG,
-    input_provenance,
-    render_markdown,
-    write_fit_outputs,
-    write_fit_report,
-)
-from isp_jax.report.html import markdown_to_html
+The names are loaded on first use (PEP 562), so that importing a module of this package,
+such as :mod:`isp_jax.report.figure_worker` (which ``isp-jax fit`` starts before it
+imports JAX), does not import the fit report and, with it, JAX.
+"""
+
+from isp_jax._lazy import lazy_exports
+
+_LAZY = {
+    "PAPER_TABLE2_DEG": "isp_jax.report.fit_report",
+    "input_provenance": "isp_jax.report.fit_report",
+    "render_markdown": "isp_jax.report.fit_report",
+    "write_fit_outputs": "isp_jax.report.fit_report",
+    "write_fit_report": "isp_jax.report.fit_report",
+    "markdown_to_html": "isp_jax.report.html",
+}
 
 __all__ = [
     "PAPER_TABLE2_DEG",
@@ -17,3 +24,5 @@ __all__ = [
     "write_fit_outputs",
     "write_fit_report",
 ]
+
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _LAZY, __all__)

@@ -25,8 +25,10 @@ or write on a closed pipe ends it without a traceback.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import pickle
+import signal
 import subprocess
 import sys
 from collections.abc import Callable
@@ -173,6 +175,7 @@ def start_worker() -> bool:
             [sys.executable, "-c", _WORKER_CODE, str(package),
              *(f"{job_r}:{reply_w}" for (job_r, _), (_, reply_w) in pipes)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=theirs,
+            process_group=0,  # it and its forked siblings: one group, ended at once unused
         )  # fmt: skip
     except OSError:
         process = None
@@ -212,9 +215,21 @@ def _stop(worker: dict) -> None:
 def stop_workers() -> None:
     """Stop every worker of this process and wait for them to end (run at exit; a later
     :func:`render` draws here): the forked siblings' pipes are closed first, then the
-    first worker, which waits for its siblings, is waited for. Nothing is left running."""
+    first worker, which waits for its siblings, is waited for. Workers never handed a
+    figure (a command that failed, or drew none) are killed at once, their group whole,
+    instead of being waited for through their import of matplotlib. Nothing is left
+    running."""
+    if _WORKERS and not _HANDED[0]:
+        _kill_group(_WORKERS[0]["process"])
     for worker in sorted(_WORKERS, key=lambda w: not isinstance(w["process"], _Forked)):
         _stop(worker)
+
+
+def _kill_group(process) -> None:
+    """Kill the first worker's process group (it and the siblings it forked): nothing they
+    hold is lost, since none was handed a figure."""
+    with contextlib.suppress(OSError):  # ended already
+        os.killpg(process.pid, signal.SIGKILL)
 
 
 def _send(process, job) -> bool:
