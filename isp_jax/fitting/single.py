@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 import jax
 import numpy as np
 
+from isp_jax._arguments import check_number
 from isp_jax._float64 import float64
 from isp_jax.errors import InputError
 from isp_jax.fitting.engine import (
@@ -29,11 +30,16 @@ from isp_jax.fitting.engine import (
     result_message,
     succeeded,
 )
+from isp_jax.fitting.lack_of_fit import lack_of_fit
+from isp_jax.fitting.linear import solve_linear
 from isp_jax.fitting.robust import irls
+from isp_jax.fitting.verdict import plausibility
 from isp_jax.information.covariance import residual_variance, uncertainty
-from isp_jax.information.identifiability import Identifiability
+from isp_jax.information.identifiability import Identifiability, determined
 from isp_jax.information.jacobian import jacobian, linearised_fn
+from isp_jax.kinds import KINDS
 from isp_jax.problem import Problem
+from isp_jax.stats import compensation_table
 
 __all__ = ["FitResult", "fit", "fit_to_json", "summarise"]
 
@@ -104,8 +110,6 @@ class FitResult:
     def verdict(self):
         """The plausibility verdict (:func:`isp_jax.fitting.verdict.plausibility`), computed
         once (the result is frozen)."""
-        from isp_jax.fitting.verdict import plausibility
-
         return plausibility(self, require_arcsec=self.require_arcsec)
 
     def to_json(self) -> dict:
@@ -274,8 +278,6 @@ def fit(
         A :class:`FitResult`; a fit that did not converge has ``converged=False``
         and the reason in ``message`` (nothing is raised for that).
     """
-    from isp_jax._arguments import check_number
-
     check_solver(solver)
     theta0 = _check_problem(problem, theta0, max_steps)
     check_number("max_steps", max_steps, low=1, high=1_000_000, integer=True)
@@ -284,8 +286,6 @@ def fit(
     check_number("require_arcsec", require_arcsec, low=0.0, above=True, null=True)
     check_number("robust_scale", robust_scale, low=0.0, above=True, null=True)
     if require_arcsec is not None:
-        from isp_jax.information.identifiability import determined
-
         determined((), (), None, require_arcsec=require_arcsec)  # checks the value
     result = _fit(problem, theta0, solver, robust, robust_scale, rtol, atol, max_steps)
     return result if require_arcsec is None else replace(result, require_arcsec=require_arcsec)
@@ -326,8 +326,6 @@ def _fit(problem, theta0, solver, robust, robust_scale, rtol, atol, max_steps) -
 
 def _is_linear(problem) -> bool:
     """The problem's kind says its residuals are linear in the free terms."""
-    from isp_jax.kinds import KINDS
-
     kind = KINDS.get(problem.model)
     return bool(getattr(kind, "linear", False))
 
@@ -345,8 +343,6 @@ def _linear_solve(problem, theta0, weights) -> dict | None:
     evaluated again and must equal their linear prediction: None (the iterative solve)
     when they do not (a model that is not linear after all).
     """
-    from isp_jax.fitting.linear import solve_linear
-
     program = linearised_fn(problem.residual_fn)
     value, jac = (np.asarray(x, np.float64) for x in program(theta0, problem.data, weights))
     if not (np.all(np.isfinite(value)) and np.all(np.isfinite(jac))):
@@ -390,9 +386,6 @@ def _finite(x):
 
 def fit_to_json(result: FitResult) -> dict:
     """The ``fit.json`` dict of ``result`` (see :meth:`FitResult.to_json`)."""
-    from isp_jax.fitting.lack_of_fit import lack_of_fit
-    from isp_jax.stats import compensation_table
-
     problem = result.problem
     table = compensation_table(problem, result)
     verdict = result.verdict
