@@ -169,7 +169,7 @@ def _export(jitted, args):
 
 def _atomic_write(path: Path, data: bytes) -> None:
     """``data`` written to ``path`` by the package's one atomic write."""
-    from isp_jax.outputs import atomic_file
+    from isp_jax.outputs import atomic_file  # here: 7-16 ms of every `import isp_jax`
 
     with atomic_file(path, "wb") as handle:
         handle.write(data)
