@@ -9,19 +9,17 @@ from isp_jax._lazy import lazy_exports
 
 _LAZY = {
     "PAPER_TABLE2_DEG": "isp_jax.report.fit_report",
-    "input_provenance": "isp_jax.report.fit_report",
+    "render_fit_folder": "isp_jax.report.fit_report",
     "render_markdown": "isp_jax.report.fit_report",
-    "write_fit_outputs": "isp_jax.report.fit_report",
     "write_fit_report": "isp_jax.report.fit_report",
     "markdown_to_html": "isp_jax.report.html",
 }
 
 __all__ = [
     "PAPER_TABLE2_DEG",
-    "input_provenance",
     "markdown_to_html",
+    "render_fit_folder",
     "render_markdown",
-    "write_fit_outputs",
     "write_fit_report",
 ]
 

@@ -1,7 +1,7 @@
 """Figures drawn off the critical path: worker processes that call plotting functions.
 
 ``isp-jax fit`` starts the workers at its start (:func:`start_worker`, called by the
-dispatcher :func:`isp_jax.cli.main` before the command imports JAX, and by
+process :func:`isp_jax.cli.run` before the command imports JAX, and by
 :func:`isp_jax.calibrate` given ``out``): one process imports matplotlib and draws one
 throwaway figure (:func:`isp_jax.report.plot_common.warm_up`: fonts and layout caches)
 while the command imports JAX and fits, then forks its siblings

@@ -23,8 +23,8 @@ from isp_jax.errors import InputError
 from isp_jax.models.setups import load_setup
 from isp_jax.report.summary import simulate_summary
 from isp_jax.simulate import simulate_grid
-from isp_jax.workflow import read_truth
 from isp_jax.workflows.result import WorkflowResult
+from isp_jax.workflows.truth import read_truth
 
 __all__ = ["SimulateResult", "run"]
 
