@@ -30,6 +30,7 @@ from collections.abc import Mapping
 import jax.numpy as jnp
 import numpy as np
 
+from isp_jax._arguments import check_option
 from isp_jax._float64 import float64
 from isp_jax.data import MAX_READOUT_DEG, Grid, directions_from_history, paper_poses
 from isp_jax.errors import InputError
@@ -95,7 +96,7 @@ def _check_noise(noise_arcsec) -> float:
         raise InputError(f"noise_arcsec must be a number, got {noise_arcsec!r}")
     if not (math.isfinite(noise_arcsec) and noise_arcsec >= 0):
         raise InputError(f"noise_arcsec must be finite and >= 0, got {noise_arcsec!r}")
-    return float(noise_arcsec)
+    return float(check_option("noise_arcsec", float(noise_arcsec)))
 
 
 def _pose(setup: Setup, omega, alpha, i: int) -> str:
@@ -193,6 +194,7 @@ def simulate_grid(
     noise = _check_noise(noise_arcsec)
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise InputError(f"seed must be an integer >= 0, got {seed!r}")
+    seed = check_option("seed", int(seed))  # the CLI's bound (numpy's legacy 32-bit seeds)
     omega, alpha = _check_poses(poses)
     # Every term is passed (zeros included) so one compiled readout serves every truth.
     errors_rad = {

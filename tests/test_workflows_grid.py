@@ -271,3 +271,26 @@ def test_the_cli_module_writes_nothing_itself(command):
               for n in ast.walk(tree) if isinstance(n, ast.Call)}  # fmt: skip
     assert not called & WRITERS
     assert "finish" in called
+
+
+@pytest.mark.parametrize(
+    ("call", "dest", "value"),
+    [
+        ("simulate", "noise_arcsec", 36_000.5),
+        ("simulate", "seed", 2**32),
+        ("design", "restarts", 1_001),
+        ("design", "n_poses", 2_001),
+    ],
+)
+def test_the_library_below_the_workflows_refuses_beyond_the_one_table(call, dest, value):
+    """simulate_grid and design (called directly, not through a workflow) refuse exactly
+    what BOUNDS refuses: one value past the table's end, while the end itself is admitted."""
+    from isp_jax._arguments import BOUNDS
+    from isp_jax.design.plan import design
+    from isp_jax.errors import InputError
+    from isp_jax.simulate import simulate_grid
+
+    assert not BOUNDS[dest].admits(value)
+    function = simulate_grid if call == "simulate" else design
+    with pytest.raises(InputError, match=dest):
+        function(**{dest: value})

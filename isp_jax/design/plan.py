@@ -219,10 +219,12 @@ def _with_constraints(d: Design, setting: Setting, crit: Criterion, sens) -> Des
 
 
 def _check_count(value, what: str) -> int:
+    """A positive integer within its bound of the one table (``BOUNDS[what]``)."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
         raise InputError(f"{what}={value!r} must be a positive integer")
-    if value > MAX_POSES:
-        raise InputError(f"{what}={value!r} exceeds {MAX_POSES}")
+    high = int(BOUNDS[what].high)
+    if value > high:
+        raise InputError(f"{what}={value!r} exceeds {high}")
     return int(value)
 
 
