@@ -32,9 +32,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from isp_jax.apply.calibration import Calibration
-from isp_jax.data import Grid
 from isp_jax.kinds import mount_of
-from isp_jax.outputs import atomic_write_text
+from isp_jax.outputs import atomic_write_text, strict_json
 from isp_jax.pointing.offsets import constant_offset
 from isp_jax.pointing.sky_stats import sky_stats
 from isp_jax.stats import compensation_table
@@ -82,7 +81,7 @@ def residual_table(
     r_az, used_az = _per_pose(problem, raw, "az", n)
     r_el, used_el = _per_pose(problem, raw, "el", n)
     weight = _weights(problem, weights, n)
-    if isinstance(source, Grid):
+    if source.source_kind == "grid":
         table = {f"{c}_deg": _deg(v) for c, v in source.commands.items()}
         obs_az = _deg(source.readout_az) if source.readout_az is not None else np.full(n, np.nan)
         obs_el = _deg(source.readout_el) if source.readout_el is not None else np.full(n, np.nan)
@@ -161,10 +160,9 @@ def evaluate(model: Calibration, source) -> Evaluation:
     table = compensation_table(problem, SimpleNamespace(residuals=residuals))
     stats = {"residuals": {ch: {stage: st.to_json() for stage, st in stages.items()}
                            for ch, stages in table.items()}}  # fmt: skip
-    if not isinstance(source, Grid):
+    if source.source_kind == "run":
         sky = sky_stats(problem, model.values)
-        stats |= {k: (v if isinstance(v, int) else (v if np.isfinite(v) else None))
-                  for k, v in sky.items()}  # fmt: skip
+        stats |= strict_json(sky)
         stats["constant_offset"] = constant_offset(problem, model.values)
     rows = residual_table(problem, model.values, source)
     return Evaluation(problem, residuals, rows, stats)

@@ -15,7 +15,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from isp_jax.data import Grid
 from isp_jax.design.bayesian import PriorDraws
 from isp_jax.design.candidates import Candidates, candidate_poses, mesh
 from isp_jax.design.model import DesignModel, Envelope, design_model, parse_envelope
@@ -46,12 +45,11 @@ class Given:
         or None)."""
         if source is None:
             return cls(np.zeros(0), np.zeros(0), np.ones((0, len(dm.channels)), dtype=bool), None)
-        if isinstance(source, Grid):
+        if source.source_kind == "grid":
             first, second = (source.command(c) for c in dm.setup.envelope)
-            mask = np.stack([source.mask(c) for c in dm.channels], axis=1)
         else:
             first, second = source.obs_az, source.obs_el
-            mask = np.repeat(~source.masked[:, None], len(dm.channels), axis=1)
+        mask = source.used_readouts(dm.channels)
         used = mask.any(axis=1)
         first, second, mask = first[used], second[used], mask[used]
         rows = dm.numpy_rows(first, second) * mask[..., None] if first.size else None

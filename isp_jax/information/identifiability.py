@@ -54,6 +54,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from isp_jax.errors import InputError
+from isp_jax.outputs import json_number
+
 __all__ = [
     "Determination",
     "determined",
@@ -169,16 +172,12 @@ class Identifiability:
             "rank": self.rank,
             "n_params": len(self.names),
             "singular_values": [float(s) for s in self.singular_values],
-            "condition_number": _finite_or_none(self.condition_number),
+            "condition_number": json_number(self.condition_number),
             "rtol": self.rtol,
             "combinations": [c.to_json() for c in self.combinations],
             "verdict": self.verdict,
             "suggestion": self.suggestion,
         }
-
-
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
 
 
 def _scale_columns(jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -395,7 +394,7 @@ class Determination:
             "scale_arcsec": self.scale_arcsec,
             "scale_stated": self.stated,
             "all_determined": self.all_determined,
-            "undetermined": {n: _finite_or_none(e) for n, e in self.undetermined.items()},
+            "undetermined": {n: json_number(e) for n, e in self.undetermined.items()},
             "text": self.text(),
         }
 
@@ -407,8 +406,6 @@ def determined(names, units, stderr, *, require_arcsec: float | None = None) -> 
     or hold ``inf``/NaN for terms without an error.
     """
     if require_arcsec is not None and not (np.isfinite(require_arcsec) and require_arcsec > 0):
-        from isp_jax.errors import InputError
-
         raise InputError(f"require_arcsec must be a positive number (arcsec), got {require_arcsec}")
     scale = DETERMINED_SCALE_ARCSEC if require_arcsec is None else float(require_arcsec)
     errors = np.full(len(names), np.inf) if stderr is None else np.asarray(stderr, dtype=float)

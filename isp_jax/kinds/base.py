@@ -30,7 +30,11 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 
 from isp_jax.errors import InputError
+from isp_jax.io.source import is_source
+from isp_jax.kinds.grid import as_float
+from isp_jax.models.setups import load_setup
 from isp_jax.runtime.caches import bounded_cache
+from isp_jax.runtime.compile_options import small_program_jit
 from isp_jax.units import ARCSEC, wrap_angle
 
 __all__ = ["FIXED_POINT_STEPS", "Term", "UNIT", "Forward", "Mount", "MOUNTS", "mount_of",
@@ -73,7 +77,7 @@ class Mount:
         commands: the names of its two coordinates (the commands of its models).
         labels: the coordinates in words (figure axes).
         equatorial: hour angle and declination (no horizon, no sky quiver map).
-        azimuth_convention, residuals: the problem's description (``Problem.meta``).
+        azimuth_convention, residuals: the mount's conventions, for reports.
     """
 
     name: str
@@ -196,7 +200,7 @@ class ModelKind(abc.ABC):
     holds_run_terms: bool = False
 
     def run_problem(self, run, setup, free, sigma_arcsec: float, fixed=None):
-        """*kind*: the Problem of a pointing run (:func:`isp_jax.pointing.problem.run_problem`);
+        """*kind*: the Problem of a pointing run (:func:`isp_jax.kinds.run.run_problem`);
         ``fixed`` (name -> arcsec) only where :attr:`holds_run_terms`."""
         raise InputError(f"model {self.name!r} is not for a pointing run")
 
@@ -206,7 +210,6 @@ class ModelKind(abc.ABC):
 
     def design_setup(self, setup):
         """*kind*: the ``Setup`` its designs use for ``setup`` (None: :attr:`default_setup`)."""
-        from isp_jax.models.setups import load_setup
 
         return load_setup(self.default_setup if setup is None else setup)
 
@@ -230,15 +233,11 @@ class ModelKind(abc.ABC):
 
         What :func:`isp_jax.build.build_problem` returns for ``model=self.name``.
         """
-        from dataclasses import replace
-
-        from isp_jax.data import Grid
-        from isp_jax.io.tpoint_file import PointingRun
-        from isp_jax.kinds.grid import as_float
-
-        if isinstance(source, Grid):
+        if not is_source(source):
+            raise InputError(f"source must be a Grid or a PointingRun, got {type(source).__name__}")
+        if source.source_kind == "grid":
             problem = self.grid_problem(source, setup, free, fixed, sigma_arcsec)
-        elif isinstance(source, PointingRun):
+        else:
             if fixed and not self.holds_run_terms:
                 raise InputError(
                     f"fixed= is not supported for a pointing run's {self.name} model (a model "
@@ -257,11 +256,9 @@ class ModelKind(abc.ABC):
                     f"{name!r} does not apply (give setup={mount!r} or leave it out)"
                 )
             problem = self.run_problem(source, setup, free, sigma, fixed=fixed or None)
-        else:
-            raise InputError(f"source must be a Grid or a PointingRun, got {type(source).__name__}")
         # the plausibility verdict checks a stated sigma only (an argument or a grid's σ column)
-        stated = sigma_arcsec is not None or bool(problem.meta.get("sigma_from_grid"))
-        return replace(problem, meta={**problem.meta, "sigma_stated": stated})
+        return problem.with_info(sigma_stated=sigma_arcsec is not None
+                                 or problem.info.sigma_from_grid)  # fmt: skip
 
     def term_names(self, setup=None) -> tuple[str, ...]:
         """The names of :meth:`catalog`'s terms."""
@@ -293,8 +290,6 @@ class ModelKind(abc.ABC):
         """
         import jax
 
-        from isp_jax.runtime.compile_options import small_program_jit
-
         forward = self.forward(setup, tuple(free), tuple(n for n, _ in fixed), mount)
         values = [v for _, v in fixed]
 
@@ -321,7 +316,6 @@ class ModelKind(abc.ABC):
         ``[wrap(readout_az - az) ..., readout_el - el ...]`` arcsec, the ``channels`` given;
         the held terms' values are ``data["held"]`` (arcsec).
         """
-        from isp_jax.runtime.compile_options import small_program_jit
 
         forward = self.forward  # a bound method: the residuals' key names the kind
 

@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 
 from isp_jax.apply.residuals import write_residuals
-from isp_jax.data import Grid
 from isp_jax.kinds import mount_of
 from isp_jax.outputs import atomic_write_json, atomic_write_text
 from isp_jax.report.fit_report import fmt
@@ -37,7 +36,7 @@ BEFORE_TITLE = "readout minus the ideal gimbal (no correction)"
 
 def figure_files(source) -> dict[str, str]:
     """The figures of the folder: title -> file name (a grid's maps, a run's residuals)."""
-    if isinstance(source, Grid):
+    if source.source_kind == "grid":
         return {f"Before: {BEFORE_TITLE}, arcsec": "before_maps.png",
                 f"After: {AFTER_TITLE}, arcsec": "residual_maps.png"}  # fmt: skip
     return {f"After: {AFTER_TITLE}, against both coordinates": "residuals_vs_axes.png"}
@@ -45,7 +44,7 @@ def figure_files(source) -> dict[str, str]:
 
 def _figures(evaluation, source, stage: Path) -> None:
     table = evaluation.table
-    if isinstance(source, Grid):
+    if source.source_kind == "grid":
         first, second = list(source.commands)[:2]
         x, y = np.degrees(source.commands[first]), np.degrees(source.commands[second])
         after = {c: table[f"residual_{c}_arcsec"] for c in ("az", "el")

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.outputs import json_number
 from isp_jax.runtime.blas_threads import single_blas_thread
 from isp_jax.selection import choice, sky_model
 from isp_jax.selection.selection import loo_errors, paired_comparison
@@ -61,8 +62,7 @@ def _scores(data, method: str) -> dict:
     procedure = _procedure(method)
     nested = choice.nested_loo_errors(data, procedure, desc=f"--terms {method}: nested LOO")
     standard = loo_errors(data.matrix(data.standard, stars), data.y)
-    paired = {k: v if isinstance(v, bool) or np.isfinite(v) else None
-              for k, v in paired_comparison(nested, standard).items()}  # fmt: skip
+    paired = {k: json_number(v) for k, v in paired_comparison(nested, standard).items()}
     return paired | {
         "nested_loo_rms_arcsec": float(np.sqrt(nested.mean())),
         "standard_loo_rms_arcsec": float(np.sqrt(standard.mean())),

@@ -22,7 +22,7 @@ from isp_jax.apply.drift import Drift, compare
 from isp_jax.apply.forecast import ALPHA, forecast_check
 from isp_jax.apply.model import load_model
 from isp_jax.apply.residuals import Evaluation, evaluate
-from isp_jax.data import Grid, load_input
+from isp_jax.data import load_input
 from isp_jax.errors import InputError, NotTrustedError
 from isp_jax.pointing.offsets import offset_warning
 from isp_jax.report.apply_report import apply_json, render_apply
@@ -110,12 +110,12 @@ def _run_latitude(model, data, format) -> float | None:
     if not _is_path(model) or Path(model).suffix.lower() == ".json":
         return None
     if not _is_path(data):
-        return None if isinstance(data, Grid) else data.site.get("latitude_deg")
+        return None if data.source_kind == "grid" else data.site.get("latitude_deg")
     try:
         source = load_input(data, format)
     except InputError:
         return None  # read again below with the model's setup, and reported there
-    return None if isinstance(source, Grid) else source.site.get("latitude_deg")
+    return None if source.source_kind == "grid" else source.site.get("latitude_deg")
 
 
 def _model(value, latitude_deg=None) -> Calibration:

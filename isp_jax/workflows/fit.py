@@ -38,7 +38,6 @@ from pathlib import Path
 from typing import ClassVar
 
 from isp_jax._arguments import check_path
-from isp_jax.data import Grid
 from isp_jax.errors import NotConvergedError, NotTrustedError
 from isp_jax.outputs import check_output_dir
 from isp_jax.report.figure_worker import start_worker
@@ -127,7 +126,7 @@ class CalibrationResult(WorkflowResult):
     def pointing(self) -> PointingNumbers | None:
         """A pointing run's numbers beyond the fit (:mod:`isp_jax.workflows.fit_json`);
         None for a grid."""
-        if isinstance(self.source, Grid):
+        if self.source.source_kind == "grid":
             return None
         return pointing_numbers(self.fit, self.source)
 

@@ -31,7 +31,7 @@ from isp_jax.bayes.emcee_driver import load_checkpoint
 from isp_jax.bayes.moves import DEFAULT_MOVES
 from isp_jax.bayes.registry import DEFAULT_SAMPLER, SAMPLERS
 from isp_jax.build import build_problem
-from isp_jax.data import Grid, example_grid_path, load_input
+from isp_jax.data import example_grid_path, load_input
 from isp_jax.errors import InputError, NotConvergedError
 from isp_jax.fitting.single import fit
 from isp_jax.kinds import default_kind
@@ -164,7 +164,7 @@ def _problem(source, format, model, setup, free, fixed, terms, sigma_arcsec):
     """(problem, provenance) of the input, as ``isp-jax fit`` builds it."""
     path = example_grid_path() if source is None else source
     data = load_input(path, format=format)
-    is_grid = isinstance(data, Grid)
+    is_grid = data.source_kind == "grid"
     model = model or default_kind("grid" if is_grid else "run").name
     names = _names(free, "--free")
     if not is_grid and terms is not None:
@@ -173,7 +173,7 @@ def _problem(source, format, model, setup, free, fixed, terms, sigma_arcsec):
                             fixed=None if fixed is None else dict(fixed),
                             sigma_arcsec=sigma_arcsec)  # fmt: skip
     shown = f"`{path}`" + (" (embedded SIMULATED example)" if source is None else "")
-    return problem, {"input": shown, "format": "grid" if is_grid else "tpoint"}
+    return problem, {"input": shown, "format": data.format}
 
 
 def _names(value, option: str) -> list[str] | None:

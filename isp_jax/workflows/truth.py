@@ -113,7 +113,7 @@ def _check_truth_names(result, truth, truth_source) -> None:
 
         def tpoint_term(name):
             try:
-                lookup(name, problem.meta.get("mount", "altaz"))
+                lookup(name, (problem.info.mount or "altaz"))
             except InputError:
                 return False
             return True
