@@ -169,7 +169,8 @@ def _export(jitted, args):
 
 def _atomic_write(path: Path, data: bytes) -> None:
     """``data`` written to ``path`` by the package's one atomic write."""
-    from isp_jax.outputs import atomic_file  # here: 7-16 ms of every `import isp_jax`
+    # here, not at the top: there it would load outputs.py on every `import isp_jax`
+    from isp_jax.outputs import atomic_file
 
     with atomic_file(path, "wb") as handle:
         handle.write(data)
