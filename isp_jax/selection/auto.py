@@ -19,6 +19,7 @@ from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun, mask_lines
 from isp_jax.kinds import mount_of
 from isp_jax.models.tpoint.terms import split_fixed
+from isp_jax.pointing.sky_stats import sky_stats
 from isp_jax.selection.selection import DEFAULT_ORDER, Selection, out_of_sample, select_terms
 
 __all__ = ["Plan", "plan", "METHOD_WORDS", "flag_outliers", "reject", "annotate", "AUTO",
@@ -127,8 +128,6 @@ def flag_outliers(r_az, r_el, popn_sd: float, k: float, masked=None, lines=None)
 
 def reject(run: PointingRun, problem, theta, k: float) -> tuple[PointingRun, list[dict]]:
     """Flag stars beyond ``k`` popn SDs at ``theta`` (``--reject K``) and mask them in the run."""
-    from isp_jax.pointing.sky_stats import sky_stats
-
     if not (np.isfinite(k) and k > 0):
         raise InputError(f"reject (the command line's --reject K): K must be a positive number "
                          f"of popn SDs, got {k!r}")  # fmt: skip

@@ -25,6 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from isp_jax.models.tpoint.harmonics import harmonic_term
+from isp_jax.selection.sky_model import harmonic_orders
+
 __all__ = ["FdrSelection", "fdr_select", "bg_threshold", "stages", "DEFAULT_Q"]
 
 #: the false-discovery rate of the stopping rule
@@ -49,9 +52,6 @@ def bg_threshold(i: int, m: int, q: float = DEFAULT_Q) -> float:
 
 def stages(pool: Sequence[str], mount: str = "altaz") -> list[list[str]]:
     """The candidates by stage: standard terms, then harmonics by highest multiple."""
-    from isp_jax.models.tpoint.harmonics import harmonic_term
-    from isp_jax.selection.sky_model import harmonic_orders
-
     harmonic = [c for c in pool if harmonic_term(c, mount) is not None]
     top = {c: int(max(o)) for c, o in zip(harmonic, harmonic_orders(harmonic), strict=True)}
     out = [[c for c in pool if c not in top]]

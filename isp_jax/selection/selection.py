@@ -67,10 +67,11 @@ from isp_jax._progress import progress
 from isp_jax.errors import InputError
 from isp_jax.fitting.registry import SCORES
 from isp_jax.io.tpoint_file import PointingRun
-from isp_jax.models.tpoint.harmonics import harmonic_names
-from isp_jax.models.tpoint.terms import STANDARD_TERMS, lookup
+from isp_jax.models.tpoint.harmonics import harmonic_names, harmonic_term
+from isp_jax.models.tpoint.terms import STANDARD_TERMS, lookup, parse_terms
 from isp_jax.pointing.problem import term_columns
 from isp_jax.runtime.caches import bounded_cache
+from isp_jax.runtime.compile_options import small_program_jit
 from isp_jax.units import ARCSEC
 
 __all__ = [
@@ -290,8 +291,6 @@ def _loo_trial_program():
     elementwise passes fused into one, once per model size."""
     import jax.numpy as jnp
 
-    from isp_jax.runtime.compile_options import small_program_jit
-
     return small_program_jit(lambda q, e, pool, thr: _loo_trials(q, e, pool, thr, jnp))
 
 
@@ -470,8 +469,6 @@ def _prepare(run, base, candidates, order, products):
 
 def _thresholds(pool, threshold_se, harmonic_threshold_se):
     """Each candidate's threshold: ``threshold_se`` for a standard term, the harmonics'."""
-    from isp_jax.models.tpoint.harmonics import harmonic_term
-
     harmonic = np.array([harmonic_term(c) is not None for c in pool], bool)
     if harmonic_threshold_se is None:
         harmonic_threshold_se = harmonic_threshold(int(harmonic.sum()))
@@ -555,8 +552,6 @@ def nested_loo_rms(
 def out_of_sample(run: PointingRun, selection: Selection, **options) -> Selection:
     """``selection`` with its :func:`nested_loo_rms` (``options`` as given to
     :func:`select_terms`) and the exact LOO of the mount's standard terms on ``run``."""
-    from isp_jax.models.tpoint.terms import parse_terms
-
     nested = nested_loo_rms(run, base=selection.base, order=selection.order,
                             products=selection.products, score=selection.score,
                             threshold_se=selection.threshold_se, **options)  # fmt: skip
