@@ -191,6 +191,7 @@ def weakly_identified_problem():
 
 
 def test_weakly_identified_free_set_is_visibly_non_gaussian_and_the_report_says_so(tmp_path):
+    from isp_jax.bayes.predictive import predictive_band
     from isp_jax.report.posterior_report import write_posterior_report
 
     problem = weakly_identified_problem()
@@ -198,7 +199,9 @@ def test_weakly_identified_free_set_is_visibly_non_gaussian_and_the_report_says_
     post = sample(problem, priors=priors, steps=800, burn=200, seed=4, start=np.zeros(2))
     assert set(post.non_gaussian) == {"a", "b"}
     assert np.all(np.isinf(post.laplace_stderr))  # least squares cannot separate them
-    files = write_posterior_report(post, tmp_path, {"source": "weakly identified test"})
+    files = write_posterior_report(
+        post, tmp_path, {"source": "weakly identified test"}, predictive=predictive_band(post)
+    )
     text = files["report.md"].read_text()
     assert "visibly non-Gaussian" in text and "excess kurtosis" in text
     assert "the grid does not identify them" in text
@@ -335,3 +338,40 @@ def test_fit_refuses_max_steps_below_one(lin):
 
     with pytest.raises(InputError, match="max_steps must be an integer >= 1"):
         fit(lin, max_steps=0)
+
+
+def test_predictive_band_matches_the_analytic_gaussian_bands(lin, lin_post):
+    """y = X theta + noise, theta ~ N(m, C): the residual at row i has sd sqrt(x_i C x_i^T)
+    over the posterior, and sqrt(that^2 + sigma^2) with a new measurement's noise."""
+    from isp_jax.bayes.predictive import predictive_band
+
+    band = predictive_band(lin_post, n_draws=4000, seed=2)
+    X, y = np.asarray(lin.data["X"]), np.asarray(lin.data["y"])
+    mean, cov = analytic_posterior(lin)
+    sd_theta = np.sqrt(np.einsum("ij,jk,ik->i", X, cov, X))
+    sd_pred = np.hypot(sd_theta, SIGMA)
+    (channel,) = band.channels.values()
+    assert band.n_draws == 4000 and band.unit == lin.residual_unit
+    np.testing.assert_allclose(channel.observed, y - X @ np.median(lin_post.samples, 0))
+    for key, sd, z in (("predictive_95", sd_pred, 1.959964), ("predictive_68", sd_pred, 0.994458),
+                       ("calibration_95", sd_theta, 1.959964)):  # fmt: skip
+        lo, hi = channel.bands[key]
+        width = (hi - lo) / (2 * z * sd)
+        # 4000 correlated draws: each end's quantile within a few percent of the width
+        assert np.mean(width) == pytest.approx(1.0, abs=0.06), key
+        assert np.all(np.abs(width - 1.0) < 0.2), key
+        centre = 0.5 * (lo + hi) - (y - X @ mean)
+        assert np.all(np.abs(centre) < 0.2 * z * sd), key
+
+
+def test_diagnostics_length_in_tau_is_what_the_report_states():
+    from isp_jax.bayes.diagnostics import MIN_TAU_MULTIPLE, Diagnostics
+    from isp_jax.report.posterior_report import _diagnostics_section
+
+    d = Diagnostics(sampler="emcee", acceptance=0.3, tau={"a": 8.0, "b": 16.0},
+                    n_eff={"a": 1.0, "b": 1.0}, rhat={"a": 1.0, "b": 1.0}, n_steps=1000,
+                    n_burn=200, n_chains=4, converged=True, message="ok")  # fmt: skip
+    assert d.length_in_tau == (1000 - 200) / 16.0
+    post = type("P", (), {"diagnostics": d, "names": ("a", "b"), "samples": np.zeros((3, 2))})
+    text = "\n".join(_diagnostics_section(post))
+    assert f"is 50 τ long ({MIN_TAU_MULTIPLE} τ needed)" in text

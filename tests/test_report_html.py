@@ -142,6 +142,7 @@ def test_write_fit_outputs_writes_a_self_contained_report(tmp_path):
 def test_posterior_report_html_embeds_its_figures(tmp_path):
     import jax.numpy as jnp
 
+    from isp_jax.bayes.predictive import predictive_band
     from isp_jax.report.posterior_report import write_posterior_report
 
     rng = np.random.default_rng(3)
@@ -153,7 +154,7 @@ def test_posterior_report_html_embeds_its_figures(tmp_path):
         data=data, channels=np.array(["az"] * 24), theta0=jnp.array([3.0]), model="line",
     )  # fmt: skip
     posterior = ij.sample(problem, start=np.array([3.0]), walkers=8, steps=300, burn=100, seed=1)
-    files = write_posterior_report(posterior, tmp_path)
+    files = write_posterior_report(posterior, tmp_path, predictive=predictive_band(posterior))
     refs = _parse(files["report.html"].read_text())
     pngs = {p.read_bytes() for p in tmp_path.glob("*.png")}
     assert len(refs.images) == len(pngs) == 3

@@ -61,6 +61,11 @@ class Diagnostics:
     def tau_max(self) -> float:
         return max(self.tau.values())
 
+    @property
+    def length_in_tau(self) -> float:
+        """The chain after burn-in in units of ``tau_max`` (:data:`MIN_TAU_MULTIPLE` needed)."""
+        return (self.n_steps - self.n_burn) / self.tau_max
+
     def to_json(self) -> dict:
         return {
             "acceptance": self.acceptance,

@@ -31,7 +31,7 @@ from isp_jax.io.katpoint import write_katpoint
 from isp_jax.io.modfile import write_mod
 from isp_jax.kinds import MOUNTS, get_kind, mount_of
 from isp_jax.models.tpoint.harmonics import harmonic_term
-from isp_jax.models.tpoint.terms import corrections, lookup
+from isp_jax.models.tpoint.terms import lookup
 from isp_jax.report.figure_worker import render
 from isp_jax.report.plot_pointing import (
     plot_residual_histogram,
@@ -222,21 +222,14 @@ def refresh_markdown(block: dict) -> list[str]:
     return [*lines, ""]
 
 
-def _harmonics_map(run, problem, out_dir) -> str | None:
+def _harmonics_map(p, out_dir) -> str | None:
     """``sky_harmonics.png``: what a smooth model's harmonics add, on a grid over the sky
-    and at the stars (None when the model has no held harmonics)."""
-    mount = mount_of(run)
-    held = {n: v for n, v in problem.fixed.items() if harmonic_term(n, mount.name) is not None}
-    if not held or mount.equatorial:
+    and at the stars (:func:`isp_jax.workflows.fit_json.harmonics_map`; None without)."""
+    if p.harmonics is None:
         return None
-    az, el = np.meshgrid(np.radians(np.arange(0.0, 360.0, 15.0)),
-                         np.radians(np.arange(15.0, 90.0, 7.5)))  # fmt: skip
-    az = np.concatenate([az.ravel(), np.asarray(run.obs_az)])
-    el = np.concatenate([el.ravel(), np.asarray(run.obs_el)])
-    d_x, d_y = corrections(np.array(list(held.values())), list(held), az, el, mount=mount.name)
-    panels = {"what the harmonics add (posterior mean), arcsec on the sky":
-              (np.asarray(d_x) * np.cos(el), np.asarray(d_y))}  # fmt: skip
-    render(plot_sky_residuals, az, el, panels, Path(out_dir) / "sky_harmonics.png")
+    h = p.harmonics
+    panels = {"what the harmonics add (posterior mean), arcsec on the sky": (h.d_x, h.d_y)}
+    render(plot_sky_residuals, h.az, h.el, panels, Path(out_dir) / "sky_harmonics.png")
     return "sky_harmonics.png"
 
 
@@ -374,7 +367,7 @@ def render_pointing(out_dir, result, run, p) -> tuple[dict[str, str], list[str]]
     if method:
         lines += [f"## Pointing model by method (--terms {method['method']})", "",
                   *method_markdown(method).splitlines(), ""]  # fmt: skip
-        chart = _harmonics_map(run, problem, out_dir)
+        chart = _harmonics_map(p, out_dir)
         if chart:
             files["What the sky model's harmonics add, over the sky (quiver), arcsec"] = chart
     selection = problem.meta.get("selection")

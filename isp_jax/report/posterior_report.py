@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax.bayes.diagnostics import MIN_TAU_MULTIPLE
 from isp_jax.outputs import atomic_write_text
 from isp_jax.report.fit_report import fmt
 from isp_jax.report.html import markdown_to_html
@@ -137,35 +138,28 @@ def plot_trace(posterior, path) -> Path:
     return save_png(fig, path)
 
 
-def plot_predictive(posterior, path, *, n_draws: int = 400, seed: int = 0) -> Path:
-    """Posterior predictive band of the compensated residual over the grid, per channel."""
-    problem = posterior.problem
-    r_theta, r_pred = posterior.predictive_residuals(n_draws=n_draws, seed=seed)
-    observed = np.asarray(problem.residuals(posterior.median[: posterior.n_terms]))
-    channels = np.asarray(problem.channels).astype(str)
-    names = list(dict.fromkeys(channels.tolist()))
-    mask = np.asarray(problem.mask) > 0
+#: how each band of :data:`isp_jax.bayes.predictive.BANDS` is drawn: label, opacity
+_BAND_STYLE = {
+    "predictive_95": ("predictive 95% (with noise)", 0.25),
+    "predictive_68": ("predictive 68%", 0.35),
+    "calibration_95": ("calibration 95% (draws of θ)", 0.6),
+}
+
+
+def plot_predictive(band, path) -> Path:
+    """Posterior predictive band of the compensated residual over the grid, per channel
+    (:func:`isp_jax.bayes.predictive.predictive_band`)."""
+    names = list(band.channels)
     fig = new_figure(8, 2.4 * len(names) + 0.6)
     axes = fig.subplots(len(names), 1, squeeze=False)
     for ax, ch in zip(axes[:, 0], names, strict=True):
-        rows = np.flatnonzero((channels == ch) & mask)
-        x = np.arange(rows.size)
-        for band, lo, hi, alpha, label in (
-            (r_pred, 2.5, 97.5, 0.25, "predictive 95% (with noise)"),
-            (r_pred, 16, 84, 0.35, "predictive 68%"),
-            (r_theta, 2.5, 97.5, 0.6, "calibration 95% (draws of θ)"),
-        ):
-            ax.fill_between(
-                x,
-                *np.percentile(band[:, rows], [lo, hi], axis=0),
-                step="mid",
-                alpha=alpha,
-                lw=0,
-                label=label,
-            )
-        ax.plot(x, observed[rows], "k.", ms=3, label="residual at the median")
+        channel = band.channels[ch]
+        x = np.arange(channel.observed.size)
+        for key, (label, alpha) in _BAND_STYLE.items():
+            ax.fill_between(x, *channel.bands[key], step="mid", alpha=alpha, lw=0, label=label)
+        ax.plot(x, channel.observed, "k.", ms=3, label="residual at the median")
         ax.axhline(0, color="0.4", lw=0.6)
-        ax.set_ylabel(f"{ch} residual [{problem.residual_unit}]", fontsize=8)
+        ax.set_ylabel(f"{ch} residual [{band.unit}]", fontsize=8)
         ax.tick_params(labelsize=7)
     axes[0, 0].legend(fontsize=6, ncol=2, loc="upper right")
     axes[-1, 0].set_xlabel("pose (grid order)")
@@ -269,7 +263,7 @@ def _diagnostics_section(posterior) -> list[str]:
         f"{posterior.samples.shape[0]}",
         f"- acceptance fraction: {d.acceptance:.3f}",
         f"- longest autocorrelation time τ: {d.tau_max:.1f} steps; the chain after burn-in is "
-        f"{(d.n_steps - d.n_burn) / d.tau_max:.0f} τ long (50 τ needed)",
+        f"{d.length_in_tau:.0f} τ long ({MIN_TAU_MULTIPLE} τ needed)",
     ]  # fmt: skip
     if "divergences" in d.extra:
         lines.append(f"- NUTS divergences: {d.extra['divergences']}")
@@ -327,19 +321,24 @@ def render_markdown(posterior, figure_files: dict[str, str], provenance: dict | 
 FIGURES = {
     "corner.png": ("Corner plot: posterior marginals and pairs", plot_corner),
     "trace.png": ("Trace plots (burn-in shaded)", plot_trace),
-    "predictive.png": ("Posterior predictive band of the compensated residual", plot_predictive),
 }
+PREDICTIVE = ("predictive.png", "Posterior predictive band of the compensated residual")
 
 
-def write_posterior_report(posterior, out_dir, provenance: dict | None = None) -> dict[str, Path]:
-    """Write ``corner.png``, ``trace.png``, ``predictive.png``, ``report.md`` and
-    ``report.html`` into ``out_dir`` (each atomically); returns name -> path."""
+def write_posterior_report(posterior, out_dir, provenance: dict | None = None, *,
+                           predictive) -> dict[str, Path]:  # fmt: skip
+    """Write ``corner.png``, ``trace.png``, ``predictive.png`` (the band ``predictive``,
+    :func:`isp_jax.bayes.predictive.predictive_band`), ``report.md`` and ``report.html``
+    into ``out_dir`` (each atomically); returns name -> path."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files, captions = {}, {}
     for name, (caption, plot) in FIGURES.items():
         files[name] = plot(posterior, out_dir / name)
         captions[caption] = name
+    name, caption = PREDICTIVE
+    files[name] = plot_predictive(predictive, out_dir / name)
+    captions[caption] = name
     markdown = render_markdown(posterior, captions, provenance)
     atomic_write_text(out_dir / "report.md", markdown)
     atomic_write_text(

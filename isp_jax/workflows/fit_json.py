@@ -4,7 +4,8 @@
 (``model.json``) and the residual list, the envelope of the predicted error and, for a
 pointing run, the sky statistics, the exact leave-one-star-out RMS, the outlier candidates,
 TPOINT's worst-star list, the terms under TPOINT names with their standard errors
-propagated from the covariance, the refresh's check; :func:`FitNumbers.json` is
+propagated from the covariance, the refresh's check, what a smooth sky model's held
+harmonics add over the sky; :func:`FitNumbers.json` is
 ``fit.json`` from them. The report renderers (:mod:`isp_jax.report.fit_report`,
 :mod:`isp_jax.report.pointing`) draw and write these numbers and compute none, so
 ``fit.json`` is the same whether or not a folder is written.
@@ -29,16 +30,31 @@ from isp_jax.io.modfile import tpoint_sigmas
 from isp_jax.kinds import get_kind, mount_of
 from isp_jax.kinds.catalog import catalog
 from isp_jax.models.tpoint.drift import split_drift
+from isp_jax.models.tpoint.harmonics import harmonic_term
+from isp_jax.models.tpoint.terms import corrections
 from isp_jax.pointing.sky_stats import sky_stats
 from isp_jax.selection.auto import flag_outliers
 from isp_jax.selection.selection import design, loo_rms
 
-__all__ = ["FitNumbers", "PointingNumbers", "fit_numbers", "input_provenance", "SLIST_JSON"]
+__all__ = ["FitNumbers", "PointingNumbers", "HarmonicsMap", "fit_numbers", "input_provenance",
+           "SLIST_JSON"]  # fmt: skip
 
 #: the worst stars fit.json keeps (the report lists more: :data:`report.pointing.SLIST_REPORT`)
 SLIST_JSON = 10
 #: the outlier candidates: stars beyond this many popn SDs (``--reject`` masks them)
 OUTLIER_SD = 3.0
+
+
+@dataclass(frozen=True)
+class HarmonicsMap:
+    """What a smooth sky model's held harmonics add (their posterior means), on the sky
+    (arcsec, ``dA cos E`` and ``dE``) at ``az``, ``el`` (radians): a grid over the sky,
+    then the stars."""
+
+    az: np.ndarray
+    el: np.ndarray
+    d_x: np.ndarray
+    d_y: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -61,6 +77,7 @@ class PointingNumbers:
         katpoint_missing: the terms katpoint's model lacks (None: no katpoint file is
             considered: an equatorial mount or drift terms).
         refresh: fit.json's ``refresh`` block (``--from``), or None.
+        harmonics: what the held harmonics add over the sky (``sky_harmonics.png``), or None.
     """
 
     stats: dict
@@ -78,6 +95,7 @@ class PointingNumbers:
     drifts: list
     katpoint_missing: list | None
     refresh: dict | None
+    harmonics: HarmonicsMap | None = None
 
     @property
     def mod_file(self) -> str | None:
@@ -203,7 +221,24 @@ def pointing_numbers(result, run) -> PointingNumbers:
         mod_sigmas=None if sigmas is None else tpoint_sigmas(sigmas, n, m),
         sigma_factor=tpoint_sigmas([1.0], n, m)[0], drifts=drifts,
         katpoint_missing=katpoint, refresh=refresh_block(result),
+        harmonics=harmonics_map(run, problem),
     )  # fmt: skip
+
+
+def harmonics_map(run, problem) -> HarmonicsMap | None:
+    """:class:`HarmonicsMap` of the harmonics a sky model holds (``--terms smooth|auto``) over
+    azimuth every 15 deg and elevation 15 to 82.5 deg every 7.5 deg, then at the stars; None
+    without a sky model or held harmonics, and on an equatorial mount (no sky quiver map)."""
+    mount = mount_of(run)
+    held = {n: v for n, v in problem.fixed.items() if harmonic_term(n, mount.name) is not None}
+    if not problem.meta.get("sky_model") or not held or mount.equatorial:
+        return None
+    az, el = np.meshgrid(np.radians(np.arange(0.0, 360.0, 15.0)),
+                         np.radians(np.arange(15.0, 90.0, 7.5)))  # fmt: skip
+    az = np.concatenate([az.ravel(), np.asarray(run.obs_az)])
+    el = np.concatenate([el.ravel(), np.asarray(run.obs_el)])
+    d_x, d_y = corrections(np.array(list(held.values())), list(held), az, el, mount=mount.name)
+    return HarmonicsMap(az=az, el=el, d_x=np.asarray(d_x) * np.cos(el), d_y=np.asarray(d_y))
 
 
 def fit_loo_rms(run, result) -> float | None:

@@ -29,6 +29,7 @@ from isp_jax.apply.model import CalibrationModel
 from isp_jax.bayes import parse_prior, sample
 from isp_jax.bayes.emcee_driver import load_checkpoint
 from isp_jax.bayes.moves import DEFAULT_MOVES
+from isp_jax.bayes.predictive import PredictiveBand, predictive_band
 from isp_jax.bayes.registry import DEFAULT_SAMPLER, SAMPLERS
 from isp_jax.build import build_problem
 from isp_jax.data import Grid, example_grid_path, load_input
@@ -53,6 +54,8 @@ class SampleResult(WorkflowResult):
     Attributes:
         posterior: the :class:`~isp_jax.bayes.Posterior`.
         provenance: the report's input lines (input, format, noise).
+        predictive: the posterior predictive band ``predictive.png`` draws
+            (:func:`isp_jax.bayes.predictive.predictive_band`).
         netcdf: ``write`` adds ``posterior.nc`` (ArviZ).
         chain_file: the emcee checkpoint the folder's ``chain.npz`` is made from, or None.
         notes: what the user is told of the start (a failed or unconverged fit).
@@ -62,6 +65,7 @@ class SampleResult(WorkflowResult):
 
     posterior: object
     provenance: dict
+    predictive: PredictiveBand
     netcdf: bool = False
     chain_file: Path | None = None
     notes: tuple[str, ...] = ()
@@ -74,7 +78,7 @@ class SampleResult(WorkflowResult):
             shutil.copyfile(self.chain_file, folder / CHAIN_FILE)
             os.chmod(folder / CHAIN_FILE, 0o644)
         atomic_write_json(folder / "posterior.json", self.to_json())
-        write_posterior_report(self.posterior, folder, self.provenance)
+        write_posterior_report(self.posterior, folder, self.provenance, predictive=self.predictive)
         CalibrationModel.from_posterior(self.posterior).save(folder / "model.json")
         if self.netcdf:
             self.posterior.to_arviz().to_netcdf(str(folder / "posterior.nc"), engine="h5netcdf")
@@ -268,5 +272,6 @@ def run(
         where = "" if checkpoint_for is None else f"; {Path(checkpoint_for)} is unchanged"
         raise KeyboardInterrupt(f"{said}{where}") from None
     provenance["noise"] = "known" if noise == "known" else "sampled per channel"
-    return SampleResult(posterior=posterior, provenance=provenance, netcdf=netcdf,
+    return SampleResult(posterior=posterior, provenance=provenance,
+                        predictive=predictive_band(posterior), netcdf=netcdf,
                         chain_file=chain_file, notes=() if note is None else (note,))  # fmt: skip
