@@ -19,10 +19,13 @@ import os
 import sys
 from typing import NoReturn
 
+from isp_jax import __version__
 from isp_jax._progress import ENABLED as PROGRESS
 from isp_jax.cli.options import add_summary_options
 from isp_jax.cli.process import GC_THRESHOLDS, exit_promptly, start_command_process
+from isp_jax.cli.validation import OneLineParser, check_arguments, input_paths
 from isp_jax.errors import InputError, NotConvergedError, NotTrustedError
+from isp_jax.outputs import current_command, current_inputs, current_output_file, results_written
 
 __all__ = ["main", "run", "exit_promptly", "GC_THRESHOLDS", "SUBCOMMANDS"]
 
@@ -59,14 +62,12 @@ def _wanted(argv: list[str] | None) -> tuple[str, ...]:
 
 
 def _build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
-    from isp_jax.cli.validation import OneLineParser
-
     parser = OneLineParser(
         prog="isp-jax",
         description="Calibration and parameter identification of two-axis gimbals "
         "(turntable + autocollimator ISP grids, alt-az pointing runs).",
     )
-    parser.add_argument("--version", action="version", version=f"isp-jax {_version()}")
+    parser.add_argument("--version", action="version", version=f"isp-jax {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in _wanted(argv):
         try:
@@ -79,21 +80,7 @@ def _build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def _version() -> str:
-    from isp_jax import __version__
-
-    return __version__
-
-
 def main(argv: list[str] | None = None) -> int:
-    from isp_jax.cli.validation import check_arguments, input_paths
-    from isp_jax.outputs import (
-        current_command,
-        current_inputs,
-        current_output_file,
-        results_written,
-    )
-
     parser = _build_parser(argv)
     args = parser.parse_args(argv)
     PROGRESS[0] = not args.quiet  # bars on stderr, on a terminal only (isp_jax._progress)

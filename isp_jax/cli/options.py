@@ -9,7 +9,10 @@ from __future__ import annotations
 import json
 import sys
 
+from isp_jax.data import INPUT_FORMATS
 from isp_jax.errors import InputError
+from isp_jax.kinds.catalog import MODELS
+from isp_jax.models.setups import SETUPS
 
 __all__ = [
     "add_setup_option",
@@ -29,8 +32,6 @@ __all__ = [
 
 def setup_help(default: str = "paper") -> str:
     """One help line per built-in setup, then how to give a file."""
-    from isp_jax.models.setups import SETUPS
-
     names = "; ".join(f"{name}: {s.description}" for name, s in SETUPS.items())
     return (
         f"the gimbal: a built-in setup name ({names}) or a setup TOML file describing your "
@@ -60,8 +61,6 @@ def registry_option(parser, flag: str, registry, *, default, what: str, type=Non
 
 def add_format_option(parser) -> None:
     """``--format`` with the choices of :data:`isp_jax.data.INPUT_FORMATS`."""
-    from isp_jax.data import INPUT_FORMATS
-
     registry_option(
         parser, "--format", INPUT_FORMATS, default=None, what="input format, detected if not given"
     )
@@ -69,8 +68,6 @@ def add_format_option(parser) -> None:
 
 def add_model_option(parser, *, help_text: str) -> None:
     """``--model`` with the choices of :data:`isp_jax.kinds.catalog.MODELS`."""
-    from isp_jax.kinds.catalog import MODELS
-
     parser.add_argument("--model", choices=MODELS, default=None, help=help_text)
 
 
@@ -131,13 +128,12 @@ def print_summary(args, summary: dict) -> None:
     JSON object with ``--json``, nothing with ``--quiet``."""
     if getattr(args, "quiet", False):
         return
-    if getattr(args, "json", False):
-        from isp_jax.report.summary import summary_json
+    # lazy: the report package (its figure stack, 35 modules) is not needed to build parsers
+    from isp_jax.report.summary import render_summary, summary_json
 
+    if getattr(args, "json", False):
         print(json.dumps(summary_json(summary), allow_nan=False))
         return
-    from isp_jax.report.summary import render_summary
-
     print(render_summary(summary))
 
 

@@ -24,6 +24,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from isp_jax.kinds import MOUNTS
+from isp_jax.models.tpoint.harmonics import harmonic_term
+
 __all__ = [
     "fit_summary",
     "posterior_summary",
@@ -134,9 +137,6 @@ def _fit_verdict(fit_json: dict) -> dict | None:
 
 
 def _is_harmonic(name: str) -> bool:
-    from isp_jax.kinds import MOUNTS
-    from isp_jax.models.tpoint.harmonics import harmonic_term
-
     return any(harmonic_term(name, mount) is not None for mount in MOUNTS)
 
 
@@ -151,6 +151,7 @@ def _fit_notes(fit_json: dict) -> list[str]:
                      f" means (shrunk toward 0 by its prior; {smooth['effective_terms']:.1f}"
                      " effective terms)")  # fmt: skip
     if method:
+        # a fit's summary only: the other commands' summaries need not import selection/
         from isp_jax.selection.auto import method_line
 
         notes.append(method_line(method))
