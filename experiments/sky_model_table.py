@@ -227,7 +227,10 @@ def next_night() -> list[dict]:
                 )
         mod = DATA / f"{first}_fauto.mod"
         if mod.is_file():
-            held["tpoint_fauto_mod"] = _refreshed_loo(read_mod(mod).as_dict(), night)
+            saved = read_mod(mod)
+            held["tpoint_fauto_mod"] = _refreshed_loo(
+                dict(zip(saved.names, saved.values, strict=True)), night
+            )
             tpoint = load_model(mod)
             prior["tpoint_fauto_mod"] = _prior_refreshed_loo(
                 {**dict(zip(tpoint.names, tpoint.values, strict=True)), **dict(tpoint.fixed)},

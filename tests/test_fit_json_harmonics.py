@@ -11,15 +11,21 @@ from types import SimpleNamespace
 import numpy as np
 
 from isp_jax.io.tpoint_file import read_tpoint
+from isp_jax.problem import ProblemInfo
 from isp_jax.workflows.fit_json import harmonics_map
 
 RUN = Path(__file__).parent / "data" / "auxtel_20220406.dat"
 
 
+def _problem(fixed, sky_model=None):
+    """What harmonics_map reads of a problem: its held terms and its typed info."""
+    return SimpleNamespace(fixed=fixed, info=ProblemInfo(sky_model=sky_model))
+
+
 def test_harmonics_map_is_the_held_harmonics_on_the_sky_grid_then_the_stars():
     run = read_tpoint(RUN)
     held = {"IA": 30.0, "HASA2": 5.0, "HECE": -2.5}  # IA: a standard term, not drawn
-    problem = SimpleNamespace(fixed=held, meta={"sky_model": {"method": "smooth"}})
+    problem = _problem(held, sky_model={"method": "smooth"})
     found = harmonics_map(run, problem)
     n_grid = 24 * 10  # azimuth every 15 deg, elevation 15 to 82.5 deg every 7.5 deg
     assert found.az.size == found.el.size == n_grid + run.n_obs
@@ -35,6 +41,6 @@ def test_harmonics_map_is_the_held_harmonics_on_the_sky_grid_then_the_stars():
 def test_no_harmonics_map_without_a_sky_model_or_without_held_harmonics():
     run = read_tpoint(RUN)
     harmonic = {"HASA2": 5.0}
-    assert harmonics_map(run, SimpleNamespace(fixed=harmonic, meta={})) is None
-    standard = SimpleNamespace(fixed={"IA": 3.0}, meta={"sky_model": {"method": "smooth"}})
+    assert harmonics_map(run, _problem(harmonic)) is None
+    standard = _problem({"IA": 3.0}, sky_model={"method": "smooth"})
     assert harmonics_map(run, standard) is None

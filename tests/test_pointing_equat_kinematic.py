@@ -18,16 +18,16 @@ from isp_jax import build_problem, fit
 from isp_jax.cli import main
 from isp_jax.errors import InputError
 from isp_jax.io import read_tpoint
-from isp_jax.models.chain import error_names, readout
-from isp_jax.models.tpoint import corrections
-from isp_jax.pointing import equat_kinematic_problem, tpoint_problem
-from isp_jax.pointing.equat_kinematic import (
+from isp_jax.kinds.mounts.equat import (
     DEFAULT_FREE,
     TPOINT_FROM_CHAIN,
     from_tpoint,
     polar_axis_offsets,
     to_tpoint,
 )
+from isp_jax.models.chain import error_names, readout
+from isp_jax.models.tpoint import corrections
+from isp_jax.pointing import equat_kinematic_problem, tpoint_problem
 from isp_jax.units import ARCSEC
 
 CHAIN_NAMES = error_names("equat")
@@ -208,7 +208,7 @@ def test_a_misplaced_polar_axis_is_ma_and_me_through_the_latitude(latitude_deg, 
 
 def test_problem_checks_its_run_and_free_set(sim_run, tmp_path):
     assert equat_kinematic_problem(sim_run).names == DEFAULT_FREE
-    assert build_problem(sim_run, model="kinematic").meta["setup"] == "equat"
+    assert build_problem(sim_run, model="kinematic").info.setup == "equat"
     with pytest.raises(InputError, match="unknown terms"):
         equat_kinematic_problem(sim_run, ["ha_zero", "IH"])
     altaz = tmp_path / "altaz.dat"

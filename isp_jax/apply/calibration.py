@@ -19,8 +19,11 @@ from typing import Any
 
 import numpy as np
 
+from isp_jax.apply.extent import ENVELOPE_KEY, measured_envelope
+from isp_jax.apply.noise import noise_of_fit, noise_of_posterior
 from isp_jax.errors import InputError
 from isp_jax.kinds import KINDS, get_kind
+from isp_jax.outputs import json_number
 
 __all__ = ["Calibration", "MODEL_KINDS", "MAX_DRAWS"]
 
@@ -146,12 +149,11 @@ class Calibration:
     @classmethod
     def from_problem(cls, problem, theta=None, *, covariance=None, draws=None, **kwargs):
         """The calibration of ``problem`` at ``theta`` (arcsec; default ``problem.theta0``)."""
-        from isp_jax.apply.extent import ENVELOPE_KEY, measured_envelope
 
         theta = np.asarray(problem.theta0 if theta is None else theta, dtype=np.float64)
         provenance = dict(kwargs.pop("provenance", None) or {})
         provenance.setdefault(ENVELOPE_KEY, measured_envelope(problem))
-        mount = problem.meta.get("mount", "altaz")
+        mount = problem.info.mount or "altaz"
         latitude = problem.data.get("latitude", 0.0)
         return cls(
             kind=problem.model,
@@ -170,22 +172,21 @@ class Calibration:
     @classmethod
     def from_fit(cls, result, *, provenance=None):
         """The calibration a :class:`~isp_jax.fitting.FitResult` found."""
-        from isp_jax.apply.noise import noise_of_fit
 
         problem = result.problem
-        sigma = problem.meta.get("sigma_arcsec")
-        if sigma is None and "mount" in problem.meta:  # a run: one sigma on the sky
+        sigma = problem.info.sigma_arcsec
+        if sigma is None and problem.info.mount is not None:  # a run: one sigma on the sky
             sigma = float(np.max(np.asarray(problem.sigma)))
         statistics = {
             "converged": bool(result.converged),
-            "residual_variance": _finite(result.residual_variance),
+            "residual_variance": json_number(result.residual_variance),
             "dof": int(result.dof),
             "n_used": int(problem.n_used),
             "sigma_arcsec": sigma,
             "robust": result.robust,
             "channels": list(dict.fromkeys(np.asarray(problem.channels).tolist())),
         }
-        prov = {"source": str(problem.meta.get("source")), "from": "fit"} | dict(provenance or {})
+        prov = {"source": str(problem.info.source), "from": "fit"} | dict(provenance or {})
         return cls.from_problem(
             problem, result.value, covariance=result.covariance,
             statistics=statistics, provenance=prov, noise=noise_of_fit(result),
@@ -206,9 +207,8 @@ class Calibration:
             "n_draws_kept": int(draws.shape[0]),
             "sampler": str(posterior.diagnostics.sampler),
         }
-        from isp_jax.apply.noise import noise_of_posterior
 
-        prov = {"source": str(posterior.problem.meta.get("source")), "from": "posterior"}
+        prov = {"source": str(posterior.problem.info.source), "from": "posterior"}
         cov = np.cov(samples.T).reshape(k, k)
         return cls.from_problem(
             posterior.problem, np.median(samples, axis=0), covariance=cov,
@@ -251,7 +251,3 @@ class Calibration:
             for row in self._rows()
         )
         return f"<p>{html.escape(self._title())}</p><table>{head}{body}</table>"
-
-
-def _finite(x):
-    return float(x) if x is not None and np.isfinite(x) else None

@@ -9,10 +9,7 @@ from __future__ import annotations
 import json
 import sys
 
-from isp_jax.data import INPUT_FORMATS
 from isp_jax.errors import InputError
-from isp_jax.kinds.catalog import MODELS
-from isp_jax.models.setups import SETUPS
 
 __all__ = [
     "add_setup_option",
@@ -32,6 +29,9 @@ __all__ = [
 
 def setup_help(default: str = "paper") -> str:
     """One help line per built-in setup, then how to give a file."""
+    # lazy: the registries import JAX, and the CLI starts its figure workers before JAX (#34)
+    from isp_jax.models.setups import SETUPS
+
     names = "; ".join(f"{name}: {s.description}" for name, s in SETUPS.items())
     return (
         f"the gimbal: a built-in setup name ({names}) or a setup TOML file describing your "
@@ -61,6 +61,9 @@ def registry_option(parser, flag: str, registry, *, default, what: str, type=Non
 
 def add_format_option(parser) -> None:
     """``--format`` with the choices of :data:`isp_jax.data.INPUT_FORMATS`."""
+    # lazy: the registries import JAX, and the CLI starts its figure workers before JAX (#34)
+    from isp_jax.data import INPUT_FORMATS
+
     registry_option(
         parser, "--format", INPUT_FORMATS, default=None, what="input format, detected if not given"
     )
@@ -68,6 +71,9 @@ def add_format_option(parser) -> None:
 
 def add_model_option(parser, *, help_text: str) -> None:
     """``--model`` with the choices of :data:`isp_jax.kinds.catalog.MODELS`."""
+    # lazy: the registries import JAX, and the CLI starts its figure workers before JAX (#34)
+    from isp_jax.kinds.catalog import MODELS
+
     parser.add_argument("--model", choices=MODELS, default=None, help=help_text)
 
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax._version import __version__
 from isp_jax.apply import extent
 from isp_jax.apply.calibration import Calibration
 from isp_jax.apply.correction import correct
@@ -33,7 +34,7 @@ from isp_jax.apply.modelfile import model_to_json
 from isp_jax.apply.residuals import write_residuals
 from isp_jax.errors import InputError
 from isp_jax.export import standalone
-from isp_jax.outputs import atomic_write_json, atomic_write_text
+from isp_jax.outputs import atomic_write_json, atomic_write_text, strict_json
 from isp_jax.units import ARCSEC, wrap_angle
 
 __all__ = ["ExportTable", "correction_table", "grid_axes", "coefficients", "table_columns",
@@ -167,7 +168,6 @@ def _rule(model: Calibration, name: str) -> str:
 
 def coefficients(model: Calibration, table: ExportTable) -> dict:
     """The ``coefficients.json`` dict (module docstring)."""
-    import isp_jax  # the version: the package root sits above every layer, so not at the top
 
     saved = model_to_json(model)
     ok = table.status == "ok"
@@ -185,16 +185,14 @@ def coefficients(model: Calibration, table: ExportTable) -> dict:
                                      strict=True)
         },
         "interpolation": "bilinear; NaN outside the grid",
-        "interpolation_error_arcsec": {
-            k: v if math.isfinite(v) else None for k, v in table.interpolation_error.items()
-        },
+        "interpolation_error_arcsec": strict_json(table.interpolation_error),
         "nodes": {"n": int(table.status.size), "ok": int(ok.sum()),
                   "extrapolated": int(np.sum(table.status == "extrapolated")),
                   "not_solved": int(np.sum(~np.isin(table.status, ("ok", "extrapolated"))))},
         "table": standalone.TABLE, "evaluator": EVALUATOR,
         "model": {k: saved[k] for k in ("kind", "setup", "mount", "latitude_deg", "commands",
                                         "terms", "free", "covariance")},
-        "provenance": {"isp_jax_version": isp_jax.__version__,
+        "provenance": {"isp_jax_version": __version__,
                        "written": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
                        "model": dict(model.provenance)},
     }  # fmt: skip

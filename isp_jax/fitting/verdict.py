@@ -172,12 +172,10 @@ def run_replication(run) -> Replication | None:
 
 def _replication_of(poses) -> Replication | None:
     """The readings among ``poses`` ``(n, k)`` arcsec that repeat another's pose."""
-    from scipy.spatial import cKDTree
-
     if poses is None or len(poses) < 2 or not np.all(np.isfinite(poses)):
         return None
-    pairs = cKDTree(poses).query_pairs(REPLICA_TOL_ARCSEC, p=np.inf, output_type="ndarray")
-    if not len(pairs):
+    first, second = _close_pairs(np.asarray(poses, dtype=np.float64), REPLICA_TOL_ARCSEC)
+    if not len(first):
         return None
     parent = np.arange(len(poses))
 
@@ -187,12 +185,49 @@ def _replication_of(poses) -> Replication | None:
             i = parent[i]
         return i
 
-    for i, j in pairs:
+    for i, j in zip(first.tolist(), second.tolist(), strict=True):
         a, b = root(i), root(j)
         if a != b:
             parent[max(a, b)] = min(a, b)
     distinct = len({root(i) for i in range(len(poses))})
     return Replication(len(poses), distinct)
+
+
+#: candidate pairs compared at once by :func:`_close_pairs` (bounds its memory)
+_PAIRS_PER_CHUNK = 1 << 20
+
+
+def _close_pairs(poses: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs ``i < j`` of rows of ``poses`` within ``tol`` in every coordinate.
+
+    A sweep over the rows sorted by one coordinate (the one giving the fewest candidates):
+    only rows within ``tol`` in it are compared in the others. numpy only, since this runs
+    in every fit and scipy's KD tree costs more to import than a run has poses to compare.
+    """
+    n = len(poses)
+    rows = np.arange(n)
+    best = None
+    for column in poses.T:
+        order = np.argsort(column, kind="stable")
+        ranked = column[order]
+        # nextafter: a difference of exactly tol stays in the window despite rounding
+        ends = np.searchsorted(ranked, np.nextafter(ranked + tol, np.inf), side="right")
+        count = ends - rows - 1
+        if best is None or count.sum() < best[1].sum():
+            best = order, count
+    order, count = best
+    if not count.sum():
+        return np.zeros(0, int), np.zeros(0, int)
+    ranked = poses[order]
+    firsts, seconds = [], []
+    bounds = np.searchsorted(np.cumsum(count), np.arange(0, count.sum(), _PAIRS_PER_CHUNK))
+    for lo, hi in zip(bounds, [*bounds[1:], n], strict=True):
+        i = np.repeat(rows[lo:hi], count[lo:hi])
+        start = np.cumsum(count[lo:hi]) - count[lo:hi]
+        j = i + 1 + np.arange(len(i)) - np.repeat(start, count[lo:hi])
+        close = np.all(np.abs(ranked[i] - ranked[j]) <= tol, axis=1)
+        firsts.append(order[i[close]]), seconds.append(order[j[close]])
+    return np.concatenate(firsts), np.concatenate(seconds)
 
 
 @dataclass(frozen=True)
@@ -238,11 +273,11 @@ def _nominal(result, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _units_hint(result, nominal: np.ndarray) -> str:
     """A likely units mistake of the readout columns, or ''."""
-    meta = result.problem.meta
-    if "readout_arcsec" not in meta:
+    info = result.problem.info
+    if info.readout_arcsec is None:
         return ""
     used = np.asarray(result.problem.mask) > 0
-    readout = np.asarray(meta["readout_arcsec"])[used]
+    readout = np.asarray(info.readout_arcsec)[used]
     predicted = readout - nominal[used]
     big = _rms(predicted)
     if big < 60.0:
@@ -280,7 +315,7 @@ def _domain_reason(result) -> str | None:
 
 def _plausible_reason(result) -> str | None:
     """Terms between the plausible size and the small-angle limit, on a mirror setup."""
-    definition = result.problem.meta.get("setup_definition") or {}
+    definition = result.problem.info.setup_definition or {}
     if definition.get("target") != "mirror":
         return None
     terms = zip(result.names, np.asarray(result.value), result.units, strict=True)
@@ -315,7 +350,7 @@ def _explains_reason(result, scale: float, nominal: np.ndarray) -> str | None:
 
 def _sigma_reason(result) -> str | None:
     s2 = result.residual_variance
-    if not result.problem.meta.get("sigma_stated") or s2 is None:
+    if not result.problem.info.sigma_stated or s2 is None:
         return None
     if np.sqrt(s2) <= SIGMA_FACTOR:
         return None
@@ -327,7 +362,7 @@ def _sigma_reason(result) -> str | None:
 
 
 def _dropped(result) -> tuple[dict, ...]:
-    return tuple(result.problem.meta.get("dropped_terms") or ())
+    return tuple(result.problem.info.dropped_terms or ())
 
 
 def dropped_notes(dropped) -> tuple[str, ...]:
@@ -388,7 +423,7 @@ def plausibility(result, *, require_arcsec: float | None = None) -> Verdict:
         tip = f" Suggestion: {ident.suggestion}." if ident.suggestion else ""
         reasons.append(f"the free set is {ident.verdict.rstrip('.')}.{tip}")
     elif result.dof == 0 and result.converged:
-        if not result.problem.meta.get("refresh"):  # a refresh says it in its own words
+        if not result.problem.info.refresh:  # a refresh says it in its own words
             reasons.append(
                 f"exactly determined: {len(result.names)} free terms from as many residuals (0 "
                 "degrees of freedom), so the data fit exactly and nothing is left to estimate "
@@ -416,7 +451,7 @@ def plausibility(result, *, require_arcsec: float | None = None) -> Verdict:
         reasons.append(repeated.text())
     elif repeated is not None:
         notes += (f"note: {repeated.text()}",)
-    reasons += list(result.problem.meta.get("verdict_reasons", ()))  # e.g. --terms auto's
+    reasons += list(result.problem.info.verdict_reasons)  # e.g. --terms auto's
     refresh_reasons, refresh_notes = refresh_check(result)
     reasons += refresh_reasons
     notes += tuple(refresh_notes)
@@ -437,13 +472,13 @@ REFRESH_ALPHA, SMALL_DOF = 0.01, 5
 
 def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     """A refresh (``fit --from MODEL``): its stars' scatter against the carried model's
-    noise ``s`` (``problem.meta["refresh"]``). With ``n`` star residuals and ``k`` refitted
+    noise ``s`` (``problem.info.refresh``). With ``n`` star residuals and ``k`` refitted
     terms, ``dof = n - k`` and ``chi2 = RSS / s^2``: against ``chi2(dof)`` when the noise was
     given, ``F(dof, nu)`` of ``chi2 / dof`` when it was estimated with ``nu`` degrees of
     freedom, at :data:`REFRESH_ALPHA` (one-sided; the held terms' own uncertainty is left
     out, which errs toward not trusted). Returns (reasons, notes): the failed check, and the
     check's numbers, a small dof and the sky coverage warning."""
-    info = result.problem.meta.get("refresh")
+    info = result.problem.info.refresh
     if not info:
         return [], ()
     from scipy import stats  # here, not at the top: a heavy import every other fit would pay

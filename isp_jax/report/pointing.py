@@ -317,7 +317,7 @@ def _coefficient_lines(problem, p, mount) -> list[str]:
              "", f"sigma: this library's standard error (s² = χ²/dof, as fit.json and the "
              f"terminal); TPOINT sigma: TPOINT's convention (s² = χ²/n, {p.sigma_factor:.3g} "
              f"times larger here), as model.mod carries.", ""]  # fmt: skip
-    method = problem.meta.get("sky_model")
+    method = problem.info.sky_model
     shown = dict(problem.fixed)
     if method and method.get("smooth"):
         shown = {k: v for k, v in shown.items() if not _is_harmonic(k, mount.name)}
@@ -344,7 +344,7 @@ def render_pointing(out_dir, result, run, p) -> tuple[dict[str, str], list[str]]
     """
     out_dir, problem, mount = Path(out_dir), result.problem, mount_of(run)
     files = _figures(run, p, out_dir)
-    order = problem.meta.get("term_order") if get_kind(problem.model).tpoint_names else None
+    order = problem.info.term_order if get_kind(problem.model).tpoint_names else None
     if p.mod_file:  # TPOINT's model files have no drift terms: model.json holds those
         write_mod(out_dir / p.mod_file, p.names, p.values, p.mod_sigmas, fixed=dict(problem.fixed),
                   caption=run.caption, n_obs=p.stats["n_stars"],
@@ -363,18 +363,18 @@ def render_pointing(out_dir, result, run, p) -> tuple[dict[str, str], list[str]]
     lines += [*slist_markdown(p.stars, mount.labels).splitlines(), ""]
     if p.refresh is not None:
         lines += refresh_markdown(p.refresh)
-    method = problem.meta.get("sky_model")
+    method = problem.info.sky_model
     if method:
         lines += [f"## Pointing model by method (--terms {method['method']})", "",
                   *method_markdown(method).splitlines(), ""]  # fmt: skip
         chart = _harmonics_map(p, out_dir)
         if chart:
             files["What the sky model's harmonics add, over the sky (quiver), arcsec"] = chart
-    selection = problem.meta.get("selection")
+    selection = problem.info.selection
     if selection:
         lines += ["## Term selection (--terms auto)", "",
                   *selection_markdown(selection).splitlines(), ""]  # fmt: skip
-    rejected = problem.meta.get("rejected")
+    rejected = problem.info.rejected
     if rejected:
         lines += [
             f"## Rejected stars (> {rejected['k_sigma']:g} popn SD, masked and refitted)", "",

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from isp_jax.kinds import MOUNTS
 from isp_jax.models.tpoint.harmonics import harmonic_term
+from isp_jax.outputs import strict_json
 
 __all__ = [
     "fit_summary",
@@ -416,14 +417,4 @@ def render_summary(summary: dict) -> str:
 
 def summary_json(summary: dict) -> dict:
     """``summary`` as strict JSON (non-finite numbers as ``null``)."""
-
-    def clean(x):
-        if isinstance(x, float):
-            return x if math.isfinite(x) else None
-        if isinstance(x, dict):
-            return {str(k): clean(v) for k, v in x.items()}
-        if isinstance(x, list | tuple):
-            return [clean(v) for v in x]
-        return x
-
-    return clean(summary)
+    return strict_json(summary)

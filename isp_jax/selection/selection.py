@@ -67,9 +67,10 @@ from isp_jax._progress import progress
 from isp_jax.errors import InputError
 from isp_jax.fitting.registry import SCORES
 from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.kinds.run import term_columns
 from isp_jax.models.tpoint.harmonics import harmonic_names, harmonic_term
 from isp_jax.models.tpoint.terms import STANDARD_TERMS, lookup, parse_terms
-from isp_jax.pointing.problem import term_columns
+from isp_jax.outputs import json_number
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.runtime.compile_options import small_program_jit
 from isp_jax.units import ARCSEC
@@ -128,13 +129,9 @@ class Selection:
             "selection_harmonic_threshold_se": self.harmonic_threshold_se,
             "selection_n_candidates": self.n_candidates,
             "selection_path": self.path,
-            "nested_loo_rms_arcsec": _finite(self.nested_loo_rms_arcsec),
-            "standard_loo_rms_arcsec": _finite(self.standard_loo_rms_arcsec),
+            "nested_loo_rms_arcsec": json_number(self.nested_loo_rms_arcsec),
+            "standard_loo_rms_arcsec": json_number(self.standard_loo_rms_arcsec),
         }
-
-
-def _finite(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
 
 
 def design(run: PointingRun, names: Sequence[str], centres: dict | None = None

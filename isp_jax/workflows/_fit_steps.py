@@ -13,10 +13,10 @@ from pathlib import Path
 from isp_jax._arguments import bound_of, check_number, check_path
 from isp_jax.apply import load_model
 from isp_jax.build import build_problem
-from isp_jax.data import Grid, example_grid_path, load_input
+from isp_jax.data import example_grid_path, load_input
 from isp_jax.errors import InputError
 from isp_jax.fitting.single import fit
-from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.io.source import is_source
 from isp_jax.kinds import default_kind, get_kind, kinds_for
 from isp_jax.models.setups import SETUPS
 from isp_jax.pointing.refresh import refresh_from_model
@@ -65,13 +65,13 @@ def check_numbers(*, max_steps, require_arcsec, harmonic_order=8, sigma_arcsec=N
             raise InputError(f"{arg('mask')} must be file line numbers, got {mask!r}"[:300])
         for line in mask:
             check_number(arg("mask") + " line", line, low=1, integer=True)
-    if source is not None and not isinstance(source, Grid | PointingRun):
+    if source is not None and not is_source(source):
         check_path("source", source)
 
 
 def load_source(source, format, setup):
     """The Grid or PointingRun of ``source`` (module docstring, step 1)."""
-    if isinstance(source, Grid | PointingRun):
+    if is_source(source):
         return source
     path = example_grid_path() if source is None else Path(source)
     try:
@@ -114,7 +114,7 @@ def recorded_setup(path) -> str | None:
 
 
 def input_kind(source) -> str:
-    return "grid" if isinstance(source, Grid) else "run"
+    return source.source_kind
 
 
 def model_of(model, kind: str, terms) -> str:

@@ -7,7 +7,7 @@ import os
 
 import numpy as np
 
-from isp_jax.data import Grid, load_input
+from isp_jax.data import load_input
 from isp_jax.errors import InputError
 from isp_jax.kinds import get_kind
 from isp_jax.selection.auto import method_word
@@ -41,7 +41,7 @@ def read_nights(paths, format: str | None = None) -> list:
     runs = []
     for i, path in enumerate(paths):
         source = load_input(path, format, setup="altaz")
-        if isinstance(source, Grid):
+        if source.source_kind == "grid":
             raise InputError("several inputs are nights of pointing runs, not grids", path=path)
         for earlier, run in zip(paths[:i], runs, strict=True):
             same_file = os.path.realpath(earlier) == os.path.realpath(path)

@@ -19,7 +19,7 @@ import numpy as np
 from isp_jax._arguments import check_option
 from isp_jax._textfile import read_user_text
 from isp_jax.apply.model import load_model
-from isp_jax.data import Grid, load_input, sniff_format
+from isp_jax.data import load_input, sniff_format
 from isp_jax.design import robust
 from isp_jax.design.plan import Design, candidate_poses, design, smallest_design
 from isp_jax.errors import InputError, NotTrustedError
@@ -74,7 +74,7 @@ def _given(given, setup, model: str):
         wanted = "a pointing run" if on_sky else f"a grid of the {setup} setup"
         raise InputError(f"--given is {shown}; this design plans {wanted}", path=given)
     source = load_input(given, setup=setup if kind.needs_setup else kind.default_setup)
-    if isinstance(source, Grid) != is_grid:
+    if (source.source_kind == "grid") != is_grid:
         raise InputError(f"--given is not {'a grid' if is_grid else 'a pointing run'}",
                          path=given)  # fmt: skip
     return source

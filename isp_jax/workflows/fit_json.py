@@ -14,7 +14,6 @@ harmonics add over the sky; :func:`FitNumbers.json` is
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +21,7 @@ import numpy as np
 from isp_jax.apply.envelope import EnvelopeMap, around, envelope_map
 from isp_jax.apply.model import CalibrationModel
 from isp_jax.apply.residuals import residual_table
-from isp_jax.data import Grid, example_truth_path
+from isp_jax.data import example_truth_path
 from isp_jax.fitting.verdict import refresh_check
 from isp_jax.information.covariance import mapped_stderr
 from isp_jax.io.katpoint import TERMS as KATPOINT_TERMS
@@ -32,6 +31,7 @@ from isp_jax.kinds.catalog import catalog
 from isp_jax.models.tpoint.drift import split_drift
 from isp_jax.models.tpoint.harmonics import harmonic_term
 from isp_jax.models.tpoint.terms import corrections
+from isp_jax.outputs import json_number, strict_json
 from isp_jax.pointing.sky_stats import sky_stats
 from isp_jax.selection.auto import flag_outliers
 from isp_jax.selection.selection import design, loo_rms
@@ -128,7 +128,7 @@ def fit_numbers(result, source, *, embedded_example: bool = False, truth: dict |
     PointingRun); ``truth``: fit.json's ``truth`` block, or None; ``pointing``: a run's
     :func:`pointing_numbers` when already made."""
     provenance = input_provenance(source, embedded_example=embedded_example, truth=truth)
-    if pointing is None and not isinstance(source, Grid):
+    if pointing is None and source.source_kind == "run":
         pointing = pointing_numbers(result, source)
     model = CalibrationModel.from_fit(result)
     table = residual_table(result.problem, result.value, source, weights=result.weights,
@@ -136,7 +136,7 @@ def fit_numbers(result, source, *, embedded_example: bool = False, truth: dict |
     measured = _measured(model, source)
     envelope = None
     if model.covariance is not None or model.draws is not None:
-        grid = isinstance(source, Grid) and measured is not None
+        grid = source.source_kind == "grid" and measured is not None
         envelope = envelope_map(model, limits=around(model, *measured) if grid else None)
     fit_json = result.to_json()
     if pointing is not None:
@@ -155,8 +155,7 @@ def fit_numbers(result, source, *, embedded_example: bool = False, truth: dict |
 
 def _json_stats(stats: dict) -> dict:
     """Sky statistics as strict JSON (a NaN is None)."""
-    return {k: int(v) if isinstance(v, int) else (float(v) if math.isfinite(v) else None)
-            for k, v in stats.items()}  # fmt: skip
+    return strict_json(stats)
 
 
 def _pointing_json(problem, p: PointingNumbers) -> dict:
@@ -169,18 +168,18 @@ def _pointing_json(problem, p: PointingNumbers) -> dict:
         extra["katpoint_file"] = p.katpoint_file
     if p.refresh is not None:
         extra["refresh"] = p.refresh
-    method = problem.meta.get("sky_model")
+    method = problem.info.sky_model
     if method:
         extra["sky_model"] = method
-    extra |= problem.meta.get("selection") or {}
-    if problem.meta.get("rejected"):
-        extra["rejected"] = problem.meta["rejected"]
+    extra |= problem.info.selection or {}
+    if problem.info.rejected:
+        extra["rejected"] = problem.info.rejected
     return extra
 
 
 def _measured(model, source):
     """The measured poses in degrees of the envelope's two commands, or None."""
-    if isinstance(source, Grid):
+    if source.source_kind == "grid":
         names = model.setup.envelope if model.setup is not None else ()
         if all(n in source.commands for n in names) and names:
             return tuple(np.degrees(source.commands[n]) for n in names)
@@ -231,7 +230,7 @@ def harmonics_map(run, problem) -> HarmonicsMap | None:
     without a sky model or held harmonics, and on an equatorial mount (no sky quiver map)."""
     mount = mount_of(run)
     held = {n: v for n, v in problem.fixed.items() if harmonic_term(n, mount.name) is not None}
-    if not problem.meta.get("sky_model") or not held or mount.equatorial:
+    if not problem.info.sky_model or not held or mount.equatorial:
         return None
     az, el = np.meshgrid(np.radians(np.arange(0.0, 360.0, 15.0)),
                          np.radians(np.arange(15.0, 90.0, 7.5)))  # fmt: skip
@@ -249,7 +248,7 @@ def fit_loo_rms(run, result) -> float | None:
     sky model's is its own (the hat matrix of the penalised fit, its hyperparameters held).
     """
     problem = result.problem
-    smooth = (problem.meta.get("sky_model") or {}).get("smooth")
+    smooth = (problem.info.sky_model or {}).get("smooth")
     if smooth:
         return smooth["loo_rms_arcsec"]
     if not get_kind(problem.model).tpoint_names or "prior" in set(problem.channels):
@@ -259,7 +258,7 @@ def fit_loo_rms(run, result) -> float | None:
         held = design(run, list(problem.fixed))[0]
         target = target - held @ np.array([float(v) for v in problem.fixed.values()])
     score = loo_rms(matrix, target)
-    return score if np.isfinite(score) else None
+    return json_number(score)
 
 
 def tpoint_values(result) -> tuple[list[str], list[float], list[float] | None]:
@@ -270,7 +269,7 @@ def tpoint_values(result) -> tuple[list[str], list[float], list[float] | None]:
     if kind.tpoint_names:
         sig = None if result.stderr is None else [float(x) for x in result.stderr]
         return list(result.names), [float(v) for v in result.value], sig
-    mapping = kind.tpoint_mapping(problem.meta.get("setup"))
+    mapping = kind.tpoint_mapping(problem.info.setup)
     values = mapping.to_tpoint(dict(zip(result.names, np.asarray(result.value), strict=True)))
     sig = None
     if result.covariance is not None:
@@ -306,7 +305,7 @@ def masked_lines(run) -> dict:
 def refresh_block(result) -> dict | None:
     """fit.json's ``refresh`` (``fit --from MODEL``): the refitted, constrained and held
     terms, the carried noise, the sky the stars cover and the check's notes; None otherwise."""
-    info = result.problem.meta.get("refresh")
+    info = result.problem.info.refresh
     if not info:
         return None
     reasons, notes = refresh_check(result)
@@ -323,13 +322,7 @@ def input_provenance(source, *, embedded_example: bool = False, truth: dict | No
 
     ``truth`` (fit.json's ``truth`` block: ``source``, ``truth_arcsec``) names the truth the
     report compares with; the embedded example's is its truth file by default."""
-    if isinstance(source, Grid):
-        info = {"format": "grid", "n_poses": source.n_poses, "n_used": source.n_used}
-    else:
-        n_used = int(np.sum(~np.asarray(source.masked)))
-        info = {"format": "tpoint", "n_poses": int(np.size(source.masked)), "n_used": n_used,
-                "caption": source.caption}  # fmt: skip
-    info = {"path": str(source.source), **info, "comments": list(source.comments)}
+    info = {"path": str(source.source), **source.describe(), "comments": list(source.comments)}
     info["embedded_example"] = bool(embedded_example)
     if embedded_example:
         truth_file = example_truth_path(source.source)
