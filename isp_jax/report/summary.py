@@ -24,8 +24,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from isp_jax.kinds import MOUNTS
-from isp_jax.models.tpoint.harmonics import harmonic_term
 from isp_jax.outputs import strict_json
 
 __all__ = [
@@ -138,6 +136,10 @@ def _fit_verdict(fit_json: dict) -> dict | None:
 
 
 def _is_harmonic(name: str) -> bool:
+    # a smooth fit's summary only: the other commands' would import the kinds (20 modules)
+    from isp_jax.kinds import MOUNTS
+    from isp_jax.models.tpoint.harmonics import harmonic_term
+
     return any(harmonic_term(name, mount) is not None for mount in MOUNTS)
 
 
