@@ -20,6 +20,7 @@ import sys
 from typing import NoReturn
 
 from isp_jax._progress import ENABLED as PROGRESS
+from isp_jax._version import __version__
 from isp_jax.cli.options import add_summary_options
 from isp_jax.cli.process import GC_THRESHOLDS, exit_promptly, start_command_process
 from isp_jax.errors import InputError, NotConvergedError, NotTrustedError
@@ -60,6 +61,7 @@ def _wanted(argv: list[str] | None) -> tuple[str, ...]:
 
 
 def _build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    # lazy: they import numpy, and `run` starts the figure workers before anything heavy (#34)
     from isp_jax.cli.validation import OneLineParser
 
     parser = OneLineParser(
@@ -67,7 +69,7 @@ def _build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         description="Calibration and parameter identification of two-axis gimbals "
         "(turntable + autocollimator ISP grids, alt-az pointing runs).",
     )
-    parser.add_argument("--version", action="version", version=f"isp-jax {_version()}")
+    parser.add_argument("--version", action="version", version=f"isp-jax {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in _wanted(argv):
         try:
@@ -80,13 +82,8 @@ def _build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def _version() -> str:
-    from isp_jax import __version__
-
-    return __version__
-
-
 def main(argv: list[str] | None = None) -> int:
+    # lazy: they import numpy, and `run` starts the figure workers before anything heavy (#34)
     from isp_jax.cli.validation import check_arguments, input_paths
     from isp_jax.outputs import (
         current_command,

@@ -136,6 +136,7 @@ def _fit_verdict(fit_json: dict) -> dict | None:
 
 
 def _is_harmonic(name: str) -> bool:
+    # a smooth fit's summary only: the other commands' would import the kinds (20 modules)
     from isp_jax.kinds import MOUNTS
     from isp_jax.models.tpoint.harmonics import harmonic_term
 
@@ -153,6 +154,7 @@ def _fit_notes(fit_json: dict) -> list[str]:
                      f" means (shrunk toward 0 by its prior; {smooth['effective_terms']:.1f}"
                      " effective terms)")  # fmt: skip
     if method:
+        # a fit's summary only: the other commands' summaries need not import selection/
         from isp_jax.selection.auto import method_line
 
         notes.append(method_line(method))
