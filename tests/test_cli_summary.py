@@ -103,8 +103,10 @@ def test_pointing_run_summary_has_sky_statistics_and_the_selected_terms(tmp_path
     code, out, _ = _run(capsys, argv)
     fit = json.loads((tmp_path / "run" / "fit.json").read_text())
     # harmonics to order 1 only: the selection predicts a little worse out of sample than
-    # the standard terms (nested LOO 0.998 against 0.988 arcsec), which the verdict says
-    assert code == 3 and fit["nested_loo_rms_arcsec"] > fit["standard_loo_rms_arcsec"]
+    # the standard terms (nested LOO 0.998 against 0.988 arcsec), within noise by the paired
+    # test of the same stars' errors: a note, not a verdict reason
+    assert code == 0 and fit["nested_loo_rms_arcsec"] > fit["standard_loo_rms_arcsec"]
+    assert not fit["worse_beyond_noise"] and "only within noise" in out
     assert f"(nested LOO), the standard terms to {fit['standard_loo_rms_arcsec']:.4g}" in out
     for key, label in (("sky_rms_arcsec", "sky RMS"), ("popn_sd_arcsec", "popn SD")):
         line = next(x for x in out.splitlines() if x.strip().startswith(label))
