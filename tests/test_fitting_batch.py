@@ -121,8 +121,11 @@ def test_padded_last_chunk_and_fixed_gauss_newton(batch):
     part = dict(stack, readout_az=stack["readout_az"][:n], mask=stack["mask"][:n])
     again = fit_batch(problem, part, chunk_size=CHUNK)
     np.testing.assert_array_equal(again.value, result.value[:n])
-    fast = fit_batch(problem, part, solver="gauss_newton_fixed", fixed_steps=4, chunk_size=CHUNK)
-    assert fast.converged.all() and (fast.iterations == 4).all()
+    steps = 4  # a fixed-step solver takes the steps it is given: its contract, not a count
+    fast = fit_batch(
+        problem, part, solver="gauss_newton_fixed", fixed_steps=steps, chunk_size=CHUNK
+    )
+    assert fast.converged.all() and (fast.iterations == steps).all()
     np.testing.assert_allclose(fast.value, result.value[:n], rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(fast.stderr, result.stderr[:n], rtol=1e-6)
 

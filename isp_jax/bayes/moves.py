@@ -26,6 +26,7 @@ move mixture, the state, the backend and the random state are emcee's.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
@@ -132,16 +133,16 @@ class FusedDEMove(emcee.moves.DEMove):
 
 
 @dataclass(frozen=True)
-class Move:
+class Move(ABC):
     """An emcee move by name: :meth:`build` makes it (a move or ``[(move, weight), ...]``)."""
 
     name: ClassVar[str]
     help: ClassVar[str]
 
+    @abstractmethod
     def build(self, log_prob: Callable | None = None):
         """The emcee move; ``log_prob`` (a JAX log-density, scalar and jittable) lets a move
         compile its proposals with the density (the same chain, fewer calls)."""
-        raise NotImplementedError
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ subclass here and one entry of :data:`SAMPLERS`.
 from __future__ import annotations
 
 import os
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -57,7 +58,7 @@ class Drawn:
 
 
 @dataclass(frozen=True)
-class Sampler:
+class Sampler(ABC):
     """A sampler: a subclass sets the class attributes and writes :meth:`draw`."""
 
     name: ClassVar[str]
@@ -86,8 +87,9 @@ class Sampler:
             raise InputError(f"resume: only {', '.join(kept)} chains are checkpointed; "
                              f"{self.name} runs in one go")  # fmt: skip
 
+    @abstractmethod
     def draw(self, logpost: LogPosterior, start: Start, request: Request) -> Drawn:
-        raise NotImplementedError
+        """The chains of ``logpost`` from ``start`` as ``request`` asks (the sampler's driver)."""
 
 
 @dataclass(frozen=True)

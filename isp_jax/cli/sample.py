@@ -5,8 +5,8 @@ A thin shell over :func:`isp_jax.workflows.sample.run` (several nights:
 folder and print its summary (:func:`isp_jax.cli.options.finish`). The chain is
 checkpointed beside the result, to ``DIR.chain-checkpoint.npz``, while it is
 drawn (``--resume`` continues it), so a killed run leaves DIR exactly as it
-was; when the run completes the chain becomes ``DIR/chain.npz`` and DIR is
-replaced whole (:func:`isp_jax.outputs.staged_output_dir`).
+was; when the run completes the chain becomes ``DIR/chain.npz`` and the workflow's
+result replaces DIR whole (its ``write``).
 Exit 0 on success, 2 on bad input, 3 when the chain is not to be trusted yet
 (results written with ``"converged": false``).
 """

@@ -44,6 +44,7 @@ All are to be maximised.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -79,7 +80,7 @@ def covariance(info) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @dataclass(frozen=True)
-class Criterion:
+class Criterion(ABC):
     """A design criterion: a function of the information matrix ``M``, to be minimised.
 
     A subclass sets ``name`` and ``help`` and writes :meth:`of`; the flags below default
@@ -99,10 +100,10 @@ class Criterion:
     #: (:meth:`of_update`); otherwise it takes the criterion of the mean information
     averaged_over_prior: ClassVar[bool] = False
 
+    @abstractmethod
     def of(self, cov, logdet, sens, xp):
         """The value from ``C`` ``(..., p, p)``, ``log det M`` ``(...)`` and ``sens``, in the
         array module ``xp`` (numpy or ``jax.numpy``)."""
-        raise NotImplementedError
 
     def of_smooth(self, cov, logdet, sens, sharpness: float):
         """:meth:`of` in ``jax.numpy`` with any maximum made smooth (the refinement's)."""

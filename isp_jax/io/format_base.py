@@ -10,6 +10,7 @@ format), likely its own (:data:`LIKELY`: taken if no line is sure) or tells noth
 from __future__ import annotations
 
 import os
+from abc import ABC, abstractmethod
 from typing import ClassVar
 
 __all__ = ["InputFormat", "SURE", "LIKELY"]
@@ -20,7 +21,7 @@ SURE = 2
 LIKELY = 1
 
 
-class InputFormat:
+class InputFormat(ABC):
     """One input format: subclass, set ``name`` and ``help``, write ``sniff_line`` and ``read``.
 
     Attributes:
@@ -31,14 +32,14 @@ class InputFormat:
     name: ClassVar[str]
     help: ClassVar[str]
 
+    @abstractmethod
     def sniff_line(self, line: str) -> int:
         """:data:`SURE`, :data:`LIKELY` or 0 for one stripped, non-blank, non-``#`` line."""
-        raise NotImplementedError
 
+    @abstractmethod
     def read(self, path: str | os.PathLike, setup="paper"):
         """The :class:`~isp_jax.io.source.Source` in ``path``; InputError naming the line when
         malformed. ``setup`` is the grid's setup (a pointing run is read through its mount)."""
-        raise NotImplementedError
 
     def __repr__(self) -> str:
         return f"<input format {self.name!r}: {self.help}>"

@@ -21,6 +21,7 @@ The CLI's part is then the same for every command (:func:`isp_jax.cli.options.fi
 from __future__ import annotations
 
 import os
+from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import ClassVar
 
@@ -36,7 +37,7 @@ from isp_jax.outputs import (
 __all__ = ["WorkflowResult"]
 
 
-class WorkflowResult:
+class WorkflowResult(ABC):
     """Base of the workflows' frozen results (see the module docstring)."""
 
     #: the command's name (``"design"``): the manifest's ``command`` and the summary's
@@ -44,13 +45,14 @@ class WorkflowResult:
     #: what ``write`` makes at ``out``: ``"folder"`` (a result folder) or ``"file"``
     output: ClassVar[str] = "folder"
 
+    @abstractmethod
     def to_json(self) -> dict:
         """The command's main JSON document, complete (nothing needs to be written)."""
-        raise NotImplementedError
 
     def render(self, folder: Path) -> None:
-        """Write the result folder's files into the (staged, empty) ``folder``."""
-        raise NotImplementedError
+        """Write the result folder's files into the (staged, empty) ``folder`` (a result whose
+        ``output`` is ``"folder"`` defines it; one of a single file is never asked)."""
+        raise TypeError(f"{type(self).__name__} writes one file (output = {self.output!r})")
 
     def render_file(self, path: Path) -> None:
         """Write the one output file at ``path`` (default: ``to_json()`` as JSON)."""
@@ -79,9 +81,9 @@ class WorkflowResult:
             current_output_file.reset(named)
         return target
 
+    @abstractmethod
     def summary(self, out: Path | None = None) -> dict:
         """The terminal summary of the command (:func:`isp_jax.report.summary.render_summary`)."""
-        raise NotImplementedError
 
     def failure(self, out: Path | None = None) -> Exception | None:
         """The error to raise once written (exit 3), or None when the result is fine."""
