@@ -31,7 +31,7 @@ from isp_jax.fitting.single import fit
 from isp_jax.io.source import is_source
 from isp_jax.kinds import mount_of
 from isp_jax.models.tpoint.terms import parse_terms
-from isp_jax.pointing.sky_stats import sky_stats
+from isp_jax.pointing.sky_statistics import sky_stats
 from isp_jax.report import plot_pointing
 from isp_jax.selection.selection import design, loo_rms
 from isp_jax.workflows.fit import calibrate

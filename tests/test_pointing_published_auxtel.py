@@ -14,8 +14,7 @@ import pytest
 from isp_jax import fit
 from isp_jax.io import read_tpoint
 from isp_jax.io.modfile import read_mod
-from isp_jax.pointing import tpoint_problem
-from isp_jax.pointing.sky_stats import sky_stats  # not isp_jax.pointing.sky_stats: a module too
+from isp_jax.pointing import sky_stats, tpoint_problem
 from isp_jax.selection.selection import design, loo_rms, select_terms
 
 DATA = Path(__file__).parent / "data"

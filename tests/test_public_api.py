@@ -54,3 +54,12 @@ def test_import_isp_jax_stays_lazy():
     )
     env = {**os.environ, "ISP_JAX_CACHE_DIR": "off"}
     subprocess.run([sys.executable, "-c", code], check=True, env=env)
+
+
+def test_pointing_sky_stats_stays_the_function_after_its_module_is_imported():
+    """``from isp_jax.pointing import sky_stats`` is the function even once the module that
+    defines it is imported (a submodule of the same name used to shadow it)."""
+    import isp_jax.pointing.sky_statistics as module
+    from isp_jax.pointing import sky_stats
+
+    assert callable(sky_stats) and sky_stats is module.sky_stats

@@ -19,8 +19,7 @@ from isp_jax.kinds.mounts.altaz import (
 )
 from isp_jax.models.chain import readout
 from isp_jax.models.tpoint import DEFAULT_TERMS, corrections, parse_terms
-from isp_jax.pointing import altaz_kinematic_problem, tpoint_problem
-from isp_jax.pointing.sky_stats import sky_stats  # not isp_jax.pointing.sky_stats: a module too
+from isp_jax.pointing import altaz_kinematic_problem, sky_stats, tpoint_problem
 from isp_jax.report.plot_pointing import plot_sky_residuals
 from isp_jax.report.pointing import (
     coefficient_table,

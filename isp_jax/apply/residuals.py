@@ -19,7 +19,7 @@ Empty cells: readouts not measured. :func:`evaluate` builds the
 :class:`~isp_jax.problem.Problem` of the data under the saved model's structure (the same
 free and fixed terms) and evaluates it at the model's values without refitting: the
 residuals, and the statistics block of ``fit.json`` (:func:`isp_jax.stats.compensation_table`,
-plus TPOINT's sky RMS and popn SD for runs, :func:`isp_jax.pointing.sky_stats.sky_stats`).
+plus TPOINT's sky RMS and popn SD for runs, :func:`isp_jax.pointing.sky_statistics.sky_stats`).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from isp_jax.apply.calibration import Calibration
 from isp_jax.kinds import mount_of
 from isp_jax.outputs import atomic_write_text, strict_json
 from isp_jax.pointing.offsets import constant_offset
-from isp_jax.pointing.sky_stats import sky_stats
+from isp_jax.pointing.sky_statistics import sky_stats
 from isp_jax.stats import compensation_table
 from isp_jax.units import ARCSEC_PER_DEG
 

@@ -7,7 +7,7 @@ are converted once, on reading (``A_N = 180 deg - A_S``, :mod:`isp_jax.io.tpoint
 
 :mod:`~isp_jax.pointing.refresh` (``refresh_problem``: a model refreshed on a new night),
 :mod:`~isp_jax.pointing.offsets` (a constant offset between a model and a run) and
-:mod:`~isp_jax.pointing.sky_stats`. The problems themselves are built by the model kinds
+:mod:`~isp_jax.pointing.sky_statistics`. The problems themselves are built by the model kinds
 (:mod:`isp_jax.kinds`: a run's residual layout is :mod:`~isp_jax.kinds.run`, the mounts'
 kinematic models and their TPOINT mappings :mod:`~isp_jax.kinds.mounts`); this package
 builds on them, never the reverse. TPOINT files are read in :mod:`isp_jax.io`, TPOINT's
@@ -30,7 +30,7 @@ _LAZY = {
     "altaz_kinematic_problem": "isp_jax.kinds.kinematic",
     "to_tpoint": "isp_jax.kinds.mounts.altaz",
     "equat_kinematic_problem": "isp_jax.kinds.kinematic",
-    "sky_stats": "isp_jax.pointing.sky_stats",
+    "sky_stats": "isp_jax.pointing.sky_statistics",
 }
 
 __all__ = list(_LAZY)

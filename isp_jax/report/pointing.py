@@ -6,7 +6,7 @@ and compute no statistic:
 - :func:`coefficient_table`: term, value, sigma (arcsec) and meaning as Markdown,
   the layout of TPOINT's ``FIT`` listing;
 - :func:`stats_markdown`: sky RMS and population SD with their definitions
-  (:mod:`isp_jax.pointing.sky_stats`);
+  (:mod:`isp_jax.pointing.sky_statistics`);
 - :func:`outliers_markdown`: the stars whose on-sky residual exceeds ``threshold``
   population SDs (3 by default);
 - :func:`render_pointing`: all of it for one fit, with the figures of

@@ -19,7 +19,7 @@ from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun, mask_lines
 from isp_jax.kinds import mount_of
 from isp_jax.models.tpoint.terms import split_fixed
-from isp_jax.pointing.sky_stats import sky_stats
+from isp_jax.pointing.sky_statistics import sky_stats
 from isp_jax.selection.selection import (
     DEFAULT_ORDER,
     WORSE_ALPHA,

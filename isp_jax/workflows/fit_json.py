@@ -32,7 +32,7 @@ from isp_jax.models.tpoint.drift import split_drift
 from isp_jax.models.tpoint.harmonics import harmonic_term
 from isp_jax.models.tpoint.terms import corrections
 from isp_jax.outputs import json_number, strict_json
-from isp_jax.pointing.sky_stats import sky_stats
+from isp_jax.pointing.sky_statistics import sky_stats
 from isp_jax.selection.auto import flag_outliers
 from isp_jax.selection.selection import design, loo_rms
 
@@ -62,7 +62,7 @@ class PointingNumbers:
     """What a pointing run's folder shows beyond the fit (module docstring).
 
     Attributes:
-        stats: :func:`isp_jax.pointing.sky_stats.sky_stats` of the fit.
+        stats: :func:`isp_jax.pointing.sky_statistics.sky_stats` of the fit.
         before, after: on-sky residuals ``(r_x, r_y)`` per star (arcsec) with every free
             term 0 and at the fit.
         outliers: the stars beyond :data:`OUTLIER_SD` popn SDs (fit.json
