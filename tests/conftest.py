@@ -21,6 +21,9 @@ _cache = os.environ.get(
 # read by `import isp_jax` (the library's default compile cache) and by the CLI under test
 os.environ["ISP_JAX_CACHE_DIR"] = _cache
 _scratch = Path(__file__).parent.parent / ".pytest_cache"
+# IPython warns (an error here) when its folder's parent is missing: on a fresh clone whose
+# compile cache is elsewhere, nothing has created .pytest_cache before the notebooks run
+_scratch.mkdir(exist_ok=True)
 os.environ.setdefault("IPYTHONDIR", str(_scratch / "ipython"))
 os.environ.setdefault("JUPYTER_RUNTIME_DIR", str(_scratch / "jupyter-runtime"))
 
