@@ -13,6 +13,8 @@ residuals, every chain converged.
                                                         # the Markdown table and the docs
     python experiments/forecast_coverage.py --docs-only # the docs from the committed JSON
     python experiments/forecast_coverage.py --noise per-night --json OUT.json  # one model
+    python experiments/forecast_coverage.py --spread-prior nights \
+        --json experiments/results/forecast_coverage_nights_prior.json   # the other prior
 
 The tables show the package's default noise model; the other one's hierarchical row is
 beside it (the reason for the default).
@@ -48,8 +50,9 @@ NOISE_MODELS = ("shared", "per-night")
 CALIBRATION_REPS = 1000
 
 
-def run_noise(noise: str) -> dict:
-    """The validation of each telescope's nights with the hierarchical ``noise`` model."""
+def run_noise(noise: str, spread_prior: str | None = None) -> dict:
+    """The validation of each telescope's nights with the hierarchical ``noise`` model (and
+    ``spread_prior``, default the package's)."""
     from isp_jax.data import load_input
     from isp_jax.selection.nights import summarise, validate_nights
 
@@ -59,7 +62,8 @@ def run_noise(noise: str) -> dict:
         runs = [load_input(p, None, setup="altaz") for p in paths]
         t0 = time.perf_counter()
         rows = validate_nights(runs, refresh=REFRESH, labels=[p.stem for p in paths],
-                               hierarchical=True, noise=noise)  # fmt: skip
+                               hierarchical=True, noise=noise,
+                               spread_prior=spread_prior)  # fmt: skip
         hier = [r for r in rows if r["model"] == "hierarchical"]
         out[name] = {
             "nights": [p.name for p in paths], "rows": rows, "summary": summarise(rows),
@@ -118,15 +122,17 @@ def calibrated_spread(paths, reps: int = CALIBRATION_REPS, seed: int = 0) -> dic
             "p_goal_both": float((in68 & in95).mean())}  # fmt: skip
 
 
-def run(models=NOISE_MODELS) -> dict:
+def run(models=NOISE_MODELS, spread_prior: str | None = None) -> dict:
     """The validation with each noise model in ``models`` (module docstring) and the
-    calibrated spread of each telescope's means (:func:`calibrated_spread`), as JSON."""
-    from isp_jax.selection.hierarchical import DEFAULT_NOISE
+    calibrated spread of each telescope's means (:func:`calibrated_spread`), as JSON;
+    ``spread_prior`` the hierarchical model's (default the package's)."""
+    from isp_jax.selection.hierarchical import DEFAULT_NOISE, DEFAULT_SPREAD_PRIOR
 
     spread = {name: calibrated_spread(sorted(DATA.glob(pattern)))
               for name, pattern in TELESCOPES.items()}  # fmt: skip
     return {"refresh_stars": REFRESH, "goal": GOAL, "default_noise": DEFAULT_NOISE,
-            "noise_models": {noise: run_noise(noise) for noise in models},
+            "spread_prior": spread_prior or DEFAULT_SPREAD_PRIOR,
+            "noise_models": {noise: run_noise(noise, spread_prior) for noise in models},
             "calibrated_spread": spread}  # fmt: skip
 
 
@@ -147,8 +153,27 @@ def _pct(x: float) -> str:
     return f"{100 * x:.0f} %"
 
 
+def between_night_se(result: dict, telescope: str, model: str, key: str,
+                     noise: str | None = None) -> float:  # fmt: skip
+    """The standard error of a summary's mean over the held-out nights from their spread
+    (SD over the nights' values / sqrt(N), converged rows only): the night, not the
+    residual, is the independent unit, its residuals sharing its terms' error."""
+    import numpy as np
+
+    got = result["noise_models"][noise or result["default_noise"]][telescope]
+    v = [r[key] for r in got["rows"] if r["model"] == model and r.get("converged", True)]
+    return float(np.std(v, ddof=1) / np.sqrt(len(v))) if len(v) > 1 else float("nan")
+
+
+def _cell(result, telescope, model, key, noise=None) -> str:
+    m = _row(result, telescope, model, noise)
+    se = between_night_se(result, telescope, model, key, noise)
+    return f"{_pct(m[key])} ± {100 * se:.0f}"
+
+
 def markdown_table(result: dict) -> str:
-    """Mean over held-out nights per telescope and model: RMS, inside 68 %, inside 95 %."""
+    """Mean over held-out nights per telescope and model: RMS, inside 68 %, inside 95 %
+    (each ± its between-night standard error, :func:`between_night_se`)."""
     lines = ["| nights | model | RMS (arcsec) | inside 68 % | inside 95 % | chains converged |",
              "|---|---|---:|---:|---:|---|"]  # fmt: skip
     default, other = result["default_noise"], _other(result)
@@ -160,8 +185,9 @@ def markdown_table(result: dict) -> str:
         for model, noise, label in shown:
             m = _row(result, telescope, model, noise)
             conv = f"{n - len(m['excluded'])} of {n}" if model == "hierarchical" else ""
+            c68, c95 = (_cell(result, telescope, model, k, noise) for k in GOAL)
             lines.append(f"| {telescope}, {n} nights | {label} | {m['rms_arcsec']:.2f} | "
-                         f"{_pct(m['inside_68'])} | {_pct(m['inside_95'])} | {conv} |")  # fmt: skip
+                         f"{c68} | {c95} | {conv} |")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -215,7 +241,8 @@ def spread_sentence(result: dict) -> str:
 
 def guide_block(result: dict) -> str:
     """The guide's table, its goal sentence and the calibrated spread."""
-    return (markdown_table(result) + "\n\nThe goal (68 % bands holding 60-76 %, 95 % bands "
+    return (markdown_table(result) + "\n\n± the standard error between the held-out nights "
+            "(their values' SD / sqrt(N)). The goal (68 % bands holding 60-76 %, 95 % bands "
             "90-98 % of the held-out residuals), hierarchical model: " + goal_sentence(result)
             + ".\n\n" + spread_sentence(result))  # fmt: skip
 
@@ -241,16 +268,20 @@ def main(argv=None) -> int:
                         help="regenerate the docs from the committed JSON")  # fmt: skip
     parser.add_argument("--noise", choices=NOISE_MODELS, default=None,
                         help="one noise model only (default both)")  # fmt: skip
+    parser.add_argument("--spread-prior", choices=("fixed", "nights"), default=None,
+                        help="the hierarchical spreads' prior (default the package's); "
+                        "with --json, for comparison")  # fmt: skip
     parser.add_argument("--json", type=Path, default=RESULT, help="where the JSON goes")
     args = parser.parse_args(argv)
     if args.docs_only:
         write_docs(json.loads(RESULT.read_text(encoding="utf-8")))
         return 0
-    result = run((args.noise,) if args.noise else NOISE_MODELS)
+    result = run((args.noise,) if args.noise else NOISE_MODELS, args.spread_prior)
     args.json.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     if len(result["noise_models"]) == len(NOISE_MODELS):
         print(markdown_table(result))
-    if args.json == RESULT and len(result["noise_models"]) == len(NOISE_MODELS):
+    if (args.json == RESULT and len(result["noise_models"]) == len(NOISE_MODELS)
+            and args.spread_prior is None):  # fmt: skip
         write_docs(result)
     return 0
 

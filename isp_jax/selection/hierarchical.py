@@ -24,7 +24,16 @@ form, for all nights at once (padded to the largest star count with a mask).
 **Priors** (weakly informative, fixed before looking at any held-out score): ``mu_j ~
 N(0, 3600^2)`` arcsec; ``tau_j ~ half-Cauchy(0, c_j)``, ``c_j = 60"`` for the index terms
 refreshed each night (``per_night``, default IA, IE), whose zero points move between
-nights by tens of arcseconds, and ``c_j = 10"`` for the physical terms; ``s`` (shared) or
+nights by tens of arcseconds, and ``c_j = 10"`` for the physical terms
+(``spread_prior="fixed"``, the default). With few nights these scales are what the
+spreads' posterior tails answer to (N nights' likelihood falls only as ``tau^-(N-1)`` for a
+large spread): on simulated nights at an MMT-like population (spreads 1-11") they make the
+held-out 68 % (95 %) bands hold 83 % (99.6 %) of the residuals, where ``spread_prior=
+"nights"`` (:func:`nights_spread_scales`: ``c_j`` the spread of the nights' own fits) holds
+the nominal rates (``experiments/forecast_simulation.py``). On the real MMT nights the
+scaled prior's bands hold too little (44 % and 82 %: the real nights' later stars sit
+further from their refreshed prediction than draws of the model do), so the fixed scales
+stay the default; ``"nights"`` is the model's own calibration. ``s`` (shared) or
 ``lambda`` flat in ``log s`` (log-uniform); ``omega ~ half-normal(0, 1)`` (a factor ``e``
 between nights' noise). ``lambda`` is integrated out of the sampled density analytically
 (its flat prior leaves ``omega^-(N-1) exp(-sum_n (log s_n - mean)^2 / 2 omega^2)``: no
@@ -124,6 +133,9 @@ DEFAULT_NOISE = "shared"
 PROPOSAL_SCALE, PROPOSAL_DF = 1.2, 4.0
 #: the start-of-night offsets' names: this prefix and the index term's
 START_PREFIX = "start_"
+#: the spreads' prior scales: from the nights' own fits, or the fixed arcsecond scales
+SPREAD_PRIORS = ("nights", "fixed")
+DEFAULT_SPREAD_PRIOR = "fixed"
 
 
 # ---------------------------------------------------------------- the posterior
@@ -345,6 +357,28 @@ def _nights(runs, terms, per_night, start_stars: int = 0):
     return mount, (*terms, *start), wide, designs, start
 
 
+def nights_spread_scales(designs, fallback: np.ndarray) -> np.ndarray:
+    """The half-Cauchy scales of the spreads from the nights' own fits: per term, the
+    standard deviation over the nights of their own least-squares values (``N - 1``
+    divisor; it estimates ``tau^2`` plus the fits' error variance, so it sits at or above
+    the spread), and never below the fits' RMS standard error (a spread cannot be told
+    below what one night measures). Only nights whose own fit is determined (full column
+    rank, residual degrees of freedom) count; with fewer than two, ``fallback``."""
+    values, errors = [], []
+    for x, y in designs:
+        dof = y.size - x.shape[1]
+        if dof < 1 or np.linalg.matrix_rank(x) < x.shape[1]:
+            continue
+        theta, *_ = np.linalg.lstsq(x, y, rcond=None)
+        s2 = float(np.sum((y - x @ theta) ** 2) / dof)
+        values.append(theta)
+        errors.append(s2 * np.diag(np.linalg.inv(x.T @ x)))
+    if len(values) < 2:
+        return np.asarray(fallback, float)
+    spread2 = np.var(np.asarray(values), axis=0, ddof=1)
+    return np.sqrt(np.maximum(spread2, np.mean(errors, axis=0)))
+
+
 def _mode(data: tuple, layout: _Layout, designs, scales):
     """The posterior mode (L-BFGS from the nights' own least-squares fits) and the Laplace
     covariance there."""
@@ -478,6 +512,7 @@ def sample_nights(
     seed: int = 0,
     progress: bool = False,
     start_stars: int = 0,
+    spread_prior: str = DEFAULT_SPREAD_PRIOR,
 ) -> HierarchicalPosterior:
     """Sample the hierarchical model of ``runs`` (module docstring): ``terms`` default the
     mount's standard terms; ``per_night`` the index terms with the wide spread prior
@@ -485,7 +520,9 @@ def sample_nights(
     until its diagnostics pass up to ``max_steps`` (default :data:`MAX_STEPS_FACTOR` x
     ``steps``; ``max_steps = steps``: never lengthened). With ``start_stars`` K, each
     night's first K stars get start-of-night offsets of the index terms (module docstring:
-    the refresh model)."""
+    the refresh model). ``spread_prior`` ``"fixed"`` (default) scales the spreads'
+    half-Cauchy priors by :data:`INDEX_SPREAD_SCALE` and :data:`PHYSICAL_SPREAD_SCALE`,
+    ``"nights"`` by the nights' own fits (:func:`nights_spread_scales`; module docstring)."""
     import dataclasses
 
     if noise not in NOISE_MODELS:
@@ -497,8 +534,12 @@ def sample_nights(
         raise InputError(f"max_steps must be at least steps = {steps}, got {max_steps}")
     if burn is not None and not 0 <= burn < steps:
         raise InputError(f"burn must be from 0 to steps - 1 = {steps - 1}, got {burn}")
+    if spread_prior not in SPREAD_PRIORS:
+        raise InputError(f"spread_prior: {spread_prior!r} is not one of {list(SPREAD_PRIORS)}")
     mount, terms, wide, designs, offsets = _nights(runs, terms, per_night, start_stars)
     scales = np.array([INDEX_SPREAD_SCALE if t in wide else PHYSICAL_SPREAD_SCALE for t in terms])
+    if spread_prior == "nights":
+        scales = nights_spread_scales(designs, scales)
     layout = _Layout(terms, len(runs), noise)
     stats = {k: np.asarray(v) for k, v in night_statistics(*pad_nights(designs)).items()}
     data = _data(layout, stats, scales)
@@ -535,7 +576,7 @@ def sample_nights(
         mount=mount, latitude_rad=float(runs[0].latitude_rad), mode=centre, seed=seed,
         start_offsets=offsets,
         meta={"walkers": walkers, "steps": lengths[-1], "wall_s": chain.wall_s,
-              "max_steps": max_steps},
+              "max_steps": max_steps, "spread_prior": spread_prior},
     )  # fmt: skip
 
 
@@ -626,6 +667,16 @@ def _summary(values: np.ndarray) -> dict:
             "unit": "arcsec"}  # fmt: skip
 
 
+def _spread_prior_text(post: HierarchicalPosterior) -> str:
+    if post.meta.get("spread_prior", DEFAULT_SPREAD_PRIOR) == "nights":
+        return ("half-Cauchy(0, c) arcsec, c per term the spread of the nights' own fits "
+                "(population.<term>.spread_prior)")  # fmt: skip
+    return (
+        f"half-Cauchy(0, {INDEX_SPREAD_SCALE:g}) arcsec for {', '.join(post.per_night)}, "
+        f"half-Cauchy(0, {PHYSICAL_SPREAD_SCALE:g}) arcsec for the others"
+    )
+
+
 def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
     """``posterior.json`` of ``isp-jax sample A.dat B.dat ...``: the population (means and
     spreads), the noise, each night's terms, the unseen night's terms, diagnostics and the
@@ -655,9 +706,7 @@ def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
         "kind": "tpoint_hierarchical", "sources": [str(s) for s in sources],
         "mount": post.mount, "terms": list(post.terms), "per_night": list(post.per_night),
         "priors": {"mu": f"normal(0, {MU_SCALE:g}) arcsec",
-                   "tau": f"half-Cauchy(0, {INDEX_SPREAD_SCALE:g}) arcsec for "
-                   f"{', '.join(post.per_night)}, half-Cauchy(0, {PHYSICAL_SPREAD_SCALE:g}) "
-                   "arcsec for the others",
+                   "tau": _spread_prior_text(post),
                    "noise": "log-uniform" if post.noise == "shared" else
                    "log s_n ~ normal(lambda, omega^2), lambda flat (integrated out), omega "
                    "half-normal(0, 1)"},

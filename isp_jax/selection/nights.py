@@ -260,13 +260,14 @@ def validate_nights(
     seed: int = 0,
     noise: str | None = None,
     max_steps: int | None = None,
+    spread_prior: str | None = None,
 ) -> list[dict]:
     """Leave-one-night-out validation (module docstring): one row per held-out night and
     model (``"model"``: ``"night <label>"`` for each other night's own fit carried,
     ``"chosen single night"`` the one of them chosen on the training nights alone
     (:func:`choose_single`, its label in ``"chosen"``), ``"pooled"``, and with
     ``hierarchical`` ``"hierarchical"``: :func:`isp_jax.selection.hierarchical.predict_night`
-    with ``noise`` and ``max_steps``, its chain's ``"converged"`` beside), with
+    with ``noise``, ``max_steps`` and ``spread_prior``, its chain's ``"converged"`` beside), with
     :func:`carry`'s figures."""
     if len(runs) < 2:
         raise InputError("leave-one-night-out validation needs at least two nights")
@@ -288,16 +289,19 @@ def validate_nights(
             rows.append({"held_out": labels[j], "model": "pooled", **carry(pooled, held, refresh)})
         if hierarchical:
             rows.append(_hierarchical_row(runs, j, refresh, terms, per_night, labels[j], seed,
-                                          noise, max_steps))  # fmt: skip
+                                          noise, max_steps, spread_prior))  # fmt: skip
     return rows
 
 
-def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed, noise, max_steps) -> dict:
+def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed, noise, max_steps,
+                      spread_prior=None) -> dict:  # fmt: skip
     others = [r for i, r in enumerate(runs) if i != j]
     max_steps = HIERARCHICAL_MAX_STEPS if max_steps is None else max_steps
+    prior = {} if spread_prior is None else {"spread_prior": spread_prior}
     post, got = predict_night(others, *_split(runs[j], refresh), terms=terms,
                               per_night=per_night, seed=seed, steps=HIERARCHICAL_STEPS,
-                              noise=noise or DEFAULT_NOISE, max_steps=max_steps)  # fmt: skip
+                              noise=noise or DEFAULT_NOISE, max_steps=max_steps,
+                              **prior)  # fmt: skip
     keep = ("rms_arcsec", "inside_68", "inside_95", "n_stars", "noise_arcsec")
     return {"held_out": label, "model": "hierarchical", **{k: got[k] for k in keep},
             "noise_from": "refresh stars and the noise population" if post.noise == "per-night"

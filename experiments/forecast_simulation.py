@@ -1,0 +1,149 @@
+"""The whole hierarchical pipeline on simulated nights with start-of-night offsets: do its
+held-out bands hold 68 % and 95 % when the nights come from the model's own generative
+process at a known population (issue 29)?
+
+The population is the one the hierarchical model with start offsets learns from all of a
+telescope's real nights (posterior medians of ``mu``, ``tau`` and the shared noise,
+:func:`isp_jax.selection.hierarchical.sample_nights` with ``start_stars`` 5 and the fixed
+spread priors, the wider). Each set of
+nights keeps the real nights' sky positions; night n's terms are ``mu + tau z``, its first 5
+stars carry offsets of the index terms drawn from their population, its noise is the
+population's. Each night of a set is held out in turn and predicted by
+:func:`isp_jax.selection.hierarchical.predict_night` exactly as
+``experiments/forecast_coverage.py`` predicts the real nights (chain lengthened until it
+converges); the coverage is averaged over every held-out night of every set, with its
+standard error from the nights' spread (a night's residuals share its terms' error, so the
+night, not the residual, is the independent unit).
+
+Each spread prior of :func:`isp_jax.selection.hierarchical.sample_nights` (``fixed``, the
+default, and ``nights``, scaled by the nights' own fits) predicts the same simulated nights.
+
+    python experiments/forecast_simulation.py [--telescope MMT] [--spread-prior fixed]
+                                              [--sets 8] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "tests" / "data"
+RESULT = ROOT / "experiments" / "results" / "forecast_simulation.json"
+TELESCOPES = {"MMT": "mmt_raw_*.dat", "AuxTel": "auxtel_*.dat"}
+REFRESH = 5
+
+
+def simulated_run(base, y: np.ndarray):
+    """``base`` with its fitted stars' offsets replaced by ``y`` (``dA cos E`` then ``dE``,
+    arcsec)."""
+    from isp_jax.units import ARCSEC
+
+    used = ~np.asarray(base.masked, bool)
+    n = int(used.sum())
+    raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
+    raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
+    raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
+    return dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el)
+
+
+def population(runs, seed: int = 0, steps: int = 4000) -> dict:
+    """The posterior medians of the hierarchical model with start offsets of ``runs``."""
+    from isp_jax.selection.hierarchical import sample_nights
+
+    post = sample_nights(runs, seed=seed, steps=steps, start_stars=REFRESH, spread_prior="fixed")
+    part = post.parts()
+    return {"terms": list(post.terms), "mu": np.median(part["mu"], 0).tolist(),
+            "tau": np.median(part["tau"], 0).tolist(),
+            "noise": float(np.median(part["s"][:, 0]))}  # fmt: skip
+
+
+def simulate_set(runs, pop: dict, rng) -> list:
+    """One set of nights on ``runs``' sky positions drawn from ``pop`` (module docstring)."""
+    from isp_jax.selection.hierarchical import _with_start_offsets
+    from isp_jax.selection.selection import design
+
+    terms = [t for t in pop["terms"] if not t.startswith("start_")]
+    columns = [terms.index(t[len("start_") :]) for t in pop["terms"] if t.startswith("start_")]
+    mu, tau = np.asarray(pop["mu"]), np.asarray(pop["tau"])
+    out = []
+    for run in runs:
+        x, _ = design(run, terms)
+        x = _with_start_offsets(x, columns, REFRESH)
+        y = x @ (mu + tau * rng.normal(size=mu.size)) + pop["noise"] * rng.normal(size=x.shape[0])
+        out.append(simulated_run(run, y))
+    return out
+
+
+def held_out(nights, seed: int = 0, **options) -> list[dict]:
+    """Each night of ``nights`` held out in turn (refreshed on its first stars): coverage,
+    RMS and whether the chain converged."""
+    from isp_jax.selection.hierarchical import predict_night
+    from isp_jax.selection.nights import HIERARCHICAL_MAX_STEPS, HIERARCHICAL_STEPS, _split
+
+    options = {"steps": HIERARCHICAL_STEPS, "max_steps": HIERARCHICAL_MAX_STEPS} | options
+    rows = []
+    for j, night in enumerate(nights):
+        others = [r for i, r in enumerate(nights) if i != j]
+        post, got = predict_night(others, *_split(night, REFRESH), seed=seed, **options)
+        rows.append({k: got[k] for k in ("inside_68", "inside_95", "rms_arcsec")}
+                    | {"converged": bool(post.diagnostics.converged)})  # fmt: skip
+    return rows
+
+
+def coverage(rows: list[dict]) -> dict:
+    """Mean coverage over held-out nights and its standard error (the nights' spread)."""
+    out = {"n_nights": len(rows), "converged": int(sum(r["converged"] for r in rows))}
+    for key in ("inside_68", "inside_95"):
+        v = np.array([r[key] for r in rows])
+        out[key] = {"mean": float(v.mean()), "se": float(v.std(ddof=1) / np.sqrt(v.size))}
+    return out
+
+
+def merge(path: Path, spread_prior: str, telescope: str, got: dict) -> dict:
+    """``path``'s JSON with ``got`` as the result of ``telescope`` under ``spread_prior``
+    (the other runs kept: each prior and telescope is one run of this script)."""
+    result = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+    result.setdefault("refresh_stars", REFRESH)
+    result.setdefault("spread_priors", {}).setdefault(spread_prior, {})[telescope] = got
+    path.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
+    return result
+
+
+def main(argv=None) -> int:
+    from isp_jax.data import load_input
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--telescope", choices=tuple(TELESCOPES), action="append")
+    parser.add_argument("--sets", type=int, default=8)
+    parser.add_argument("--noise", default="shared", choices=("shared", "per-night"))
+    parser.add_argument("--spread-prior", action="append", choices=("fixed", "nights"))
+    parser.add_argument("--json", type=Path, default=RESULT)
+    args = parser.parse_args(argv)
+    for prior in args.spread_prior or ("fixed", "nights"):
+        for name in args.telescope or tuple(TELESCOPES):
+            t0 = time.perf_counter()
+            runs = [load_input(p, None, setup="altaz")
+                    for p in sorted(DATA.glob(TELESCOPES[name]))]  # fmt: skip
+            pop = population(runs)
+            rng = np.random.default_rng(1)  # the same nights for every prior: paired
+            rows = []
+            for k in range(args.sets):
+                rows += held_out(simulate_set(runs, pop, rng), noise=args.noise,
+                                 spread_prior=prior)  # fmt: skip
+                print(f"{name}, {prior} spread prior, set {k + 1}: {coverage(rows)}",
+                      file=sys.stderr, flush=True)  # fmt: skip
+            merge(args.json, prior, name, {"population": pop, "sets": args.sets,
+                                           "noise": args.noise, "rows": rows, **coverage(rows),
+                                           "wall_s": time.perf_counter() - t0})  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,74 @@
+"""The whole hierarchical refresh pipeline (MCMC, start-of-night offsets, the prediction of
+the rest of the night) on simulated nights drawn at a known population, with offsets on their
+first stars: the held-out bands hold 68 % and 95 %.
+
+The population is MMT-like (the posterior medians of the four MMT nights in ``tests/data``,
+rounded): spreads of 1-11", noise 0.8", start offsets of about 1". Sets of four nights on
+the real nights' sky positions; each night held out in turn and predicted by
+:func:`isp_jax.selection.hierarchical.predict_night` as the validation predicts it, with the
+spreads' priors scaled by the nights' own fits (nominal) and with the fixed scales (wider). The
+night, not the star, is the independent unit (its residuals share its terms' error): the
+tolerance is three standard errors of the mean over nights, from the per-night spread of
+the coverage under exactly calibrated bands (0.19 for 68 %, 0.08 for 95 %: nights simulated
+at the MMT population and refreshed with it, as ``experiments/forecast_coverage.py``'s
+calibrated spread simulates them)."""
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from isp_jax.data import load_input
+from isp_jax.selection import hierarchical as H
+from isp_jax.selection.nights import HIERARCHICAL_MAX_STEPS, HIERARCHICAL_STEPS, _split
+from isp_jax.selection.selection import design
+from isp_jax.units import ARCSEC
+
+DATA = Path(__file__).parent / "data"
+TERMS = ("IA", "IE", "NPAE", "CA", "AN", "AW", "TF", "TX")
+MU = np.array([1208.0, 3.5, -1.0, -3.4, 2.1, -14.0, 5.7, -1.4, 0.0, 0.0])
+TAU = np.array([5.3, 1.3, 2.4, 3.8, 2.2, 7.5, 11.4, 1.8, 1.0, 1.3])
+S, K, SETS = 0.8, 5, 4
+PER_NIGHT_SD = {"inside_68": 0.19, "inside_95": 0.08}
+
+
+def _night(base, y):
+    used = ~np.asarray(base.masked, bool)
+    n = int(used.sum())
+    raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
+    raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
+    raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
+    return dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el)
+
+
+@pytest.mark.slow
+def test_held_out_bands_of_the_whole_pipeline_on_nights_with_start_offsets():
+    bases = [load_input(p, None, setup="altaz") for p in sorted(DATA.glob("mmt_raw_*.dat"))]
+    rng = np.random.default_rng(3)
+    rows = {"nights": [], "fixed": []}
+    for _ in range(SETS):
+        nights = []
+        for base in bases:
+            x, _ = design(base, TERMS)
+            x = H._with_start_offsets(x, [0, 1], K)
+            y = x @ (MU + TAU * rng.normal(size=MU.size)) + S * rng.normal(size=x.shape[0])
+            nights.append(_night(base, y))
+        for j, night in enumerate(nights):
+            others = [r for i, r in enumerate(nights) if i != j]
+            for prior, got in rows.items():
+                post, row = H.predict_night(others, *_split(night, K), terms=TERMS, seed=j,
+                                            steps=HIERARCHICAL_STEPS, spread_prior=prior,
+                                            max_steps=HIERARCHICAL_MAX_STEPS)  # fmt: skip
+                assert post.diagnostics.converged
+                got.append(row)
+    mean = {prior: {key: np.mean([r[key] for r in got]) for key in PER_NIGHT_SD}
+            for prior, got in rows.items()}  # fmt: skip
+    n = len(rows["nights"])
+    # spreads' priors scaled by the nights' own fits: the bands hold their nominal rates
+    for key, nominal in (("inside_68", 0.68), ("inside_95", 0.95)):
+        assert mean["nights"][key] == pytest.approx(nominal, abs=3 * PER_NIGHT_SD[key] / np.sqrt(n))
+    # the fixed arcsecond scales (60", 10"), far above these spreads, make them wider
+    # (experiments/forecast_simulation.py: 83 % and 99.6 % on 32 such nights)
+    assert mean["fixed"]["inside_68"] > mean["nights"]["inside_68"]
+    assert mean["fixed"]["inside_95"] >= mean["nights"]["inside_95"]
