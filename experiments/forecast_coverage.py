@@ -208,15 +208,17 @@ def readme_block(result: dict) -> str:
     for telescope, got in _default(result).items():
         h, c = _row(result, telescope, "hierarchical"), _row(result, telescope,
                                                              "chosen single night")  # fmt: skip
+        c68, c95 = (_cell(result, telescope, "hierarchical", k) for k in GOAL)
         bits.append(
             f"{telescope} ({len(got['nights'])} nights) {h['rms_arcsec']:.2f}″ RMS, "
-            f"68/95 % bands holding {_pct(h['inside_68'])}/{_pct(h['inside_95'])} "
+            f"68/95 % bands holding {c68}/{c95} "
             f"of the residuals (single night chosen on the training nights: "
             f"{c['rms_arcsec']:.2f}″, {_pct(c['inside_68'])}/{_pct(c['inside_95'])})"
         )
     return (f"Held out in turn and refreshed on {result['refresh_stars']} stars, the "
             f"hierarchical model ({result['default_noise']} noise) predicted " + "; ".join(bits) +
-            ". Against the goal (68 % bands holding 60-76 %, 95 % bands 90-98 %): "
+            " (± the between-night standard error). Against the goal (68 % bands holding "
+            "60-76 %, 95 % bands 90-98 %): "
             + goal_sentence(result) + " ([pointing guide](docs/guides/pointing-tpoint.md), "
             "section 10; `experiments/forecast_coverage.py`).")  # fmt: skip
 
@@ -242,7 +244,9 @@ def spread_sentence(result: dict) -> str:
 def guide_block(result: dict) -> str:
     """The guide's table, its goal sentence and the calibrated spread."""
     return (markdown_table(result) + "\n\n± the standard error between the held-out nights "
-            "(their values' SD / sqrt(N)). The goal (68 % bands holding 60-76 %, 95 % bands "
+            "(their values' SD / sqrt(N); near 100 % four nights' own spread understates it, "
+            "and the calibrated spread below is the better measure). The goal (68 % bands "
+            "holding 60-76 %, 95 % bands "
             "90-98 % of the held-out residuals), hierarchical model: " + goal_sentence(result)
             + ".\n\n" + spread_sentence(result))  # fmt: skip
 

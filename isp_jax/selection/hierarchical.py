@@ -30,7 +30,8 @@ spreads' posterior tails answer to (N nights' likelihood falls only as ``tau^-(N
 large spread): on simulated nights at an MMT-like population (spreads 1-11") they make the
 held-out 68 % (95 %) bands hold 83 % (99.6 %) of the residuals, where ``spread_prior=
 "nights"`` (:func:`nights_spread_scales`: ``c_j`` the spread of the nights' own fits) holds
-the nominal rates (``experiments/forecast_simulation.py``). On the real MMT nights the
+the nominal rates (67 %, 95 %; at the AuxTel's population both hold 72-73 % and 97 %,
+``experiments/forecast_simulation.py``). On the real MMT nights the
 scaled prior's bands hold too little (44 % and 82 %: the real nights' later stars sit
 further from their refreshed prediction than draws of the model do), so the fixed scales
 stay the default; ``"nights"`` is the model's own calibration. ``s`` (shared) or
