@@ -16,7 +16,10 @@ Per night it reports:
   ``sqrt(n)`` (about N(0, 1) if the night's residuals were independent; the night's terms'
   shared error makes them correlated, so this measures how much of the miss is one shift);
 - the night's own noise: the RMS per coordinate of the held-out stars about the night's own
-  least-squares fit of all its stars, beside the predicted noise.
+  least-squares fit of all its stars, beside the predicted noise;
+- the night's own terms (fitted on the predicted stars) against the refreshed prediction of
+  its terms: per term in standard deviations, and their Mahalanobis distance (about the
+  number of terms when the prediction is right-sized).
 
 Per telescope, the coverage's between-night standard error (the SD of the nights' values over
 sqrt(N)) and the binomial one as if the residuals were independent.
@@ -56,6 +59,7 @@ def night_figures(post, head, tail, run) -> dict:
     xb, yb = H._later_stars(post, tail)
     part = post.parts()
     stats = {k: v[-1] for k, v in post.stats.items()}
+    terms_z, mahalanobis = _terms_against_own_fit(post, tail)
     noise = part["s"][:, -1]
     mean, var = (np.asarray(a) for a in H._predictive_draws(
         part["mu"], part["tau"], noise, stats["gram"], stats["xty"], xb))  # fmt: skip
@@ -88,11 +92,38 @@ def night_figures(post, head, tail, run) -> dict:
         "noise_arcsec": {"predicted_median": float(np.median(noise)),
                          "predicted_ci68": np.quantile(noise, [0.16, 0.84]).tolist(),
                          "own_fit": float(np.sqrt(np.mean(own**2) / dof))},  # fmt: skip
+        "terms_z": terms_z, "terms_mahalanobis": mahalanobis,
         "tau_median_arcsec": dict(zip(post.terms, np.median(part["tau"], 0).tolist(), strict=True)),
         "tau_log_sd": dict(zip(post.terms, np.std(np.log(part["tau"]), 0).tolist(), strict=True)),
         "converged": bool(post.diagnostics.converged), "steps": int(post.meta["steps"]),
         "pit": pit.tolist(),
     }  # fmt: skip
+
+
+def _terms_against_own_fit(post, tail) -> tuple[dict, float]:
+    """The held-out night's own terms (least squares on the stars predicted) against the
+    refreshed prediction of its terms (the mixture over draws: mean, covariance plus the
+    spread of the draws' means), per term in standard deviations (the own fit's covariance
+    added) and as one Mahalanobis distance (about the number of terms if the prediction is
+    right-sized)."""
+    from isp_jax.selection import hierarchical as H
+    from isp_jax.selection.selection import design
+
+    part = post.parts()
+    mean, cov = H._night_terms_draws(part["mu"], part["tau"], part["s"], post.stats["gram"],
+                                     post.stats["xty"])  # fmt: skip
+    mean, cov = np.asarray(mean)[:, -1], np.asarray(cov)[:, -1]
+    p = len(post.base_terms)
+    m = mean.mean(0)[:p]
+    v = (cov.mean(0) + np.cov(mean, rowvar=False))[:p, :p]
+    x, y = design(tail, post.base_terms)
+    theta, *_ = np.linalg.lstsq(x, y, rcond=None)
+    r = y - x @ theta
+    own = float(r @ r / (y.size - p)) * np.linalg.inv(x.T @ x)
+    d = theta - m
+    total = v + own
+    z = d / np.sqrt(np.diag(total))
+    return dict(zip(post.base_terms, z.tolist(), strict=True)), float(d @ np.linalg.solve(total, d))
 
 
 def _between(values) -> dict:
