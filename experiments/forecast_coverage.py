@@ -15,6 +15,8 @@ residuals, every chain converged.
     python experiments/forecast_coverage.py --noise per-night --json OUT.json  # one model
     python experiments/forecast_coverage.py --spread-prior nights \
         --json experiments/results/forecast_coverage_nights_prior.json   # the other prior
+    python experiments/forecast_coverage.py --noise shared --population student \
+        --json experiments/results/forecast_coverage_student_fixed_prior.json  # Student-t
 
 The tables show the package's default noise model; the other one's hierarchical row is
 beside it (the reason for the default).
@@ -50,9 +52,9 @@ NOISE_MODELS = ("shared", "per-night")
 CALIBRATION_REPS = 1000
 
 
-def run_noise(noise: str, spread_prior: str | None = None) -> dict:
+def run_noise(noise: str, spread_prior: str | None = None, **population) -> dict:
     """The validation of each telescope's nights with the hierarchical ``noise`` model (and
-    ``spread_prior``, default the package's)."""
+    ``spread_prior`` and ``population``, ``student_df``, default the package's)."""
     from isp_jax.data import load_input
     from isp_jax.selection.nights import summarise, validate_nights
 
@@ -63,7 +65,7 @@ def run_noise(noise: str, spread_prior: str | None = None) -> dict:
         t0 = time.perf_counter()
         rows = validate_nights(runs, refresh=REFRESH, labels=[p.stem for p in paths],
                                hierarchical=True, noise=noise,
-                               spread_prior=spread_prior)  # fmt: skip
+                               spread_prior=spread_prior, **population)  # fmt: skip
         hier = [r for r in rows if r["model"] == "hierarchical"]
         out[name] = {
             "nights": [p.name for p in paths], "rows": rows, "summary": summarise(rows),
@@ -122,17 +124,25 @@ def calibrated_spread(paths, reps: int = CALIBRATION_REPS, seed: int = 0) -> dic
             "p_goal_both": float((in68 & in95).mean())}  # fmt: skip
 
 
-def run(models=NOISE_MODELS, spread_prior: str | None = None) -> dict:
+def run(models=NOISE_MODELS, spread_prior: str | None = None, **population) -> dict:
     """The validation with each noise model in ``models`` (module docstring) and the
     calibrated spread of each telescope's means (:func:`calibrated_spread`), as JSON;
-    ``spread_prior`` the hierarchical model's (default the package's)."""
-    from isp_jax.selection.hierarchical import DEFAULT_NOISE, DEFAULT_SPREAD_PRIOR
+    ``spread_prior`` and ``population`` (``population``, ``student_df``) the hierarchical
+    model's (default the package's)."""
+    from isp_jax.selection.hierarchical import (
+        DEFAULT_NOISE,
+        DEFAULT_POPULATION,
+        DEFAULT_SPREAD_PRIOR,
+    )
 
     spread = {name: calibrated_spread(sorted(DATA.glob(pattern)))
               for name, pattern in TELESCOPES.items()}  # fmt: skip
     return {"refresh_stars": REFRESH, "goal": GOAL, "default_noise": DEFAULT_NOISE,
             "spread_prior": spread_prior or DEFAULT_SPREAD_PRIOR,
-            "noise_models": {noise: run_noise(noise, spread_prior) for noise in models},
+            "population": population.get("population") or DEFAULT_POPULATION,
+            "student_df": population.get("student_df"),
+            "noise_models": {noise: run_noise(noise, spread_prior, **population)
+                             for noise in models},
             "calibrated_spread": spread}  # fmt: skip
 
 
@@ -275,17 +285,24 @@ def main(argv=None) -> int:
     parser.add_argument("--spread-prior", choices=("fixed", "nights"), default=None,
                         help="the hierarchical spreads' prior (default the package's); "
                         "with --json, for comparison")  # fmt: skip
+    parser.add_argument("--population", choices=("normal", "student"), default=None,
+                        help="the terms' night-to-night population (default the package's); "
+                        "with --json, for comparison")  # fmt: skip
+    parser.add_argument("--student-df", type=float, default=None,
+                        help="the Student-t population's degrees of freedom")  # fmt: skip
     parser.add_argument("--json", type=Path, default=RESULT, help="where the JSON goes")
     args = parser.parse_args(argv)
+    population = {k: v for k, v in (("population", args.population),
+                                    ("student_df", args.student_df)) if v is not None}  # fmt: skip
     if args.docs_only:
         write_docs(json.loads(RESULT.read_text(encoding="utf-8")))
         return 0
-    result = run((args.noise,) if args.noise else NOISE_MODELS, args.spread_prior)
+    result = run((args.noise,) if args.noise else NOISE_MODELS, args.spread_prior, **population)
     args.json.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     if len(result["noise_models"]) == len(NOISE_MODELS):
         print(markdown_table(result))
     if (args.json == RESULT and len(result["noise_models"]) == len(NOISE_MODELS)
-            and args.spread_prior is None):  # fmt: skip
+            and args.spread_prior is None and not population):  # fmt: skip
         write_docs(result)
     return 0
 

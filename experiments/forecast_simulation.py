@@ -17,9 +17,13 @@ night, not the residual, is the independent unit).
 
 Each spread prior of :func:`isp_jax.selection.hierarchical.sample_nights` (``fixed``, the
 default, and ``nights``, scaled by the nights' own fits) predicts the same simulated nights.
+With ``--population student`` the population is learned, the nights drawn (one scale ``w ~
+Gamma(nu/2, nu/2)`` per night: a whole night's terms ``mu + tau z / sqrt(w)``) and predicted
+with the Student-t population (``experiments/results/forecast_simulation_student.json``).
 
     python experiments/forecast_simulation.py [--telescope MMT] [--spread-prior fixed]
-                                              [--sets 8] [--json OUT]
+                                              [--sets 8] [--population student]
+                                              [--json OUT]
 """
 
 from __future__ import annotations
@@ -53,15 +57,19 @@ def simulated_run(base, y: np.ndarray):
     return dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el)
 
 
-def population(runs, seed: int = 0, steps: int = 4000) -> dict:
-    """The posterior medians of the hierarchical model with start offsets of ``runs``."""
+def population(runs, seed: int = 0, steps: int = 4000, **options) -> dict:
+    """The posterior medians of the hierarchical model with start offsets of ``runs``
+    (``options``: :func:`isp_jax.selection.hierarchical.sample_nights`'s ``population``
+    and ``student_df``)."""
     from isp_jax.selection.hierarchical import sample_nights
 
-    post = sample_nights(runs, seed=seed, steps=steps, start_stars=REFRESH, spread_prior="fixed")
+    post = sample_nights(runs, seed=seed, steps=steps, start_stars=REFRESH, spread_prior="fixed",
+                         **options)  # fmt: skip
     part = post.parts()
+    df = post.student_df if post.population == "student" else None
     return {"terms": list(post.terms), "mu": np.median(part["mu"], 0).tolist(),
             "tau": np.median(part["tau"], 0).tolist(),
-            "noise": float(np.median(part["s"][:, 0]))}  # fmt: skip
+            "noise": float(np.median(part["s"][:, 0])), "student_df": df}  # fmt: skip
 
 
 def simulate_set(runs, pop: dict, rng) -> list:
@@ -72,11 +80,15 @@ def simulate_set(runs, pop: dict, rng) -> list:
     terms = [t for t in pop["terms"] if not t.startswith("start_")]
     columns = [terms.index(t[len("start_") :]) for t in pop["terms"] if t.startswith("start_")]
     mu, tau = np.asarray(pop["mu"]), np.asarray(pop["tau"])
+    df = pop.get("student_df")
     out = []
     for run in runs:
         x, _ = design(run, terms)
         x = _with_start_offsets(x, columns, REFRESH)
-        y = x @ (mu + tau * rng.normal(size=mu.size)) + pop["noise"] * rng.normal(size=x.shape[0])
+        # a Student-t population: the whole night's terms at one scale w ~ Gamma(df/2, df/2)
+        scale = 1.0 if df is None else 1.0 / np.sqrt(rng.gamma(0.5 * df, 2.0 / df))
+        theta = mu + scale * tau * rng.normal(size=mu.size)
+        y = x @ theta + pop["noise"] * rng.normal(size=x.shape[0])
         out.append(simulated_run(run, y))
     return out
 
@@ -124,19 +136,25 @@ def main(argv=None) -> int:
     parser.add_argument("--sets", type=int, default=8)
     parser.add_argument("--noise", default="shared", choices=("shared", "per-night"))
     parser.add_argument("--spread-prior", action="append", choices=("fixed", "nights"))
+    parser.add_argument("--population", default="normal", choices=("normal", "student"),
+                        help="the night-to-night population simulated and fitted")  # fmt: skip
+    parser.add_argument("--student-df", type=float, default=4.0)
     parser.add_argument("--json", type=Path, default=RESULT)
     args = parser.parse_args(argv)
+    model = {"population": args.population}
+    if args.population == "student":
+        model["student_df"] = args.student_df
     for prior in args.spread_prior or ("fixed", "nights"):
         for name in args.telescope or tuple(TELESCOPES):
             t0 = time.perf_counter()
             runs = [load_input(p, None, setup="altaz")
                     for p in sorted(DATA.glob(TELESCOPES[name]))]  # fmt: skip
-            pop = population(runs)
+            pop = population(runs, **model)
             rng = np.random.default_rng(1)  # the same nights for every prior: paired
             rows = []
             for k in range(args.sets):
                 rows += held_out(simulate_set(runs, pop, rng), noise=args.noise,
-                                 spread_prior=prior)  # fmt: skip
+                                 spread_prior=prior, **model)  # fmt: skip
                 print(f"{name}, {prior} spread prior, set {k + 1}: {coverage(rows)}",
                       file=sys.stderr, flush=True)  # fmt: skip
             merge(args.json, prior, name, {"population": pop, "sets": args.sets,

@@ -137,6 +137,11 @@ START_PREFIX = "start_"
 #: the spreads' prior scales: from the nights' own fits, or the fixed arcsecond scales
 SPREAD_PRIORS = ("nights", "fixed")
 DEFAULT_SPREAD_PRIOR = "fixed"
+#: the night-to-night population of the terms: normal, or a Student-t scale mixture (one
+#: scale ``w_n ~ Gamma(nu/2, nu/2)`` per night, :data:`STUDENT_DF` degrees of freedom)
+POPULATIONS = ("normal", "student")
+DEFAULT_POPULATION = "normal"
+STUDENT_DF = 4.0
 
 
 # ---------------------------------------------------------------- the posterior
@@ -148,13 +153,32 @@ class _Layout:
     terms: tuple[str, ...]
     n_nights: int
     noise: str
+    population: str = DEFAULT_POPULATION
+    df: float = STUDENT_DF
 
     @property
     def names(self) -> tuple[str, ...]:
         out = [f"log_tau_{t}" for t in self.terms]
         if self.noise == "shared":
-            return (*out, "log_s")
-        return (*out, *(f"log_s_{n + 1}" for n in range(self.n_nights)), "log_omega")
+            out.append("log_s")
+        else:
+            out += [*(f"log_s_{n + 1}" for n in range(self.n_nights)), "log_omega"]
+        if self.population == "student":
+            out += [f"log_w_{n + 1}" for n in range(self.n_nights)]
+        return tuple(out)
+
+    def weights(self, x, xp=jnp):
+        """The nights' scales ``w (..., N)`` of a sampled vector (all one when normal)."""
+        if self.population == "student":
+            return xp.exp(x[..., x.shape[-1] - self.n_nights :])
+        return xp.ones((*x.shape[:-1], self.n_nights))
+
+    def spreads(self, x, tau, xp=jnp):
+        """The spreads the nights' terms are drawn with: ``tau`` itself when normal, one
+        ``tau / sqrt(w_n)`` per night ``(..., N, p)`` when Student-t."""
+        if self.population == "student":
+            return tau[..., None, :] / xp.sqrt(self.weights(x, xp))[..., :, None]
+        return tau
 
     def split(self, x, xp=jnp):
         """``tau (p,), s (N,), omega`` of a sampled vector (``omega`` 0 if shared); ``x``
@@ -180,6 +204,10 @@ def _log_prior(layout: _Layout, x, scales):
         spread = jnp.sum((log_s - jnp.mean(log_s)) ** 2)
         lp += -(n - 1) * log_omega - 0.5 * spread / omega**2
         lp += log_omega - 0.5 * (omega / OMEGA_SCALE) ** 2  # half-normal, in log omega
+    if layout.population == "student":
+        # w_n ~ Gamma(nu/2, nu/2), in log w_n (Jacobian w_n)
+        log_w = x[x.shape[-1] - n :]
+        lp += jnp.sum(0.5 * layout.df * (log_w - jnp.exp(log_w)))
     return lp
 
 
@@ -204,7 +232,8 @@ def _log_density(layout: _Layout):
         inside = jnp.all((x >= lo) & (x <= hi))
         xs = jnp.where(inside, x, 0.5 * (lo + hi))
         tau, s, _ = layout.split(xs)
-        lp = collapsed_log_marginal(tau, s, stats) + _log_prior(layout, xs, scales)
+        lp = collapsed_log_marginal(layout.spreads(xs, tau), s, stats)
+        lp += _log_prior(layout, xs, scales)
         return jnp.where(inside & jnp.isfinite(lp), lp, -jnp.inf)
 
     return log_prob
@@ -266,6 +295,10 @@ class HierarchicalPosterior:
     meta: dict = field(default_factory=dict)
     #: the terms' start-of-night offsets (``start_<term>``, the last of ``terms``), if any
     start_offsets: tuple[str, ...] = ()
+    #: the terms' night-to-night population, ``"normal"`` or ``"student"`` (scales ``w_n``)
+    population: str = DEFAULT_POPULATION
+    #: the Student-t population's degrees of freedom ``nu``
+    student_df: float = STUDENT_DF
 
     @property
     def base_terms(self) -> tuple[str, ...]:
@@ -274,17 +307,29 @@ class HierarchicalPosterior:
 
     @property
     def layout(self) -> _Layout:
-        return _Layout(self.terms, len(self.n_stars), self.noise)
+        return _Layout(self.terms, len(self.n_stars), self.noise, self.population,
+                       self.student_df)  # fmt: skip
 
     def parts(self, draws=None) -> dict:
-        """The draws as ``mu, tau (n, p)``, ``s (n, N)``, ``lam, omega (n,)`` (numpy; shared
-        noise: ``lam = log s``, ``omega = 0``)."""
+        """The draws as ``mu, tau (n, p)``, ``s, w (n, N)``, ``lam, omega (n,)`` (numpy;
+        shared noise: ``lam = log s``, ``omega = 0``; normal population: ``w = 1``)."""
         draws = np.asarray(self.draws if draws is None else draws)
         p, ndim = len(self.terms), len(self.layout.names)
-        tau, s, omega = self.layout.split(draws[:, p : p + ndim], np)
+        sampled = draws[:, p : p + ndim]
+        tau, s, omega = self.layout.split(sampled, np)
         lam = draws[:, p + ndim] if self.noise == "per-night" else np.log(s[:, 0])
+        w = self.layout.weights(sampled, np)
         return {k: np.asarray(v) for k, v in
-                dict(mu=draws[:, :p], tau=tau, s=s, lam=lam, omega=omega).items()}  # fmt: skip
+                dict(mu=draws[:, :p], tau=tau, s=s, lam=lam, omega=omega, w=w).items()}  # fmt: skip
+
+    def new_night_weight(self) -> np.ndarray:
+        """Per draw, the scale ``w`` of an unseen night's terms (their spread ``tau /
+        sqrt(w)``): ``Gamma(nu/2, nu/2)`` drawn with the posterior's seed (normal: 1)."""
+        n = self.draws.shape[0]
+        if self.population != "student":
+            return np.ones(n)
+        rng = np.random.default_rng(self.seed + 6)
+        return rng.gamma(0.5 * self.student_df, 2.0 / self.student_df, n)
 
     def new_night_noise(self) -> np.ndarray:
         """Per draw, the noise ``s`` of an unseen night: ``log s ~ N(lambda, omega^2)``
@@ -307,7 +352,8 @@ class HierarchicalPosterior:
         """Each night's terms: draws ``(n_draws, N, p)`` (Gaussian conditioning per draw plus
         a normal draw of the conditional) and their means ``(N, p)``."""
         part = self.parts()
-        mean, cov = _night_terms_draws(part["mu"], part["tau"], part["s"], self.stats["gram"],
+        tau = part["tau"][:, None, :] / np.sqrt(part["w"])[:, :, None]
+        mean, cov = _night_terms_draws(part["mu"], tau, part["s"], self.stats["gram"],
                                        self.stats["xty"])  # fmt: skip
         mean, cov = np.asarray(mean), np.asarray(cov)
         chol = np.linalg.cholesky(cov + 1e-12 * np.eye(cov.shape[-1]))
@@ -315,16 +361,17 @@ class HierarchicalPosterior:
         return mean + np.einsum("dnij,dnj->dni", chol, z), mean.mean(axis=0)
 
     def unseen_terms(self) -> np.ndarray:
-        """Draws of an unseen night's terms ``theta ~ N(mu, T)``: ``(n_draws, p)``."""
+        """Draws of an unseen night's terms ``theta ~ N(mu, T / w)``: ``(n_draws, p)``."""
         part = self.parts()
         z = np.random.default_rng(self.seed + 3).standard_normal(part["mu"].shape)
-        return part["mu"] + part["tau"] * z
+        return part["mu"] + part["tau"] * z / np.sqrt(self.new_night_weight())[:, None]
 
     def unseen_model(self) -> tuple[np.ndarray, np.ndarray]:
-        """The unseen night's terms and covariance: ``E[mu]``, ``Cov(mu) + E[T]``."""
+        """The unseen night's terms and covariance: ``E[mu]``, ``Cov(mu) + E[T / w]``."""
         part = self.parts()
         mu = part["mu"]
-        cov = np.atleast_2d(np.cov(mu, rowvar=False)) + np.diag(np.mean(part["tau"] ** 2, 0))
+        spread2 = part["tau"] ** 2 / self.new_night_weight()[:, None]
+        cov = np.atleast_2d(np.cov(mu, rowvar=False)) + np.diag(np.mean(spread2, 0))
         return mu.mean(axis=0), cov
 
 
@@ -398,6 +445,8 @@ def _mode(data: tuple, layout: _Layout, designs, scales):
     else:
         log_s = np.log(noise)
         x0 += [log_s, [np.log(max(log_s.std(), 0.1))]]
+    if layout.population == "student":
+        x0.append(np.zeros(layout.n_nights))  # w_n = 1: the normal population
     x0 = np.concatenate(x0)
     lo, hi = _box(layout)
     x0 = np.clip(x0, lo + 1e-6, hi - 1e-6)
@@ -429,7 +478,7 @@ def _means_program(layout: _Layout):
 
     def one(x, stats):
         tau, s, _ = layout.split(x)
-        return mean_posterior(tau, s, stats)
+        return mean_posterior(layout.spreads(x, tau), s, stats)
 
     return jax.jit(jax.vmap(one, in_axes=(0, None)))
 
@@ -514,6 +563,8 @@ def sample_nights(
     progress: bool = False,
     start_stars: int = 0,
     spread_prior: str = DEFAULT_SPREAD_PRIOR,
+    population: str = DEFAULT_POPULATION,
+    student_df: float = STUDENT_DF,
 ) -> HierarchicalPosterior:
     """Sample the hierarchical model of ``runs`` (module docstring): ``terms`` default the
     mount's standard terms; ``per_night`` the index terms with the wide spread prior
@@ -523,7 +574,10 @@ def sample_nights(
     night's first K stars get start-of-night offsets of the index terms (module docstring:
     the refresh model). ``spread_prior`` ``"fixed"`` (default) scales the spreads'
     half-Cauchy priors by :data:`INDEX_SPREAD_SCALE` and :data:`PHYSICAL_SPREAD_SCALE`,
-    ``"nights"`` by the nights' own fits (:func:`nights_spread_scales`; module docstring)."""
+    ``"nights"`` by the nights' own fits (:func:`nights_spread_scales`; module docstring).
+    ``population`` ``"normal"`` (default) or ``"student"``: each night's terms ``mu + tau z /
+    sqrt(w_n)``, ``w_n ~ Gamma(nu/2, nu/2)`` (``nu`` = ``student_df``) sampled with the
+    rest (module docstring)."""
     import dataclasses
 
     if noise not in NOISE_MODELS:
@@ -537,11 +591,15 @@ def sample_nights(
         raise InputError(f"burn must be from 0 to steps - 1 = {steps - 1}, got {burn}")
     if spread_prior not in SPREAD_PRIORS:
         raise InputError(f"spread_prior: {spread_prior!r} is not one of {list(SPREAD_PRIORS)}")
+    if population not in POPULATIONS:
+        raise InputError(f"population: {population!r} is not one of {list(POPULATIONS)}")
+    if not student_df > 0:
+        raise InputError(f"student_df must be positive, got {student_df}")
     mount, terms, wide, designs, offsets = _nights(runs, terms, per_night, start_stars)
     scales = np.array([INDEX_SPREAD_SCALE if t in wide else PHYSICAL_SPREAD_SCALE for t in terms])
     if spread_prior == "nights":
         scales = nights_spread_scales(designs, scales)
-    layout = _Layout(terms, len(runs), noise)
+    layout = _Layout(terms, len(runs), noise, population, float(student_df))
     stats = {k: np.asarray(v) for k, v in night_statistics(*pad_nights(designs)).items()}
     data = _data(layout, stats, scales)
     centre, cov = _mode(data, layout, designs, scales)
@@ -575,7 +633,7 @@ def sample_nights(
         draws=np.concatenate(columns, axis=1), diagnostics=diagnostics,
         stats=stats, spread_scales=scales, n_stars=tuple(int(x.shape[0] // 2) for x, _ in designs),
         mount=mount, latitude_rad=float(runs[0].latitude_rad), mode=centre, seed=seed,
-        start_offsets=offsets,
+        start_offsets=offsets, population=population, student_df=float(student_df),
         meta={"walkers": walkers, "steps": lengths[-1], "wall_s": chain.wall_s,
               "max_steps": max_steps, "spread_prior": spread_prior},
     )  # fmt: skip
@@ -589,8 +647,8 @@ def _predictive(mu, tau, s, gram_a, xty_a, xb):
     return xb @ mean, jnp.einsum("ij,jk,ik->i", xb, cov, xb) + s**2
 
 
-#: each night's conditional terms at every draw: draws x nights
-_night_terms_draws = jax.jit(jax.vmap(jax.vmap(night_terms, in_axes=(None, None, 0, 0, 0)),
+#: each night's conditional terms at every draw (its own spreads): draws x nights
+_night_terms_draws = jax.jit(jax.vmap(jax.vmap(night_terms, in_axes=(None, 0, 0, 0, 0)),
                                       in_axes=(0, 0, 0, None, None)))  # fmt: skip
 _predictive_draws = jax.jit(jax.vmap(_predictive, in_axes=(0, 0, 0, None, None, None)))
 
@@ -625,7 +683,8 @@ def predict_unseen(post: HierarchicalPosterior, run: PointingRun) -> dict:
     xb, yb = _later_stars(post, run)
     part = post.parts()
     p = len(post.terms)
-    mean, var = _predictive_draws(part["mu"], part["tau"], post.new_night_noise(),
+    tau = part["tau"] / np.sqrt(post.new_night_weight())[:, None]
+    mean, var = _predictive_draws(part["mu"], tau, post.new_night_noise(),
                                   np.zeros((p, p)), np.zeros(p), xb)  # fmt: skip
     return _score(np.asarray(mean), np.asarray(var), yb)
 
@@ -655,7 +714,8 @@ def predict_night(
     part = post.parts()
     stats = {k: v[-1] for k, v in post.stats.items()}
     noise = part["s"][:, -1]  # the new night's own noise (per-night: from its stars too)
-    mean, var = _predictive_draws(part["mu"], part["tau"], noise, stats["gram"], stats["xty"], xb)
+    tau = part["tau"] / np.sqrt(part["w"][:, -1:])  # its own scale (Student-t: from its stars)
+    mean, var = _predictive_draws(part["mu"], tau, noise, stats["gram"], stats["xty"], xb)
     got = _score(np.asarray(mean), np.asarray(var), yb)
     return post, got | {"noise_arcsec": float(np.median(noise))}
 
@@ -708,6 +768,9 @@ def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
         "mount": post.mount, "terms": list(post.terms), "per_night": list(post.per_night),
         "priors": {"mu": f"normal(0, {MU_SCALE:g}) arcsec",
                    "tau": _spread_prior_text(post),
+                   "population": "normal" if post.population == "normal" else
+                   f"student-t: theta_n = mu + tau z / sqrt(w_n), w_n ~ gamma("
+                   f"{post.student_df / 2:g}, rate {post.student_df / 2:g}) per night",
                    "noise": "log-uniform" if post.noise == "shared" else
                    "log s_n ~ normal(lambda, omega^2), lambda flat (integrated out), omega "
                    "half-normal(0, 1)"},

@@ -21,7 +21,9 @@ Given ``tau`` and ``s``, ``mu`` (prior ``N(0, M^2 I)``, ``M`` = :data:`MU_SCALE`
 too: with ``P_n = X_n^T S_n^-1 X_n``, ``h_n = X_n^T S_n^-1 y_n`` (Woodbury again),
 ``mu | tau, s ~ N(Q^-1 h, Q^-1)``, ``Q = sum_n P_n + I / M^2``, ``h = sum_n h_n``
 (:func:`mean_posterior`), and integrating it out (:func:`collapsed_log_marginal`) gives
-``sum_n log N(y_n; 0, S_n) + h^T Q^-1 h / 2 - log det Q / 2 - p log M``.
+``sum_n log N(y_n; 0, S_n) + h^T Q^-1 h / 2 - log det Q / 2 - p log M``. Both take the
+spreads as one ``tau (p,)`` for all nights or one per night ``(N, p)`` (a Student-t
+population given its per-night scales ``w_n``: ``tau / sqrt(w_n)``).
 """
 
 from __future__ import annotations
@@ -110,9 +112,9 @@ def _night_mean_terms(tau, s, gram, xty, yty, rows):
 
 
 def _mean_terms(tau, s, stats):
-    each = jax.vmap(_night_mean_terms, in_axes=(None, 0, 0, 0, 0, 0))
+    each = jax.vmap(_night_mean_terms, in_axes=(0 if tau.ndim == 2 else None, 0, 0, 0, 0, 0))
     at_zero, prec, info = each(tau, s, stats["gram"], stats["xty"], stats["yty"], stats["rows"])
-    q = jnp.sum(prec, axis=0) + jnp.eye(tau.size) / MU_SCALE**2
+    q = jnp.sum(prec, axis=0) + jnp.eye(tau.shape[-1]) / MU_SCALE**2
     return jnp.sum(at_zero), jnp.linalg.cholesky(q), jnp.sum(info, axis=0)
 
 
@@ -120,7 +122,7 @@ def mean_posterior(tau, s, stats: dict):
     """``mu | tau, s, nights ~ N(Q^-1 h, Q^-1)``, ``Q = sum_n X_n^T S_n^-1 X_n + I / M^2``,
     ``h = sum_n X_n^T S_n^-1 y_n`` (``M`` = :data:`MU_SCALE`): ``(Q^-1 h, Q^-1)``."""
     _, chol, h = _mean_terms(tau, s, stats)
-    cov = jax.scipy.linalg.cho_solve((chol, True), jnp.eye(tau.size))
+    cov = jax.scipy.linalg.cho_solve((chol, True), jnp.eye(tau.shape[-1]))
     return cov @ h, cov
 
 
@@ -130,4 +132,4 @@ def collapsed_log_marginal(tau, s, stats: dict):
     at_zero, chol, h = _mean_terms(tau, s, stats)
     w = jax.scipy.linalg.solve_triangular(chol, h, lower=True)
     logdet = 2.0 * jnp.sum(jnp.log(jnp.diag(chol)))
-    return at_zero + 0.5 * w @ w - 0.5 * logdet - tau.size * jnp.log(MU_SCALE)
+    return at_zero + 0.5 * w @ w - 0.5 * logdet - tau.shape[-1] * jnp.log(MU_SCALE)

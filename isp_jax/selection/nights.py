@@ -261,13 +261,16 @@ def validate_nights(
     noise: str | None = None,
     max_steps: int | None = None,
     spread_prior: str | None = None,
+    population: str | None = None,
+    student_df: float | None = None,
 ) -> list[dict]:
     """Leave-one-night-out validation (module docstring): one row per held-out night and
     model (``"model"``: ``"night <label>"`` for each other night's own fit carried,
     ``"chosen single night"`` the one of them chosen on the training nights alone
     (:func:`choose_single`, its label in ``"chosen"``), ``"pooled"``, and with
     ``hierarchical`` ``"hierarchical"``: :func:`isp_jax.selection.hierarchical.predict_night`
-    with ``noise``, ``max_steps`` and ``spread_prior``, its chain's ``"converged"`` beside), with
+    with ``noise``, ``max_steps``, ``spread_prior``, ``population`` and ``student_df``, its chain's
+    ``"converged"`` beside), with
     :func:`carry`'s figures."""
     if len(runs) < 2:
         raise InputError("leave-one-night-out validation needs at least two nights")
@@ -289,15 +292,20 @@ def validate_nights(
             rows.append({"held_out": labels[j], "model": "pooled", **carry(pooled, held, refresh)})
         if hierarchical:
             rows.append(_hierarchical_row(runs, j, refresh, terms, per_night, labels[j], seed,
-                                          noise, max_steps, spread_prior))  # fmt: skip
+                                          noise, max_steps, spread_prior,
+                                          population, student_df))  # fmt: skip
     return rows
 
 
 def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed, noise, max_steps,
-                      spread_prior=None) -> dict:  # fmt: skip
+                      spread_prior=None, population=None, student_df=None) -> dict:  # fmt: skip
     others = [r for i, r in enumerate(runs) if i != j]
     max_steps = HIERARCHICAL_MAX_STEPS if max_steps is None else max_steps
     prior = {} if spread_prior is None else {"spread_prior": spread_prior}
+    if population is not None:
+        prior["population"] = population
+    if student_df is not None:
+        prior["student_df"] = student_df
     post, got = predict_night(others, *_split(runs[j], refresh), terms=terms,
                               per_night=per_night, seed=seed, steps=HIERARCHICAL_STEPS,
                               noise=noise or DEFAULT_NOISE, max_steps=max_steps,
