@@ -19,7 +19,9 @@ Per night it reports:
   least-squares fit of all its stars, beside the predicted noise;
 - the night's own terms (fitted on the predicted stars) against the refreshed prediction of
   its terms: per term in standard deviations, and their Mahalanobis distance (about the
-  number of terms when the prediction is right-sized).
+  number of terms when the prediction is right-sized);
+- with the Student-t population, each night's scale ``w`` (the held-out night's last, from
+  its refresh stars: a night whose terms jumped has a small ``w``).
 
 Per telescope, the coverage's between-night standard error (the SD of the nights' values over
 sqrt(N)) and the binomial one as if the residuals were independent.
@@ -28,7 +30,8 @@ With ``--calibrated``, instead, how the mean over the held-out nights is distrib
 bands are exactly calibrated (:func:`calibrated_means`).
 
     python experiments/forecast_diagnosis.py [--noise shared|per-night]
-                                             [--spread-prior fixed|nights] [--json OUT]
+                                             [--spread-prior fixed|nights]
+                                             [--population normal|student] [--json OUT]
     python experiments/forecast_diagnosis.py --calibrated
 """
 
@@ -61,8 +64,9 @@ def night_figures(post, head, tail, run) -> dict:
     stats = {k: v[-1] for k, v in post.stats.items()}
     terms_z, mahalanobis = _terms_against_own_fit(post, tail)
     noise = part["s"][:, -1]
+    spreads = post.night_spreads()
     mean, var = (np.asarray(a) for a in H._predictive_draws(
-        part["mu"], part["tau"], noise, stats["gram"], stats["xty"], xb))  # fmt: skip
+        part["mu"], spreads[:, -1], noise, stats["gram"], stats["xty"], xb))  # fmt: skip
     got = H._score(mean, var, yb)
     pit = got["pit"]
     m, total = mean.mean(0), var.mean(0) + mean.var(0)
@@ -96,6 +100,10 @@ def night_figures(post, head, tail, run) -> dict:
         "tau_median_arcsec": dict(zip(post.terms, np.median(part["tau"], 0).tolist(), strict=True)),
         "tau_log_sd": dict(zip(post.terms, np.std(np.log(part["tau"]), 0).tolist(), strict=True)),
         "converged": bool(post.diagnostics.converged), "steps": int(post.meta["steps"]),
+        # Student-t population: each night's scale w (training nights, then the held-out one
+        # from its refresh stars), median and 68 % interval; normal: all one
+        "night_scale_w": {"median": np.median(part["w"], 0).tolist(),
+                          "ci68": np.quantile(part["w"], [0.16, 0.84], axis=0).T.tolist()},
         "pit": pit.tolist(),
     }  # fmt: skip
 
@@ -110,8 +118,8 @@ def _terms_against_own_fit(post, tail) -> tuple[dict, float]:
     from isp_jax.selection.selection import design
 
     part = post.parts()
-    mean, cov = H._night_terms_draws(part["mu"], part["tau"], part["s"], post.stats["gram"],
-                                     post.stats["xty"])  # fmt: skip
+    mean, cov = H._night_terms_draws(part["mu"], post.night_spreads(), part["s"],
+                                     post.stats["gram"], post.stats["xty"])  # fmt: skip
     mean, cov = np.asarray(mean)[:, -1], np.asarray(cov)[:, -1]
     p = len(post.base_terms)
     m = mean.mean(0)[:p]
@@ -132,7 +140,8 @@ def _between(values) -> dict:
             "se_between_nights": float(v.std(ddof=1) / np.sqrt(v.size))}  # fmt: skip
 
 
-def run_telescope(pattern: str, noise: str, spread_prior: str = "fixed") -> dict:
+def run_telescope(pattern: str, noise: str, spread_prior: str = "fixed",
+                  population: str = "normal") -> dict:  # fmt: skip
     from isp_jax.data import load_input
     from isp_jax.selection.hierarchical import predict_night
     from isp_jax.selection.nights import HIERARCHICAL_MAX_STEPS, HIERARCHICAL_STEPS, _split
@@ -145,7 +154,7 @@ def run_telescope(pattern: str, noise: str, spread_prior: str = "fixed") -> dict
         others = [r for i, r in enumerate(runs) if i != j]
         post, _ = predict_night(others, head, tail, seed=0, steps=HIERARCHICAL_STEPS,
                                 max_steps=HIERARCHICAL_MAX_STEPS, noise=noise,
-                                spread_prior=spread_prior)  # fmt: skip
+                                spread_prior=spread_prior, population=population)  # fmt: skip
         nights[path.stem] = night_figures(post, head, tail, runs[j])
         print(f"  {path.stem}: {nights[path.stem]['inside_68']:.2f} "
               f"{nights[path.stem]['inside_95']:.2f}", file=sys.stderr, flush=True)  # fmt: skip
@@ -209,6 +218,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--noise", default="shared", choices=("shared", "per-night"))
     parser.add_argument("--spread-prior", default="fixed", choices=("fixed", "nights"))
+    parser.add_argument("--population", default="normal", choices=("normal", "student"))
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument(
         "--calibrated",
@@ -221,13 +231,15 @@ def main(argv=None) -> int:
         path.write_text(json.dumps(calibrated_means(), indent=1) + "\n", encoding="utf-8")
         return 0
     out = {"refresh_stars": REFRESH, "noise": args.noise, "spread_prior": args.spread_prior,
-           "telescopes": {}}  # fmt: skip
+           "population": args.population, "telescopes": {}}  # fmt: skip
     for name, pattern in TELESCOPES.items():
         t0 = time.perf_counter()
-        out["telescopes"][name] = run_telescope(pattern, args.noise, args.spread_prior)
+        out["telescopes"][name] = run_telescope(pattern, args.noise, args.spread_prior,
+                                                args.population)  # fmt: skip
         print(f"{name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    student = "_student" if args.population == "student" else ""
     path = args.json or RESULT.with_name(
-        f"forecast_diagnosis_{args.noise}_{args.spread_prior}_prior.json"
+        f"forecast_diagnosis_{args.noise}_{args.spread_prior}_prior{student}.json"
     )
     path.write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
     return 0

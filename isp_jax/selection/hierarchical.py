@@ -322,6 +322,12 @@ class HierarchicalPosterior:
         return {k: np.asarray(v) for k, v in
                 dict(mu=draws[:, :p], tau=tau, s=s, lam=lam, omega=omega, w=w).items()}  # fmt: skip
 
+    def night_spreads(self) -> np.ndarray:
+        """Per draw and night the spreads its terms are drawn with, ``tau / sqrt(w_n)``
+        ``(n_draws, N, p)`` (normal population: ``tau`` for every night)."""
+        part = self.parts()
+        return part["tau"][:, None, :] / np.sqrt(part["w"])[:, :, None]
+
     def new_night_weight(self) -> np.ndarray:
         """Per draw, the scale ``w`` of an unseen night's terms (their spread ``tau /
         sqrt(w)``): ``Gamma(nu/2, nu/2)`` drawn with the posterior's seed (normal: 1)."""
@@ -352,9 +358,8 @@ class HierarchicalPosterior:
         """Each night's terms: draws ``(n_draws, N, p)`` (Gaussian conditioning per draw plus
         a normal draw of the conditional) and their means ``(N, p)``."""
         part = self.parts()
-        tau = part["tau"][:, None, :] / np.sqrt(part["w"])[:, :, None]
-        mean, cov = _night_terms_draws(part["mu"], tau, part["s"], self.stats["gram"],
-                                       self.stats["xty"])  # fmt: skip
+        mean, cov = _night_terms_draws(part["mu"], self.night_spreads(), part["s"],
+                                       self.stats["gram"], self.stats["xty"])  # fmt: skip
         mean, cov = np.asarray(mean), np.asarray(cov)
         chol = np.linalg.cholesky(cov + 1e-12 * np.eye(cov.shape[-1]))
         z = np.random.default_rng(self.seed + 2).standard_normal(mean.shape)
@@ -714,7 +719,7 @@ def predict_night(
     part = post.parts()
     stats = {k: v[-1] for k, v in post.stats.items()}
     noise = part["s"][:, -1]  # the new night's own noise (per-night: from its stars too)
-    tau = part["tau"] / np.sqrt(part["w"][:, -1:])  # its own scale (Student-t: from its stars)
+    tau = post.night_spreads()[:, -1]  # its own spreads (Student-t: its w from its stars)
     mean, var = _predictive_draws(part["mu"], tau, noise, stats["gram"], stats["xty"], xb)
     got = _score(np.asarray(mean), np.asarray(var), yb)
     return post, got | {"noise_arcsec": float(np.median(noise))}
