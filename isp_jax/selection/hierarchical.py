@@ -41,6 +41,22 @@ between nights' noise). ``lambda`` is integrated out of the sampled density anal
 funnel between ``lambda`` and ``omega``) and drawn back per draw from its conditional
 ``N(mean_n log s_n, omega^2 / N)``.
 
+**A heavier-tailed population** (``population="student"``, an option, not the default):
+night n's terms ``mu + tau z_n / sqrt(w_n)``, one scale ``w_n ~ Gamma(nu/2, nu/2)`` per
+night (``nu`` = :data:`STUDENT_DF`: a Student-t population whose nights jump as a whole).
+Given the ``w_n`` each night is Gaussian with spreads ``tau / sqrt(w_n)``, so the marginal
+above holds per night and the ``log w_n`` are sampled with the spreads (one more parameter
+per night); the refreshed night's ``w`` is learned from its refresh stars, an unseen
+night's drawn from its prior. Measured with the refresh's K = 5 (``experiments/
+forecast_coverage.py --population student``, ``forecast_simulation.py --population
+student``): on nights simulated from it the nights-scaled spread prior holds the nominal
+rates (MMT 70 % and 94 %, AuxTel 72 % and 97 %, 16 held-out nights each) and the fixed
+scales over-cover (MMT 81 % and 99 %); on the real nights it changes little (MMT 64 % and
+100 % with the fixed scales, against 62 % and 99 %; 44 % and 86 % with the scaled ones,
+against 44 % and 82 %; AuxTel 71 % and 95 %, 72 % and 96 %): no training night stands out
+as a jump (their ``w`` 0.4-1.7) and five refresh stars move the held-out night's ``w``
+little from its prior.
+
 **Sampling.** Given the spreads and the noise, ``mu`` is Gaussian too, and integrating it
 out as well (:func:`isp_jax.selection.night_marginal.collapsed_log_marginal`) leaves a
 density of ``(log tau, log s)`` alone (or ``log tau, log s_n, log omega``), sampled by an
