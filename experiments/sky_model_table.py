@@ -72,10 +72,10 @@ def _smooth_fits_kept():
 
     original, kept = choice.METHODS["smooth"], {}
 
-    def fit(data, train):
+    def fit(data, train, **given):
         key = (id(data), np.asarray(train, int).tobytes())
         if key not in kept:
-            kept[key] = original(data, train)
+            kept[key] = original(data, train, **given)
         return kept[key]
 
     choice.METHODS["smooth"] = fit

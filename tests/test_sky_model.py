@@ -290,3 +290,31 @@ def test_methods_refuse_runs_too_small_to_score_out_of_sample():
     for word in ("auto", "smooth", "fdr:IA,IE"):
         with pytest.raises(InputError, match="at least 10"):
             plan(small, word)
+
+
+def test_harmonic_corrections_inside_a_trace_match_each_terms_basis():
+    # a sky model's hundreds of harmonics summed as the factor table's quadratic form
+    # (harmonics.harmonic_corrections), jitted as the fits and predictions run it: its values
+    # and its derivative along the pose against each term's own basis summed in numpy
+    import jax
+
+    rng = np.random.default_rng(5)
+    every = [c for c in candidate_terms("altaz", 8) if c.startswith("H")]
+    names = [*rng.choice(every, 150, replace=False), "HZCA2", "HSSZ3CA", "IA", "NPAE"]
+    values = rng.normal(size=len(names))
+    x, y = rng.uniform(-3, 3, 12), rng.uniform(0.1, 1.4, 12)
+
+    def each(x, y):
+        e_x, e_y = np.zeros(x.size), np.zeros(x.size)
+        for v, n in zip(values, names, strict=True):
+            b_x, b_y = lookup(n, "altaz").basis(x, y, 0.0)
+            e_x, e_y = e_x + v * np.asarray(b_x), e_y + v * np.asarray(b_y)
+        return e_x, e_y
+
+    traced = jax.jit(lambda v, x, y: corrections(v, names, x, y, mount="altaz"))
+    for got, want in zip(traced(values, x, y), each(x, y), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-11)
+    h = 1e-6  # central differences: error ~ h^2 f''' ~ 1e-9 of the values
+    slope = jax.jvp(lambda y: traced(values, x, y)[0], (y,), (np.ones_like(y),))[1]
+    difference = (each(x, y + h)[0] - each(x, y - h)[0]) / (2 * h)
+    np.testing.assert_allclose(slope, difference, rtol=1e-6, atol=1e-5)

@@ -53,7 +53,8 @@ from isp_jax.selection import sky_model
 from isp_jax.selection.fdr import fdr_select, stages
 from isp_jax.selection.selection import DEFAULT_ORDER, _select, candidate_terms, design
 
-__all__ = ["RunData", "run_data", "METHODS", "fit_auto", "smooth_weight", "nested_loo",
+__all__ = ["RunData", "run_data", "METHODS", "fit_auto", "smooth_weight", "decomposition",
+           "nested_loo",
            "nested_loo_errors",
            "leave_block_out", "BLOCKS", "EXTRA_HYPERPARAMETERS", "weight_of",
            "NO_STRUCTURE_BELOW", "STRUCTURE_FROM"]  # fmt: skip
@@ -132,10 +133,12 @@ def fit_standard(data: RunData, train) -> tuple[Predictor, dict]:
     return _least_squares(data, data.standard, train), {"terms": list(data.standard)}
 
 
-def fit_smooth(data: RunData, train) -> tuple[Predictor, dict]:
+def fit_smooth(data: RunData, train, *, decomposition=None) -> tuple[Predictor, dict]:
+    """The sky model on the ``train`` stars (``decomposition``: theirs, when made)."""
     orders = sky_model.harmonic_orders(data.harmonics)
     x, z = data.matrix(data.standard, train), data.matrix(data.harmonics, train)
-    fit, kept = sky_model.fit_clipped(x, z, orders, data.y[data.rows(train)])
+    fit, kept = sky_model.fit_clipped(x, z, orders, data.y[data.rows(train)],
+                                      decomposition=decomposition)  # fmt: skip
 
     def predict(test):
         return sky_model.predict(data.matrix(data.standard, test),
@@ -196,25 +199,35 @@ def weight_of(ratio: float) -> float:
     return float(akaike * np.clip(ramp, 0.0, 1.0))
 
 
-def smooth_weight(data: RunData, train) -> tuple[float, float]:
+def decomposition(data: RunData, train) -> sky_model.Decomposition:
+    """REML's eigendecompositions of the ``train`` stars
+    (:func:`isp_jax.selection.sky_model.decompose`): the weight, the sky model and the
+    structure test of the same stars share them."""
+    return sky_model.decompose(data.matrix(data.standard, train),
+                               data.matrix(data.harmonics, train),
+                               sky_model.harmonic_orders(data.harmonics),
+                               data.y[data.rows(train)])  # fmt: skip
+
+
+def smooth_weight(data: RunData, train, *, found=None) -> tuple[float, float]:
     """The sky model's weight on the ``train`` stars (:func:`weight_of`), and REML's
-    likelihood ratio ``T`` (module docstring)."""
-    ratio = sky_model.likelihood_ratio(data.matrix(data.standard, train),
-                                       data.matrix(data.harmonics, train),
-                                       sky_model.harmonic_orders(data.harmonics),
-                                       data.y[data.rows(train)])  # fmt: skip
+    likelihood ratio ``T`` (module docstring); ``found``: their :func:`decomposition`."""
+    ratio = (found or decomposition(data, train)).likelihood_ratio()
     return weight_of(ratio), ratio
 
 
 def fit_auto(data: RunData, train) -> tuple[Predictor, dict]:
     """The standard terms and the sky model averaged by their Akaike weights (module
     docstring); ``info``: the sky model's ``fit`` and ``kept`` stars, its ``weight``, the
-    likelihood ratio, the standard terms' coefficients ``b`` and the harmonics' ``c``.
-    At weight 0, the standard terms themselves (``info`` the weight and the ratio only)."""
-    weight, ratio = smooth_weight(data, train)
+    likelihood ratio, the standard terms' coefficients ``b`` and the harmonics' ``c``, and
+    the ``decomposition`` of the ``train`` stars (:func:`decomposition`). At weight 0, the
+    standard terms themselves (``info`` the weight, the ratio and the decomposition)."""
+    found = decomposition(data, train)
+    weight, ratio = smooth_weight(data, train, found=found)
     if weight == 0.0:
-        return fit_standard(data, train)[0], {"weight": 0.0, "likelihood_ratio": ratio}
-    _, info = METHODS["smooth"](data, train)
+        return fit_standard(data, train)[0], {"weight": 0.0, "likelihood_ratio": ratio,
+                                              "decomposition": found}  # fmt: skip
+    _, info = METHODS["smooth"](data, train, decomposition=found)
     fit, kept = info["fit"], np.asarray(train, int)[info["kept"]]
     c = weight * fit.c
     x = data.matrix(data.standard, kept)
@@ -224,7 +237,8 @@ def fit_auto(data: RunData, train) -> tuple[Predictor, dict]:
     def predict(test):
         return data.matrix(data.standard, test) @ b + data.matrix(data.harmonics, test) @ c
 
-    return predict, {**info, "weight": weight, "likelihood_ratio": ratio, "b": b, "c": c}
+    return predict, {**info, "weight": weight, "likelihood_ratio": ratio, "b": b, "c": c,
+                     "decomposition": found}  # fmt: skip
 
 
 def nested_loo(data: RunData, method, *, desc: str | None = None) -> float:

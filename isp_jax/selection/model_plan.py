@@ -130,6 +130,7 @@ def _plan(run, method, base, held, order, score) -> MethodPlan:
             data.matrix(data.harmonics, stars),
             sky_model.harmonic_orders(data.harmonics),
             data.y,
+            decomposition=info["decomposition"],  # the same stars' as the weight's
         )
         record |= {"smooth_weight": info["weight"], "structure_test": test.to_json()}
     else:

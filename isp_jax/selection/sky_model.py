@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Hyper", "SkyFit", "harmonic_orders", "prior_variance",
-           "reml_log_likelihood", "reml", "posterior", "coefficient_covariance", "fit_clipped",
+           "reml_log_likelihood", "reml", "Decomposition", "decompose", "posterior", "coefficient_covariance", "fit_clipped",
            "predict", "DECAYS", "CLIP_ALPHA", "clip_sigma", "CLIP_MIN_STARS", "StructureTest",
            "structure_test", "TEST_DRAWS", "likelihood_ratio"]  # fmt: skip
 
@@ -129,28 +129,48 @@ def reml_log_likelihood(x, z, d, y, tau2: float, sigma2: float) -> float:
     return float(-0.5 * (w.size * np.log(2 * np.pi) + logdet + w @ np.linalg.solve(cov, w)))
 
 
-def _decompose(x, z, orders, y, decays: Sequence[float]):
+@dataclass(frozen=True)
+class Decomposition:
+    """What REML needs of one set of stars (:func:`decompose`): the decay pairs ``grid``,
+    for each the eigenvalues ``eigens`` and eigenvectors ``u`` of ``Q2^T Z D Z^T Q2``, and
+    the contrasts ``w = Q2^T y``. The likelihood ratio, the hyperparameters and the test of
+    the same stars all read one."""
+
+    grid: list
+    eigens: np.ndarray
+    u: np.ndarray
+    w: np.ndarray
+
+    def likelihood_ratio(self) -> float:
+        """REML's likelihood ratio of these stars (:func:`likelihood_ratio`)."""
+        return float(_ratio_statistics(self.grid, self.eigens, self.u, self.w[:, None])[0])
+
+
+def decompose(x, z, orders, y, decays: Sequence[float] = DECAYS) -> Decomposition:
     """REML's contrasts ``w = Q2^T y`` and, for every decay pair of ``decays``, the
     eigendecomposition of ``Q2^T Z D Z^T Q2`` (which does not depend on ``y``)."""
     q2 = _complement(x)
     zq, w = q2.T @ z, q2.T @ y
     # harmonics of the same (nA, nE) share their prior variance: one Gram matrix per pair
     pairs, group = np.unique(np.asarray(orders), axis=0, return_inverse=True)
-    gram = np.stack([zq[:, group.ravel() == g] @ zq[:, group.ravel() == g].T
-                     for g in range(len(pairs))])  # fmt: skip
+    members = [np.flatnonzero(group.ravel() == g) for g in range(len(pairs))]
+    gram = np.stack([zq[:, m] @ zq[:, m].T for m in members])
     # every decay pair at once: one product builds the 64 covariances, one batched eigh
     # factors them (the same per-matrix LAPACK call as a loop, without its overhead)
     grid = [(a, e) for a in decays for e in decays]
     d = np.stack([prior_variance(pairs, a, e) for a, e in grid])
     eigens, u = np.linalg.eigh((d @ gram.reshape(len(pairs), -1)).reshape(-1, *gram.shape[1:]))
-    return grid, np.maximum(eigens, 0.0), u, w
+    return Decomposition(grid, np.maximum(eigens, 0.0), u, w)
 
 
-def reml(x, z, orders, y, decays: Sequence[float] = DECAYS) -> Hyper:
-    """The hyperparameters maximising the REML log-likelihood (module docstring)."""
+def reml(x, z, orders, y, decays: Sequence[float] = DECAYS, *,
+         decomposition: Decomposition | None = None) -> Hyper:  # fmt: skip
+    """The hyperparameters maximising the REML log-likelihood (module docstring);
+    ``decomposition``: :func:`decompose` of the same arguments, when already made."""
     from scipy.optimize import minimize_scalar
 
-    grid, eigens, u, w = _decompose(x, z, orders, y, decays)
+    found = decomposition or decompose(x, z, orders, y, decays)
+    grid, eigens, u, w = found.grid, found.eigens, found.u, found.w
     z2s = np.einsum("gij,i->gj", u, w) ** 2
     values = np.stack([_profile(e, z, _LOG_LAMBDA)[0] for e, z in zip(eigens, z2s, strict=True)])
     g, k = np.unravel_index(int(np.argmax(values)), values.shape)  # first maximum, as a loop
@@ -196,16 +216,17 @@ def _ratio_statistics(grid, eigens, u, w) -> np.ndarray:
 def likelihood_ratio(x, z, orders, y, decays: Sequence[float] = DECAYS) -> float:
     """REML's likelihood ratio ``2 (max log L - log L(tau = 0))`` of harmonic structure
     beyond the standard terms (the maximum over the decay pairs and the lambda grid)."""
-    grid, eigens, u, w = _decompose(x, z, orders, y, decays)
-    return float(_ratio_statistics(grid, eigens, u, w[:, None])[0])
+    return decompose(x, z, orders, y, decays).likelihood_ratio()
 
 
 def structure_test(x, z, orders, y, *, draws: int = TEST_DRAWS,
-                   decays: Sequence[float] = DECAYS) -> StructureTest:  # fmt: skip
+                   decays: Sequence[float] = DECAYS,
+                   decomposition: Decomposition | None = None) -> StructureTest:  # fmt: skip
     """REML's likelihood-ratio test of ``tau = 0`` (no harmonic structure beyond the
     standard terms), its null distribution simulated on the run's own design (module
-    docstring)."""
-    grid, eigens, u, w = _decompose(x, z, orders, y, decays)
+    docstring); ``decomposition`` as for :func:`reml`."""
+    found = decomposition or decompose(x, z, orders, y, decays)
+    grid, eigens, u, w = found.grid, found.eigens, found.u, found.w
     rng = np.random.default_rng(_TEST_SEED)  # the same draws on every call: a repeatable rule
     null = _ratio_statistics(grid, eigens, u, rng.standard_normal((w.size, draws)))
     observed = float(_ratio_statistics(grid, eigens, u, w[:, None])[0])
@@ -272,9 +293,11 @@ def coefficient_covariance(x, z, orders, hyper: Hyper) -> np.ndarray:
     return hyper.sigma_arcsec**2 * np.linalg.inv(a.T @ a + np.diag(precision))
 
 
-def fit_clipped(x, z, orders, y, *, clip: bool = True, decays: Sequence[float] = DECAYS
+def fit_clipped(x, z, orders, y, *, clip: bool = True, decays: Sequence[float] = DECAYS,
+                decomposition: Decomposition | None = None
                 ) -> tuple[SkyFit, np.ndarray]:  # fmt: skip
-    """REML and the posterior, dropping outliers on large runs (module docstring).
+    """REML and the posterior, dropping outliers on large runs (module docstring);
+    ``decomposition``: :func:`decompose` of all the stars, when already made.
 
     Returns the fit to the kept stars and the boolean mask of kept stars.
     """
@@ -283,8 +306,9 @@ def fit_clipped(x, z, orders, y, *, clip: bool = True, decays: Sequence[float] =
     limit = int(_CLIP_FRACTION * n) if clip and n >= CLIP_MIN_STARS else 0
     while True:
         rows = np.concatenate([kept, kept])
-        fit = posterior(x[rows], z[rows], orders, y[rows],
-                        reml(x[rows], z[rows], orders, y[rows], decays))  # fmt: skip
+        first = decomposition if kept.all() else None
+        hyper = reml(x[rows], z[rows], orders, y[rows], decays, decomposition=first)
+        fit = posterior(x[rows], z[rows], orders, y[rows], hyper)
         if int(np.sum(~kept)) >= limit:
             return fit, kept
         size = _standardised(fit)

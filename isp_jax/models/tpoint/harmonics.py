@@ -145,12 +145,13 @@ def _parse(name: str, mount: str):
     return result, [(fn == "S", c, int(m or 1)) for fn, c, m in _FACTOR.findall(body)]
 
 
-def harmonic_basis(names, x, y, mount: str = "altaz"):
-    """Each harmonic's ``(dX, dY)`` per arcsec at ``(x, y)``, shape ``(len(names), *shape)``,
-    evaluated together: the same values as each :func:`harmonic_term`'s basis, in a few
-    array operations over the harmonics instead of a few per harmonic, so that a model of
-    many harmonics (a regularised sky model has hundreds) traces and compiles in the time
-    of a small one. A missing second factor is ``cos(0 x) = 1``.
+def _factor_table(names, x, y, mount: str):
+    """The harmonics' factors as rows of one table: ``(table, rows, parsed)``.
+
+    Each factor is the sine or cosine of a multiple of a coordinate; of those there are a
+    few dozen, shared by hundreds of harmonics, so each is evaluated once: ``table`` holds
+    their cosines then their sines, shape ``(2 K, *shape)``, and ``rows[p][k]`` is the row
+    of harmonic ``k``'s factor ``p`` (a missing second factor is ``cos(0 x) = 1``).
     """
     xp = namespace(x, y)
     x, y = xp.broadcast_arrays(xp.asarray(x, dtype=xp.float64),
@@ -158,29 +159,64 @@ def harmonic_basis(names, x, y, mount: str = "altaz"):
     parsed = [_parse(n, mount) for n in names]
     coords = xp.stack([x, y, xp.pi / 2 - y])  # the letters A/H, E/D, Z
     slot = {"A": 0, "H": 0, "E": 1, "D": 1, "Z": 2}
-    shape = (-1, *([1] * x.ndim))
-    product = xp.ones((len(names), *x.shape))
-    for position in (0, 1):
-        factors = [f[position] if len(f) > position else (False, "A", 0) for _, f in parsed]
-        sine = np.array([s for s, _, _ in factors]).reshape(shape)
-        which = np.array([slot[c] for _, c, _ in factors], dtype=int)
-        multiple = np.array([m for _, _, m in factors], dtype=np.float64).reshape(shape)
-        angle = multiple * coords[which]
-        product = product * xp.where(sine, xp.sin(angle), xp.cos(angle))
+    factors = [[f[p] if len(f) > p else (False, "A", 0) for _, f in parsed] for p in (0, 1)]
+    angles = sorted({(slot[c], m) for position in factors for _, c, m in position})
+    where = {a: k for k, a in enumerate(angles)}
+    angle = xp.stack([float(m) * coords[s] for s, m in angles])
+    table = xp.concatenate([xp.cos(angle), xp.sin(angle)])
+    rows = np.array([[where[(slot[c], m)] + len(angles) * s for s, c, m in position]
+                     for position in factors])  # fmt: skip
+    return table, rows, parsed
 
-    def weight(letters, sign=1.0):
-        return np.array([sign if r in letters else 0.0 for r, _ in parsed]).reshape(shape)
 
-    d_x = weight("AH") * product
+def _weights(parsed, letters, sign=1.0) -> np.ndarray:
+    """1 (``sign``) for the harmonics whose result is one of ``letters``, else 0."""
+    return np.array([sign if r in letters else 0.0 for r, _ in parsed])
+
+
+def harmonic_basis(names, x, y, mount: str = "altaz"):
+    """Each harmonic's ``(dX, dY)`` per arcsec at ``(x, y)``, shape ``(len(names), *shape)``,
+    evaluated together: the same values as each :func:`harmonic_term`'s basis, in a few
+    array operations over the harmonics instead of a few per harmonic, so that a model of
+    many harmonics (a regularised sky model has hundreds) traces and compiles in the time
+    of a small one.
+    """
+    xp = namespace(x, y)
+    table, rows, parsed = _factor_table(names, x, y, mount)
+    y = xp.broadcast_to(xp.asarray(y, dtype=xp.float64), table.shape[1:])
+    shape = (-1, *([1] * y.ndim))
+    product = xp.ones((len(names), *y.shape)) * table[rows[0]] * table[rows[1]]
+    d_x = _weights(parsed, "AH").reshape(shape) * product
     if any(r in "SX" for r, _ in parsed):
-        d_x = d_x + weight("SX") * product / xp.cos(y)
-    d_y = (weight("ED") + weight("Z", -1.0)) * product
+        d_x = d_x + _weights(parsed, "SX").reshape(shape) * product / xp.cos(y)
+    d_y = (_weights(parsed, "ED") + _weights(parsed, "Z", -1.0)).reshape(shape) * product
     return d_x, d_y
 
 
 def harmonic_corrections(values_arcsec, names, x, y, mount: str = "altaz"):
-    """The summed ``(dX, dY)`` of the harmonics ``names`` at ``(x, y)`` (:func:`harmonic_basis`)."""
-    d_x, d_y = harmonic_basis(names, x, y, mount)
-    xp = namespace(values_arcsec, d_x, d_y)
+    """The summed ``(dX, dY)`` of the harmonics ``names`` at ``(x, y)``: the sum of
+    :func:`harmonic_basis` weighted by ``values_arcsec``, as the quadratic form ``t^T C t``
+    of the factor table ``t`` (:func:`_factor_table`) with ``C[i, j]`` the summed values of
+    the harmonics whose factors are rows ``i`` and ``j``. A pose then costs a product with
+    a matrix of a few dozen rows instead of one term per harmonic (a sky model's hundreds,
+    at every step of the readout's fixed point and every tangent of its Jacobian)."""
+    table, rows, parsed = _factor_table(names, x, y, mount)
+    xp = namespace(values_arcsec, table)
     values = xp.asarray(values_arcsec, dtype=xp.float64)
-    return xp.tensordot(values, d_x, axes=1), xp.tensordot(values, d_y, axes=1)
+    size, shape = table.shape[0], table.shape[1:]
+    flat = table.reshape(size, -1)
+
+    def form(weights):
+        summed = values * weights
+        if xp is np:
+            coef = np.zeros((size, size))
+            np.add.at(coef, (rows[0], rows[1]), summed)
+        else:
+            coef = xp.zeros((size, size)).at[rows[0], rows[1]].add(summed)
+        return xp.sum(flat * (coef @ flat), axis=0).reshape(shape)
+
+    d_x = form(_weights(parsed, "AH"))
+    if any(r in "SX" for r, _ in parsed):
+        d_x = d_x + form(_weights(parsed, "SX")) / xp.cos(xp.asarray(y, dtype=xp.float64))
+    d_y = form(_weights(parsed, "ED") + _weights(parsed, "Z", -1.0))
+    return d_x, d_y
