@@ -53,7 +53,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Hyper", "SkyFit", "harmonic_orders", "prior_variance",
-           "reml_log_likelihood", "reml", "Decomposition", "decompose", "posterior", "coefficient_covariance", "fit_clipped",
+           "reml_log_likelihood", "reml", "Decomposition", "decompose", "posterior",
+           "coefficient_covariance", "fit_clipped",
            "predict", "DECAYS", "CLIP_ALPHA", "clip_sigma", "CLIP_MIN_STARS", "StructureTest",
            "structure_test", "TEST_DRAWS", "likelihood_ratio"]  # fmt: skip
 
