@@ -1,8 +1,8 @@
 """The out-of-sample table of the pointing-model methods on every real run in tests/data.
 
 For each run and method of :mod:`isp_jax.selection.choice` (standard terms, the stepwise
-LOO selection, the staged FDR selection, the regularised sky model, and ``auto``, the
-choice among them by inner cross-validation), the nested leave-one-out RMS (the whole
+LOO selection, the staged FDR selection, the regularised sky model, and ``auto``, the sky
+model where REML's test finds harmonics, else the standard terms), the nested leave-one-out RMS (the whole
 procedure redone without each star, which it then predicts) and the leave-block-out RMS
 (10 blocks in observation order), arcsec on the sky. Then, across nights: each method's
 model of one night carried to the next night of the same telescope, its IA and IE

@@ -223,37 +223,61 @@ def test_structure_statistic_matches_the_brute_force_likelihood_ratio(small):
     assert want > 10 and found.p_value == 1 / 51  # the simulated harmonics are found
 
 
-def test_auto_is_the_akaike_weighted_average_of_the_standard_terms_and_the_sky_model(small):
+def test_auto_is_the_sky_model_where_the_test_rejects_and_between_a_weighted_average(
+    small, monkeypatch
+):
     train, test = np.arange(18), np.arange(18, 24)
     with single_blas_thread():
         predict, info = choice.fit_auto(small, train)
-        smooth = choice.fit_smooth(small, train)[0](test)
-    w = info["weight"]
-    np.testing.assert_allclose(w, 1 / (1 + np.exp(3 - info["likelihood_ratio"] / 2)), rtol=1e-12)
-    x = small.matrix(small.standard, train)
+        smooth, kept = choice.fit_smooth(small, train)
+    # the simulated harmonics are far beyond the null's 95 % point: the sky model itself
+    assert info["likelihood_ratio"] > np.quantile(small.null_ratios, 0.95)
+    assert info["weight"] == 1.0
+    np.testing.assert_allclose(predict(test), smooth(test), atol=1e-9)
+    # between the test's 10 % and 5 % points: (1 - w) the standard terms on the kept stars
+    # plus w the sky model
+    monkeypatch.setattr(choice, "weight_of", lambda ratio, null: 0.3)
+    with single_blas_thread():
+        predict = choice.fit_auto(small, train)[0]
+    stars = train[kept["kept"]]
+    x = small.matrix(small.standard, stars)
     standard = small.matrix(small.standard, test) @ np.linalg.lstsq(
-        x, small.y[small.rows(train)], rcond=None)[0]  # fmt: skip
-    np.testing.assert_allclose(predict(test), (1 - w) * standard + w * smooth, atol=1e-9)
-    assert 0 < w < 1
+        x, small.y[small.rows(stars)], rcond=None)[0]  # fmt: skip
+    np.testing.assert_allclose(predict(test), 0.7 * standard + 0.3 * smooth(test), atol=1e-9)
 
 
 @pytest.mark.slow
 def test_structure_test_false_alarm_rate_and_the_weight_without_harmonics():
     # no structure beyond the standard terms: the test's p-value is uniform (the statistic
-    # does not depend on sigma, and the null is simulated on each run's own design), and
-    # the sky model's Akaike weight stays small
+    # does not depend on sigma, and the null is simulated on each run's own design), so
+    # auto's sky-model weight is above 0 on at most 10 % of such runs and 1 on at most 5 %
     rng = np.random.default_rng(21)
-    runs, alarms, weights = 150, 0, []
+    runs, alarms, some, full = 150, 0, 0, 0
     with single_blas_thread():
         for _ in range(runs):
             data = choice.run_data(simulated_run(rng, 20, noise=2.0), order=2)
             args = (data.matrix(data.standard, range(20)), data.matrix(data.harmonics, range(20)),
                     sky_model.harmonic_orders(data.harmonics), data.y)  # fmt: skip
             alarms += sky_model.structure_test(*args, draws=100).p_value < 0.05
-            weights.append(1 / (1 + np.exp(3 - sky_model.likelihood_ratio(*args) / 2)))
-    # binomial(150, 0.05): mean 7.5, SD 2.7; [1, 16] holds 99.8 % of it
+            weight = choice.smooth_weight(data, np.arange(20))[0]
+            some, full = some + (weight > 0), full + (weight == 1)
+    # binomial(150, 0.05): mean 7.5, SD 2.7; [1, 16] holds 99.8 % of it; binomial(150,
+    # 0.10): mean 15, SD 3.7; [5, 27] holds 99.8 %
     assert 1 <= alarms <= 16, alarms
-    assert np.median(weights) < 0.2, np.median(weights)
+    assert 1 <= full <= 16 and full <= some <= 27, (full, some)
+
+
+@pytest.mark.slow
+def test_auto_finds_weak_harmonics_on_most_runs():
+    # power: 30 stars with one harmonic of twice the noise (HASA2 2", HECE2 -2" at 1" noise)
+    rng = np.random.default_rng(22)
+    runs, full = 60, 0
+    with single_blas_thread():
+        for _ in range(runs):
+            run = simulated_run(rng, 30, {"HASA2": 2.0, "HECE2": -2.0}, noise=1.0)
+            data = choice.run_data(run, order=2)
+            full += choice.smooth_weight(data, np.arange(30))[0] == 1
+    assert full >= 0.8 * runs, full
 
 
 def test_the_outlier_threshold_is_the_bonferroni_chi_square_quantile():

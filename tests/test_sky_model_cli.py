@@ -73,27 +73,27 @@ def test_smooth_model_is_written_as_tpoint_terms_and_applies_like_any_model(tmp_
 
 
 @pytest.mark.slow
-def test_auto_writes_the_averaged_model_it_scored(tmp_path):
-    # 2020-02-19 (18 stars): REML finds harmonics (the sky model's weight about 0.76); the
-    # written model predicts the stars as fit_auto's average of the two models does
+def test_auto_writes_the_model_it_scored(tmp_path):
+    # 2020-02-19 (18 stars): REML's test finds harmonics (p < 0.05: the sky model's weight
+    # 1); the written model predicts the stars as fit_auto does
     run_path = DATA / "auxtel_20200219.dat"
     out = tmp_path / "auto"
     code = main(["fit", str(run_path), "--terms", "auto", "--quiet", "--out", str(out)])
     assert code in (0, 3)
     record = json.loads((out / "fit.json").read_text())["sky_model"]
-    assert record["method"] == "auto" and record["chosen"] == "average"
+    assert record["method"] == "auto" and record["chosen"] == "smooth"
     run = read_tpoint(run_path)
     data = choice.run_data(run)
     stars = np.arange(data.n_stars)
     predict, info = choice.fit_auto(data, stars)
     assert record["smooth_weight"] == pytest.approx(info["weight"], rel=1e-12)
-    assert 0.5 < info["weight"] < 1 and record["structure_test"]["p_value"] < 0.05
+    assert info["weight"] == 1 and record["structure_test"]["p_value"] < 0.05
     expected = data.y - predict(stars)
     n = data.n_stars
     residuals = evaluate(load_model(out / "model.json"), run).residuals
     np.testing.assert_allclose(np.concatenate([residuals[:n], residuals[n : 2 * n]]), expected,
                                atol=1e-6)  # fmt: skip
-    assert "Akaike weights" in (out / "report.md").read_text()
+    assert "the sky model's weight 1.000" in (out / "report.md").read_text()
 
 
 @pytest.mark.slow

@@ -119,21 +119,24 @@ def test_auto_is_rarely_called_worse_than_the_standard_terms_on_runs_without_str
     assert alarms <= 11, alarms
 
 
-def test_the_sky_models_weight_is_ramped_to_zero_without_evidence_of_harmonics():
-    # the Akaike weight 1 / (1 + exp(3 - T/2)) times (T - 2) / 3 clipped to [0, 1]
-    for ratio in (0.0, 1.9, 2.0, 2.5, 3.5, 4.99, 5.0, 8.0, 40.0):
-        akaike = 1 / (1 + np.exp(3 - ratio / 2))
-        want = akaike * min(max((ratio - 2) / 3, 0.0), 1.0)
-        np.testing.assert_allclose(choice.weight_of(ratio), want, rtol=1e-12, atol=0)
-    near = [choice.weight_of(5.0 + s) - choice.weight_of(5.0 - s) for s in (1e-6, 1e-9)]
-    assert max(near) < 1e-5  # continuous: no switch that one star can flip
+def test_the_sky_models_weight_ramps_from_the_tests_10_to_its_5_percent_point():
+    # (T - T90) / (T95 - T90) clipped to [0, 1], T90 and T95 the null draws' quantiles
+    null = stats.chi2(3).rvs(size=1000, random_state=np.random.default_rng(3))
+    t90, t95 = np.quantile(null, 0.9), np.quantile(null, 0.95)
+    for ratio in (0.0, t90 - 1e-9, t90, (t90 + t95) / 2, t95, t95 + 1e-9, 40.0):
+        want = min(max((ratio - t90) / (t95 - t90), 0.0), 1.0)
+        np.testing.assert_allclose(choice.weight_of(ratio, null), want, rtol=1e-12, atol=0)
+    near = [choice.weight_of(t95 + s, null) - choice.weight_of(t95 - s, null)
+            for s in (1e-6, 1e-9)]  # fmt: skip
+    assert max(near) < 1e-4  # continuous: no switch that one star can flip
     # AuxTel 2020-01-25 (17 stars): T = 1.25 on all stars, so exactly the standard terms
     run = read_tpoint(RUN_0125)
     data = choice.run_data(run)
     stars = np.arange(data.n_stars)
     with single_blas_thread():
         predict, info = choice.fit_auto(data, stars)
-    assert info["weight"] == 0.0 and 0 < info["likelihood_ratio"] < 2
+        t90 = np.quantile(data.null_ratios, 0.9)
+    assert info["weight"] == 0.0 and 0 < info["likelihood_ratio"] < 2 < t90
     x = data.matrix(data.standard, stars)
     b = np.linalg.lstsq(x, data.y, rcond=None)[0]
     np.testing.assert_allclose(predict(stars), x @ b, atol=1e-9)

@@ -83,8 +83,9 @@ def _add_model_options(parser) -> None:
         "tuned by REML (coefficients shrunk); 'fdr': staged forward selection (harmonic "
         "orders opened 1, 2, ...) stopped at a false-discovery rate of 0.1; 'stepwise': "
         "stepwise selection by leave-one-star-out RMS (one standard error per addition, a "
-        "harmonic the Bonferroni quantile); 'auto': the standard terms and smooth averaged by "
-        "their Akaike weights (REML's likelihood ratio). Each method is "
+        "harmonic the Bonferroni quantile); 'auto': smooth where REML's test finds harmonics "
+        "beyond the standard terms (p <= 0.05), the standard terms where it does not "
+        "(p >= 0.10), ramped between. Each method is "
         "scored out of sample (nested LOO and leave-block-out) beside the standard terms; "
         "'METHOD:IA,IE,...' forces a base set of the selections",
     )  # fmt: skip

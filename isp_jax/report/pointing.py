@@ -241,10 +241,11 @@ def method_markdown(record: dict) -> str:
                      f" {record['structure_test']['p_value']:.3f}; no evidence of them, so the"
                      " sky model's weight is 0 and the model is the standard terms.")  # fmt: skip
     elif record.get("smooth_weight") is not None:
-        lines.append(f"The standard terms and the sky model averaged by their Akaike weights: the"
-                     f" sky model's {record['smooth_weight']:.3f} (its harmonics scaled by it);"
-                     f" REML's test of harmonics beyond the standard terms: p ="
-                     f" {record['structure_test']['p_value']:.3f}.")  # fmt: skip
+        lines.append(f"REML's test of harmonics beyond the standard terms: p ="
+                     f" {record['structure_test']['p_value']:.3f}; the sky model's weight"
+                     f" {record['smooth_weight']:.3f} (0 at p >= 0.10, 1 at p <= 0.05;"
+                     " between, its harmonics scaled by it and the standard terms fitted"
+                     " given them).")  # fmt: skip
     if record.get("nested_loo_rms_arcsec") is not None:
         lines += ["", "| out of sample (arcsec RMS) | this method | standard terms |",
                   "|---|---:|---:|",

@@ -229,9 +229,9 @@ def method_line(record: dict) -> str:
                  " model's weight 0)")  # fmt: skip
     elif record.get("smooth_weight") is not None:
         test = record["structure_test"]
-        text += (f" (the standard terms and the sky model averaged, the sky model's Akaike"
-                 f" weight {record['smooth_weight']:.2f}; REML's test of harmonics beyond the"
-                 f" standard terms: p = {test['p_value']:.3f})")  # fmt: skip
+        text += (f" (REML's test of harmonics beyond the standard terms: p ="
+                 f" {test['p_value']:.3f}; the sky model's weight {record['smooth_weight']:.2f},"
+                 " 0 at p >= 0.10, 1 at p <= 0.05)")  # fmt: skip
     if record.get("nested_loo_rms_arcsec") is not None:
         text += (f"; out of sample {record['nested_loo_rms_arcsec']:.3f} arcsec (nested LOO),"
                  f" the standard terms' LOO {record['standard_loo_rms_arcsec']:.3f}; leave"

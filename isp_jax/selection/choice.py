@@ -11,24 +11,28 @@ prediction of other stars:
 - ``stepwise``: the stepwise LOO selection of :mod:`isp_jax.selection.selection`, then
   least squares.
 
-**The automatic model** (:func:`fit_auto`, ``--terms auto``): the standard terms and the
-regularised sky model averaged by their Akaike weights (Burnham & Anderson, *Model
-Selection and Multimodel Inference*, 6.2): with ``T = 2 (log L_smooth - log L_standard)``
-REML's likelihood ratio (:func:`isp_jax.selection.sky_model.likelihood_ratio`; the sky
-model has :data:`EXTRA_HYPERPARAMETERS` more, tau and the two decays), the sky model's
-weight is ``w = 1 / (1 + exp(k - T / 2))``. The prediction is ``(1 - w)`` times the
-standard terms' plus ``w`` times the sky model's: its harmonics scaled by ``w``, the
-standard terms refitted given them (both on the stars the sky model kept). Where the stars
-show no evidence of harmonics the Akaike weight is ramped to 0 (:func:`smooth_weight`):
-times ``(T - T0) / (T1 - T0)`` clipped to [0, 1], with :data:`NO_STRUCTURE_BELOW` ``T0 =
-2`` and :data:`STRUCTURE_FROM` ``T1 = 5`` the upper quartile and the 95 % quantile of
-``T``'s null distribution (simulated on the designs of AuxTel 2020-01-25, 2020-02-19,
-2022-04-06 and MMT 2023-07-02: 1.6-2.3 and 5.0-5.6), so at ``T <= T0`` (REML's test's
-p-value about 0.25 or more) the standard terms are returned exactly (least squares on
-every star, no clipping). The ramp is continuous in ``T``: a hard switch between the
-two near a threshold made the prediction of the star that decided it worse than either
-(MMT 2023-07-02's folds have ``T`` from 4.2 to 7.5). The weight, like REML and the
-clipping, is redone on the training stars of every fold that scores it.
+**The automatic model** (:func:`fit_auto`, ``--terms auto``): the regularised sky model
+where REML's test finds harmonics beyond the standard terms, else the standard terms. With
+``T = 2 (log L_smooth - log L_standard)`` REML's likelihood ratio
+(:func:`isp_jax.selection.sky_model.likelihood_ratio`) and ``T90``, ``T95`` the 90 % and
+95 % points of its distribution without harmonics, simulated on the run's own design
+(:attr:`RunData.null_ratios`; ``T`` depends on neither the noise nor the standard terms),
+the sky model's weight is ``w = (T - T90) / (T95 - T90)`` clipped to [0, 1]
+(:func:`weight_of`): 0 unless the test rejects "no harmonics" at
+:data:`NO_STRUCTURE_LEVEL` (10 %), 1 where it rejects at :data:`STRUCTURE_LEVEL` (5 %),
+so a run without harmonics gets the standard terms exactly (least squares on every star,
+no clipping) at least 90 % of the time and the sky model at most 5 %. Between the two the
+prediction is ``(1 - w)`` times the standard terms' plus ``w`` times the sky model's (its
+harmonics scaled by ``w``, the standard terms refitted given them on the stars it kept):
+the ramp keeps the choice continuous in ``T``, as a hard switch near a threshold flips with
+the star left out and predicted that star worse than either model (MMT 2023-07-02's folds
+have ``T`` from 4.2 to 7.5). Where the test rejects, REML has already weighed how much
+harmonic structure the stars support (tau), so the sky model is used as fitted: an
+Akaike-weighted average with the standard terms (the previous rule) shrank it a second time
+and predicted worse on the runs with weak structure (``experiments/sky_model_weight_rule.py``).
+The weight, like REML and the clipping, is redone on the training stars of every fold that
+scores it; the null points come from the design of all the run's stars (positions only,
+not their offsets: one simulation per run).
 
 **Scores** of any procedure (``auto`` with its weight included): :func:`nested_loo` leaves
 each star out, runs the whole procedure (weight, REML, clipping) on the others and
@@ -42,6 +46,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -54,10 +59,8 @@ from isp_jax.selection.fdr import fdr_select, stages
 from isp_jax.selection.selection import DEFAULT_ORDER, _select, candidate_terms, design
 
 __all__ = ["RunData", "run_data", "METHODS", "fit_auto", "smooth_weight", "decomposition",
-           "nested_loo",
-           "nested_loo_errors",
-           "leave_block_out", "BLOCKS", "EXTRA_HYPERPARAMETERS", "weight_of",
-           "NO_STRUCTURE_BELOW", "STRUCTURE_FROM"]  # fmt: skip
+           "nested_loo", "nested_loo_errors", "leave_block_out", "BLOCKS", "weight_of",
+           "NO_STRUCTURE_LEVEL", "STRUCTURE_LEVEL"]  # fmt: skip
 
 #: blocks of leave-block-out
 BLOCKS = 10
@@ -89,6 +92,18 @@ class RunData:
     def matrix(self, names, stars) -> np.ndarray:
         index = {n: k for k, n in enumerate(self.names)}
         return self.columns[np.ix_(self.rows(stars), [index[n] for n in names])]
+
+    @cached_property
+    def null_ratios(self) -> np.ndarray:
+        """:data:`~isp_jax.selection.sky_model.TEST_DRAWS` draws of REML's likelihood ratio
+        without harmonics on the design of all the stars
+        (:func:`isp_jax.selection.sky_model.null_ratios`), made once per run."""
+        return sky_model.null_ratios(self.decomposition)
+
+    @cached_property
+    def decomposition(self) -> sky_model.Decomposition:
+        """REML's eigendecompositions of all the stars (:func:`decomposition`), made once."""
+        return _decompose(self, np.arange(self.n_stars))
 
 
 def run_data(run, *, base: Sequence[str] | None = None, order: int = 8,
@@ -180,29 +195,30 @@ def _errors(data: RunData, method, train, test) -> np.ndarray:
     return e[:m] ** 2 + e[m:] ** 2
 
 
-#: the hyperparameters the sky model adds to the standard terms (tau, sA, sE): the Akaike
-#: weights' penalty (module docstring)
-EXTRA_HYPERPARAMETERS = 3
+#: the levels of REML's test below whose critical value the sky model's weight is 0, and from
+#: whose critical value it is 1 (module docstring)
+NO_STRUCTURE_LEVEL = 0.10
+STRUCTURE_LEVEL = 0.05
 
 
-#: REML's likelihood ratio at or below which the stars show no evidence of harmonics (the
-#: sky model's weight 0), and from which its Akaike weight is used in full (module docstring)
-NO_STRUCTURE_BELOW = 2.0
-STRUCTURE_FROM = 5.0
-
-
-def weight_of(ratio: float) -> float:
-    """The sky model's weight at REML's likelihood ratio ``T``: its Akaike weight, ramped to
-    0 where ``T`` shows no evidence of harmonics (module docstring)."""
-    akaike = 1.0 / (1.0 + np.exp(EXTRA_HYPERPARAMETERS - ratio / 2.0))
-    ramp = (ratio - NO_STRUCTURE_BELOW) / (STRUCTURE_FROM - NO_STRUCTURE_BELOW)
-    return float(akaike * np.clip(ramp, 0.0, 1.0))
+def weight_of(ratio: float, null: np.ndarray) -> float:
+    """The sky model's weight at REML's likelihood ratio ``T``, given ``null`` draws of
+    ``T`` without harmonics (module docstring)."""
+    lo, hi = np.quantile(null, [1 - NO_STRUCTURE_LEVEL, 1 - STRUCTURE_LEVEL])
+    return float(np.clip((ratio - lo) / (hi - lo), 0.0, 1.0))
 
 
 def decomposition(data: RunData, train) -> sky_model.Decomposition:
     """REML's eigendecompositions of the ``train`` stars
     (:func:`isp_jax.selection.sky_model.decompose`): the weight, the sky model and the
     structure test of the same stars share them."""
+    train = np.asarray(train, int)
+    if np.array_equal(train, np.arange(data.n_stars)):
+        return data.decomposition
+    return _decompose(data, train)
+
+
+def _decompose(data: RunData, train) -> sky_model.Decomposition:
     return sky_model.decompose(data.matrix(data.standard, train),
                                data.matrix(data.harmonics, train),
                                sky_model.harmonic_orders(data.harmonics),
@@ -213,15 +229,16 @@ def smooth_weight(data: RunData, train, *, found=None) -> tuple[float, float]:
     """The sky model's weight on the ``train`` stars (:func:`weight_of`), and REML's
     likelihood ratio ``T`` (module docstring); ``found``: their :func:`decomposition`."""
     ratio = (found or decomposition(data, train)).likelihood_ratio()
-    return weight_of(ratio), ratio
+    return weight_of(ratio, data.null_ratios), ratio
 
 
 def fit_auto(data: RunData, train) -> tuple[Predictor, dict]:
-    """The standard terms and the sky model averaged by their Akaike weights (module
-    docstring); ``info``: the sky model's ``fit`` and ``kept`` stars, its ``weight``, the
-    likelihood ratio, the standard terms' coefficients ``b`` and the harmonics' ``c``, and
-    the ``decomposition`` of the ``train`` stars (:func:`decomposition`). At weight 0, the
-    standard terms themselves (``info`` the weight, the ratio and the decomposition)."""
+    """The sky model where REML's test finds harmonics, else the standard terms, ramped
+    between the two (module docstring); ``info``: the sky model's ``fit`` and ``kept``
+    stars, its ``weight``, the likelihood ratio, the standard terms' coefficients ``b`` and
+    the harmonics' ``c``, and the ``decomposition`` of the ``train`` stars
+    (:func:`decomposition`). At weight 0, the standard terms themselves (``info`` the
+    weight, the ratio and the decomposition)."""
     found = decomposition(data, train)
     weight, ratio = smooth_weight(data, train, found=found)
     if weight == 0.0:

@@ -11,13 +11,13 @@ stars and says what to fit:
   ``model.json`` and ``model.mod`` carry every harmonic as a TPOINT term. The stars it
   clipped are masked. Its coefficients are shrunk toward 0 by the prior, which the report
   says;
-- ``auto``: the standard terms and the sky model averaged by their Akaike weights
-  (:func:`~isp_jax.selection.choice.fit_auto`): as ``smooth``, its harmonics held at their
-  posterior means scaled by the sky model's weight (``"smooth_weight"``), the standard
-  terms fitted given them (``"chosen": "average"``), or the standard terms themselves where
-  the weight is 0 (``"standard"``: the stars show no evidence of harmonics);
-  ``"structure_test"`` records REML's test of harmonic structure on all the stars (its
-  p-value by simulation on the run's design).
+- ``auto``: the sky model where REML's test finds harmonics beyond the standard terms,
+  else the standard terms (:func:`~isp_jax.selection.choice.fit_auto`), by the sky
+  model's weight (``"smooth_weight"``): 1, the sky model as ``smooth`` (``"chosen":
+  "smooth"``); 0, the standard terms themselves (``"standard"``: no evidence of
+  harmonics); between, the harmonics held at their posterior means scaled by the weight
+  and the standard terms fitted given them (``"average"``). ``"structure_test"`` records
+  REML's test on all the stars (its p-value by simulation on the run's design).
 
 Each plan records, in ``meta["sky_model"]`` (fit.json ``"sky_model"``), the procedure's
 nested leave-one-out and leave-block-out RMS beside the standard terms' on the same stars.
@@ -122,15 +122,16 @@ def _plan(run, method, base, held, order, score) -> MethodPlan:
     chosen = method
     if method == "auto":
         _, info = choice.fit_auto(data, stars)
-        # of the standard terms and the sky model; the standard terms where the stars show
-        # no evidence of harmonics (weight 0)
-        chosen = "average" if info["weight"] > 0 else "standard"
+        # the sky model (weight 1), the standard terms (0: no evidence of harmonics), or
+        # between the two
+        chosen = {0.0: "standard", 1.0: "smooth"}.get(info["weight"], "average")
         test = sky_model.structure_test(
             data.matrix(data.standard, stars),
             data.matrix(data.harmonics, stars),
             sky_model.harmonic_orders(data.harmonics),
             data.y,
             decomposition=info["decomposition"],  # the same stars' as the weight's
+            null=data.null_ratios,
         )
         record |= {"smooth_weight": info["weight"], "structure_test": test.to_json()}
     else:

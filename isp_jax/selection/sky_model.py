@@ -56,7 +56,7 @@ __all__ = ["Hyper", "SkyFit", "harmonic_orders", "prior_variance",
            "reml_log_likelihood", "reml", "Decomposition", "decompose", "posterior",
            "coefficient_covariance", "fit_clipped",
            "predict", "DECAYS", "CLIP_ALPHA", "clip_sigma", "CLIP_MIN_STARS", "StructureTest",
-           "structure_test", "TEST_DRAWS", "likelihood_ratio"]  # fmt: skip
+           "structure_test", "TEST_DRAWS", "likelihood_ratio", "null_ratios"]  # fmt: skip
 
 #: the decay exponents searched for each axis (module docstring)
 DECAYS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
@@ -68,7 +68,7 @@ CLIP_ALPHA = 0.05
 CLIP_MIN_STARS = 30
 _CLIP_FRACTION = 0.1
 #: draws of the simulated null distribution of :func:`structure_test`
-TEST_DRAWS = 200
+TEST_DRAWS = 1000
 _TEST_SEED = 20260101
 _FACTOR = re.compile(r"([SC])([AEZHD])([0-9]*)")
 
@@ -222,17 +222,28 @@ def likelihood_ratio(x, z, orders, y, decays: Sequence[float] = DECAYS) -> float
 
 def structure_test(x, z, orders, y, *, draws: int = TEST_DRAWS,
                    decays: Sequence[float] = DECAYS,
-                   decomposition: Decomposition | None = None) -> StructureTest:  # fmt: skip
+                   decomposition: Decomposition | None = None,
+                   null: np.ndarray | None = None) -> StructureTest:  # fmt: skip
     """REML's likelihood-ratio test of ``tau = 0`` (no harmonic structure beyond the
     standard terms), its null distribution simulated on the run's own design (module
-    docstring); ``decomposition`` as for :func:`reml`."""
+    docstring); ``decomposition`` as for :func:`reml`, ``null`` its :func:`null_ratios`
+    when already drawn."""
     found = decomposition or decompose(x, z, orders, y, decays)
-    grid, eigens, u, w = found.grid, found.eigens, found.u, found.w
-    rng = np.random.default_rng(_TEST_SEED)  # the same draws on every call: a repeatable rule
-    null = _ratio_statistics(grid, eigens, u, rng.standard_normal((w.size, draws)))
-    observed = float(_ratio_statistics(grid, eigens, u, w[:, None])[0])
+    null = null_ratios(found, draws) if null is None else null
+    draws = null.size
+    observed = found.likelihood_ratio()
     p_value = (1 + int(np.sum(null >= observed))) / (draws + 1)
     return StructureTest(observed, float(p_value), int(draws))
+
+
+def null_ratios(decomposition: Decomposition, draws: int = TEST_DRAWS) -> np.ndarray:
+    """``draws`` values of REML's likelihood ratio on the design of ``decomposition`` when
+    there are no harmonics: the contrasts of white noise (the ratio depends on neither the
+    noise's size nor the standard terms). The same draws on every call (a fixed seed), so
+    the test and the rules built on it are repeatable."""
+    d = decomposition
+    rng = np.random.default_rng(_TEST_SEED)
+    return _ratio_statistics(d.grid, d.eigens, d.u, rng.standard_normal((d.w.size, draws)))
 
 
 @dataclass(frozen=True)

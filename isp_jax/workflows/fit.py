@@ -235,8 +235,8 @@ def run(
         terms: TPOINT terms of a pointing run (``"IA,IE,..."`` or a list; ``=NAME`` holds
             one at 0), or a method (:mod:`isp_jax.selection.model_plan`): ``"smooth"``
             (the regularised sky model), ``"fdr"`` (staged FDR selection), ``"stepwise"``
-            (stepwise selection by ``score``), ``"auto"`` (the standard terms and the sky
-            model averaged by their Akaike weights), each optionally ``":IA,IE"`` (the
+            (stepwise selection by ``score``), ``"auto"`` (the sky model where REML's test
+            finds harmonics, else the standard terms), each optionally ``":IA,IE"`` (the
             selections' base), over the standard terms and harmonics up to
             ``harmonic_order``.
         reject: pointing runs: mask the stars beyond ``reject`` popn SDs and refit.
