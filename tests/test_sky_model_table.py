@@ -12,6 +12,8 @@ ROOT = Path(__file__).resolve().parent.parent
 TABLE = ROOT / "experiments" / "results" / "sky_model_table.json"
 GUIDE = ROOT / "docs" / "guides" / "pointing-tpoint.md"
 METHODS = ("standard", "stepwise", "fdr", "smooth", "auto")
+EXTRA_TABLES = [ROOT / "experiments" / "results" / f"sky_model_{name}.json"
+                for name in ("weight_rule", "carry_table")]  # fmt: skip
 
 
 def _numbers(obj):
@@ -32,8 +34,9 @@ def _section() -> str:
 
 
 def test_every_figure_of_the_guide_section_is_in_the_table():
-    table = json.loads(TABLE.read_text())
-    known = {f"{x:.2f}" for x in _numbers(table)}
+    # the table, and the weight rules' and the carried models' tables beside it
+    found = [json.loads(p.read_text()) for p in (TABLE, *EXTRA_TABLES)]
+    known = {f"{x:.2f}" for x in _numbers(found)}
     prose = _section().split("```", 2)[-1]  # after the code block that prints the table
     figures = re.findall(r"(\d+\.\d\d)″", prose)
     assert len(figures) >= 8
