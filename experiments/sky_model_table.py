@@ -2,16 +2,16 @@
 
 For each run and method of :mod:`isp_jax.selection.choice` (standard terms, the stepwise
 LOO selection, the staged FDR selection, the regularised sky model, and ``auto``, the sky
-model where REML's test finds harmonics, else the standard terms), the nested leave-one-
-out RMS (the whole procedure redone without each star, which it then predicts) and the
-leave-block-out RMS (10 blocks in observation order), arcsec on the sky. Then, across
-nights: each method's model of one night carried to the next night of the same telescope,
-its IA and IE refreshed there (scored by their exact leave-one-out: the carried terms
-were chosen without the new night), and refreshed under the carried posterior as ``fit
---from`` does by default, beside TPOINT's own ``.mod`` of that night where tests/data has
-one; and each AuxTel night fitted with the terms the selections chose on the other AuxTel
-nights (exact LOO). ``--methods`` recomputes some methods only, the others' figures kept
-from the partial results (or the results file).
+model where REML's test finds harmonics, else the standard terms), the nested
+leave-one-out RMS (the whole procedure redone without each star, which it then predicts)
+and the leave-block-out RMS (10 blocks in observation order), arcsec on the sky. Then,
+across nights: each method's model of one night carried to the next night of the same
+telescope, its IA and IE refreshed there (scored by their exact leave-one-out: the
+carried terms were chosen without the new night), and refreshed under the carried
+posterior as ``fit --from`` does by default, beside TPOINT's own ``.mod`` of that night
+where tests/data has one; and each AuxTel night fitted with the terms the selections
+chose on the other AuxTel nights (exact LOO). ``--methods`` recomputes some methods only,
+the others' figures kept from the partial results (or the results file).
 
 Usage::
 
