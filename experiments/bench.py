@@ -47,6 +47,12 @@ the largest disagreement between the two answers, in the unit the row states):
   (reads the run, fits, writes the model), each the median of ``cli_runs`` processes
   taking turns. agree: |Δ sky RMS| arcsec. Both pointing rows need katpoint (``pip install
   .[peers]``) and are skipped with a message without it.
+- ``pointing_terms_auto``: the whole process ``isp-jax fit RUN.dat --terms auto --out D``
+  (the sky model's choice and its nested leave-one-out and leave-block-out scores, report
+  and figures, a filled compile cache) against the plain ``isp-jax fit RUN.dat`` process
+  (the peer: how many plain fits one ``--terms auto`` costs), each the median of
+  ``cli_runs // 2`` (at least 1) processes. agree: |Δ nested LOO| arcsec against the
+  ``auto`` figure of ``experiments/results/sky_model_table.json`` for the run (same result).
 - ``cli_cold`` / ``cli_warm``: whole ``isp-jax fit`` processes on the example (fit, report,
   figures), each the median of ``cli_runs`` processes, with an empty persistent
   compilation cache (``ISP_JAX_CACHE_DIR``, a fresh one each) and with a filled one,
@@ -95,6 +101,7 @@ ROWS = (
     "design_21",
     "pointing_fit_repeat",
     "pointing_cli_warm",
+    "pointing_terms_auto",
 )
 # batch: row name -> number of fits; lm: also time the LM batch (N <= 1000)
 FULL = {"batch": {"1000": 1000, "10000": 10000}, "peer_fits": 200, "lm": True,
@@ -651,11 +658,11 @@ def _katpoint_span_rms() -> float:
     return isp_jax.calibrate(str(POINTING_RUN), terms=KATPOINT_SPAN).fit_json["sky_rms_arcsec"]
 
 
-def _pointing_cli(out_dir: Path, cache_dir: Path) -> float:
+def _pointing_cli(out_dir: Path, cache_dir: Path, *extra: str) -> float:
     env = os.environ | {"ISP_JAX_CACHE_DIR": str(cache_dir)}
     t0 = time.perf_counter()
     command = [sys.executable, "-m", "isp_jax", "fit", str(POINTING_RUN), "--out", str(out_dir),
-               "--quiet"]  # fmt: skip
+               "--quiet", *extra]  # fmt: skip
     subprocess.run(command, env=env, capture_output=True, check=False)
     return time.perf_counter() - t0
 
@@ -681,6 +688,25 @@ def bench_pointing_cli(runs: int) -> dict:
                                      abs(_katpoint_span_rms() - kat["sky_rms_arcsec"]),
                                      agree_unit=AGREE_POINTING, runs=runs, all_s=ours,
                                      peer_all_s=peer)}  # fmt: skip
+
+
+def bench_terms_auto(runs: int) -> dict:
+    """``pointing_terms_auto`` (module docstring)."""
+    table = json.loads((HERE / "results" / "sky_model_table.json").read_text(encoding="utf-8"))
+    want = {r["run"]: r for r in table["runs"]}[POINTING_RUN.stem]["methods"]["auto"]
+    ours, plain = [], []
+    with tempfile.TemporaryDirectory(prefix="isp_jax_bench_") as tmp:
+        tmp = Path(tmp)
+        _pointing_cli(tmp / "fill", tmp / "cache", "--terms", "auto")
+        for i in range(runs):
+            ours.append(_pointing_cli(tmp / f"auto{i}", tmp / "cache", "--terms", "auto"))
+            plain.append(_pointing_cli(tmp / f"plain{i}", tmp / "cache"))
+        fit = json.loads((tmp / "auto0" / "fit.json").read_text(encoding="utf-8"))
+    nested = fit["sky_model"]["nested_loo_rms_arcsec"]
+    return {"pointing_terms_auto": row(float(np.median(ours)), float(np.median(plain)),
+                                       abs(nested - want["nested_loo_rms_arcsec"]),
+                                       agree_unit="|d nested LOO| arcsec (sky_model_table)",
+                                       runs=runs, all_s=ours, peer_all_s=plain)}  # fmt: skip
 
 
 # ------------------------------------------------------------------ table and main
@@ -728,6 +754,8 @@ def run_rows(selected, sizes: dict) -> dict:
         results |= bench_cli(sizes["cli_runs"])
     if "design_21" in selected:
         results |= bench_design()
+    if "pointing_terms_auto" in selected:
+        results |= bench_terms_auto(max(1, sizes["cli_runs"] // 2))
     pointing = {"pointing_fit_repeat", "pointing_cli_warm"} & set(selected)
     if pointing and not has_katpoint():
         print(f"skipped {', '.join(sorted(pointing))}: katpoint, their peer, is not installed"
