@@ -42,6 +42,21 @@ def test_held_refresh_refits_ia_ie_and_keeps_every_other_term(night):
     np.testing.assert_allclose(result.value, want, atol=1e-6)
 
 
+def test_a_refresh_records_the_harmonics_it_carries(night):
+    from isp_jax.report.pointing import refresh_markdown
+    from isp_jax.workflows.fit_json import refresh_block
+
+    carried = MODEL_2021 | {"HASA2": 3.0, "HECE3": -4.0, "HSCA2SE": 0.0}
+    result = fit(refresh_problem(night, carried, "IA,IE"))
+    block = refresh_block(result)
+    assert block["carried_harmonics"]["n"] == 3
+    np.testing.assert_allclose(block["carried_harmonics"]["rms_arcsec"], np.sqrt(25 / 3))
+    assert "Carried: 3 harmonics of a sky model" in "\n".join(refresh_markdown(block))
+    plain = refresh_block(fit(refresh_problem(night, MODEL_2021, "IA,IE")))
+    assert plain["carried_harmonics"] is None
+    assert "Carried:" not in "\n".join(refresh_markdown(plain))
+
+
 def test_prior_refresh_is_the_gaussian_posterior_mode(night):
     """MAP of flat IA, IE and a N(mu, C) prior on the others, against the closed form
     (X^T X / s^2 + P)^-1 (X^T y / s^2 + P mu), P = C^-1 on the constrained terms."""

@@ -39,12 +39,14 @@ from isp_jax.errors import InputError
 from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.kinds import KINDS, mount_of
 from isp_jax.kinds.tpoint import tpoint_problem
+from isp_jax.models.tpoint.harmonics import harmonic_term
 from isp_jax.models.tpoint.terms import parse_terms
 
 __all__ = [
     "refresh_problem",
     "refresh_from_model",
     "sky_coverage",
+    "carried_harmonics",
     "DEFAULT_REFIT",
     "COVERAGE_WARN",
 ]
@@ -148,6 +150,21 @@ def _with_prior(problem, names, mean, covariance) -> object:
     )  # fmt: skip
 
 
+def carried_harmonics(held: Mapping[str, float], mount: str) -> dict | None:
+    """What a refresh carries of a sky model's harmonics (held at the model's values), or
+    None without harmonics: their number and the RMS of their coefficients (arcsec).
+
+    A sky model's harmonics are its shrunk posterior means and are held as they are: their
+    uncertainty is not carried (a model's covariance covers its standard terms given them),
+    and on the runs here a night's harmonics persisted to the next only in part (refitted
+    with one free scale beside IA and IE: 0.10 ± 0.18 from AuxTel 2020-03-14 to 2022-04-06,
+    0.78 ± 0.21 from 2020-02-19 to 2020-03-14; ``experiments/sky_model_carry_table.py``)."""
+    values = [v for n, v in held.items() if harmonic_term(n, mount) is not None]
+    if not values:
+        return None
+    return {"n": len(values), "rms_arcsec": float(np.sqrt(np.mean(np.square(values))))}
+
+
 def refresh_problem(
     run: PointingRun,
     model_terms: Mapping[str, float],
@@ -180,7 +197,8 @@ def refresh_problem(
     if prior and covariance_names is not None and all(n.upper() in refit for n in covariance_names):
         prior = False  # every term refitted: nothing left for the prior to constrain
     refresh = {"refit": list(refit), "held": sorted(held), "prior": bool(prior),
-               "model_noise": noise, "coverage": sky_coverage(run)}  # fmt: skip
+               "model_noise": noise, "coverage": sky_coverage(run),
+               "carried_harmonics": carried_harmonics(held, mount)}  # fmt: skip
     if not prior:
         problem = tpoint_problem(run, refit, fixed=held or None, sigma_arcsec=sigma_arcsec)
         return problem.with_info(refresh=refresh, term_order=tuple(order))

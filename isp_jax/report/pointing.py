@@ -218,6 +218,13 @@ def refresh_markdown(block: dict) -> list[str]:
            "the model's other terms held at its values")  # fmt: skip
     lines = ["## Refresh of a carried model", "",
              f"Refitted: {', '.join(block['refit'])}; {how}.", ""]  # fmt: skip
+    carried = block.get("carried_harmonics")
+    if carried:  # a sky model's harmonics: held as they are, their uncertainty not carried
+        lines[-1:-1] = [f"Carried: {carried['n']} harmonics of a sky model, held at the model's"
+                        f" values (RMS {carried['rms_arcsec']:.3g} arcsec; shrunk posterior"
+                        " means, their uncertainty not carried). A night's harmonics may not"
+                        " persist to the next: compare this refresh with the standard terms'"
+                        " (`isp-jax fit --from` a model of the standard terms).", ""]  # fmt: skip
     lines += [f"- {line}" for line in [*block["reasons"], *block["notes"]]]
     return [*lines, ""]
 

@@ -310,7 +310,7 @@ def refresh_block(result) -> dict | None:
         return None
     reasons, notes = refresh_check(result)
     keys = ("refit", "held", "prior", "constrained", "star_sigma_arcsec", "model_noise",
-            "coverage")  # fmt: skip
+            "coverage", "carried_harmonics")  # fmt: skip
     return {k: info.get(k) for k in keys} | {"reasons": reasons, "notes": list(notes)}
 
 
