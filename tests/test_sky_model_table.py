@@ -104,3 +104,27 @@ def test_the_prior_refresh_loo_matches_brute_force_refits_without_each_star():
         errors.append(left @ left)
     got = script._prior_refreshed_loo(model["terms"], model["covariance"], model["sigma"], night)
     np.testing.assert_allclose(got, np.sqrt(np.mean(errors)), rtol=1e-9)
+
+
+def test_the_carry_tables_refolded_refreshes_match_the_tables_exact_ones():
+    # the carry table refits every fold (rho in it); its harmonics-held folds must give the
+    # sky-model table's exact LOO of the same refreshes, held and under the prior
+    carry = json.loads(EXTRA_TABLES[1].read_text())
+    table = {(r["from"], r["to"]): r for r in json.loads(TABLE.read_text())["next_night"]}
+    checked = 0
+    for row in carry:
+        exact = table[row["from"], row["to"]]
+        for method in ("smooth", "auto"):
+            cell = row[method]
+            np.testing.assert_allclose(cell["held_loo_rms_arcsec"],
+                                       exact["carried_refreshed_loo_rms_arcsec"][method],
+                                       rtol=1e-9)  # fmt: skip
+            if "default_held_loo_rms_arcsec" in cell:
+                prior = exact["carried_prior_refreshed_loo_rms_arcsec"]
+                np.testing.assert_allclose(
+                    cell["default_held_loo_rms_arcsec"],
+                    prior[f"{method}_given_harmonics"],
+                    rtol=1e-9,
+                )
+                checked += 1
+    assert checked >= 10

@@ -136,6 +136,13 @@ def _add_model_options(parser) -> None:
         "refitted at the model's values; default 'auto': 'model' when the model carries a "
         "covariance, else 'none'",
     )  # fmt: skip
+    parser.add_argument(
+        "--refit-harmonics", choices=("scale", "hold"), default=None,
+        help="with --from a sky model (--terms auto/smooth): 'scale' (default) refits the "
+        "carried harmonics' persistence, one scale rho beside the --refit terms (prior "
+        "N(1, 1): rho stays 1 where the stars cannot tell), and carries them scaled by it; "
+        "'hold' keeps them at the model's values",
+    )  # fmt: skip
 
 
 def _add_fit_options(parser) -> None:
@@ -218,6 +225,7 @@ def calibrate_options(args) -> dict:
         "refit": args.refit,
         "prior_from_model": args.prior_from_model,
         "refit_prior": args.refit_prior,
+        "refit_harmonics": args.refit_harmonics,
     }
 
 
@@ -226,6 +234,7 @@ def _refuse_one_night_options(args) -> None:
     given = [opt for opt, value in (
         ("--from", args.from_model), ("--refit", args.refit),
         ("--prior-from-model", args.prior_from_model), ("--refit-prior", args.refit_prior),
+        ("--refit-harmonics", args.refit_harmonics),
         ("--fix", args.fix), ("--free", args.free), ("--reject", args.reject),
         ("--mask", args.mask), ("--robust", args.robust), ("--truth", args.truth),
     ) if value]  # fmt: skip

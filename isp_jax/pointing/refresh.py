@@ -23,8 +23,13 @@ command line's default is the prior refresh when the model carries a covariance
 model's noise (:func:`isp_jax.fitting.verdict.refresh_check`); :func:`sky_coverage` says
 where the stars lie and warns when they cover little of the sky.
 
-Terms are TPOINT terms (:mod:`isp_jax.models.tpoint.terms`); the model's held terms keep
-their values exactly.
+A sky model's harmonics (``--terms auto``/``smooth``) are held at their values times one
+scale ``rho``, their persistence on the night, when the caller gives the fit of it
+(``persist``, :func:`isp_jax.selection.persistence.harmonic_persistence`: inference, a
+layer above this one; ``fit --from``'s default, ``--refit-harmonics hold`` keeps them).
+
+Terms are TPOINT terms (:mod:`isp_jax.models.tpoint.terms`); the model's other held terms
+keep their values exactly.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ __all__ = [
     "refresh_from_model",
     "sky_coverage",
     "carried_harmonics",
+    "model_terms",
     "DEFAULT_REFIT",
     "COVERAGE_WARN",
 ]
@@ -150,19 +156,33 @@ def _with_prior(problem, names, mean, covariance) -> object:
     )  # fmt: skip
 
 
-def carried_harmonics(held: Mapping[str, float], mount: str) -> dict | None:
-    """What a refresh carries of a sky model's harmonics (held at the model's values), or
-    None without harmonics: their number and the RMS of their coefficients (arcsec).
+def carried_harmonics(held: Mapping[str, float], mount: str, persistence=None) -> dict | None:
+    """What a refresh carries of a sky model's harmonics, or None without harmonics: their
+    number, the RMS of the values held (arcsec) and their ``persistence`` (None when held
+    at the model's values; else the scale ``rho`` they were held at, refitted on the night,
+    :func:`isp_jax.selection.persistence.harmonic_persistence`).
 
-    A sky model's harmonics are its shrunk posterior means and are held as they are: their
-    uncertainty is not carried (a model's covariance covers its standard terms given them),
-    and on the runs here a night's harmonics persisted to the next only in part (refitted
-    with one free scale beside IA and IE: 0.10 ± 0.18 from AuxTel 2020-03-14 to 2022-04-06,
-    0.78 ± 0.21 from 2020-02-19 to 2020-03-14; ``experiments/sky_model_carry_table.py``)."""
+    A sky model's harmonics are its shrunk posterior means: their uncertainty is not
+    carried (a model's covariance covers its standard terms given them), and on the runs
+    here a night's harmonics persisted to the next only in part (refitted with one free
+    scale beside IA and IE: 0.10 ± 0.18 from AuxTel 2020-03-14 to 2022-04-06, 0.78 ± 0.21
+    from 2020-02-19 to 2020-03-14; ``experiments/sky_model_carry_table.py``)."""
     values = [v for n, v in held.items() if harmonic_term(n, mount) is not None]
     if not values:
         return None
-    return {"n": len(values), "rms_arcsec": float(np.sqrt(np.mean(np.square(values))))}
+    return {"n": len(values), "rms_arcsec": float(np.sqrt(np.mean(np.square(values)))),
+            "persistence": persistence}  # fmt: skip
+
+
+def _persisted(persist, held, run, terms, refit, **prior) -> tuple[dict, dict | None]:
+    """``held`` with its harmonics scaled by ``persist``'s ``rho``, and what it found."""
+    found = None if persist is None else persist(run, terms, refit, **prior)
+    if found is None:
+        return held, None
+    scaled = set(found["harmonics"])
+    rho = found["rho"]
+    found = {k: v for k, v in found.items() if k != "harmonics"}
+    return {n: v * rho if n in scaled else v for n, v in held.items()}, found
 
 
 def refresh_problem(
@@ -175,6 +195,7 @@ def refresh_problem(
     prior: bool = False,
     sigma_arcsec: float = 1.0,
     noise: dict | None = None,
+    persist=None,
 ) -> object:
     """The Problem refreshing ``model_terms`` (``{TPOINT name: arcsec}``) on ``run``.
 
@@ -197,9 +218,10 @@ def refresh_problem(
     if prior and covariance_names is not None and all(n.upper() in refit for n in covariance_names):
         prior = False  # every term refitted: nothing left for the prior to constrain
     refresh = {"refit": list(refit), "held": sorted(held), "prior": bool(prior),
-               "model_noise": noise, "coverage": sky_coverage(run),
-               "carried_harmonics": carried_harmonics(held, mount)}  # fmt: skip
+               "model_noise": noise, "coverage": sky_coverage(run)}  # fmt: skip
     if not prior:
+        held, found = _persisted(persist, held, run, terms, refit)
+        refresh["carried_harmonics"] = carried_harmonics(held, mount, found)
         problem = tpoint_problem(run, refit, fixed=held or None, sigma_arcsec=sigma_arcsec)
         return problem.with_info(refresh=refresh, term_order=tuple(order))
     if covariance is None or covariance_names is None:
@@ -218,6 +240,9 @@ def refresh_problem(
         scale = float(noise["sigma_arcsec"])
     else:
         scale = _scatter(tpoint_problem(run, refit, fixed=at_model or None))
+    held, found = _persisted(persist, held, run, terms, refit, constrained=constrained,
+                             covariance=cov[np.ix_(keep, keep)], sigma_arcsec=scale)  # fmt: skip
+    refresh["carried_harmonics"] = carried_harmonics(held, mount, found)
     free = [*refit, *constrained]
     problem = tpoint_problem(run, free, fixed=held or None, sigma_arcsec=scale,
                              prior_rows=len(constrained))  # fmt: skip
@@ -225,6 +250,13 @@ def refresh_problem(
                           cov[np.ix_(keep, keep)])  # fmt: skip
     refresh |= {"constrained": constrained, "star_sigma_arcsec": scale}
     return problem.with_info(refresh=refresh, term_order=tuple(order))
+
+
+def model_terms(model, fixed: Mapping[str, float] | None = None) -> dict:
+    """A saved model's terms ``{NAME: arcsec}`` (free and held), ``fixed`` over them."""
+    terms = {**dict(zip(model.names, np.asarray(model.values, dtype=float), strict=True)),
+             **dict(model.fixed)}  # fmt: skip
+    return terms | {k.strip().upper(): float(v) for k, v in (fixed or {}).items()}
 
 
 def refresh_from_model(
@@ -235,12 +267,14 @@ def refresh_from_model(
     prior: bool | None = False,
     fixed: Mapping[str, float] | None = None,
     sigma_arcsec: float = 1.0,
+    persist=None,
 ):
     """:func:`refresh_problem` of a saved TPOINT-term model (``isp_jax.load_model`` of a
     ``model.json`` or ``.mod`` file: ``kind``, ``mount``, ``names``, ``values``, ``fixed``,
     ``covariance``, ``noise``); ``fixed`` holds further terms at given values (arcsec), over
     the model's. ``prior=None``: shrink toward the model (the prior refresh) exactly when it
-    carries a covariance, else hold (``isp-jax fit --from``'s default).
+    carries a covariance, else hold (``isp-jax fit --from``'s default). ``persist``: as
+    :func:`refresh_problem`'s.
     """
     kind = KINDS.get(getattr(model, "kind", None))
     if kind is None or not kind.tpoint_names:
@@ -252,8 +286,7 @@ def refresh_from_model(
     if model.mount != mount:
         raise InputError(f"the model to refresh (--from): an {model.mount} model cannot refresh "
                          f"an {mount} run")  # fmt: skip
-    terms = {**dict(zip(model.names, np.asarray(model.values, dtype=float), strict=True)),
-             **dict(model.fixed)}  # fmt: skip
+    terms = model_terms(model)
     over = {k.strip().upper(): float(v) for k, v in (fixed or {}).items()}
     refit = parse_terms(DEFAULT_REFIT[mount] if refit is None else refit, mount)
     both = sorted(set(over) & set(refit))
@@ -269,4 +302,4 @@ def refresh_from_model(
     return refresh_problem(run, {**terms, **over}, refit, covariance=cov,
                            covariance_names=cov_names, prior=prior,
                            sigma_arcsec=sigma_arcsec,
-                           noise=getattr(model, "noise", None))  # fmt: skip
+                           noise=getattr(model, "noise", None), persist=persist)  # fmt: skip

@@ -219,7 +219,17 @@ def refresh_markdown(block: dict) -> list[str]:
     lines = ["## Refresh of a carried model", "",
              f"Refitted: {', '.join(block['refit'])}; {how}.", ""]  # fmt: skip
     carried = block.get("carried_harmonics")
-    if carried:  # a sky model's harmonics: held as they are, their uncertainty not carried
+    scaled = (carried or {}).get("persistence")
+    if carried and scaled:  # a sky model's harmonics at their scale refitted on this night
+        data = "the stars alone cannot tell it"
+        if scaled["rho_data"] is not None:
+            data = f"the stars alone {scaled['rho_data']:.2f} ± {scaled['rho_data_se']:.2f}"
+        lines[-1:-1] = [f"Carried: {carried['n']} harmonics of a sky model, their persistence"
+                        f" refitted: scale rho = {scaled['rho']:.2f} ± {scaled['rho_se']:.2f}"
+                        f" (prior 1 ± {scaled['prior_width']:g}; {data}), held at the model's"
+                        f" values times rho (RMS {carried['rms_arcsec']:.3g} arcsec);"
+                        " `--refit-harmonics hold` keeps the model's values.", ""]  # fmt: skip
+    elif carried:  # a sky model's harmonics: held as they are, their uncertainty not carried
         lines[-1:-1] = [f"Carried: {carried['n']} harmonics of a sky model, held at the model's"
                         f" values (RMS {carried['rms_arcsec']:.3g} arcsec; shrunk posterior"
                         " means, their uncertainty not carried). A night's harmonics may not"

@@ -22,6 +22,7 @@ from isp_jax.models.setups import SETUPS
 from isp_jax.pointing.refresh import refresh_from_model
 from isp_jax.selection.auto import annotate, method_word, plan
 from isp_jax.selection.auto import reject as reject_stars
+from isp_jax.selection.persistence import harmonic_persistence
 from isp_jax.workflows._options import arg
 
 __all__ = [
@@ -211,12 +212,21 @@ def refit_prior_of(refit_prior, prior_from_model) -> bool | None:
     return None if choice == "auto" else False
 
 
-def refresh_of(source, kind, model, from_model, refit, prior, terms, free, fixed, sigma_arcsec):
+#: ``refit_harmonics`` (``--refit-harmonics``): a carried sky model's harmonics, their
+#: scale refitted on the night (:mod:`isp_jax.selection.persistence`) or held as they are
+REFIT_HARMONICS = ("scale", "hold")
+
+
+def refresh_of(source, kind, model, from_model, refit, prior, terms, free, fixed, sigma_arcsec,
+               refit_harmonics=None):  # fmt: skip
     """``from_model``'s refresh: a function of the run giving its Problem; None without it."""
+    if refit_harmonics is not None and refit_harmonics not in REFIT_HARMONICS:
+        raise InputError(f"{arg('refit_harmonics')} must be one of {', '.join(REFIT_HARMONICS)},"
+                         f" not {refit_harmonics!r}")  # fmt: skip
     if from_model is None:
-        if refit is not None or prior is not None:
-            raise InputError(f"{arg('refit')}, {arg('prior_from_model')} and "
-                             f"{arg('refit_prior')} need {arg('from_model')}")  # fmt: skip
+        if refit is not None or prior is not None or refit_harmonics is not None:
+            raise InputError(f"{arg('refit')}, {arg('prior_from_model')}, {arg('refit_prior')} "
+                             f"and {arg('refit_harmonics')} need {arg('from_model')}")  # fmt: skip
         return None
     if kind == "grid":
         raise InputError(f"{arg('from_model')} refreshes a TPOINT model on a pointing run "
@@ -229,9 +239,11 @@ def refresh_of(source, kind, model, from_model, refit, prior, terms, free, fixed
     names = _names(refit, "refit")
     sigma = 1.0 if sigma_arcsec is None else sigma_arcsec
 
+    persist = harmonic_persistence if (refit_harmonics or "scale") == "scale" else None
+
     def build(run):
         return refresh_from_model(run, from_model, names, prior=prior, fixed=fixed,
-                                  sigma_arcsec=sigma)  # fmt: skip
+                                  sigma_arcsec=sigma, persist=persist)  # fmt: skip
 
     return build
 

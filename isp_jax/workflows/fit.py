@@ -218,6 +218,7 @@ def run(
     refit: str | Sequence[str] | None = None,
     prior_from_model: bool = False,
     refit_prior: str | None = None,
+    refit_harmonics: str | None = None,
     compile_cache: bool = True,
 ) -> CalibrationResult:
     """Fit an error model to a measured grid or a pointing run, as ``isp-jax fit`` does; nothing
@@ -254,7 +255,10 @@ def run(
             Gaussian prior (:func:`isp_jax.pointing.refresh.refresh_from_model`), the
             default when the model carries a covariance; ``refit_prior``: ``"model"`` (the
             prior; ``prior_from_model=True`` says the same), ``"none"`` (hold), or None
-            (``"auto"``: the default); ``fixed`` holds further terms.
+            (``"auto"``: the default); ``fixed`` holds further terms. ``refit_harmonics``:
+            a carried sky model's harmonics, ``"scale"`` (default: their scale ``rho``
+            refitted with the refreshed terms, :mod:`isp_jax.selection.persistence`) or
+            ``"hold"`` (at the model's values).
         compile_cache: turn on JAX's persistent compilation cache first.
 
     Raises:
@@ -277,7 +281,7 @@ def run(
                               None if plan is None else plan.terms)  # fmt: skip
     prior = refit_prior_of(refit_prior, prior_from_model)
     refresh = refresh_of(source, kind, model, from_model, refit, prior, terms, free,
-                         fixed, sigma_arcsec)  # fmt: skip
+                         fixed, sigma_arcsec, refit_harmonics)  # fmt: skip
     fit_options = {"solver": solver, "robust": robust, "require_arcsec": require_arcsec}
     if max_steps is not None:
         fit_options["max_steps"] = max_steps

@@ -1,0 +1,159 @@
+"""A carried sky model's harmonics refitted by one scale rho (``fit --from --refit-harmonics
+scale``): against numpy's posterior written here, undetermined rho -> the carried model,
+and simulated nights whose harmonics are halved."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from isp_jax import fit
+from isp_jax.io.tpoint_file import PointingRun
+from isp_jax.models.tpoint.terms import corrections
+from isp_jax.pointing.refresh import refresh_problem
+from isp_jax.selection.persistence import PRIOR_WIDTH, harmonic_persistence
+from isp_jax.units import ARCSEC
+
+STANDARD = {"IA": 30.0, "IE": -20.0, "CA": 8.0, "AN": 5.0, "AW": -4.0, "NPAE": 3.0}
+HARMONICS = {"HASA2": 6.0, "HECE2": -5.0, "HESA2": 4.0}
+
+
+def night(rng, n, terms, noise=1.0):
+    """``n`` stars whose offsets are ``terms`` (arcsec) and Gaussian noise per coordinate."""
+    az = rng.uniform(0, 2 * np.pi, n)
+    el = rng.uniform(np.radians(20), np.radians(80), n)
+    d_x, d_y = corrections(np.array(list(terms.values())), list(terms), az, el)
+    d_x = np.asarray(d_x) + rng.normal(0, noise, n) / np.cos(el)
+    d_y = np.asarray(d_y) + rng.normal(0, noise, n)
+    return PointingRun(az, el, az - d_x * ARCSEC, el - d_y * ARCSEC, np.zeros(n, bool))
+
+
+def on_sky(run, terms):
+    """The correction of ``terms`` at the stars, on the sky: azimuths then elevations."""
+    d_x, d_y = corrections(np.array(list(terms.values())), list(terms), run.obs_az, run.obs_el)
+    return np.concatenate([np.asarray(d_x) * np.cos(run.obs_el), np.asarray(d_y)])
+
+
+def offsets(run):
+    d_x = (run.obs_az - run.raw_az) / ARCSEC
+    return np.concatenate([d_x * np.cos(run.obs_el), (run.obs_el - run.raw_el) / ARCSEC])
+
+
+def numpy_posterior(run, model, constrained=(), covariance=None, sigma=None):
+    """rho by the normal equations: IA, IE free, ``constrained`` under ``covariance``,
+    the harmonics' field with rho ~ N(1, 1), the rest held; the stars' noise ``sigma`` or
+    the scatter of the plain least squares with rho free."""
+    free = ["IA", "IE", *constrained]
+    columns = np.stack([on_sky(run, {n: 1.0}) for n in free], axis=1)
+    harm = {n: v for n, v in model.items() if n.startswith("H")}
+    field = on_sky(run, harm)
+    held = {n: v for n, v in model.items() if n not in harm and n not in ("IA", "IE")}
+    y = offsets(run) - on_sky(run, held) - field  # constrained: the delta from the model
+    a = np.concatenate([columns, field[:, None]], axis=1)
+    if sigma is None:
+        theta = np.linalg.lstsq(a, y, rcond=None)[0]
+        sigma = np.sqrt(np.sum((y - a @ theta) ** 2) / (y.size - a.shape[1]))
+    prior = np.zeros((a.shape[1],) * 2)
+    if constrained:
+        prior[2:-1, 2:-1] = np.linalg.inv(covariance)
+    data = np.linalg.inv(a.T @ a / sigma**2 + prior)
+    prior[-1, -1] = 1.0 / PRIOR_WIDTH**2
+    post = np.linalg.inv(a.T @ a / sigma**2 + prior)
+    theta = post @ a.T @ y / sigma**2
+    rho_data = 1 + (data @ a.T @ y / sigma**2)[-1]
+    return 1 + theta[-1], np.sqrt(post[-1, -1]), rho_data, np.sqrt(data[-1, -1]), theta[:2]
+
+
+@pytest.mark.parametrize("prior", [False, True])
+def test_rho_is_numpys_posterior_of_the_harmonics_scale(prior):
+    rng = np.random.default_rng(3)
+    model = STANDARD | HARMONICS
+    run = night(rng, 40, STANDARD | {n: 0.5 * v for n, v in HARMONICS.items()} | {"IA": 35.0})
+    options, want = {}, {}
+    if prior:
+        constrained, cov = ["CA", "AN"], np.array([[4.0, 0.5], [0.5, 2.0]])
+        options = {"constrained": constrained, "covariance": cov, "sigma_arcsec": 1.3}
+        want = {"constrained": constrained, "covariance": cov, "sigma": 1.3}
+    found = harmonic_persistence(run, model, ["IA", "IE"], **options)
+    rho, se, rho_data, se_data, _ = numpy_posterior(run, model, **want)
+    np.testing.assert_allclose([found["rho"], found["rho_se"]], [rho, se], rtol=1e-8)
+    np.testing.assert_allclose([found["rho_data"], found["rho_data_se"]], [rho_data, se_data],
+                               rtol=1e-8)  # fmt: skip
+    assert found["harmonics"] == list(HARMONICS) and found["prior_width"] == PRIOR_WIDTH
+
+
+def _halved_refresh(seed):
+    rng = np.random.default_rng(seed)
+    model = STANDARD | HARMONICS
+    run = night(rng, 40, STANDARD | {n: 0.5 * v for n, v in HARMONICS.items()})
+    return run, model, refresh_problem(run, model, "IA,IE", persist=harmonic_persistence)
+
+
+def test_the_refresh_holds_the_harmonics_scaled_and_says_so():
+    from isp_jax.report.pointing import refresh_markdown
+
+    run, model, problem = _halved_refresh(4)
+    rho, se, _, _, _ = numpy_posterior(run, model)
+    for name, value in HARMONICS.items():
+        np.testing.assert_allclose(problem.fixed[name], rho * value, rtol=1e-8)
+    assert problem.fixed["CA"] == STANDARD["CA"]
+    block = problem.info.refresh | {"reasons": [], "notes": []}
+    scaled = block["carried_harmonics"]["persistence"]
+    np.testing.assert_allclose([scaled["rho"], scaled["rho_se"]], [rho, se], rtol=1e-8)
+    assert f"scale rho = {rho:.2f} ± {se:.2f}" in "\n".join(refresh_markdown(block))
+
+
+@pytest.mark.slow
+def test_the_refreshed_ia_ie_are_the_joint_fits_with_rho():
+    from isp_jax.workflows.fit_json import refresh_block
+
+    run, model, problem = _halved_refresh(4)
+    result = fit(problem)
+    *_, ia_ie = numpy_posterior(run, model)
+    np.testing.assert_allclose(result.value, ia_ie, atol=1e-6)  # the joint posterior mode
+    assert refresh_block(result)["carried_harmonics"]["persistence"]["rho"] < 0.8
+
+
+def test_an_undetermined_rho_returns_the_carried_model():
+    rng = np.random.default_rng(5)
+    tiny = {n: 1e-4 * v for n, v in HARMONICS.items()}  # a field far below the noise
+    run = night(rng, 30, STANDARD)
+    found = harmonic_persistence(run, STANDARD | tiny, ["IA", "IE"])
+    assert found["rho_data_se"] > 100  # the stars alone cannot tell
+    # the Gaussian product of the stars' rho and the prior: the prior's, nearly exactly
+    w_data, w_prior = found["rho_data_se"] ** -2, PRIOR_WIDTH**-2
+    want = 1 + (found["rho_data"] - 1) * w_data / (w_data + w_prior)
+    np.testing.assert_allclose(found["rho"], want, rtol=1e-8)
+    assert abs(found["rho"] - 1) < 0.01 and abs(found["rho_se"] - PRIOR_WIDTH) < 1e-3
+    one = PointingRun(run.obs_az, run.obs_el, run.raw_az, run.raw_el, np.arange(30) > 0)
+    problem = refresh_problem(one, STANDARD | HARMONICS, "IA,IE", persist=harmonic_persistence)
+    scaled = problem.info.refresh["carried_harmonics"]["persistence"]
+    assert scaled["rho"] == 1.0 and scaled["rho_data"] is None  # one star: rho is the prior's
+    assert all(problem.fixed[n] == v for n, v in HARMONICS.items())
+
+
+def test_halved_harmonics_give_rho_one_half_within_its_standard_error():
+    """120 simulated nights whose harmonics are half the carried model's: rho's +-1 SE
+    interval covers 0.5 at 68.3 % within 4 binomial SDs (the prior's pull toward 1 is a
+    few per cent of an SE here)."""
+    rng = np.random.default_rng(6)
+    model = STANDARD | HARMONICS
+    half = STANDARD | {n: 0.5 * v for n, v in HARMONICS.items()}
+    draws = 120
+    found = [harmonic_persistence(night(rng, 40, half), model, ["IA", "IE"])
+             for _ in range(draws)]  # fmt: skip
+    rho = np.array([f["rho"] for f in found])
+    se = np.array([f["rho_se"] for f in found])
+    covered = np.mean(np.abs(rho - 0.5) < se)
+    assert abs(covered - 0.683) < 4 * np.sqrt(0.683 * 0.317 / draws)
+    assert abs(np.mean(rho) - 0.5) < 4 * np.std(rho) / np.sqrt(draws)
+    assert np.all(se < 0.15)  # determined: the prior hardly matters
+
+
+def test_refit_harmonics_needs_from_and_a_known_choice(capsys):
+    from helpers import refused_in_one_line, run_cli
+
+    data = Path(__file__).parent / "data" / "auxtel_20220406.dat"
+    code, err, _ = run_cli(["fit", data, "--refit-harmonics", "hold", "--out", "/nonexistent/x"],
+                           capsys)  # fmt: skip
+    refused_in_one_line(code, err, "--refit-harmonics", "--from")
