@@ -24,7 +24,9 @@ pytree of arrays; :func:`sweep_grid` over the Cartesian product of 1-D axes
   shards, and the result is gathered with ``process_allgather`` (tested with two
   CPU processes; CPU collectives need ``jax_cpu_collectives_implementation="gloo"``);
 - keep one chunk in flight while the previous one is copied back (JAX's
-  asynchronous dispatch overlaps the two).
+  asynchronous dispatch overlaps the two);
+- compile with :func:`~isp_jax.runtime.vector_atan.vector_atan_jit`: on the CPU the
+  float64 ``atan`` of η (eq. 34) runs as a vectorised loop (the same values to 1 ulp).
 
 :data:`QUANTITIES` are the surfaces over the turntable pose ``(Ω, α)`` that
 ``isp-jax sweep`` and the experiments draw.
@@ -51,6 +53,7 @@ from isp_jax.models.eta import eta
 from isp_jax.models.setups import load_setup
 from isp_jax.rotation import paper_decomposition, twist_angle
 from isp_jax.runtime.caches import bounded_cache
+from isp_jax.runtime.vector_atan import vector_atan_jit
 from isp_jax.units import ARCSEC_PER_RAD
 
 __all__ = [
@@ -66,9 +69,10 @@ __all__ = [
 
 DEFAULT_CHUNK = 65_536
 #: the chunk of the pose surfaces whose per-point work is light (η, the exact readouts):
-#: 4,194,304 points, 32 MiB per float64 output; the peak memory of the readout surface is
-#: that of :data:`DEFAULT_CHUNK`, with fewer chunks to dispatch and copy back
-LARGE_CHUNK = 4_194_304
+#: 1,048,576 points, 8 MiB per float64 buffer. Below the C allocator's largest mmap
+#: threshold (32 MiB), so one chunk's buffers are reused by the next instead of mapped
+#: afresh: at 4,194,304 points the page faults of fresh buffers cost more than η itself
+LARGE_CHUNK = 1_048_576
 DEG_PER_RAD = 180.0 / math.pi
 
 
@@ -94,7 +98,7 @@ def _to_host(x: jax.Array) -> np.ndarray:
 @bounded_cache(64)
 def _compiled(fn: Callable, sharding: NamedSharding):
     # Keyed on the function object: the same fn (and chunk shape) reuses its compile.
-    return jax.jit(jax.vmap(fn), in_shardings=sharding, out_shardings=sharding)
+    return vector_atan_jit(jax.vmap(fn), in_shardings=sharding, out_shardings=sharding)
 
 
 @bounded_cache(64)
@@ -113,15 +117,17 @@ def _compiled_grid(fn: Callable, shape: tuple[int, ...], sharding: NamedSharding
         index = jnp.unravel_index(flat, shape)
         return jax.vmap(fn)(tuple(a[i] for a, i in zip(axes, index, strict=True)))
 
-    return jax.jit(program, in_shardings=(sharding, *[replicated] * len(shape)),
-                   out_shardings=sharding)  # fmt: skip
+    return vector_atan_jit(program, in_shardings=(sharding, *[replicated] * len(shape)),
+                           out_shardings=sharding)  # fmt: skip
 
 
 @bounded_cache(64)
 def _compiled_rows(fn: Callable, n_axes: int, sharding: NamedSharding):
     """``(row indices, *axes) -> fn`` over the rows' block of the grid, by one ``jax.vmap``
     per axis: what depends on one axis only (a turntable angle's sine, a joint's
-    quaternion) is computed once per value of that axis, not once per grid point."""
+    quaternion) can be computed once per value of that axis, not once per grid point
+    (where ``fn`` materialises it, :func:`isp_jax.runtime.fusion.materialised`: XLA's
+    loop fusion otherwise evaluates it again at every point)."""
     replicated = NamedSharding(sharding.mesh, P())
     per_block = fn
     for k in reversed(range(n_axes)):
@@ -130,8 +136,8 @@ def _compiled_rows(fn: Callable, n_axes: int, sharding: NamedSharding):
     def program(rows, first, *rest):
         return per_block(first[rows], *rest)
 
-    return jax.jit(program, in_shardings=(sharding, *[replicated] * n_axes),
-                   out_shardings=sharding)  # fmt: skip
+    return vector_atan_jit(program, in_shardings=(sharding, *[replicated] * n_axes),
+                           out_shardings=sharding)  # fmt: skip
 
 
 def _run_rows(fn, axes, *, chunk_size: int, mesh: Mesh | None):
@@ -307,7 +313,7 @@ QUANTITIES: dict[str, Quantity] = {
             "gap_el", "arcsec", "exact elevation readout (eq. 34 predicts 0): the coupling",
             lambda s, o, a: ARCSEC_PER_RAD * _readout(s, o, a, 1), LARGE_CHUNK,
         ),
-        Quantity(  # per point a rotation, its twist and decomposition: 935 MB at LARGE_CHUNK
+        Quantity(  # per point a rotation, its twist and decomposition: 234 MB at LARGE_CHUNK
             "twist_gap", "arcsec", "exact twist minus eq. 33's spin of the platform turn",
             lambda s, o, a: ARCSEC_PER_RAD * _twist_gap(s, o, a),
         ),

@@ -26,6 +26,8 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
+from isp_jax.runtime.fusion import materialised
+
 __all__ = ["eta", "eta_deg"]
 
 
@@ -35,7 +37,10 @@ def eta(omega: ArrayLike, alpha: ArrayLike) -> Array:
     Elementwise and broadcasting; jittable and differentiable.
     """
     omega, alpha = jnp.asarray(omega), jnp.asarray(alpha)
-    return omega - 2.0 * _asin(jnp.sin(0.5 * omega) * jnp.cos(alpha))
+    # over a grid (a broadcast, or isp_jax.sweep's vmap per axis) the sine and cosine are
+    # computed once per axis value, not once per point (runtime.fusion.materialised)
+    half_sine, cosine = materialised(jnp.sin(0.5 * omega)), materialised(jnp.cos(alpha))
+    return omega - 2.0 * _asin(half_sine * cosine)
 
 
 def _asin(x: Array) -> Array:
