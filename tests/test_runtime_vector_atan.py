@@ -57,13 +57,22 @@ def test_atan_is_correctly_rounded_to_one_ulp_over_the_float64_range():
     assert set(got[x == np.inf]) == {math.pi / 2} and np.isnan(got[np.isnan(x)]).all()
 
 
+_PROGRAM = vector_atan_jit(jnp.arctan)
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=False))
-def test_atan_matches_numpy_at_any_float(x):
-    got = float(atan(jnp.float64(x)))  # the jnp form, eagerly
+def test_atan_is_correctly_rounded_at_any_float(x):
+    got = float(_PROGRAM(np.float64(x)))
     ref = math.atan(x) if not math.isnan(x) else math.nan
     assert ulps(np.array([got]), np.array([ref]))[0] <= 1.0
     assert math.copysign(1.0, got) == math.copysign(1.0, ref) or math.isnan(x)
+
+
+def test_the_jnp_form_alone_is_the_same_function():
+    x = dense_inputs()[::7]
+    normal = (np.abs(x) >= TINY_NORMAL) | ~np.isfinite(x) | (x == 0)
+    assert ulps(np.asarray(jax.jit(atan)(x)), correctly_rounded(x))[normal].max() <= 1.0
 
 
 def test_subnormal_inputs_pass_through_as_with_xla():
