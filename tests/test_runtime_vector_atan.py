@@ -119,6 +119,8 @@ def test_one_program_per_signature_and_outer_traces_inline():
     g(jnp.ones(5))
     assert calls == [(4,), (5,)]
     np.testing.assert_allclose(jax.jit(lambda v: g(v) * 2)(jnp.ones(3)), 2 * np.arctan(1.0))
+    with pytest.raises(TypeError, match="static"):
+        vector_atan_jit(f, static_argnums=0)
 
 
 @pytest.mark.parametrize("rows", [1, 37])

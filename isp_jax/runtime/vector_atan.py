@@ -100,9 +100,14 @@ def vector_atan_jit(fn, **jit_kwargs):
     the CPU (the same values to 1 ulp, vectorised).
 
     One compiled program per argument signature (types, shapes, dtypes, shardings), in a
-    bounded cache; on other backends, or under an outer trace, it is ``jax.jit``.
+    bounded cache; on other backends, or under an outer trace, it is ``jax.jit``. The
+    program takes positional array arguments (no static ones: ``jit_kwargs`` may not
+    name any).
     """
     import jax
+
+    if {"static_argnums", "static_argnames"} & set(jit_kwargs):
+        raise TypeError("vector_atan_jit: static arguments are not supported")
 
     jitted = jax.jit(fn, **jit_kwargs)
     compiled = BoundedDict(8)
