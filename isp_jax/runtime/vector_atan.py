@@ -15,9 +15,9 @@ XLA's ``atan``).
 not affected. The sweeps (``isp_jax.sweep``) use it; the equations keep calling
 ``jnp.arctan``.
 
-``atan2`` keeps XLA's lowering: written the same way, its divisions split a program's
-loop into several, and the exact readouts' long chain of rotations feeding it would be
-evaluated once per loop (measured slower on the readout surface).
+``atan2`` keeps XLA's lowering: on the exact-readout surfaces it is a small part of the
+cost, and written the same way its divisions split the program's loop into several, each
+evaluating the chain of rotations that feeds it again (measured slower there).
 """
 
 from __future__ import annotations
