@@ -84,6 +84,7 @@ def test_program_uses_the_vectorised_form_and_a_users_jit_keeps_xlas():
     x = jnp.linspace(-4.0, 4.0, 1024)
     ours = vector_atan_jit(lambda v: jnp.sin(v) + jnp.arctan(v))
     np.testing.assert_allclose(ours(x), np.sin(x) + np.arctan(x), rtol=0, atol=4.5e-16)
+    vector_atan_jit(jnp.arctan)(x)  # the same function and shape, compiled with ours first
     compiled = jax.jit(jnp.arctan).lower(x).compile().as_text()
     assert "atan2(" in compiled  # the user's program: XLA's arc tangent, as before
     from isp_jax.runtime.vector_atan import _lowering
