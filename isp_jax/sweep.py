@@ -26,7 +26,8 @@ pytree of arrays; :func:`sweep_grid` over the Cartesian product of 1-D axes
 - keep one chunk in flight while the previous one is copied back (JAX's
   asynchronous dispatch overlaps the two);
 - compile with :func:`~isp_jax.runtime.vector_atan.vector_atan_jit`: on the CPU the
-  float64 ``atan`` of η (eq. 34) runs as a vectorised loop (the same values to 1 ulp).
+  float64 ``atan`` of η (eq. 34) runs as a vectorised loop (the same values to 1 ulp),
+  with :data:`~isp_jax.runtime.compile_options.GRID_CPU_OPTIONS`.
 
 :data:`QUANTITIES` are the surfaces over the turntable pose ``(Ω, α)`` that
 ``isp-jax sweep`` and the experiments draw.
@@ -53,11 +54,13 @@ from isp_jax.models.eta import eta
 from isp_jax.models.setups import load_setup
 from isp_jax.rotation import paper_decomposition, twist_angle
 from isp_jax.runtime.caches import bounded_cache
+from isp_jax.runtime.compile_options import GRID_CPU_OPTIONS
 from isp_jax.runtime.vector_atan import vector_atan_jit
 from isp_jax.units import ARCSEC_PER_RAD
 
 __all__ = [
     "DEFAULT_CHUNK",
+    "ETA_CHUNK",
     "LARGE_CHUNK",
     "Quantity",
     "QUANTITIES",
@@ -68,11 +71,15 @@ __all__ = [
 ]
 
 DEFAULT_CHUNK = 65_536
-#: the chunk of the pose surfaces whose per-point work is light (η, the exact readouts):
+#: the chunk of the pose surfaces whose per-point work is light (the exact readouts):
 #: 1,048,576 points, 8 MiB per float64 buffer. Below the C allocator's largest mmap
 #: threshold (32 MiB), so one chunk's buffers are reused by the next instead of mapped
-#: afresh: at 4,194,304 points the page faults of fresh buffers cost more than η itself
+#: afresh (at 4,194,304 points the page faults of fresh buffers cost more than the work)
 LARGE_CHUNK = 1_048_576
+#: the chunk of η: 524,288 points. Its program keeps two intermediate buffers beside its
+#: output; at :data:`LARGE_CHUNK` the allocator returns their memory between chunks and
+#: maps it afresh for the next (page faults), at half of it it keeps them
+ETA_CHUNK = 524_288
 DEG_PER_RAD = 180.0 / math.pi
 
 
@@ -98,7 +105,8 @@ def _to_host(x: jax.Array) -> np.ndarray:
 @bounded_cache(64)
 def _compiled(fn: Callable, sharding: NamedSharding):
     # Keyed on the function object: the same fn (and chunk shape) reuses its compile.
-    return vector_atan_jit(jax.vmap(fn), in_shardings=sharding, out_shardings=sharding)
+    return vector_atan_jit(jax.vmap(fn), cpu_compiler_options=GRID_CPU_OPTIONS,
+                           in_shardings=sharding, out_shardings=sharding)  # fmt: skip
 
 
 @bounded_cache(64)
@@ -117,7 +125,8 @@ def _compiled_grid(fn: Callable, shape: tuple[int, ...], sharding: NamedSharding
         index = jnp.unravel_index(flat, shape)
         return jax.vmap(fn)(tuple(a[i] for a, i in zip(axes, index, strict=True)))
 
-    return vector_atan_jit(program, in_shardings=(sharding, *[replicated] * len(shape)),
+    return vector_atan_jit(program, cpu_compiler_options=GRID_CPU_OPTIONS,
+                           in_shardings=(sharding, *[replicated] * len(shape)),
                            out_shardings=sharding)  # fmt: skip
 
 
@@ -136,7 +145,8 @@ def _compiled_rows(fn: Callable, n_axes: int, sharding: NamedSharding):
     def program(rows, first, *rest):
         return per_block(first[rows], *rest)
 
-    return vector_atan_jit(program, in_shardings=(sharding, *[replicated] * n_axes),
+    return vector_atan_jit(program, cpu_compiler_options=GRID_CPU_OPTIONS,
+                           in_shardings=(sharding, *[replicated] * n_axes),
                            out_shardings=sharding)  # fmt: skip
 
 
@@ -295,7 +305,7 @@ QUANTITIES: dict[str, Quantity] = {
     q.name: q
     for q in (
         Quantity(
-            "eta", "deg", "η of eq. 34", lambda s, o, a: DEG_PER_RAD * eta(o, a), LARGE_CHUNK
+            "eta", "deg", "η of eq. 34", lambda s, o, a: DEG_PER_RAD * eta(o, a), ETA_CHUNK
         ),
         Quantity(
             "readout_az", "deg", "exact azimuth readout, ideal chain",

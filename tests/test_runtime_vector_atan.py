@@ -101,6 +101,12 @@ def test_other_dtypes_keep_xlas_lowering():
     np.testing.assert_array_equal(got, jax.jit(jnp.arctan)(x32))
 
 
+def test_options_an_xla_rejects_fall_back_to_its_defaults():
+    x = np.linspace(-3.0, 3.0, 33)
+    program = vector_atan_jit(jnp.arctan, cpu_compiler_options={"xla_cpu_no_such_option": ""})
+    assert ulps(program(x), correctly_rounded(x)).max() <= 1.0
+
+
 def test_derivatives_are_the_primitives():
     x = np.linspace(-5.0, 5.0, 101)
     grad = vector_atan_jit(jax.grad(lambda v: jnp.sum(jnp.arctan(v) ** 2)))(x)

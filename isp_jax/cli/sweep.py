@@ -37,7 +37,7 @@ quantities (unit):
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     # the quantities' registry imports JAX: only when this command's parser is built
-    from isp_jax.sweep import DEFAULT_CHUNK, LARGE_CHUNK, QUANTITIES
+    from isp_jax.sweep import QUANTITIES
 
     parser = subparsers.add_parser(
         "sweep",
@@ -67,8 +67,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_setup_option(parser, extra="; the readout quantities use its chain")
     parser.add_argument(
         "--chunk", type=int, default=None, metavar="N",
-        help=f"points per compiled chunk, bounds memory (integer >= 1; default {LARGE_CHUNK} "
-        f"for the light quantities, {DEFAULT_CHUNK} for twist_gap)",
+        help="points per compiled chunk, bounds memory (integer >= 1; default the "
+        f"quantity's: {', '.join(f'{q.name} {q.chunk}' for q in QUANTITIES.values())})",
     )  # fmt: skip
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     parser.set_defaults(func=run)

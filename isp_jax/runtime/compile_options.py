@@ -20,10 +20,15 @@ import functools
 
 from isp_jax.runtime.caches import BoundedDict
 
-__all__ = ["CPU_OPTIONS", "LARGE_INPUT", "small_program_jit"]
+__all__ = ["CPU_OPTIONS", "GRID_CPU_OPTIONS", "LARGE_INPUT", "small_program_jit"]
 
 #: XLA compile options of small programs on the CPU (``jax.jit(compiler_options=...)``)
 CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 0}
+#: XLA compile options of the sweeps' grid programs on the CPU (``isp_jax.sweep``): XLA's
+#: experimental YNNPACK fusions off. They turn the product of two per-axis values (the
+#: sine of Ω times the cosine of α) into a library call of its own, one more pass over the
+#: grid's memory; without them it stays in the loop that uses it (the same values)
+GRID_CPU_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 #: a call of more elements than this (:func:`_elements`) is compiled with XLA's defaults
 #: (the exact readout of 20,000 simulated grids runs faster with them, the envelope's
 #: few thousand poses slower)

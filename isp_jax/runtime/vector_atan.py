@@ -95,14 +95,15 @@ def _signature(x) -> tuple:
             getattr(x, "sharding", None))  # fmt: skip
 
 
-def vector_atan_jit(fn, **jit_kwargs):
+def vector_atan_jit(fn, *, cpu_compiler_options: dict | None = None, **jit_kwargs):
     """``jax.jit(fn, **jit_kwargs)`` whose float64 ``atan`` is compiled as :func:`atan` on
     the CPU (the same values to 1 ulp, vectorised).
 
     One compiled program per argument signature (types, shapes, dtypes, shardings), in a
     bounded cache; on other backends, or under an outer trace, it is ``jax.jit``. The
     program takes positional array arguments (no static ones: ``jit_kwargs`` may not
-    name any).
+    name any). ``cpu_compiler_options``: XLA options of the CPU compile; an XLA that
+    rejects them (an experimental option it no longer has) compiles with its defaults.
     """
     import jax
 
@@ -125,7 +126,13 @@ def vector_atan_jit(fn, **jit_kwargs):
         key = (tree, bool(jax.config.jax_enable_x64), *(_signature(x) for x in leaves))
         program = compiled.get(key)
         if program is None:
-            program = jitted.trace(*args).lower(_private_parameters=lowering).compile()
+            lowered = jitted.trace(*args).lower(_private_parameters=lowering)
+            try:
+                program = lowered.compile(cpu_compiler_options)
+            except jax.errors.JaxRuntimeError:
+                if not cpu_compiler_options:
+                    raise
+                program = lowered.compile()  # an option this XLA does not have
             compiled[key] = program
         return program(*args)
 
