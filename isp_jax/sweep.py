@@ -76,10 +76,10 @@ DEFAULT_CHUNK = 65_536
 #: threshold (32 MiB), so one chunk's buffers are reused by the next instead of mapped
 #: afresh (at 4,194,304 points the page faults of fresh buffers cost more than the work)
 LARGE_CHUNK = 1_048_576
-#: the chunk of η: 524,288 points. Its program keeps two intermediate buffers beside its
-#: output; at :data:`LARGE_CHUNK` the allocator returns their memory between chunks and
-#: maps it afresh for the next (page faults), at half of it it keeps them
-ETA_CHUNK = 524_288
+#: the chunk of η: 262,144 points, 2 MiB per buffer. Its program keeps two intermediate
+#: buffers beside its output; at :data:`LARGE_CHUNK` and at half of it the allocator
+#: returns their memory between chunks and maps it afresh for the next (page faults)
+ETA_CHUNK = 262_144
 DEG_PER_RAD = 180.0 / math.pi
 
 
