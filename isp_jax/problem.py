@@ -25,14 +25,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from jax import Array
 
 from isp_jax.models.setups import load_setup, setup_from_dict
+from isp_jax.runtime.after_import import is_traced
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.runtime.compile_options import small_program_jit
+
+if TYPE_CHECKING:
+    from jax import Array
 
 __all__ = ["Problem", "ProblemInfo"]
 
@@ -108,6 +111,9 @@ class Problem:
         fixed: values of the terms that are held fixed, by name (display units).
         model: the model's name (``"kinematic"``, ``"paper"``, ``"tpoint"``).
         info: what the problem says of itself (:class:`ProblemInfo`: setup, source, ...).
+        array_api: ``residual_fn`` is written for numpy and ``jax.numpy`` alike (the array
+            namespace of its inputs, :func:`isp_jax.runtime.after_import.array_namespace`):
+            concrete arguments are evaluated with numpy, without JAX (TPOINT's terms).
     """
 
     names: tuple[str, ...]
@@ -120,6 +126,7 @@ class Problem:
     fixed: dict[str, float] = field(default_factory=dict)
     residual_unit: str = "arcsec"
     info: ProblemInfo = field(default_factory=ProblemInfo)
+    array_api: bool = False
 
     @property
     def n_params(self) -> int:
@@ -142,8 +149,12 @@ class Problem:
         """Raw residuals (observed minus model), masked entries 0. Pure; vmappable.
 
         Called with concrete arrays it runs one program compiled once per residual
-        function (no operation-by-operation dispatch); under a trace it is inlined."""
+        function (no operation-by-operation dispatch), or numpy (:attr:`array_api`); under
+        a trace it is inlined."""
         data = self.data if data is None else data
+        if self.array_api and not is_traced(theta, *data.values()):
+            plain = {k: np.asarray(v) for k, v in data.items()}
+            return plain["mask"] * self.residual_fn(np.asarray(theta, np.float64), plain)
         return _masked_residuals(self.residual_fn)(theta, data)
 
     def whitened(self, theta: Array, data: dict[str, Any] | None = None) -> Array:

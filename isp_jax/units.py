@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import jax.numpy as jnp
-from jax import Array
-from jax.typing import ArrayLike
+from isp_jax.runtime.after_import import array_namespace
+
+if TYPE_CHECKING:
+    from jax import Array
+    from jax.typing import ArrayLike
 
 __all__ = ["ARCSEC", "ARCSEC_PER_RAD", "ARCSEC_PER_DEG", "DEG", "wrap_angle"]
 
@@ -21,5 +24,7 @@ DEG = math.pi / 180.0
 
 
 def wrap_angle(x: ArrayLike) -> Array:
-    """Wrap angles (rad) into ``[-pi, pi)``; use it on azimuth residuals."""
-    return jnp.mod(jnp.asarray(x) + jnp.pi, 2.0 * jnp.pi) - jnp.pi
+    """Wrap angles (rad) into ``[-pi, pi)``; use it on azimuth residuals (numpy in, numpy
+    out; a JAX array or trace in ``jax.numpy``)."""
+    xp = array_namespace(x)
+    return xp.mod(xp.asarray(x) + xp.pi, 2.0 * xp.pi) - xp.pi

@@ -18,11 +18,11 @@ both readouts stay within ``MAX_READOUT_DEG`` (:mod:`isp_jax.data`, ±5°); a li
 
 from __future__ import annotations
 
-import jax
 import numpy as np
 
 from isp_jax.data import MAX_READOUT_DEG
 from isp_jax.kinds import MOUNTS
+from isp_jax.runtime.after_import import is_traced
 
 __all__ = ["ENVELOPE_KEY", "MARGIN_DEG", "measured_envelope", "extrapolated", "in_field"]
 
@@ -50,7 +50,7 @@ def measured_envelope(problem) -> dict[str, list[float]] | None:
         commands = {first: data["raw_az"], second: data["raw_el"]}
     else:
         return None
-    if any(isinstance(v, jax.core.Tracer) for v in (*commands.values(), data.get("mask"))):
+    if is_traced(*commands.values(), data.get("mask")):
         return None  # a traced problem (a design's): no measured poses
     used = _used_poses(data)
     if used is None or not used.any():

@@ -15,7 +15,8 @@ from __future__ import annotations
 from isp_jax.kinds import get_kind, mount_of
 from isp_jax.kinds.base import FIXED_POINT_STEPS
 
-__all__ = ["FIXED_POINT_STEPS", "readout_fn", "ideal_readout", "tpoint_commands"]
+__all__ = ["FIXED_POINT_STEPS", "readout_fn", "plain_readout_fn", "ideal_readout",
+           "tpoint_commands"]  # fmt: skip
 
 
 def readout_fn(kind: str, setup, free: tuple, fixed: tuple, mount="altaz", latitude_rad=0.0):
@@ -25,6 +26,14 @@ def readout_fn(kind: str, setup, free: tuple, fixed: tuple, mount="altaz", latit
     kind without one).
     """
     return get_kind(kind).readout_fn(setup, tuple(free), tuple(fixed), mount, latitude_rad)
+
+
+def plain_readout_fn(kind: str, setup, free: tuple, fixed: tuple, mount="altaz",
+                     latitude_rad=0.0):  # fmt: skip
+    """:func:`readout_fn` uncompiled, in the array namespace of its inputs (numpy for numpy:
+    a linear kind's readouts without JAX)."""
+    return get_kind(kind).plain_readout_fn(setup, tuple(free), tuple(fixed), mount,
+                                           latitude_rad)  # fmt: skip
 
 
 def ideal_readout(kind: str, setup, commands, mount="altaz"):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 
 from isp_jax._arguments import check_path
-from isp_jax.apply import correction, modelfile, prediction
+from isp_jax.apply import modelfile, prediction
 from isp_jax.apply.calibration import Calibration
 
 __all__ = ["CalibrationModel", "load_model"]
@@ -32,6 +32,8 @@ class CalibrationModel(Calibration):
 
     def correct(self, target_az, target_el, given=None):
         """The commands that read the targets (:func:`isp_jax.apply.correction.correct`)."""
+        from isp_jax.apply import correction  # a root finder (JAX): loaded by a correction
+
         return correction.correct(self, target_az, target_el, given)
 
     def save(self, path: str | os.PathLike):

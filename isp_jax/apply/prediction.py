@@ -14,6 +14,13 @@ channels (azimuth wrapped into [-180°, 180°)). Its bands:
 - ``"auto"``: draws when the model has at least :data:`MIN_BAND_DRAWS` of them (or no
   covariance), else linear.
 
+A model linear in its terms (a TPOINT model) is predicted with numpy and no JAX: the same
+readout and error functions, evaluated in numpy, its sensitivity by central differences
+of 0.25 and 0.5 arcsec extrapolated to zero step (Richardson). The error is linear in the
+terms but for the corrections' shift of the position they are evaluated at (some 1e-3 of
+a term's effect per arcsec), so the differences miss the derivative by the step's fourth
+power of that: below 1e-10 of the sensitivity on the test runs' envelopes.
+
 These bands are those of the calibration's error (how well the correction is
 known), not of a new measurement: add the readout noise for the latter.
 
@@ -26,15 +33,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from isp_jax._float64 import float64
 from isp_jax.apply.calibration import Calibration
-from isp_jax.apply.forward import ideal_readout, readout_fn
+from isp_jax.apply.forward import ideal_readout, plain_readout_fn, readout_fn
 from isp_jax.errors import InputError
 from isp_jax.information.covariance import propagate
+from isp_jax.runtime.after_import import array_namespace, is_traced
 from isp_jax.runtime.kept import kept_program
 from isp_jax.units import ARCSEC, wrap_angle
 
@@ -90,20 +96,52 @@ def _compiled(key: tuple, what: str):
     """The jitted error function (``what``: ``"value"``, ``"jacobian"``, ``"draws"``,
     ``"value_and_jacobian"``) of one model structure, made once so repeated predictions
     reuse one compile, and kept across processes where programs are kept (same numbers)."""
-    forward = readout_fn(*key)
-    kind, setup, mount = key[0], key[1], key[4]
+    import jax
 
-    def errors(theta, commands):
-        az, el = forward(theta, commands)
-        az0, el0 = ideal_readout(kind, setup, commands, mount)
-        return jnp.stack([wrap_angle(az - az0) / ARCSEC, (el - el0) / ARCSEC])
-
+    errors = _errors(key, readout_fn(*key))
     if what == "jacobian":
         return jax.jacfwd(errors)
     if what == "value_and_jacobian":  # one program for the linear bands: (errors, jac)
         jac = jax.jacfwd(lambda t, c: (errors(t, c),) * 2, has_aux=True)
         return lambda t, c: jac(t, c)[::-1]
     return jax.vmap(errors, in_axes=(0, None)) if what == "draws" else errors
+
+
+def _errors(key: tuple, readout):
+    """``errors(theta, commands) -> (2, ...)`` of ``readout`` less the ideal readout
+    (arcsec), in the array namespace of its inputs."""
+    kind, setup, mount = key[0], key[1], key[4]
+
+    def errors(theta, commands):
+        xp = array_namespace(theta, *commands.values())
+        az, el = readout(theta, commands)
+        az0, el0 = ideal_readout(kind, setup, commands, mount)
+        return xp.stack([wrap_angle(az - az0) / ARCSEC, (el - el0) / ARCSEC])
+
+    return errors
+
+
+#: the finer step of the numpy sensitivity's central differences, arcsec (module docstring)
+PLAIN_STEP_ARCSEC = 0.25
+
+
+def _plain(model: Calibration):
+    """A linear kind's errors in numpy (``errors``, ``sensitivity``), or None (JAX's)."""
+    if not getattr(model.model_kind, "linear", False):
+        return None
+    errors = _errors(_key(model), plain_readout_fn(*_key(model)))
+
+    def central(theta, commands, h):
+        steps = h * np.eye(theta.size)
+        return np.stack([(errors(theta + d, commands) - errors(theta - d, commands)) / (2 * h)
+                         for d in steps], axis=-1)  # fmt: skip
+
+    def sensitivity(theta, commands):  # (2, *poses, n_free), as jacfwd gives it
+        # Richardson's extrapolation of two central differences: error of order h⁴
+        fine = central(theta, commands, PLAIN_STEP_ARCSEC)
+        return (4.0 * fine - central(theta, commands, 2.0 * PLAIN_STEP_ARCSEC)) / 3.0
+
+    return errors, sensitivity
 
 
 def error_fn(model: Calibration):
@@ -117,11 +155,11 @@ def error_fn(model: Calibration):
 
 def _commands_in(model, commands):
     def array(v):  # numpy stays numpy: jnp.asarray would compile an eager program per shape
-        return (
-            jnp.asarray(v, jnp.float64)
-            if isinstance(v, jax.core.Tracer)
-            else np.asarray(v, np.float64)
-        )
+        if is_traced(v):
+            import jax.numpy as jnp
+
+            return jnp.asarray(v, jnp.float64)
+        return np.asarray(v, np.float64)
 
     if not hasattr(commands, "items") and not hasattr(commands, "commands"):
         raise InputError(f"commands: a mapping of command name -> radians (or a Grid), "
@@ -163,7 +201,11 @@ def error_sensitivity(model_or_problem, commands, theta=None):
     model = _as_model(model_or_problem, theta)
     cmd = _commands_in(model, commands)
     jac = _compiled(_key(model), "jacobian")(np.asarray(model.values, np.float64), cmd)
-    return jnp.moveaxis(jac, 0, -2) if isinstance(jac, jax.core.Tracer) else _moved(jac)
+    if is_traced(jac):
+        import jax.numpy as jnp
+
+        return jnp.moveaxis(jac, 0, -2)
+    return _moved(jac)
 
 
 def _check_covariance(model) -> None:
@@ -212,12 +254,15 @@ def predict(
         raise InputError(f"method must be one of {list(METHODS)}, got {method!r}")
     cmd = _commands_in(model, commands)
     theta = np.asarray(model.values, np.float64)
+    plain = None if is_traced(*cmd.values()) else _plain(model)
     az = el = None
     if readouts:
-        az, el = (np.asarray(r) for r in model.readout_fn()(theta, cmd))
+        readout = model.readout_fn() if plain is None else plain_readout_fn(*_key(model))
+        az, el = (np.asarray(r) for r in readout(theta, cmd))
     out = {k: np.asarray(v) for k, v in cmd.items()}
+    errors = error_fn(model) if plain is None else plain[0]
     if not uncertainty:
-        error = np.asarray(error_fn(model)(theta, cmd))
+        error = np.asarray(errors(theta, cmd))
         return Prediction(out, az, el, error[0], error[1])
     if method == "auto":
         enough = model.draws is not None and len(model.draws) >= MIN_BAND_DRAWS
@@ -232,11 +277,13 @@ def predict(
         )
     if method == "linear":
         _check_covariance(model)
-        # the error and its sensitivity from one program (one to compile, one to load)
-        error, jac = _compiled(_key(model), "value_and_jacobian")(theta, cmd)
+        if plain is None:  # the error and its sensitivity from one program (one to load)
+            error, jac = _compiled(_key(model), "value_and_jacobian")(theta, cmd)
+        else:
+            error, jac = plain[0](theta, cmd), plain[1](theta, cmd)
         error = np.asarray(error)
         sd, bands = _linear_bands(model, error, _moved(jac))
     else:
-        error = np.asarray(error_fn(model)(theta, cmd))
+        error = np.asarray(errors(theta, cmd))
         sd, bands = _draw_bands(model, cmd)
     return Prediction(out, az, el, error[0], error[1], sd[0], sd[1], bands, method)

@@ -21,18 +21,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from isp_jax.errors import InputError
+from isp_jax.fitting.outcome import (  # noqa: F401 (re-exported: the solvers' settings)
+    CHORD,
+    CHORD_REFRESH,
+    CHORD_STEPS,
+    CHORD_TOLERANCE,
+    DEFAULT_ATOL,
+    DEFAULT_MAX_STEPS,
+    DEFAULT_RTOL,
+    FIXED_GN,
+    POLISH_STEPS,
+    RESULT_NAMES,
+    _message,
+    _name,
+    _optx,
+    check_solver,
+    result_message,
+    succeeded,
+)
 from isp_jax.fitting.registry import SOLVERS, Solver
 from isp_jax.information.jacobian import traced_jacobian, weighted_whitened
 from isp_jax.runtime.kept import kept_program
-
-
-def _optx():
-    """optimistix, imported when first needed (``import isp_jax.fitting.single`` does not
-    load it; tracing a solve and reading a result do)."""
-    import optimistix
-
-    return optimistix
 
 
 __all__ = [
@@ -60,44 +69,6 @@ __all__ = [
     "CHORD_TOLERANCE",
     "CHORD_REFRESH",
 ]
-
-
-#: the batch-only solver: exactly ``fixed_steps`` Gauss-Newton steps, no while loop
-FIXED_GN = "gauss_newton_fixed"
-#: the batch-only verified chord solver (:func:`gauss_newton_chord`), fit_batch's default
-CHORD = "chord"
-DEFAULT_RTOL = 1e-10
-DEFAULT_ATOL = 1e-10
-DEFAULT_MAX_STEPS = 256
-POLISH_STEPS = 2
-#: frozen-Jacobian Gauss-Newton steps of :func:`gauss_newton_chord` before its refresh
-CHORD_STEPS = 3
-#: Gauss-Newton steps of :func:`gauss_newton_chord` with a fresh Jacobian after the chord
-CHORD_REFRESH = 3
-#: :func:`gauss_newton_chord` converged: its verifying step moved no term by more than this
-#: many standard errors (or than ``atol + rtol·max(1, max|θ|)``)
-CHORD_TOLERANCE = 1e-6
-
-#: the members of ``optx.RESULTS`` by their public names (a test checks it lists them all)
-RESULT_NAMES = (
-    "successful",
-    "max_steps_reached",
-    "singular",
-    "breakdown",
-    "stagnation",
-    "conlim",
-    "nonfinite_input",
-    "nonlinear_max_steps_reached",
-    "nonlinear_divergence",
-    "nonfinite",
-)
-
-
-def check_solver(solver: str, *, batch: bool = False) -> None:
-    """InputError naming the valid solvers when ``solver`` is unknown."""
-    valid = [*SOLVERS, FIXED_GN, CHORD] if batch else list(SOLVERS)
-    if solver not in valid:
-        raise InputError(f"solver={solver!r} is not one of {sorted(valid)}")
 
 
 def _gn_step(residual_fn, theta, data, weights):
@@ -320,33 +291,6 @@ def compiled(residual_fn, solver: str, rtol: float, atol: float, max_steps: int)
     (:func:`_restored`), which the helpers below read as the item.
     """
     return solve_one(residual_fn, solver, float(rtol), float(atol), int(max_steps))
-
-
-def _name(result) -> str | None:
-    """The name of a result given by name (a kept solve's, also as a numpy string), or None."""
-    if isinstance(result, str | np.ndarray) and np.asarray(result).dtype.kind == "U":
-        return str(result)
-    return None
-
-
-def succeeded(result) -> np.ndarray:
-    """``result == optx.RESULTS.successful`` as a numpy bool (per member when batched)."""
-    if (name := _name(result)) is not None:
-        return np.asarray(name == "successful")
-    return np.asarray(result == _optx().RESULTS.successful)
-
-
-def _message(item) -> str:
-    # optimistix names its own argument; a command-line user sets it with --max-steps
-    text = _optx().RESULTS[item] or "converged"
-    return text.replace("`max_steps`", "max_steps (the command line's --max-steps)")
-
-
-def result_message(result) -> str:
-    """optimistix's message for one (unbatched) result; ``"converged"`` for success."""
-    if (name := _name(result)) is not None:
-        return "converged" if name == "successful" else _message(getattr(_optx().RESULTS, name))
-    return _message(result)
 
 
 def result_index(result) -> np.ndarray:

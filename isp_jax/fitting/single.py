@@ -1,8 +1,12 @@
 """Weighted least squares of one problem: ``fit(problem) -> FitResult``.
 
-The solve is :func:`isp_jax.fitting.engine.solve_one` (optimistix, float64,
-jitted, ``throw=False``: a failed solve is reported in :class:`FitResult`, never
-raised), robust losses are :func:`isp_jax.fitting.robust.irls`, the
+A model linear in its terms (every TPOINT term) is solved as what it is, with numpy and
+no JAX: its residuals evaluated in numpy (the same functions the compiled programs
+trace), their derivative by each term from the residuals at unit terms, the terms by
+:func:`isp_jax.fitting.linear.solve_linear` (:func:`_linear_solve`). Any other model is
+solved by :func:`isp_jax.fitting.engine.solve_one` (optimistix, float64, jitted,
+``throw=False``: a failed solve is reported in :class:`FitResult`, never raised);
+JAX is imported then. Robust losses are :func:`isp_jax.fitting.robust.irls`, the
 uncertainty is the one rule of :mod:`isp_jax.information.covariance` (``s²(JᵀJ)⁻¹``,
 scaled by the residual variance ``s² = χ²/dof``; nothing is reported when the
 free set is not identifiable, and the verdict names the combinations that
@@ -15,28 +19,24 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, replace
 
-import jax
 import numpy as np
 
 from isp_jax._arguments import check_number
 from isp_jax._float64 import float64
 from isp_jax.errors import InputError
-from isp_jax.fitting.engine import (
+from isp_jax.fitting.lack_of_fit import lack_of_fit
+from isp_jax.fitting.linear import solve_linear
+from isp_jax.fitting.outcome import (
     DEFAULT_ATOL,
     DEFAULT_MAX_STEPS,
     DEFAULT_RTOL,
     check_solver,
-    compiled,
     result_message,
     succeeded,
 )
-from isp_jax.fitting.lack_of_fit import lack_of_fit
-from isp_jax.fitting.linear import solve_linear
-from isp_jax.fitting.robust import irls
 from isp_jax.fitting.verdict import plausibility
 from isp_jax.information.covariance import residual_variance, uncertainty
 from isp_jax.information.identifiability import Identifiability, determined
-from isp_jax.information.jacobian import jacobian, linearised_fn
 from isp_jax.kinds import KINDS
 from isp_jax.outputs import json_number
 from isp_jax.problem import Problem
@@ -209,6 +209,8 @@ def summarise(
     if same_weights and "jac" in solved:
         jac = np.asarray(solved["jac"], dtype=np.float64)
     else:
+        from isp_jax.information.jacobian import jacobian  # JAX: a robust fit's
+
         jac = jacobian(problem, theta, weights=w)
     raw = np.asarray(solved["raw"])
     chi2 = float(np.sum((np.sqrt(w) * raw / np.asarray(problem.sigma)) ** 2))
@@ -294,6 +296,8 @@ def fit(
 
 def _fit(problem, theta0, solver, robust, robust_scale, rtol, atol, max_steps) -> FitResult:
     if robust is not None:
+        from isp_jax.fitting.robust import irls  # JAX: iterative reweighting
+
         out = irls(
             problem,
             theta0,
@@ -318,6 +322,10 @@ def _fit(problem, theta0, solver, robust, robust_scale, rtol, atol, max_steps) -
     theta0 = np.asarray(theta0, dtype=np.float64)
     if _is_linear(problem) and (solved := _linear_solve(problem, theta0, weights)):
         return summarise(problem, solved, weights, solver=solver, same_weights=True)
+    import jax  # the iterative solve: a model that is not linear in its terms
+
+    from isp_jax.fitting.engine import compiled
+
     run = compiled(problem.residual_fn, solver, rtol, atol, max_steps)
     # numpy goes straight into the compiled program (jnp.asarray of a numpy array would
     # compile an eager "stage" program per shape in a fresh process)
@@ -336,22 +344,40 @@ def _is_linear(problem) -> bool:
 _LINEAR_RTOL = 1e-9
 
 
+def _whitened(problem, weights):
+    """``theta -> sqrt(w) mask residual / sigma`` (numpy): evaluated with numpy when the
+    problem's residual function is written for it (:attr:`Problem.array_api`), else by the
+    compiled program of its residuals."""
+    scale = np.sqrt(weights) / np.asarray(problem.sigma, np.float64)
+
+    def whitened(theta):
+        return scale * np.asarray(problem.residuals(theta), np.float64)
+
+    return whitened
+
+
 def _linear_solve(problem, theta0, weights) -> dict | None:
     """A linear model's least-squares solution in one factorisation, as the solver's dict.
 
-    The whitened residuals and their Jacobian come from one compiled program; the terms
-    from :func:`isp_jax.fitting.linear.solve_linear`. The residuals at the solution are
+    The whitened residuals are evaluated at ``theta0`` and at a unit step of each term
+    (numpy: :func:`_whitened`): for a linear model their differences are its Jacobian,
+    exactly (a column of the terms' corrections per arcsec). The terms come from
+    :func:`isp_jax.fitting.linear.solve_linear`. The residuals at the solution are
     evaluated again and must equal their linear prediction: None (the iterative solve)
     when they do not (a model that is not linear after all).
     """
-    program = linearised_fn(problem.residual_fn)
-    value, jac = (np.asarray(x, np.float64) for x in program(theta0, problem.data, weights))
+    whitened = _whitened(problem, weights)
+    value = whitened(theta0)
+    steps = theta0 + np.eye(theta0.size)
+    jac = np.stack([whitened(t) - value for t in steps], axis=1)
     if not (np.all(np.isfinite(value)) and np.all(np.isfinite(jac))):
         return None
     step = solve_linear(jac, -value).coef
     theta = theta0 + step
-    at, jac_at = (np.asarray(x, np.float64) for x in program(theta, problem.data, weights))
+    at = whitened(theta)
+    # the unit steps' rounding is that of the residuals' size, far below this tolerance
     scale = _LINEAR_RTOL * max(1.0, float(np.max(np.abs(value))))
+    jac_at = np.stack([whitened(t) - at for t in theta + np.eye(theta.size)], axis=1)
     if not (np.allclose(at, value + jac @ step, rtol=0, atol=scale)
             and np.allclose(jac_at, jac, rtol=_LINEAR_RTOL, atol=scale)):  # fmt: skip
         return None

@@ -34,11 +34,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import jax.numpy as jnp
 import numpy as np
 
 from isp_jax.information.identifiability import DEFAULT_RTOL, Identifiability, analyse
-from isp_jax.information.jacobian import jacobian
 
 __all__ = [
     "RANK_RTOL",
@@ -120,12 +118,16 @@ def predicted_covariance(problem, theta, *, sigma=None, weights=None) -> Uncerta
     Jacobian is taken at ``theta``. This is the covariance the fit would
     report if the residual variance came out at exactly 1.
     """
+    from isp_jax.information.jacobian import jacobian  # JAX, loaded by the traced rules only
+
     jac = jacobian(problem, theta, sigma=sigma, weights=weights)
     return uncertainty(jac, problem.names, s2=1.0)
 
 
 def traced_residual_variance(chi2, dof):
     """:func:`residual_variance` inside a trace: NaN instead of ``None``."""
+    import jax.numpy as jnp
+
     return jnp.where(dof > 0, chi2 / jnp.maximum(dof, 1), jnp.nan)
 
 
@@ -135,6 +137,8 @@ def traced_uncertainty(jac, s2) -> dict:
     ``stderr`` is NaN where the free set is not identifiable or ``s2`` is not
     finite (a batch has no room for ``None`` per member).
     """
+    import jax.numpy as jnp
+
     inv, s, norms = _scaled_inverse(jac, jnp)
     n_res, n_free = jac.shape
     ok = (n_res >= n_free) & (s[-1] > RANK_RTOL * s[0]) & jnp.all(norms > 0)
@@ -171,4 +175,6 @@ def mapped_stderr(covariance, names, rows) -> np.ndarray:
 
 def traced_propagate(sensitivity, covariance):
     """:func:`propagate` inside a trace (``jax.numpy``; differentiable)."""
+    import jax.numpy as jnp
+
     return jnp.einsum("...i,ij,...j->...", sensitivity, covariance, sensitivity)

@@ -27,12 +27,13 @@ import abc
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-import jax.numpy as jnp
+import numpy as np
 
 from isp_jax.errors import InputError
 from isp_jax.io.source import is_source
 from isp_jax.kinds.grid import as_float
 from isp_jax.models.setups import load_setup
+from isp_jax.runtime.after_import import array_namespace
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.runtime.compile_options import small_program_jit
 from isp_jax.units import ARCSEC, wrap_angle
@@ -129,12 +130,21 @@ def joined(parts):
     Same values; but XLA's CPU backend fuses a concatenation with the whole chain behind
     it, which is slow under vmap + jvp (a batched Jacobian); the updates keep them apart.
     """
+    import jax.numpy as jnp
+
     out = jnp.zeros((sum(p.shape[0] for p in parts),), dtype=jnp.result_type(*parts))
     start = 0
     for p in parts:
         out = out.at[start : start + p.shape[0]].set(p)
         start += p.shape[0]
     return out
+
+
+def _python_loop(lower: int, upper: int, body, value):
+    """``lax.fori_loop``'s meaning, in Python (the numpy readouts)."""
+    for i in range(lower, upper):
+        value = body(i, value)
+    return value
 
 
 class ModelKind(abc.ABC):
@@ -280,34 +290,45 @@ class ModelKind(abc.ABC):
 
     def ideal(self, setup, commands, mount: str = "altaz"):
         """The readout of the same setup without errors (radians)."""
-        return self.readout_fn(setup, (), (), mount)(jnp.zeros(0), commands)
+        return self.readout_fn(setup, (), (), mount)(np.zeros(0), commands)
 
     @bounded_cache(256)  # kinds are registered singletons: self is one key part
     def readout_fn(self, setup, free: tuple, fixed: tuple, mount="altaz", latitude_rad=0.0):
         """The jitted ``readout(theta, commands) -> (x, y)`` radians of one structure (cached).
 
-        ``fixed``: ``(name, arcsec)`` pairs, baked in. The fixed point of the forward model.
+        ``fixed``: ``(name, arcsec)`` pairs, baked in. The fixed point of the forward model
+        (:meth:`plain_readout_fn`, its loop one ``lax.fori_loop``).
         """
         import jax
 
+        fn = self.plain_readout_fn(setup, free, fixed, mount, latitude_rad, jax.lax.fori_loop)
+        return small_program_jit(fn)
+
+    def plain_readout_fn(self, setup, free: tuple, fixed: tuple, mount="altaz",
+                         latitude_rad=0.0, loop=None):  # fmt: skip
+        """:meth:`readout_fn` uncompiled, in the array namespace of its inputs: numpy for
+        numpy (a linear kind's forward model is then numpy throughout, no JAX). ``loop``:
+        ``loop(lower, upper, body, init)`` (default a Python loop)."""
         forward = self.forward(setup, tuple(free), tuple(n for n, _ in fixed), mount)
         values = [v for _, v in fixed]
+        loop = loop or _python_loop
 
         def fn(theta, commands):
-            held = jnp.asarray(values, dtype=jnp.result_type(float))
+            xp = array_namespace(theta, *commands.values())
+            held = xp.asarray(values, dtype=xp.result_type(float))
             x, y = forward.base(theta, held, commands)
             if forward.offset is None:
                 return x, y
 
             def step(_, p):
                 d_x, d_y = forward.offset(theta, held, p[0], p[1], latitude_rad)
-                return jnp.stack([x + d_x * ARCSEC, y + d_y * ARCSEC])
+                return xp.stack([x + d_x * ARCSEC, y + d_y * ARCSEC])
 
-            start = jnp.stack(jnp.broadcast_arrays(x, y))
-            p = jax.lax.fori_loop(0, FIXED_POINT_STEPS, step, start)
+            start = xp.stack(xp.broadcast_arrays(x, y))
+            p = loop(0, FIXED_POINT_STEPS, step, start)
             return p[0], p[1]
 
-        return small_program_jit(fn)
+        return fn
 
     @bounded_cache(256)
     def grid_residual_fn(self, setup, free: tuple, held: tuple, channels: tuple):
@@ -343,8 +364,9 @@ class ModelKind(abc.ABC):
         first, second = mount_of(mount).commands
 
         def residual_fn(theta, data):
+            xp = array_namespace(theta, *data.values())  # numpy for numpy: no JAX
             model = forward(setup, free, held, mount)
-            values = data["held"] if held else jnp.zeros(0)
+            values = data["held"] if held else xp.zeros(0)
             raw = {first: data["raw_az"], second: data["raw_el"]}
             x, y = model.base(theta, values, raw)
             r_x = wrap_angle(data["obs_az"] - x) / ARCSEC
@@ -353,7 +375,7 @@ class ModelKind(abc.ABC):
                 at = data["obs_az"], data["obs_el"]
                 d_x, d_y = model.offset(theta, values, *at, data["latitude"])
                 r_x, r_y = r_x - d_x, r_y - d_y
-            return jnp.concatenate([r_x * jnp.cos(data["obs_el"]), r_y], axis=-1)
+            return xp.concatenate([r_x * xp.cos(data["obs_el"]), r_y], axis=-1)
 
         return residual_fn
 

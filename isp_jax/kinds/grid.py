@@ -23,9 +23,6 @@ import numpy as np
 from isp_jax.data import Grid
 from isp_jax.errors import InputError
 from isp_jax.io.modfile import MAX_TERM_ARCSEC
-from isp_jax.models import chain
-from isp_jax.models.eta import eta
-from isp_jax.models.paper_model import AZ_SIGN
 from isp_jax.problem import Problem, ProblemInfo
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.runtime.compile_options import small_program_jit
@@ -176,6 +173,7 @@ def grid_data(grid, channels, sigma, held_values, commands) -> dict:
 @bounded_cache(1)
 def _eta_program():
     """η (eq. 34) as one small compiled program (instead of five eager operations)."""
+    from isp_jax.models.eta import eta  # JAX: a grid's work only, never a pointing run's
 
     return small_program_jit(eta)
 
@@ -186,6 +184,8 @@ def _eta_rows(grid, channels) -> np.ndarray | None:
     cmd = grid.commands
     if set(cmd) != set(PAPER_MODEL_COMMANDS):
         return None
+    from isp_jax.models.paper_model import AZ_SIGN
+
     tt_az, tt_el = cmd["turntable_az"], cmd["turntable_el"]
     eta_az = AZ_SIGN * np.asarray(_eta_program()(tt_az, tt_el)) / ARCSEC
     return np.concatenate([eta_az if c == "az" else np.zeros(grid.n_poses) for c in channels])
@@ -276,6 +276,7 @@ def grid_problem(
 
 def grid_template(kind, setup, free, noise_arcsec: float, first, second) -> Problem:
     """The Problem of candidate poses ``(first, second)`` (rad): readouts the ideal ones."""
+    from isp_jax.models import chain
 
     az, el = (np.asarray(x) for x in chain.readout(setup, {}, setup.pose_commands(first, second)))
     grid = Grid.from_poses(setup, first, second, readout_az=az, readout_el=el, source="design")

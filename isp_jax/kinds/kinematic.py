@@ -45,7 +45,6 @@ import numpy as np
 
 from isp_jax.errors import InputError
 from isp_jax.information.identifiability import DroppedTerm, dropped_terms, select_independent
-from isp_jax.information.jacobian import jacobian_fn
 from isp_jax.kinds.base import UNIT, Forward, ModelKind, Term, mount_of
 from isp_jax.kinds.grid import (
     grid_commands,
@@ -58,7 +57,6 @@ from isp_jax.kinds.grid import (
 )
 from isp_jax.kinds.mounts import altaz, equat
 from isp_jax.kinds.run import run_problem
-from isp_jax.models.chain import error_names, error_terms, readout
 from isp_jax.models.setups import load_setup
 from isp_jax.models.tpoint.terms import lookup
 from isp_jax.runtime.kept import kept_value
@@ -105,6 +103,8 @@ def check_free(
 ) -> tuple[str, ...]:
     """The free set: chain error names of ``setup`` and ``linear`` term names, distinct."""
 
+    from isp_jax.models.chain import error_names  # JAX: loaded by the chain's work only
+
     names = default if free is None else tuple(free)
     valid = error_names(setup) + linear
     unknown = [n for n in names if n not in valid]
@@ -123,6 +123,8 @@ def _strip_rad(meaning: str) -> str:
 def _zero_jacobian(residual_fn, n_free: int, data) -> np.ndarray:
     import jax
 
+    from isp_jax.information.jacobian import jacobian_fn
+
     with jax.enable_x64(True):
         ones = np.ones(np.shape(data["mask"]), dtype=np.float64)  # numpy in: fitting.single
         return np.asarray(jacobian_fn(residual_fn)(np.zeros(n_free), data, ones))
@@ -137,12 +139,16 @@ class KinematicKind(ModelKind):
     jit_residuals = True
 
     def catalog(self, setup=None) -> tuple:
+        from isp_jax.models.chain import error_terms
+
         return tuple(
             Term(name, UNIT, _strip_rad(meaning), role, (self.name,))
             for name, (meaning, role) in error_terms("paper" if setup is None else setup).items()
         )
 
     def forward(self, setup, free: tuple, held: tuple, mount: str = "altaz") -> Forward:
+        from isp_jax.models.chain import error_names, readout
+
         chain_names = set(error_names(setup))
         names, n_free = (*free, *held), len(free)
         rigid = [k for k, n in enumerate(names) if n in chain_names]
@@ -250,6 +256,7 @@ class KinematicKind(ModelKind):
     def unknown_terms(self, names, setup=None, mount: str = "altaz") -> tuple[list, tuple]:
         """The setup's chain terms, and TPOINT terms added to the chain (as pointing runs
         use them)."""
+        from isp_jax.models.chain import error_names
 
         valid = error_names(setup)
         unknown = []

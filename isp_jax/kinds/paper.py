@@ -14,7 +14,6 @@ from __future__ import annotations
 from isp_jax.errors import InputError
 from isp_jax.kinds.base import UNIT, Forward, ModelKind, Term
 from isp_jax.kinds.grid import grid_design_data, grid_problem, grid_template
-from isp_jax.models.paper_model import PAPER_TERM_CHANNEL, PAPER_TERMS, predict_az, predict_el
 from isp_jax.models.setups import load_setup
 from isp_jax.units import ARCSEC
 
@@ -38,12 +37,17 @@ class PaperKind(ModelKind):
     )
 
     def catalog(self, setup=None) -> tuple:
+        # the paper model (JAX) is imported by the kind's work only: a pointing fit never is
+        from isp_jax.models.paper_model import PAPER_TERMS
+
         return tuple(
             Term(name, UNIT, meaning, equation, (self.name,))
             for name, (meaning, equation) in PAPER_TERMS.items()
         )
 
     def forward(self, setup, free: tuple, held: tuple, mount: str = "altaz") -> Forward:
+        from isp_jax.models.paper_model import predict_az, predict_el
+
         def base(theta, held_values, commands):
             terms = {n: theta[i] * ARCSEC for i, n in enumerate(free)}
             terms |= {n: held_values[i] * ARCSEC for i, n in enumerate(held)}
@@ -97,6 +101,8 @@ class PaperKind(ModelKind):
 
 
 def _channels(grid, free, fixed) -> tuple[str, ...]:
+    from isp_jax.models.paper_model import PAPER_TERM_CHANNEL
+
     wanted = {PAPER_TERM_CHANNEL[n] for n in (*free, *fixed)}
     missing = sorted(wanted - set(grid.channels))
     if missing:

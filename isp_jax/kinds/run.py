@@ -9,7 +9,6 @@ the ``kinematic`` kind (:mod:`isp_jax.kinds.kinematic`) for a mount's chain.
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
 from isp_jax.errors import InputError
@@ -30,14 +29,16 @@ def run_data(run: PointingRun, sigma_arcsec: float = 1.0) -> dict:
     if not (np.isfinite(sigma_arcsec) and sigma_arcsec > 0):
         raise InputError(f"sigma_arcsec must be a positive number, got {sigma_arcsec!r}")
     used = (~run.masked).astype(np.float64)
+    # numpy: a linear model is solved with numpy and never imports JAX; the compiled
+    # programs take numpy arguments as they are
     return {
-        "obs_az": jnp.asarray(run.obs_az),
-        "obs_el": jnp.asarray(run.obs_el),
-        "raw_az": jnp.asarray(run.raw_az),
-        "raw_el": jnp.asarray(run.raw_el),
-        "latitude": jnp.asarray(run.latitude_rad),
-        "sigma": jnp.full(2 * run.n_obs, float(sigma_arcsec)),
-        "mask": jnp.asarray(np.concatenate([used, used])),
+        "obs_az": np.asarray(run.obs_az, np.float64),
+        "obs_el": np.asarray(run.obs_el, np.float64),
+        "raw_az": np.asarray(run.raw_az, np.float64),
+        "raw_el": np.asarray(run.raw_el, np.float64),
+        "latitude": np.asarray(run.latitude_rad, np.float64),
+        "sigma": np.full(2 * run.n_obs, float(sigma_arcsec)),
+        "mask": np.concatenate([used, used]),
     }
 
 
@@ -114,6 +115,7 @@ def run_problem(
     info=None,
     check_terms=False,
     prior_rows: int = 0,
+    array_api: bool = False,
 ) -> Problem:
     """The :class:`Problem` of a pointing run for any model of its on-sky residuals.
 
@@ -122,7 +124,8 @@ def run_problem(
     provenance; only the free names and the residual function differ.
     ``check_terms``: every name is a TPOINT term, checked finite at the fitted stars.
     ``prior_rows``: the terms a Gaussian prior will constrain (a refresh's), which the
-    stars need not determine.
+    stars need not determine. ``array_api``: the residual function runs on numpy as on
+    ``jax.numpy`` (:attr:`isp_jax.problem.Problem.array_api`).
     """
     mount = mount_of(run)
     if not mount.equatorial:
@@ -136,8 +139,9 @@ def run_problem(
         residual_fn=residual_fn,
         data=run_data(run, sigma_arcsec),
         channels=np.array(["az"] * run.n_obs + ["el"] * run.n_obs),
-        theta0=jnp.zeros(len(names)),
+        theta0=np.zeros(len(names)),
         model=model,
+        array_api=array_api,
         info=ProblemInfo(
             **{"source": run.source, "setup": mount.name, "mount": mount.name, **(info or {})}
         ),  # fmt: skip

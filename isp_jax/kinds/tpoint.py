@@ -22,6 +22,7 @@ from isp_jax.kinds.base import MOUNTS, UNIT, Forward, ModelKind, Term, mount_of
 from isp_jax.kinds.run import run_problem, term_columns
 from isp_jax.models.setups import load_setup
 from isp_jax.models.tpoint.drift import split_drift
+from isp_jax.models.tpoint.term_base import namespace
 from isp_jax.models.tpoint.terms import MOUNT_TERMS, corrections, parse_terms, split_fixed
 
 __all__ = ["TpointKind", "KIND", "tpoint_problem"]
@@ -58,27 +59,27 @@ class TpointKind(ModelKind):
         return {c: given[c] for c in commands}
 
     def forward(self, setup, free: tuple, held: tuple, mount: str = "altaz") -> Forward:
-        import jax.numpy as jnp
-
+        # numpy for numpy inputs, jax.numpy inside the compiled programs (term_base.namespace)
         names = (*free, *held)
         first, second = mount_of(mount).commands
 
         def base(theta, held_values, commands):
-            return tuple(jnp.broadcast_arrays(commands[first], commands[second]))
+            xp = namespace(commands[first], commands[second])
+            return tuple(xp.broadcast_arrays(commands[first], commands[second]))
 
         def offset(theta, held_values, x, y, latitude):
+            xp = namespace(theta, held_values)
             values = (
-                jnp.concatenate([jnp.asarray(theta), jnp.asarray(held_values)]) if held else theta
+                xp.concatenate([xp.asarray(theta), xp.asarray(held_values)]) if held else theta
             )
             return corrections(values, names, x, y, mount=mount, latitude_rad=latitude)
 
         return Forward(base, offset)
 
     def ideal(self, setup, commands, mount: str = "altaz"):
-        import jax.numpy as jnp
-
         first, second = mount_of(mount).commands
-        return jnp.broadcast_arrays(jnp.asarray(commands[first]), jnp.asarray(commands[second]))
+        xp = namespace(commands[first], commands[second])
+        return xp.broadcast_arrays(xp.asarray(commands[first]), xp.asarray(commands[second]))
 
     def default_free(self, source, setup=None, fixed=None, sigma_arcsec=None) -> tuple:
         return parse_terms(None, mount_of(source).name)
@@ -146,8 +147,6 @@ def tpoint_problem(
     so it sets only weights). ``prior_rows``: terms a prior will constrain
     (:func:`isp_jax.kinds.run.run_problem`).
     """
-    import jax.numpy as jnp
-
     mount = mount_of(run)
     free, held = split_fixed(terms) if terms is not None else (None, ())
     names = parse_terms(free, mount.name)
@@ -165,14 +164,14 @@ def tpoint_problem(
     problem = run_problem(
         run, names, residual_fn, model=KIND.name,
         sigma_arcsec=sigma_arcsec, check_terms=True, prior_rows=prior_rows,
-        info={"term_order": tuple(order)},
+        info={"term_order": tuple(order)}, array_api=True,
     )  # fmt: skip
     if drift_data is not None:
         problem = dataclasses.replace(problem, data={**problem.data, "drift": drift_data})
     if not held:
         return problem
     fixed_values = {k: values.get(k, 0.0) for k in held}
-    data = {**problem.data, "held": jnp.asarray(list(fixed_values.values()))}
+    data = {**problem.data, "held": np.asarray(list(fixed_values.values()), np.float64)}
     return dataclasses.replace(problem, data=data, fixed=fixed_values)
 
 
@@ -185,8 +184,6 @@ def _drift_residual_fn(run, names, held, mount: str):
     go into ``data["drift"]``, and the residuals of the other terms lose ``columns @ rates``
     (the free rates, then the held ones of ``data["held"]``).
     """
-    import jax.numpy as jnp
-
     def split(seq):
         drift = [k for k, n in enumerate(seq) if split_drift(n) is not None]
         return [k for k in range(len(seq)) if k not in drift], drift
@@ -196,16 +193,17 @@ def _drift_residual_fn(run, names, held, mount: str):
         return KIND.run_residual_fn(None, names, held, mount), None
     everyone = np.ones(run.n_obs, bool)  # masked stars keep their rows (data["mask"] is 0)
     drift_names = [names[k] for k in free_d] + [held[k] for k in held_d]
-    columns = jnp.asarray(term_columns(run, drift_names, everyone))
+    columns = term_columns(run, drift_names, everyone)
     base = KIND.run_residual_fn(None, tuple(names[k] for k in free_p),
                                 tuple(held[k] for k in held_p), mount)  # fmt: skip
     free_p, free_d, held_p, held_d = (np.asarray(k, int) for k in (free_p, free_d, held_p, held_d))
 
     def residual_fn(theta, data):
-        theta = jnp.asarray(theta)
+        xp = namespace(theta, *data.values())
+        theta = xp.asarray(theta)
         rates = theta[free_d]
         if held_d.size:
-            rates = jnp.concatenate([rates, data["held"][held_d]])
+            rates = xp.concatenate([rates, data["held"][held_d]])
         plain = {**data, "held": data["held"][held_p]} if held_p.size else data
         return base(theta[free_p], plain) - data["drift"] @ rates
 

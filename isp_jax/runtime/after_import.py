@@ -10,6 +10,11 @@ imported already. A program of JAX therefore never runs without them.
 The mechanism is Python's own (PEP 451): a finder placed first on :data:`sys.meta_path`
 finds ``jax``'s module spec as the other finders would, and wraps its loader so that the
 settings run right after the module's code has run. It removes itself at that import.
+
+:func:`array_namespace` is the other half of the same policy: the array module of some
+inputs, ``jax.numpy`` only when one of them is a JAX array or trace, so that code written
+once for both (the TPOINT terms, the residuals of a linear model) runs on numpy without
+importing JAX when nothing handed to it came from JAX.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import sys
 import threading
 from collections.abc import Callable
 
-__all__ = ["after_import"]
+__all__ = ["after_import", "array_namespace", "is_traced"]
 
 #: module name -> the settings still to run when it is imported
 _PENDING: dict[str, list[Callable[[], None]]] = {}
@@ -36,6 +41,27 @@ def after_import(module: str, setting: Callable[[], None]) -> None:
             _PENDING.setdefault(module, []).append(setting)
             return
     setting()
+
+
+def array_namespace(*arrays):
+    """``jax.numpy`` when any of ``arrays`` is a JAX array or trace, else ``numpy``.
+
+    Without JAX imported no input can be one of its arrays, so nothing is imported for
+    numpy inputs (a trace is an instance of ``jax.Array`` too)."""
+    jax = sys.modules.get("jax")
+    if jax is not None and any(isinstance(a, jax.Array) for a in arrays):
+        import jax.numpy as jnp
+
+        return jnp
+    import numpy as np
+
+    return np
+
+
+def is_traced(*values) -> bool:
+    """Whether any of ``values`` is a JAX trace (False without JAX imported)."""
+    jax = sys.modules.get("jax")
+    return jax is not None and any(isinstance(v, jax.core.Tracer) for v in values)
 
 
 class _Loader(importlib.abc.Loader):

@@ -11,7 +11,6 @@ from dataclasses import replace
 from pathlib import Path
 
 from isp_jax._arguments import bound_of, check_number, check_path
-from isp_jax.apply import load_model
 from isp_jax.build import build_problem
 from isp_jax.data import example_grid_path, load_input
 from isp_jax.errors import InputError
@@ -19,7 +18,6 @@ from isp_jax.fitting.single import fit
 from isp_jax.io.source import is_source
 from isp_jax.kinds import default_kind, get_kind, kinds_for
 from isp_jax.models.setups import SETUPS
-from isp_jax.pointing.refresh import refresh_from_model
 from isp_jax.selection.auto import annotate, method_word, plan
 from isp_jax.selection.auto import reject as reject_stars
 from isp_jax.workflows._options import arg
@@ -224,6 +222,10 @@ def refresh_of(source, kind, model, from_model, refit, prior, terms, free, fixed
     if terms is not None or free is not None or not _tpoint_names(model):
         raise InputError(f"{arg('from_model')} takes its terms from the model: name the "
                          f"refitted ones with {arg('refit')}, not terms or free")  # fmt: skip
+    # a refresh's modules (and what they import) are loaded by a refresh only
+    from isp_jax.apply import load_model
+    from isp_jax.pointing.refresh import refresh_from_model
+
     if isinstance(from_model, str | os.PathLike):
         from_model = load_model(from_model, latitude_deg=source.site.get("latitude_deg"))
     names = _names(refit, "refit")

@@ -24,7 +24,8 @@ report renderers (:func:`isp_jax.report.fit_report.render_fit_folder`).
 :func:`calibrate` is ``run`` then ``write`` (``isp_jax.calibrate``).
 
 JAX's persistent compilation cache is turned on first (``compile_cache=True``; the folder
-``$ISP_JAX_CACHE_DIR``, ``off`` disables it), as the command line does.
+``$ISP_JAX_CACHE_DIR``, ``off`` disables it), as the command line does; when JAX is not
+imported yet, at its import (a linear TPOINT fit is numpy throughout and never imports it).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from __future__ import annotations
 import copy
 import functools
 import os
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -263,7 +265,7 @@ def run(
     check_numbers(max_steps=max_steps, require_arcsec=require_arcsec,
                   harmonic_order=harmonic_order, sigma_arcsec=sigma_arcsec, mask=mask,
                   source=source, reject=reject)  # fmt: skip
-    if compile_cache:
+    if compile_cache and "jax" in sys.modules:  # else turned on by JAX's import (isp_jax)
         enable_default_cache()
     embedded = source is None
     source = load_source(source, format, setup)

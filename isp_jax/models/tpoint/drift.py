@@ -26,11 +26,10 @@ is fitted over several nights, centred on the mean over the nights' stars
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
 from isp_jax.errors import InputError
-from isp_jax.models.tpoint.term_base import TpointTerm
+from isp_jax.models.tpoint.term_base import TpointTerm, namespace
 
 __all__ = ["COVARIATES", "SEPARATOR", "split_drift", "drift_term", "centred_covariate",
            "term_unit", "SIDEREAL_PER_SOLAR", "hours_from_sidereal", "PER_RUN",
@@ -75,7 +74,8 @@ def drift_term(name: str, term: TpointTerm) -> TpointTerm:
     unit = COVARIATES[covariate]
 
     def basis(x, y, latitude=0.0):
-        zero = jnp.zeros_like(jnp.asarray(y, dtype=jnp.float64))
+        xp = namespace(x, y)
+        zero = xp.zeros_like(xp.asarray(y, dtype=xp.float64))
         return zero, zero
 
     return TpointTerm(

@@ -29,64 +29,65 @@ Imports only jax and :mod:`isp_jax.models.tpoint.terms` (the models layer).
 
 from __future__ import annotations
 
-import jax.numpy as jnp
-
-from isp_jax.models.tpoint.term_base import TpointTerm
+from isp_jax.models.tpoint.term_base import TpointTerm, namespace
 
 __all__ = ["EQUAT_TERMS", "DEFAULT_EQUAT_TERMS"]
 
 
-def _z(d):
-    return jnp.zeros_like(d)
+def _z(d, xp):
+    return xp.zeros_like(d)
 
 
-def _tf(h, d, phi):
-    return jnp.cos(phi) * jnp.sin(h) / jnp.cos(d), (
-        jnp.cos(phi) * jnp.cos(h) * jnp.sin(d) - jnp.sin(phi) * jnp.cos(d)
+def _tf(h, d, phi, xp):
+    return xp.cos(phi) * xp.sin(h) / xp.cos(d), (
+        xp.cos(phi) * xp.cos(h) * xp.sin(d) - xp.sin(phi) * xp.cos(d)
     )
 
 
-def _tx(h, d, phi):
-    cos_zd = jnp.sin(phi) * jnp.sin(d) + jnp.cos(phi) * jnp.cos(d) * jnp.cos(h)
-    dh, dd = _tf(h, d, phi)
+def _tx(h, d, phi, xp):
+    cos_zd = xp.sin(phi) * xp.sin(d) + xp.cos(phi) * xp.cos(d) * xp.cos(h)
+    dh, dd = _tf(h, d, phi, xp)
     return dh / cos_zd, dd / cos_zd
 
 
 def _eq(name, meaning, equation, fn) -> TpointTerm:
-    return TpointTerm(name, meaning, equation, fn, "equat")
+    """``fn(h, d, phi, xp)`` in the array namespace of its inputs (numpy for numpy arrays,
+    ``jax.numpy`` inside the compiled programs)."""
+    return TpointTerm(name, meaning, equation,
+                      lambda h, d, phi=0.0: fn(h, d, phi, namespace(h, d, phi)), "equat")  # fmt: skip
 
 
 EQUAT_TERMS: dict[str, TpointTerm] = {
     t.name: t
     for t in (
         _eq("IH", "hour-angle index (encoder zero) error", "dH = -IH",
-            lambda h, d, phi=0.0: (-jnp.ones_like(d), _z(d))),
+            lambda h, d, phi, xp: (-xp.ones_like(d), _z(d, xp))),
         _eq("ID", "declination index (encoder zero) error", "dD = -ID",
-            lambda h, d, phi=0.0: (_z(d), -jnp.ones_like(d))),
+            lambda h, d, phi, xp: (_z(d, xp), -xp.ones_like(d))),
         _eq("CH", "east-west collimation error", "dH = -CH sec D",
-            lambda h, d, phi=0.0: (-1.0 / jnp.cos(d), _z(d))),
+            lambda h, d, phi, xp: (-1.0 / xp.cos(d), _z(d, xp))),
         _eq("NP", "non-perpendicularity of the polar and declination axes", "dH = -NP tan D",
-            lambda h, d, phi=0.0: (-jnp.tan(d), _z(d))),
+            lambda h, d, phi, xp: (-xp.tan(d), _z(d, xp))),
         _eq("MA", "polar axis misaligned in azimuth", "dH = -MA cos H tan D, dD = +MA sin H",
-            lambda h, d, phi=0.0: (-jnp.cos(h) * jnp.tan(d), jnp.sin(h))),
+            lambda h, d, phi, xp: (-xp.cos(h) * xp.tan(d), xp.sin(h))),
         _eq("ME", "polar axis misaligned in elevation", "dH = +ME sin H tan D, dD = +ME cos H",
-            lambda h, d, phi=0.0: (jnp.sin(h) * jnp.tan(d), jnp.cos(h))),
+            lambda h, d, phi, xp: (xp.sin(h) * xp.tan(d), xp.cos(h))),
         _eq("TF", "tube flexure (Hooke's law, proportional to sin ZD)",
             "dH = +TF cos phi sin H sec D, dD = +TF (cos phi cos H sin D - sin phi cos D)", _tf),
         _eq("TX", "tube flexure proportional to tan ZD", "TF's corrections / cos ZD", _tx),
         _eq("FO", "fork flexure", "dD = +FO cos H",
-            lambda h, d, phi=0.0: (_z(d), jnp.cos(h))),
+            lambda h, d, phi, xp: (_z(d, xp), xp.cos(h))),
         _eq("DAF", "declination axis flexure", "dH = -DAF (cos phi cos H + sin phi tan D)",
-            lambda h, d, phi=0.0: (-(jnp.cos(phi) * jnp.cos(h) + jnp.sin(phi) * jnp.tan(d)),
-                                   _z(d))),
+            lambda h, d, phi, xp: (-(xp.cos(phi) * xp.cos(h) + xp.sin(phi) * xp.tan(d)),
+                                   _z(d, xp))),
         _eq("HCES", "hour-angle encoder centring error, sine", "dH = +HCES sin H sec D",
-            lambda h, d, phi=0.0: (jnp.sin(h) / jnp.cos(d), _z(d))),
+            lambda h, d, phi, xp: (xp.sin(h) / xp.cos(d), _z(d, xp))),
         _eq("HCEC", "hour-angle encoder centring error, cosine", "dH = +HCEC cos H sec D",
-            lambda h, d, phi=0.0: (jnp.cos(h) / jnp.cos(d), _z(d))),
+            lambda h, d, phi, xp: (xp.cos(h) / xp.cos(d), _z(d, xp))),
         _eq("DCES", "declination encoder centring error, sine", "dD = +DCES sin D",
-            lambda h, d, phi=0.0: (_z(d), jnp.sin(d))),
+            lambda h, d, phi, xp: (_z(d, xp), xp.sin(d))),
         _eq("DCEC", "declination encoder centring error, cosine", "dD = +DCEC cos D",
-            lambda h, d, phi=0.0: (_z(d), jnp.cos(d))),
+            lambda h, d, phi, xp: (_z(d, xp), xp.cos(d))),
     )
 }  # fmt: skip
 DEFAULT_EQUAT_TERMS = ("IH", "ID", "CH", "NP", "MA", "ME", "TF")

@@ -5,18 +5,17 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from isp_jax.runtime.after_import import array_namespace
+
 __all__ = ["TpointTerm", "namespace"]
 
 
 def namespace(*arrays):
     """The array module of a term's inputs: numpy for numpy arrays and numbers (the
     columns of a run, hundreds of candidates in term selection, without JAX dispatch
-    per operation), ``jax.numpy`` for JAX arrays and traces (inside the fits)."""
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    return jnp if any(isinstance(a, jax.Array) for a in arrays) else np
+    per operation, and without importing JAX), ``jax.numpy`` for JAX arrays and traces
+    (inside the compiled programs): :func:`isp_jax.runtime.after_import.array_namespace`."""
+    return array_namespace(*arrays)
 
 
 @dataclass(frozen=True)

@@ -27,14 +27,14 @@ evaluating the terms at the raw position moves them by up to 0.06 arcsec
 (AN), and fitting the azimuth coordinate instead of the sky by up to 0.9.
 
 This module is the "models" layer of the pointing package: it imports only
-numpy, jax, :mod:`isp_jax.errors` and :mod:`isp_jax.units`.
+numpy, :mod:`isp_jax.errors` and :mod:`isp_jax.units` (each formula is written once
+for numpy and ``jax.numpy``, :func:`~isp_jax.models.tpoint.term_base.namespace`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-import jax.numpy as jnp
 import numpy as np
 
 from isp_jax.errors import InputError
@@ -217,13 +217,14 @@ def corrections(values_arcsec, names: Sequence[str], az_rad, el_rad, *, mount="a
     the value of term ``names[k]``. ``dX`` is along the first coordinate
     (multiply by ``cos y`` for the offset on the sky).
     """
-    d_x = jnp.zeros_like(jnp.asarray(el_rad, dtype=jnp.float64))
+    xp = namespace(values_arcsec, az_rad, el_rad)
+    d_x = xp.zeros_like(xp.asarray(el_rad, dtype=xp.float64))
     d_y = d_x
     # the generic harmonics together, in a few array operations (a sky model has hundreds)
     harmonic = [k for k, n in enumerate(names) if harmonic_term(n, mount) is not None]
     if harmonic:
         h_x, h_y = harmonic_corrections(
-            jnp.asarray(values_arcsec)[np.asarray(harmonic)],
+            xp.asarray(values_arcsec)[np.asarray(harmonic)],
             [names[k] for k in harmonic],
             az_rad,
             el_rad,
