@@ -43,7 +43,6 @@ from isp_jax.fitting.registry import SOLVERS, Solver
 from isp_jax.information.jacobian import traced_jacobian, weighted_whitened
 from isp_jax.runtime.kept import kept_program
 
-
 __all__ = [
     "Solver",
     "SOLVERS",

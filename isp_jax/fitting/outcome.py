@@ -28,13 +28,13 @@ def _optx():
 
 #: the batch-only solver: exactly ``fixed_steps`` Gauss-Newton steps, no while loop
 FIXED_GN = "gauss_newton_fixed"
-#: the batch-only verified chord solver (:func:`isp_jax.fitting.engine.gauss_newton_chord`), fit_batch's default
+#: the batch-only verified chord solver (``engine.gauss_newton_chord``), fit_batch's default
 CHORD = "chord"
 DEFAULT_RTOL = 1e-10
 DEFAULT_ATOL = 1e-10
 DEFAULT_MAX_STEPS = 256
 POLISH_STEPS = 2
-#: frozen-Jacobian Gauss-Newton steps of :func:`~isp_jax.fitting.engine.gauss_newton_chord` before its refresh
+#: frozen-Jacobian Gauss-Newton steps of the chord solver before its refresh
 CHORD_STEPS = 3
 #: Gauss-Newton steps of the chord solver with a fresh Jacobian after the chord
 CHORD_REFRESH = 3
@@ -89,5 +89,3 @@ def result_message(result) -> str:
     if (name := _name(result)) is not None:
         return "converged" if name == "successful" else _message(getattr(_optx().RESULTS, name))
     return _message(result)
-
-

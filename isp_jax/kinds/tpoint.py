@@ -69,9 +69,7 @@ class TpointKind(ModelKind):
 
         def offset(theta, held_values, x, y, latitude):
             xp = namespace(theta, held_values)
-            values = (
-                xp.concatenate([xp.asarray(theta), xp.asarray(held_values)]) if held else theta
-            )
+            values = xp.concatenate([xp.asarray(theta), xp.asarray(held_values)]) if held else theta
             return corrections(values, names, x, y, mount=mount, latitude_rad=latitude)
 
         return Forward(base, offset)
@@ -184,6 +182,7 @@ def _drift_residual_fn(run, names, held, mount: str):
     go into ``data["drift"]``, and the residuals of the other terms lose ``columns @ rates``
     (the free rates, then the held ones of ``data["held"]``).
     """
+
     def split(seq):
         drift = [k for k, n in enumerate(seq) if split_drift(n) is not None]
         return [k for k in range(len(seq)) if k not in drift], drift

@@ -53,8 +53,11 @@ def _tx(h, d, phi, xp):
 def _eq(name, meaning, equation, fn) -> TpointTerm:
     """``fn(h, d, phi, xp)`` in the array namespace of its inputs (numpy for numpy arrays,
     ``jax.numpy`` inside the compiled programs)."""
-    return TpointTerm(name, meaning, equation,
-                      lambda h, d, phi=0.0: fn(h, d, phi, namespace(h, d, phi)), "equat")  # fmt: skip
+
+    def basis(h, d, phi=0.0):
+        return fn(h, d, phi, namespace(h, d, phi))
+
+    return TpointTerm(name, meaning, equation, basis, "equat")
 
 
 EQUAT_TERMS: dict[str, TpointTerm] = {
