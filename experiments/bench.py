@@ -651,24 +651,35 @@ def _katpoint_span_rms() -> float:
     return isp_jax.calibrate(str(POINTING_RUN), terms=KATPOINT_SPAN).fit_json["sky_rms_arcsec"]
 
 
-def _pointing_cli(out_dir: Path, cache_dir: Path) -> float:
+def _process(command, **options) -> tuple[float, float]:
+    """``(wall, cpu)`` seconds of one process: its CPU time with every descendant it waited
+    for (the figure workers), which a loaded machine leaves closer to the truth than wall."""
+    import resource
+
+    def children() -> float:
+        use = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return use.ru_utime + use.ru_stime
+
+    t0, c0 = time.perf_counter(), children()
+    subprocess.run(command, capture_output=True, **options)
+    return time.perf_counter() - t0, children() - c0
+
+
+def _pointing_cli(out_dir: Path, cache_dir: Path) -> tuple[float, float]:
     env = os.environ | {"ISP_JAX_CACHE_DIR": str(cache_dir)}
-    t0 = time.perf_counter()
     command = [sys.executable, "-m", "isp_jax", "fit", str(POINTING_RUN), "--out", str(out_dir),
                "--quiet"]  # fmt: skip
-    subprocess.run(command, env=env, capture_output=True, check=False)
-    return time.perf_counter() - t0
+    return _process(command, env=env, check=False)
 
 
-def _katpoint_cli(out_dir: Path) -> float:
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-W", "ignore", str(HERE / "katpoint_fit_script.py"),
-                    str(POINTING_RUN), str(out_dir)], capture_output=True, check=True)  # fmt: skip
-    return time.perf_counter() - t0
+def _katpoint_cli(out_dir: Path) -> tuple[float, float]:
+    return _process([sys.executable, "-W", "ignore", str(HERE / "katpoint_fit_script.py"),
+                     str(POINTING_RUN), str(out_dir)], check=True)  # fmt: skip
 
 
 def bench_pointing_cli(runs: int) -> dict:
-    """``pointing_cli_warm`` (module docstring): the cache filled by a first run."""
+    """``pointing_cli_warm`` (module docstring): the cache filled by a first run; the details
+    add both processes' CPU seconds (``cpu_s``, ``peer_cpu_s``) and their ratio."""
     ours, peer = [], []
     with tempfile.TemporaryDirectory(prefix="isp_jax_bench_") as tmp:
         tmp = Path(tmp)
@@ -677,10 +688,14 @@ def bench_pointing_cli(runs: int) -> dict:
             ours.append(_pointing_cli(tmp / f"ours{i}", tmp / "cache"))
             peer.append(_katpoint_cli(tmp / f"peer{i}"))
         kat = json.loads((tmp / "peer0" / "model.json").read_text(encoding="utf-8"))
-    return {"pointing_cli_warm": row(float(np.median(ours)), float(np.median(peer)),
+    (wall, cpu), (peer_wall, peer_cpu) = (np.asarray(t).T for t in (ours, peer))
+    cpu_s, peer_cpu_s = float(np.median(cpu)), float(np.median(peer_cpu))
+    return {"pointing_cli_warm": row(float(np.median(wall)), float(np.median(peer_wall)),
                                      abs(_katpoint_span_rms() - kat["sky_rms_arcsec"]),
-                                     agree_unit=AGREE_POINTING, runs=runs, all_s=ours,
-                                     peer_all_s=peer)}  # fmt: skip
+                                     agree_unit=AGREE_POINTING, runs=runs,
+                                     all_s=wall.tolist(), peer_all_s=peer_wall.tolist(),
+                                     cpu_s=cpu_s, peer_cpu_s=peer_cpu_s,
+                                     cpu_ratio=cpu_s / peer_cpu_s)}  # fmt: skip
 
 
 # ------------------------------------------------------------------ table and main

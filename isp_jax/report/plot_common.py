@@ -1,7 +1,10 @@
 """What every figure of the reports shares: matplotlib (Agg), a figure, a PNG, axis labels.
 
 - :func:`new_figure`: a figure of a given size in inches, laid out by matplotlib's
-  constrained layout (titles, labels and colour bars get the room they need);
+  constrained layout (titles, labels and colour bars get the room they need), or with
+  fixed margins in inches where a figure's labels are of known size (a fixed layout is
+  computed once, not by the layout engine's passes over every text at each draw: the
+  pointing report's figures take about a third less time);
 - :func:`save_png`: draw it into an opaque PNG at the reports' resolution, with optional
   text metadata (what the figure was drawn from), and close it;
 - :func:`command_label`: the axis label of a setup's command, by the setup's own names;
@@ -43,10 +46,22 @@ def pyplot():
     return plt
 
 
-def new_figure(width_in: float, height_in: float):
-    """A figure ``width_in`` x ``height_in`` inches at :data:`DPI`, with constrained layout."""
-    fig = pyplot().figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
-    fig.get_layout_engine().set(w_pad=_PAD_IN, h_pad=_PAD_IN)
+def new_figure(width_in: float, height_in: float, *, margins_in=None, spacing=(0.2, 0.2)):
+    """A figure ``width_in`` x ``height_in`` inches at :data:`DPI`, with constrained layout.
+
+    ``margins_in``: ``(left, right, bottom, top)`` inches instead, the room of the tick
+    and axis labels and titles around the subplots, and ``spacing`` the subplots'
+    ``(wspace, hspace)`` (fractions of a subplot's width and height): a fixed layout, no
+    layout engine."""
+    if margins_in is None:
+        fig = pyplot().figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
+        fig.get_layout_engine().set(w_pad=_PAD_IN, h_pad=_PAD_IN)
+        return fig
+    fig = pyplot().figure(figsize=(width_in, height_in), dpi=DPI)
+    left, right, bottom, top = margins_in
+    fig.subplots_adjust(left=left / width_in, right=1.0 - right / width_in,
+                        bottom=bottom / height_in, top=1.0 - top / height_in,
+                        wspace=spacing[0], hspace=spacing[1])  # fmt: skip
     return fig
 
 

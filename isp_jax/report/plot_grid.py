@@ -142,7 +142,11 @@ def plot_correlation(names, matrix, path) -> Path:
     matrix = np.asarray(matrix, float)
     n = len(names)
     side = max(0.55 * n, 2.2)
-    fig = new_figure(side + 2.6, side + 1.9)
+    # a fixed layout from the longest name (8 pt, about 0.067 in a character; the x labels
+    # at 60 degrees), the colour bar and its label at the right
+    name_in = 0.067 * max((len(str(name)) for name in names), default=1)
+    fig = new_figure(side + 2.6, side + 1.9,
+                     margins_in=(name_in + 0.2, 0.95, 0.87 * name_in + 0.25, 0.35))  # fmt: skip
     ax = fig.add_subplot()
     image = ax.imshow(matrix, cmap="RdBu_r", vmin=-1.0, vmax=1.0)
     ax.set_xticks(range(n), names, rotation=60, ha="right", rotation_mode="anchor", fontsize=8)
@@ -167,7 +171,7 @@ def plot_envelope_maps(env, path, *, measured=None, labels: tuple[str, str] | No
     ``labels``: the axis labels (default: the commands' names, degrees).
     """
     labels = labels or (command_label(env.names[0]), command_label(env.names[1]))
-    fig = new_figure(10.6, 4.4)
+    fig = new_figure(10.6, 4.4, margins_in=(0.62, 0.8, 0.5, 0.3), spacing=(0.34, 0))
     axes = fig.subplots(1, 2)
     for ax, ch in zip(axes, ("az", "el"), strict=True):
         value = env.half_width95[ch]

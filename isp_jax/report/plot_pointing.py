@@ -97,7 +97,7 @@ def plot_sky_residuals(
     skip = np.zeros(az.shape, bool) if masked is None else np.asarray(masked, bool)
     sizes = {t: float(np.nanmax(np.hypot(*p)[~skip], initial=0.0)) for t, p in panels.items()}
     overall = max(sizes.values())
-    fig = new_figure(5 * len(panels), 5)
+    fig = new_figure(5 * len(panels), 5, margins_in=(0.05, 0.05, 0.05, 0.3), spacing=(0.04, 0))
     axes = fig.subplots(1, len(panels), squeeze=False)
     for ax, (title, residual) in zip(axes[0], panels.items(), strict=True):
         biggest = (overall if same_scale else sizes[title]) or 1.0
@@ -121,7 +121,7 @@ def plot_residuals_vs_axes(x_rad, y_rad, r_x, r_y, path, *, masked=None,
     hours = labels[0] == "hour angle"
     x_unit = "h" if hours else "deg"
     x_deg = x_deg / 15.0 if hours else x_deg
-    fig = new_figure(10, 7)
+    fig = new_figure(10, 7, margins_in=(0.7, 0.12, 0.5, 0.12), spacing=(0.12, 0.24))
     axes = fig.subplots(2, 2, sharey="row")
     for row, (res, name) in enumerate(((r_x, f"d{labels[0][0].upper()} cos {labels[1][0].upper()}"),
                                        (r_y, f"d{labels[1][0].upper()}"))):  # fmt: skip
@@ -139,7 +139,7 @@ def plot_residuals_vs_axes(x_rad, y_rad, r_x, r_y, path, *, masked=None,
 def plot_residual_histogram(r_x, r_y, path, *, masked=None) -> Path:
     """Histogram of the on-sky residuals of both channels (fitted stars only), arcsec."""
     skip = np.zeros(np.shape(r_x), bool) if masked is None else np.asarray(masked, bool)
-    fig = new_figure(6, 4)
+    fig = new_figure(6, 4, margins_in=(0.62, 0.12, 0.5, 0.12))
     ax = fig.add_subplot()
     both = np.concatenate([np.asarray(r_x)[~skip], np.asarray(r_y)[~skip]])
     bins = np.histogram_bin_edges(both, bins="auto") if both.size else 10
