@@ -344,6 +344,13 @@ def _is_linear(problem) -> bool:
 _LINEAR_RTOL = 1e-9
 
 
+def _probe(n: int) -> np.ndarray:
+    """The direction (arcsec per term) along which a linear model's Jacobian at the solution
+    is checked: every term moved, by unrelated amounts (``±sqrt(k + 2) / 8``)."""
+    k = np.arange(n)
+    return np.where(k % 2, -1.0, 1.0) * np.sqrt(k + 2.0) / 8.0
+
+
 def _whitened(problem, weights):
     """``theta -> sqrt(w) mask residual / sigma`` (numpy): evaluated with numpy when the
     problem's residual function is written for it (:attr:`Problem.array_api`), else by the
@@ -363,8 +370,9 @@ def _linear_solve(problem, theta0, weights) -> dict | None:
     (numpy: :func:`_whitened`): for a linear model their differences are its Jacobian,
     exactly (a column of the terms' corrections per arcsec). The terms come from
     :func:`isp_jax.fitting.linear.solve_linear`. The residuals at the solution are
-    evaluated again and must equal their linear prediction: None (the iterative solve)
-    when they do not (a model that is not linear after all).
+    evaluated again and must equal their linear prediction, and so must a step from there
+    along :func:`_probe`: None (the iterative solve) when they do not (a model that is not
+    linear after all).
     """
     whitened = _whitened(problem, weights)
     value = whitened(theta0)
@@ -377,12 +385,15 @@ def _linear_solve(problem, theta0, weights) -> dict | None:
     at = whitened(theta)
     # the unit steps' rounding is that of the residuals' size, far below this tolerance
     scale = _LINEAR_RTOL * max(1.0, float(np.max(np.abs(value))))
-    jac_at = np.stack([whitened(t) - at for t in theta + np.eye(theta.size)], axis=1)
+    # and the same Jacobian at the solution, along a direction mixing every term (a
+    # derivative that changed in any term changes along it)
+    probe = _probe(theta.size)
     if not (np.allclose(at, value + jac @ step, rtol=0, atol=scale)
-            and np.allclose(jac_at, jac, rtol=_LINEAR_RTOL, atol=scale)):  # fmt: skip
+            and np.allclose(whitened(theta + probe) - at, jac @ probe, rtol=0,
+                            atol=scale * max(1.0, float(np.sum(np.abs(probe)))))):  # fmt: skip
         return None
     sigma = np.asarray(problem.sigma, np.float64)
-    return {"theta": theta, "raw": at * sigma, "jac": jac_at, "steps": 1,
+    return {"theta": theta, "raw": at * sigma, "jac": jac, "steps": 1,
             "result": "successful", "nominal": (value - jac @ theta0) * sigma}  # fmt: skip
 
 
