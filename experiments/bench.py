@@ -45,7 +45,9 @@ the largest disagreement between the two answers, in the unit the row states):
 - ``pointing_cli_warm``: the whole process ``isp-jax fit RUN.dat --out D`` (report and
   figures, a filled compile cache) against the whole process of the katpoint script
   (reads the run, fits, writes the model), each the median of ``cli_runs`` processes
-  taking turns. agree: |Δ sky RMS| arcsec. Both pointing rows need katpoint (``pip install
+  taking turns; the details add each process's CPU seconds, its waited-for children (the
+  figure workers) included (``cpu_s``, ``peer_cpu_s``, ``cpu_ratio``: what a loaded machine
+  distorts least). agree: |Δ sky RMS| arcsec. Both pointing rows need katpoint (``pip install
   .[peers]``) and are skipped with a message without it.
 - ``cli_cold`` / ``cli_warm``: whole ``isp-jax fit`` processes on the example (fit, report,
   figures), each the median of ``cli_runs`` processes, with an empty persistent
