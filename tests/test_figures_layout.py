@@ -1,6 +1,7 @@
-"""The grid-fit figures' layout (isp_jax.report.plot_grid): every title, axis label and
-tick label lies inside the PNG, clear of every plot area and of every other such text, for
-short and long term names, one to three panels and values from 1e-7 to 1e4."""
+"""The fit figures' layout (isp_jax.report.plot_grid, and plot_pointing's fixed layouts):
+every title, axis label and tick label lies inside the PNG, clear of every plot area and of
+every other such text, for short and long term names, one to three panels and values from
+1e-7 to 1e4."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 from PIL import Image
 
 from isp_jax.report import plot_grid as figures
+from isp_jax.report import plot_pointing
 
 OMEGA = np.tile(np.arange(-20.0, 21.0, 5.0), 7)
 ALPHA = np.repeat(np.arange(-20.0, 11.0, 5.0), 9)
@@ -24,6 +26,10 @@ KINEMATIC = (
     "mount_x", "mount_y", "mount_z", "mirror_collim_x", "mirror_collim_z", "ac_zero_az",
 )  # fmt: skip
 TPOINT = ("IA", "IE", "CA", "NPAE", "AN", "AW", "TF", "TX", "ACEC", "ACES", "ECEC", "ECES")
+
+
+STAR_AZ = np.linspace(0.1, 6.2, 40)
+STAR_EL = np.radians(np.linspace(20.0, 80.0, 40))
 
 
 def _correlation(n: int) -> np.ndarray:
@@ -66,6 +72,13 @@ CASES = {
     "envelope, small": lambda p: figures.plot_envelope_maps(
         _envelope(1e-3), p, measured=(OMEGA, ALPHA)),
     "envelope, large": lambda p: figures.plot_envelope_maps(_envelope(4321.0), p),
+    "run residuals, large": lambda p: plot_pointing.plot_residuals_vs_axes(
+        STAR_AZ, STAR_EL, -12345.6 * np.sin(STAR_AZ), 9876.5 * STAR_EL, p),
+    "run residuals, equatorial, small": lambda p: plot_pointing.plot_residuals_vs_axes(
+        STAR_AZ - np.pi, STAR_EL, 1e-4 * np.sin(STAR_AZ), -1e-4 * STAR_EL, p,
+        labels=("hour angle", "declination")),
+    "run histogram, large": lambda p: plot_pointing.plot_residual_histogram(
+        -12345.6 * np.sin(STAR_AZ), 9876.5 * STAR_EL, p),
 }  # fmt: skip
 
 
@@ -87,7 +100,7 @@ def _texts(fig):
     texts = [("figure", t) for t in fig.texts]
     for k, ax in enumerate(fig.axes):
         texts += [(k, ax.title), (k, ax.xaxis.label), (k, ax.yaxis.label)]
-        for axis in (ax.xaxis, ax.yaxis):
+        for axis in (ax.xaxis, ax.yaxis) if ax.axison else ():  # an axis off draws no ticks
             low, high = sorted(axis.get_view_interval())
             slack = 1e-9 * max(high - low, 1.0)
             on = [t for t in axis.get_major_ticks() if low - slack <= t.get_loc() <= high + slack]

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DPI", "pyplot", "new_figure", "save_png", "command_label", "warm_up"]
+__all__ = ["DPI", "pyplot", "new_figure", "fixed_layout_fits", "save_png", "command_label",
+           "warm_up"]  # fmt: skip
 
 #: the resolution of every PNG of the reports, dots per inch
 DPI = 130
@@ -54,8 +55,8 @@ def new_figure(width_in: float, height_in: float, *, margins_in=None, spacing=(0
     ``(wspace, hspace)`` (fractions of a subplot's width and height): a fixed layout, no
     layout engine."""
     if margins_in is None:
-        fig = pyplot().figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
-        fig.get_layout_engine().set(w_pad=_PAD_IN, h_pad=_PAD_IN)
+        fig = pyplot().figure(figsize=(width_in, height_in), dpi=DPI)
+        _constrained(fig)
         return fig
     fig = pyplot().figure(figsize=(width_in, height_in), dpi=DPI)
     left, right, bottom, top = margins_in
@@ -63,6 +64,32 @@ def new_figure(width_in: float, height_in: float, *, margins_in=None, spacing=(0
                         bottom=bottom / height_in, top=1.0 - top / height_in,
                         wspace=spacing[0], hspace=spacing[1])  # fmt: skip
     return fig
+
+
+def _constrained(fig) -> None:
+    fig.set_layout_engine("constrained")
+    fig.get_layout_engine().set(w_pad=_PAD_IN, h_pad=_PAD_IN)
+
+
+#: the widest tick label (characters) a fixed layout's margins hold
+FIXED_TICK_CHARS = 4
+
+
+def fixed_layout_fits(fig, max_chars: int = FIXED_TICK_CHARS) -> None:
+    """Keep a fixed layout (:func:`new_figure`'s ``margins_in``) when every drawn axis's tick
+    labels have at most ``max_chars`` characters and no offset text, the labels its margins
+    were sized for; lay the figure out by constrained layout otherwise (residuals of
+    thousands of arcsec, or of 1e-4). The tick labels are formatted, not drawn: cheap."""
+    for ax in fig.axes:
+        if not ax.axison:
+            continue
+        for axis in (ax.xaxis, ax.yaxis):
+            formatter = axis.get_major_formatter()
+            labels = formatter.format_ticks(axis.get_majorticklocs())
+            offset = getattr(formatter, "get_offset", lambda: "")()
+            if offset or max(map(len, labels), default=0) > max_chars:
+                _constrained(fig)
+                return
 
 
 def save_png(fig, path, metadata: dict[str, str] | None = None) -> Path:

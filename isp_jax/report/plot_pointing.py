@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from isp_jax.report.plot_common import new_figure, save_png
+from isp_jax.report.plot_common import fixed_layout_fits, new_figure, save_png
 
 __all__ = ["plot_sky_residuals", "plot_residuals_vs_axes", "plot_residual_histogram",
            "plot_night_terms"]  # fmt: skip
@@ -133,6 +133,7 @@ def plot_residuals_vs_axes(x_rad, y_rad, r_x, r_y, path, *, masked=None,
             ax.plot(coord[skip], np.asarray(res)[skip], "x", color="0.6", ms=4)
             ax.set_xlabel(f"{label} ({unit})")
             ax.set_ylabel(f"{name} (arcsec)")
+    fixed_layout_fits(fig)
     return save_png(fig, path)
 
 
@@ -148,6 +149,7 @@ def plot_residual_histogram(r_x, r_y, path, *, masked=None) -> Path:
     ax.set_xlabel("residual (arcsec)")
     ax.set_ylabel("stars")
     ax.legend(fontsize=8)
+    fixed_layout_fits(fig)
     return save_png(fig, path)
 
 
