@@ -218,6 +218,13 @@ def refresh_markdown(block: dict) -> list[str]:
            "the model's other terms held at its values")  # fmt: skip
     lines = ["## Refresh of a carried model", "",
              f"Refitted: {', '.join(block['refit'])}; {how}.", ""]  # fmt: skip
+    carried = block.get("carried_harmonics")
+    if carried:  # a sky model's harmonics: held as they are, their uncertainty not carried
+        lines[-1:-1] = [f"Carried: {carried['n']} harmonics of a sky model, held at the model's"
+                        f" values (RMS {carried['rms_arcsec']:.3g} arcsec; shrunk posterior"
+                        " means, their uncertainty not carried). A night's harmonics may not"
+                        " persist to the next: compare this refresh with the standard terms'"
+                        " (`isp-jax fit --from` a model of the standard terms).", ""]  # fmt: skip
     lines += [f"- {line}" for line in [*block["reasons"], *block["notes"]]]
     return [*lines, ""]
 
@@ -241,10 +248,11 @@ def method_markdown(record: dict) -> str:
                      f" {record['structure_test']['p_value']:.3f}; no evidence of them, so the"
                      " sky model's weight is 0 and the model is the standard terms.")  # fmt: skip
     elif record.get("smooth_weight") is not None:
-        lines.append(f"The standard terms and the sky model averaged by their Akaike weights: the"
-                     f" sky model's {record['smooth_weight']:.3f} (its harmonics scaled by it);"
-                     f" REML's test of harmonics beyond the standard terms: p ="
-                     f" {record['structure_test']['p_value']:.3f}.")  # fmt: skip
+        lines.append(f"REML's test of harmonics beyond the standard terms: p ="
+                     f" {record['structure_test']['p_value']:.3f}; the sky model's weight"
+                     f" {record['smooth_weight']:.3f} (0 at p >= 0.10, 1 at p <= 0.05;"
+                     " between, its harmonics scaled by it and the standard terms fitted"
+                     " given them).")  # fmt: skip
     if record.get("nested_loo_rms_arcsec") is not None:
         lines += ["", "| out of sample (arcsec RMS) | this method | standard terms |",
                   "|---|---:|---:|",
