@@ -157,3 +157,29 @@ def test_refit_harmonics_needs_from_and_a_known_choice(capsys):
     code, err, _ = run_cli(["fit", data, "--refit-harmonics", "hold", "--out", "/nonexistent/x"],
                            capsys)  # fmt: skip
     refused_in_one_line(code, err, "--refit-harmonics", "--from")
+
+
+def test_the_refresh_check_counts_rho_as_a_refitted_degree():
+    """rho fitted on the night's stars uses one of their degrees of freedom: the refresh
+    scatter check's chi2 test has dof = residuals - (IA, IE, rho) (scipy's F test here)."""
+    from types import SimpleNamespace
+
+    from scipy import stats
+
+    from isp_jax.fitting.verdict import refresh_check
+
+    _, _, problem = _halved_refresh(5)
+    block = dict(problem.info.refresh)
+    assert block["carried_harmonics"]["persistence"]["rho_data"] is not None
+    block["model_noise"] = {"sigma_arcsec": 1.0, "dof": 30, "statistic": "sky RMS"}
+    stars = (np.asarray(problem.channels) != "prior") & (np.asarray(problem.mask) > 0)
+    n = int(stars.sum())
+    r = np.where(stars, np.random.default_rng(0).normal(0.0, 1.0, stars.size), 0.0)
+    result = SimpleNamespace(
+        problem=SimpleNamespace(info=SimpleNamespace(refresh=block), channels=problem.channels,
+                                mask=problem.mask),  # fmt: skip
+        residuals=r, converged=True)  # fmt: skip
+    _, notes = refresh_check(result)
+    dof = n - 3
+    p = stats.f.sf(np.sum(r[stars] ** 2) / dof, dof, 30)
+    assert f"on {dof} dof, F({dof}, 30), p = {p:.2g}" in notes[-1]

@@ -473,10 +473,11 @@ REFRESH_ALPHA, SMALL_DOF = 0.01, 5
 def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     """A refresh (``fit --from MODEL``): its stars' scatter against the carried model's
     noise ``s`` (``problem.info.refresh``). With ``n`` star residuals and ``k`` refitted
-    terms, ``dof = n - k`` and ``chi2 = RSS / s^2``: against ``chi2(dof)`` when the noise was
-    given, ``F(dof, nu)`` of ``chi2 / dof`` when it was estimated with ``nu`` degrees of
-    freedom, at :data:`REFRESH_ALPHA` (one-sided; the held terms' own uncertainty is left
-    out, which errs toward not trusted). Returns (reasons, notes): the failed check, and the
+    terms (a carried sky model's harmonic scale ``rho`` counted when the night's stars
+    determined it), ``dof = n - k`` and ``chi2 = RSS / s^2``: against ``chi2(dof)`` when
+    the noise was given, ``F(dof, nu)`` of ``chi2 / dof`` when it was estimated with ``nu``
+    degrees of freedom, at :data:`REFRESH_ALPHA` (one-sided; the held terms' own uncertainty
+    is left out, which errs toward not trusted). Returns (reasons, notes): the failed check, and the
     check's numbers, a small dof and the sky coverage warning."""
     info = result.problem.info.refresh
     if not info:
@@ -486,14 +487,18 @@ def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     notes = [info["coverage"]["warning"]] if (info.get("coverage") or {}).get("warning") else []
     problem = result.problem
     stars = (np.asarray(problem.channels) != "prior") & (np.asarray(problem.mask) > 0)
-    n, k = int(stars.sum()), len(info.get("refit", ()))
+    refit = list(info.get("refit", ()))
+    # a carried sky model's harmonics rescaled on the night (rho) used a degree of the stars
+    if ((info.get("carried_harmonics") or {}).get("persistence") or {}).get("rho_data") is not None:
+        refit.append("the harmonics' scale rho")
+    n, k = int(stars.sum()), len(refit)
     dof = n - k
     noise = info.get("model_noise")
     if not result.converged:
         return [], tuple(notes)
     if dof <= 0:
-        refit = ", ".join(info.get("refit", ()))
-        return [f"exactly determined: the {k} refitted terms ({refit}) from the {n} residuals "
+        names = ", ".join(refit)
+        return [f"exactly determined: the {k} refitted terms ({names}) from the {n} residuals "
                 f"of {n // 2} star(s), 0 degrees of freedom: the stars are fitted exactly and "
                 "nothing is left to check the refresh against the model's noise; observe more "
                 "stars"], tuple(notes)  # fmt: skip
