@@ -45,8 +45,16 @@ the largest disagreement between the two answers, in the unit the row states):
 - ``pointing_cli_warm``: the whole process ``isp-jax fit RUN.dat --out D`` (report and
   figures, a filled compile cache) against the whole process of the katpoint script
   (reads the run, fits, writes the model), each the median of ``cli_runs`` processes
-  taking turns. agree: |Δ sky RMS| arcsec. Both pointing rows need katpoint (``pip install
+  taking turns; the details add each process's CPU seconds, its waited-for children (the
+  figure workers) included (``cpu_s``, ``peer_cpu_s``, ``cpu_ratio``: what a loaded machine
+  distorts least). agree: |Δ sky RMS| arcsec. Both pointing rows need katpoint (``pip install
   .[peers]``) and are skipped with a message without it.
+- ``pointing_terms_auto``: the whole process ``isp-jax fit RUN.dat --terms auto --out D``
+  (the sky model's choice and its nested leave-one-out and leave-block-out scores, report
+  and figures, a filled compile cache) against the plain ``isp-jax fit RUN.dat`` process
+  (the peer: how many plain fits one ``--terms auto`` costs), each the median of
+  ``cli_runs // 2`` (at least 1) processes. agree: |Δ nested LOO| arcsec against the
+  ``auto`` figure of ``experiments/results/sky_model_table.json`` for the run (same result).
 - ``cli_cold`` / ``cli_warm``: whole ``isp-jax fit`` processes on the example (fit, report,
   figures), each the median of ``cli_runs`` processes, with an empty persistent
   compilation cache (``ISP_JAX_CACHE_DIR``, a fresh one each) and with a filled one,
@@ -95,6 +103,7 @@ ROWS = (
     "design_21",
     "pointing_fit_repeat",
     "pointing_cli_warm",
+    "pointing_terms_auto",
 )
 # batch: row name -> number of fits; lm: also time the LM batch (N <= 1000)
 FULL = {"batch": {"1000": 1000, "10000": 10000}, "peer_fits": 200, "lm": True,
@@ -651,24 +660,35 @@ def _katpoint_span_rms() -> float:
     return isp_jax.calibrate(str(POINTING_RUN), terms=KATPOINT_SPAN).fit_json["sky_rms_arcsec"]
 
 
-def _pointing_cli(out_dir: Path, cache_dir: Path) -> float:
+def _process(command, **options) -> tuple[float, float]:
+    """``(wall, cpu)`` seconds of one process: its CPU time with every descendant it waited
+    for (the figure workers), which a loaded machine leaves closer to the truth than wall."""
+    import resource
+
+    def children() -> float:
+        use = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return use.ru_utime + use.ru_stime
+
+    t0, c0 = time.perf_counter(), children()
+    subprocess.run(command, capture_output=True, **options)
+    return time.perf_counter() - t0, children() - c0
+
+
+def _pointing_cli(out_dir: Path, cache_dir: Path, *extra: str) -> tuple[float, float]:
     env = os.environ | {"ISP_JAX_CACHE_DIR": str(cache_dir)}
-    t0 = time.perf_counter()
     command = [sys.executable, "-m", "isp_jax", "fit", str(POINTING_RUN), "--out", str(out_dir),
-               "--quiet"]  # fmt: skip
-    subprocess.run(command, env=env, capture_output=True, check=False)
-    return time.perf_counter() - t0
+               "--quiet", *extra]  # fmt: skip
+    return _process(command, env=env, check=False)
 
 
-def _katpoint_cli(out_dir: Path) -> float:
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-W", "ignore", str(HERE / "katpoint_fit_script.py"),
-                    str(POINTING_RUN), str(out_dir)], capture_output=True, check=True)  # fmt: skip
-    return time.perf_counter() - t0
+def _katpoint_cli(out_dir: Path) -> tuple[float, float]:
+    return _process([sys.executable, "-W", "ignore", str(HERE / "katpoint_fit_script.py"),
+                     str(POINTING_RUN), str(out_dir)], check=True)  # fmt: skip
 
 
 def bench_pointing_cli(runs: int) -> dict:
-    """``pointing_cli_warm`` (module docstring): the cache filled by a first run."""
+    """``pointing_cli_warm`` (module docstring): the cache filled by a first run; the details
+    add both processes' CPU seconds (``cpu_s``, ``peer_cpu_s``) and their ratio."""
     ours, peer = [], []
     with tempfile.TemporaryDirectory(prefix="isp_jax_bench_") as tmp:
         tmp = Path(tmp)
@@ -677,10 +697,33 @@ def bench_pointing_cli(runs: int) -> dict:
             ours.append(_pointing_cli(tmp / f"ours{i}", tmp / "cache"))
             peer.append(_katpoint_cli(tmp / f"peer{i}"))
         kat = json.loads((tmp / "peer0" / "model.json").read_text(encoding="utf-8"))
-    return {"pointing_cli_warm": row(float(np.median(ours)), float(np.median(peer)),
+    (wall, cpu), (peer_wall, peer_cpu) = (np.asarray(t).T for t in (ours, peer))
+    cpu_s, peer_cpu_s = float(np.median(cpu)), float(np.median(peer_cpu))
+    return {"pointing_cli_warm": row(float(np.median(wall)), float(np.median(peer_wall)),
                                      abs(_katpoint_span_rms() - kat["sky_rms_arcsec"]),
-                                     agree_unit=AGREE_POINTING, runs=runs, all_s=ours,
-                                     peer_all_s=peer)}  # fmt: skip
+                                     agree_unit=AGREE_POINTING, runs=runs,
+                                     all_s=wall.tolist(), peer_all_s=peer_wall.tolist(),
+                                     cpu_s=cpu_s, peer_cpu_s=peer_cpu_s,
+                                     cpu_ratio=cpu_s / peer_cpu_s)}  # fmt: skip
+
+
+def bench_terms_auto(runs: int) -> dict:
+    """``pointing_terms_auto`` (module docstring)."""
+    table = json.loads((HERE / "results" / "sky_model_table.json").read_text(encoding="utf-8"))
+    want = {r["run"]: r for r in table["runs"]}[POINTING_RUN.stem]["methods"]["auto"]
+    ours, plain = [], []
+    with tempfile.TemporaryDirectory(prefix="isp_jax_bench_") as tmp:
+        tmp = Path(tmp)
+        _pointing_cli(tmp / "fill", tmp / "cache", "--terms", "auto")
+        for i in range(runs):
+            ours.append(_pointing_cli(tmp / f"auto{i}", tmp / "cache", "--terms", "auto")[0])
+            plain.append(_pointing_cli(tmp / f"plain{i}", tmp / "cache")[0])
+        fit = json.loads((tmp / "auto0" / "fit.json").read_text(encoding="utf-8"))
+    nested = fit["sky_model"]["nested_loo_rms_arcsec"]
+    return {"pointing_terms_auto": row(float(np.median(ours)), float(np.median(plain)),
+                                       abs(nested - want["nested_loo_rms_arcsec"]),
+                                       agree_unit="|d nested LOO| arcsec (sky_model_table)",
+                                       runs=runs, all_s=ours, peer_all_s=plain)}  # fmt: skip
 
 
 # ------------------------------------------------------------------ table and main
@@ -728,6 +771,8 @@ def run_rows(selected, sizes: dict) -> dict:
         results |= bench_cli(sizes["cli_runs"])
     if "design_21" in selected:
         results |= bench_design()
+    if "pointing_terms_auto" in selected:
+        results |= bench_terms_auto(max(1, sizes["cli_runs"] // 2))
     pointing = {"pointing_fit_repeat", "pointing_cli_warm"} & set(selected)
     if pointing and not has_katpoint():
         print(f"skipped {', '.join(sorted(pointing))}: katpoint, their peer, is not installed"

@@ -1,17 +1,17 @@
 """The out-of-sample table of the pointing-model methods on every real run in tests/data.
 
 For each run and method of :mod:`isp_jax.selection.choice` (standard terms, the stepwise
-LOO selection, the staged FDR selection, the regularised sky model, and ``auto``, the
-choice among them by inner cross-validation), the nested leave-one-out RMS (the whole
-procedure redone without each star, which it then predicts) and the leave-block-out RMS
-(10 blocks in observation order), arcsec on the sky. Then, across nights: each method's
-model of one night carried to the next night of the same telescope, its IA and IE
-refreshed there (scored by their exact leave-one-out: the carried terms were chosen
-without the new night), and refreshed under the carried posterior as ``fit --from`` does
-by default, beside TPOINT's own ``.mod`` of that night where tests/data has one; and each
-AuxTel night fitted with the terms the selections chose on the other AuxTel nights (exact
-LOO). ``--methods`` recomputes some methods only, the others' figures kept from the
-partial results (or the results file).
+LOO selection, the staged FDR selection, the regularised sky model, and ``auto``, the sky
+model where REML's test finds harmonics, else the standard terms), the nested
+leave-one-out RMS (the whole procedure redone without each star, which it then predicts)
+and the leave-block-out RMS (10 blocks in observation order), arcsec on the sky. Then,
+across nights: each method's model of one night carried to the next night of the same
+telescope, its IA and IE refreshed there (scored by their exact leave-one-out: the
+carried terms were chosen without the new night), and refreshed under the carried
+posterior as ``fit --from`` does by default, beside TPOINT's own ``.mod`` of that night
+where tests/data has one; and each AuxTel night fitted with the terms the selections
+chose on the other AuxTel nights (exact LOO). ``--methods`` recomputes some methods only,
+the others' figures kept from the partial results (or the results file).
 
 Usage::
 
@@ -72,10 +72,10 @@ def _smooth_fits_kept():
 
     original, kept = choice.METHODS["smooth"], {}
 
-    def fit(data, train):
+    def fit(data, train, **given):
         key = (id(data), np.asarray(train, int).tobytes())
         if key not in kept:
-            kept[key] = original(data, train)
+            kept[key] = original(data, train, **given)
         return kept[key]
 
     choice.METHODS["smooth"] = fit

@@ -12,6 +12,8 @@ ROOT = Path(__file__).resolve().parent.parent
 TABLE = ROOT / "experiments" / "results" / "sky_model_table.json"
 GUIDE = ROOT / "docs" / "guides" / "pointing-tpoint.md"
 METHODS = ("standard", "stepwise", "fdr", "smooth", "auto")
+EXTRA_TABLES = [ROOT / "experiments" / "results" / f"sky_model_{name}.json"
+                for name in ("weight_rule", "carry_table")]  # fmt: skip
 
 
 def _numbers(obj):
@@ -32,8 +34,9 @@ def _section() -> str:
 
 
 def test_every_figure_of_the_guide_section_is_in_the_table():
-    table = json.loads(TABLE.read_text())
-    known = {f"{x:.2f}" for x in _numbers(table)}
+    # the table, and the weight rules' and the carried models' tables beside it
+    found = [json.loads(p.read_text()) for p in (TABLE, *EXTRA_TABLES)]
+    known = {f"{x:.2f}" for x in _numbers(found)}
     prose = _section().split("```", 2)[-1]  # after the code block that prints the table
     figures = re.findall(r"(\d+\.\d\d)″", prose)
     assert len(figures) >= 8
@@ -101,3 +104,27 @@ def test_the_prior_refresh_loo_matches_brute_force_refits_without_each_star():
         errors.append(left @ left)
     got = script._prior_refreshed_loo(model["terms"], model["covariance"], model["sigma"], night)
     np.testing.assert_allclose(got, np.sqrt(np.mean(errors)), rtol=1e-9)
+
+
+def test_the_carry_tables_refolded_refreshes_match_the_tables_exact_ones():
+    # the carry table refits every fold (rho in it); its harmonics-held folds must give the
+    # sky-model table's exact LOO of the same refreshes, held and under the prior
+    carry = json.loads(EXTRA_TABLES[1].read_text())
+    table = {(r["from"], r["to"]): r for r in json.loads(TABLE.read_text())["next_night"]}
+    checked = 0
+    for row in carry:
+        exact = table[row["from"], row["to"]]
+        for method in ("smooth", "auto"):
+            cell = row[method]
+            np.testing.assert_allclose(cell["held_loo_rms_arcsec"],
+                                       exact["carried_refreshed_loo_rms_arcsec"][method],
+                                       rtol=1e-9)  # fmt: skip
+            if "default_held_loo_rms_arcsec" in cell:
+                prior = exact["carried_prior_refreshed_loo_rms_arcsec"]
+                np.testing.assert_allclose(
+                    cell["default_held_loo_rms_arcsec"],
+                    prior[f"{method}_given_harmonics"],
+                    rtol=1e-9,
+                )
+                checked += 1
+    assert checked >= 10

@@ -83,8 +83,9 @@ def _add_model_options(parser) -> None:
         "tuned by REML (coefficients shrunk); 'fdr': staged forward selection (harmonic "
         "orders opened 1, 2, ...) stopped at a false-discovery rate of 0.1; 'stepwise': "
         "stepwise selection by leave-one-star-out RMS (one standard error per addition, a "
-        "harmonic the Bonferroni quantile); 'auto': the standard terms and smooth averaged by "
-        "their Akaike weights (REML's likelihood ratio). Each method is "
+        "harmonic the Bonferroni quantile); 'auto': smooth where REML's test finds harmonics "
+        "beyond the standard terms (p <= 0.05), the standard terms where it does not "
+        "(p >= 0.10), ramped between. Each method is "
         "scored out of sample (nested LOO and leave-block-out) beside the standard terms; "
         "'METHOD:IA,IE,...' forces a base set of the selections",
     )  # fmt: skip
@@ -134,6 +135,13 @@ def _add_model_options(parser) -> None:
         "Gaussian prior (shrinkage toward the carried model), 'none' holds the terms not "
         "refitted at the model's values; default 'auto': 'model' when the model carries a "
         "covariance, else 'none'",
+    )  # fmt: skip
+    parser.add_argument(
+        "--refit-harmonics", choices=("scale", "hold"), default=None,
+        help="with --from a sky model (--terms auto/smooth): 'scale' (default) refits the "
+        "carried harmonics' persistence, one scale rho beside the --refit terms (prior "
+        "N(1, 1): rho stays 1 where the stars cannot tell), and carries them scaled by it; "
+        "'hold' keeps them at the model's values",
     )  # fmt: skip
 
 
@@ -217,6 +225,7 @@ def calibrate_options(args) -> dict:
         "refit": args.refit,
         "prior_from_model": args.prior_from_model,
         "refit_prior": args.refit_prior,
+        "refit_harmonics": args.refit_harmonics,
     }
 
 
@@ -225,6 +234,7 @@ def _refuse_one_night_options(args) -> None:
     given = [opt for opt, value in (
         ("--from", args.from_model), ("--refit", args.refit),
         ("--prior-from-model", args.prior_from_model), ("--refit-prior", args.refit_prior),
+        ("--refit-harmonics", args.refit_harmonics),
         ("--fix", args.fix), ("--free", args.free), ("--reject", args.reject),
         ("--mask", args.mask), ("--robust", args.robust), ("--truth", args.truth),
     ) if value]  # fmt: skip

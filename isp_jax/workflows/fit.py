@@ -24,7 +24,8 @@ report renderers (:func:`isp_jax.report.fit_report.render_fit_folder`).
 :func:`calibrate` is ``run`` then ``write`` (``isp_jax.calibrate``).
 
 JAX's persistent compilation cache is turned on first (``compile_cache=True``; the folder
-``$ISP_JAX_CACHE_DIR``, ``off`` disables it), as the command line does.
+``$ISP_JAX_CACHE_DIR``, ``off`` disables it), as the command line does; when JAX is not
+imported yet, at its import (a linear TPOINT fit is numpy throughout and never imports it).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from __future__ import annotations
 import copy
 import functools
 import os
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -218,6 +220,7 @@ def run(
     refit: str | Sequence[str] | None = None,
     prior_from_model: bool = False,
     refit_prior: str | None = None,
+    refit_harmonics: str | None = None,
     compile_cache: bool = True,
 ) -> CalibrationResult:
     """Fit an error model to a measured grid or a pointing run, as ``isp-jax fit`` does; nothing
@@ -235,8 +238,8 @@ def run(
         terms: TPOINT terms of a pointing run (``"IA,IE,..."`` or a list; ``=NAME`` holds
             one at 0), or a method (:mod:`isp_jax.selection.model_plan`): ``"smooth"``
             (the regularised sky model), ``"fdr"`` (staged FDR selection), ``"stepwise"``
-            (stepwise selection by ``score``), ``"auto"`` (the standard terms and the sky
-            model averaged by their Akaike weights), each optionally ``":IA,IE"`` (the
+            (stepwise selection by ``score``), ``"auto"`` (the sky model where REML's test
+            finds harmonics, else the standard terms), each optionally ``":IA,IE"`` (the
             selections' base), over the standard terms and harmonics up to
             ``harmonic_order``.
         reject: pointing runs: mask the stars beyond ``reject`` popn SDs and refit.
@@ -254,7 +257,10 @@ def run(
             Gaussian prior (:func:`isp_jax.pointing.refresh.refresh_from_model`), the
             default when the model carries a covariance; ``refit_prior``: ``"model"`` (the
             prior; ``prior_from_model=True`` says the same), ``"none"`` (hold), or None
-            (``"auto"``: the default); ``fixed`` holds further terms.
+            (``"auto"``: the default); ``fixed`` holds further terms. ``refit_harmonics``:
+            a carried sky model's harmonics, ``"scale"`` (default: their scale ``rho``
+            refitted with the refreshed terms, :mod:`isp_jax.selection.persistence`) or
+            ``"hold"`` (at the model's values).
         compile_cache: turn on JAX's persistent compilation cache first.
 
     Raises:
@@ -263,7 +269,7 @@ def run(
     check_numbers(max_steps=max_steps, require_arcsec=require_arcsec,
                   harmonic_order=harmonic_order, sigma_arcsec=sigma_arcsec, mask=mask,
                   source=source, reject=reject)  # fmt: skip
-    if compile_cache:
+    if compile_cache and "jax" in sys.modules:  # else turned on by JAX's import (isp_jax)
         enable_default_cache()
     embedded = source is None
     source = load_source(source, format, setup)
@@ -277,7 +283,7 @@ def run(
                               None if plan is None else plan.terms)  # fmt: skip
     prior = refit_prior_of(refit_prior, prior_from_model)
     refresh = refresh_of(source, kind, model, from_model, refit, prior, terms, free,
-                         fixed, sigma_arcsec)  # fmt: skip
+                         fixed, sigma_arcsec, refit_harmonics)  # fmt: skip
     fit_options = {"solver": solver, "robust": robust, "require_arcsec": require_arcsec}
     if max_steps is not None:
         fit_options["max_steps"] = max_steps
