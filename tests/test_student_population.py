@@ -4,6 +4,7 @@
 own spreads, and an unseen night's terms are Student-t."""
 
 import dataclasses
+import json
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -155,7 +156,8 @@ def test_a_night_that_jumps_as_a_whole_gets_the_smallest_scale():
     """Six nights from a normal population, one of them (the third) with all its terms 6
     spreads off: sampled with the Student-t population, that night's scale ``w`` is
     the smallest of all (its terms' spread ``tau / sqrt(w)`` the widest), the others'
-    stay at the prior's bulk, and the chain converges."""
+    stay at the prior's bulk, and the chain converges; ``posterior.json`` says the
+    population and each night's ``w``."""
     base = load_input(DATA / "auxtel_20220406.dat", None, setup="altaz")
     rng = np.random.default_rng(24)
     thetas = [MU + TAU * rng.normal(size=5) for _ in range(6)]
@@ -166,3 +168,6 @@ def test_a_night_that_jumps_as_a_whole_gets_the_smallest_scale():
     w = np.median(post.parts()["w"], axis=0)
     assert np.argmin(w) == 2 and w[2] < 0.3
     assert np.all(np.delete(w, 2) > 0.3)
+    out = json.loads(json.dumps(H.posterior_json(post, [f"n{k}" for k in range(6)])))
+    assert out["priors"]["population"].startswith("student-t")
+    assert out["nights"][2]["scale_w"]["median"] == pytest.approx(w[2])

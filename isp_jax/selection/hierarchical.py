@@ -774,6 +774,9 @@ def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
                "noise_arcsec": _summary(part["s"][:, n]),
                "terms": {t: _summary(night_draws[:, n, j]) for j, t in enumerate(post.terms)}}
               for n, src in enumerate(sources)]  # fmt: skip
+    if post.population == "student":  # each night's scale w: a night that jumped has w << 1
+        for n, night in enumerate(nights):
+            night["scale_w"] = _summary(part["w"][:, n]) | {"unit": "1"}
     noise = {
         "model": post.noise,
         "new_night_arcsec": _summary(post.new_night_noise()),
