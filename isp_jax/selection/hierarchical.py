@@ -24,12 +24,38 @@ form, for all nights at once (padded to the largest star count with a mask).
 **Priors** (weakly informative, fixed before looking at any held-out score): ``mu_j ~
 N(0, 3600^2)`` arcsec; ``tau_j ~ half-Cauchy(0, c_j)``, ``c_j = 60"`` for the index terms
 refreshed each night (``per_night``, default IA, IE), whose zero points move between
-nights by tens of arcseconds, and ``c_j = 10"`` for the physical terms; ``s`` (shared) or
+nights by tens of arcseconds, and ``c_j = 10"`` for the physical terms
+(``spread_prior="fixed"``, the default). With few nights these scales are what the
+spreads' posterior tails answer to (N nights' likelihood falls only as ``tau^-(N-1)`` for a
+large spread): on simulated nights at an MMT-like population (spreads 1-11") they make the
+held-out 68 % (95 %) bands hold 83 % (99.6 %) of the residuals, where ``spread_prior=
+"nights"`` (:func:`nights_spread_scales`: ``c_j`` the spread of the nights' own fits) holds
+the nominal rates (67 %, 95 %; at the AuxTel's population both hold 72-73 % and 97 %,
+``experiments/forecast_simulation.py``). On the real MMT nights the
+scaled prior's bands hold too little (44 % and 82 %: the real nights' later stars sit
+further from their refreshed prediction than draws of the model do), so the fixed scales
+stay the default; ``"nights"`` is the model's own calibration. ``s`` (shared) or
 ``lambda`` flat in ``log s`` (log-uniform); ``omega ~ half-normal(0, 1)`` (a factor ``e``
 between nights' noise). ``lambda`` is integrated out of the sampled density analytically
 (its flat prior leaves ``omega^-(N-1) exp(-sum_n (log s_n - mean)^2 / 2 omega^2)``: no
 funnel between ``lambda`` and ``omega``) and drawn back per draw from its conditional
 ``N(mean_n log s_n, omega^2 / N)``.
+
+**A heavier-tailed population** (``population="student"``, an option, not the default):
+night n's terms ``mu + tau z_n / sqrt(w_n)``, one scale ``w_n ~ Gamma(nu/2, nu/2)`` per
+night (``nu`` = :data:`STUDENT_DF`: a Student-t population whose nights jump as a whole).
+Given the ``w_n`` each night is Gaussian with spreads ``tau / sqrt(w_n)``, so the marginal
+above holds per night and the ``log w_n`` are sampled with the spreads (one more parameter
+per night); the refreshed night's ``w`` is learned from its refresh stars, an unseen
+night's drawn from its prior. Measured with the refresh's K = 5 (``experiments/
+forecast_coverage.py --population student``, ``forecast_simulation.py --population
+student``): on nights simulated from it the nights-scaled spread prior holds the nominal
+rates (MMT 70 % and 94 %, AuxTel 72 % and 97 %, 16 held-out nights each) and the fixed
+scales over-cover (MMT 81 % and 99 %); on the real nights it changes little (MMT 64 % and
+100 % with the fixed scales, against 62 % and 99 %; 44 % and 86 % with the scaled ones,
+against 44 % and 82 %; AuxTel 71 % and 95 %, 72 % and 96 %): no training night stands out
+as a jump (their ``w`` 0.4-1.7) and five refresh stars move the held-out night's ``w``
+little from its prior.
 
 **Sampling.** Given the spreads and the noise, ``mu`` is Gaussian too, and integrating it
 out as well (:func:`isp_jax.selection.night_marginal.collapsed_log_marginal`) leaves a
@@ -124,6 +150,14 @@ DEFAULT_NOISE = "shared"
 PROPOSAL_SCALE, PROPOSAL_DF = 1.2, 4.0
 #: the start-of-night offsets' names: this prefix and the index term's
 START_PREFIX = "start_"
+#: the spreads' prior scales: from the nights' own fits, or the fixed arcsecond scales
+SPREAD_PRIORS = ("nights", "fixed")
+DEFAULT_SPREAD_PRIOR = "fixed"
+#: the night-to-night population of the terms: normal, or a Student-t scale mixture (one
+#: scale ``w_n ~ Gamma(nu/2, nu/2)`` per night, :data:`STUDENT_DF` degrees of freedom)
+POPULATIONS = ("normal", "student")
+DEFAULT_POPULATION = "normal"
+STUDENT_DF = 4.0
 
 
 # ---------------------------------------------------------------- the posterior
@@ -135,13 +169,32 @@ class _Layout:
     terms: tuple[str, ...]
     n_nights: int
     noise: str
+    population: str = DEFAULT_POPULATION
+    df: float = STUDENT_DF
 
     @property
     def names(self) -> tuple[str, ...]:
         out = [f"log_tau_{t}" for t in self.terms]
         if self.noise == "shared":
-            return (*out, "log_s")
-        return (*out, *(f"log_s_{n + 1}" for n in range(self.n_nights)), "log_omega")
+            out.append("log_s")
+        else:
+            out += [*(f"log_s_{n + 1}" for n in range(self.n_nights)), "log_omega"]
+        if self.population == "student":
+            out += [f"log_w_{n + 1}" for n in range(self.n_nights)]
+        return tuple(out)
+
+    def weights(self, x, xp=jnp):
+        """The nights' scales ``w (..., N)`` of a sampled vector (all one when normal)."""
+        if self.population == "student":
+            return xp.exp(x[..., x.shape[-1] - self.n_nights :])
+        return xp.ones((*x.shape[:-1], self.n_nights))
+
+    def spreads(self, x, tau, xp=jnp):
+        """The spreads the nights' terms are drawn with: ``tau`` itself when normal, one
+        ``tau / sqrt(w_n)`` per night ``(..., N, p)`` when Student-t."""
+        if self.population == "student":
+            return tau[..., None, :] / xp.sqrt(self.weights(x, xp))[..., :, None]
+        return tau
 
     def split(self, x, xp=jnp):
         """``tau (p,), s (N,), omega`` of a sampled vector (``omega`` 0 if shared); ``x``
@@ -167,6 +220,10 @@ def _log_prior(layout: _Layout, x, scales):
         spread = jnp.sum((log_s - jnp.mean(log_s)) ** 2)
         lp += -(n - 1) * log_omega - 0.5 * spread / omega**2
         lp += log_omega - 0.5 * (omega / OMEGA_SCALE) ** 2  # half-normal, in log omega
+    if layout.population == "student":
+        # w_n ~ Gamma(nu/2, nu/2), in log w_n (Jacobian w_n)
+        log_w = x[x.shape[-1] - n :]
+        lp += jnp.sum(0.5 * layout.df * (log_w - jnp.exp(log_w)))
     return lp
 
 
@@ -191,7 +248,8 @@ def _log_density(layout: _Layout):
         inside = jnp.all((x >= lo) & (x <= hi))
         xs = jnp.where(inside, x, 0.5 * (lo + hi))
         tau, s, _ = layout.split(xs)
-        lp = collapsed_log_marginal(tau, s, stats) + _log_prior(layout, xs, scales)
+        lp = collapsed_log_marginal(layout.spreads(xs, tau), s, stats)
+        lp += _log_prior(layout, xs, scales)
         return jnp.where(inside & jnp.isfinite(lp), lp, -jnp.inf)
 
     return log_prob
@@ -253,6 +311,10 @@ class HierarchicalPosterior:
     meta: dict = field(default_factory=dict)
     #: the terms' start-of-night offsets (``start_<term>``, the last of ``terms``), if any
     start_offsets: tuple[str, ...] = ()
+    #: the terms' night-to-night population, ``"normal"`` or ``"student"`` (scales ``w_n``)
+    population: str = DEFAULT_POPULATION
+    #: the Student-t population's degrees of freedom ``nu``
+    student_df: float = STUDENT_DF
 
     @property
     def base_terms(self) -> tuple[str, ...]:
@@ -261,17 +323,35 @@ class HierarchicalPosterior:
 
     @property
     def layout(self) -> _Layout:
-        return _Layout(self.terms, len(self.n_stars), self.noise)
+        return _Layout(self.terms, len(self.n_stars), self.noise, self.population,
+                       self.student_df)  # fmt: skip
 
     def parts(self, draws=None) -> dict:
-        """The draws as ``mu, tau (n, p)``, ``s (n, N)``, ``lam, omega (n,)`` (numpy; shared
-        noise: ``lam = log s``, ``omega = 0``)."""
+        """The draws as ``mu, tau (n, p)``, ``s, w (n, N)``, ``lam, omega (n,)`` (numpy;
+        shared noise: ``lam = log s``, ``omega = 0``; normal population: ``w = 1``)."""
         draws = np.asarray(self.draws if draws is None else draws)
         p, ndim = len(self.terms), len(self.layout.names)
-        tau, s, omega = self.layout.split(draws[:, p : p + ndim], np)
+        sampled = draws[:, p : p + ndim]
+        tau, s, omega = self.layout.split(sampled, np)
         lam = draws[:, p + ndim] if self.noise == "per-night" else np.log(s[:, 0])
+        w = self.layout.weights(sampled, np)
         return {k: np.asarray(v) for k, v in
-                dict(mu=draws[:, :p], tau=tau, s=s, lam=lam, omega=omega).items()}  # fmt: skip
+                dict(mu=draws[:, :p], tau=tau, s=s, lam=lam, omega=omega, w=w).items()}  # fmt: skip
+
+    def night_spreads(self) -> np.ndarray:
+        """Per draw and night the spreads its terms are drawn with, ``tau / sqrt(w_n)``
+        ``(n_draws, N, p)`` (normal population: ``tau`` for every night)."""
+        part = self.parts()
+        return part["tau"][:, None, :] / np.sqrt(part["w"])[:, :, None]
+
+    def new_night_weight(self) -> np.ndarray:
+        """Per draw, the scale ``w`` of an unseen night's terms (their spread ``tau /
+        sqrt(w)``): ``Gamma(nu/2, nu/2)`` drawn with the posterior's seed (normal: 1)."""
+        n = self.draws.shape[0]
+        if self.population != "student":
+            return np.ones(n)
+        rng = np.random.default_rng(self.seed + 6)
+        return rng.gamma(0.5 * self.student_df, 2.0 / self.student_df, n)
 
     def new_night_noise(self) -> np.ndarray:
         """Per draw, the noise ``s`` of an unseen night: ``log s ~ N(lambda, omega^2)``
@@ -294,24 +374,25 @@ class HierarchicalPosterior:
         """Each night's terms: draws ``(n_draws, N, p)`` (Gaussian conditioning per draw plus
         a normal draw of the conditional) and their means ``(N, p)``."""
         part = self.parts()
-        mean, cov = _night_terms_draws(part["mu"], part["tau"], part["s"], self.stats["gram"],
-                                       self.stats["xty"])  # fmt: skip
+        mean, cov = _night_terms_draws(part["mu"], self.night_spreads(), part["s"],
+                                       self.stats["gram"], self.stats["xty"])  # fmt: skip
         mean, cov = np.asarray(mean), np.asarray(cov)
         chol = np.linalg.cholesky(cov + 1e-12 * np.eye(cov.shape[-1]))
         z = np.random.default_rng(self.seed + 2).standard_normal(mean.shape)
         return mean + np.einsum("dnij,dnj->dni", chol, z), mean.mean(axis=0)
 
     def unseen_terms(self) -> np.ndarray:
-        """Draws of an unseen night's terms ``theta ~ N(mu, T)``: ``(n_draws, p)``."""
+        """Draws of an unseen night's terms ``theta ~ N(mu, T / w)``: ``(n_draws, p)``."""
         part = self.parts()
         z = np.random.default_rng(self.seed + 3).standard_normal(part["mu"].shape)
-        return part["mu"] + part["tau"] * z
+        return part["mu"] + part["tau"] * z / np.sqrt(self.new_night_weight())[:, None]
 
     def unseen_model(self) -> tuple[np.ndarray, np.ndarray]:
-        """The unseen night's terms and covariance: ``E[mu]``, ``Cov(mu) + E[T]``."""
+        """The unseen night's terms and covariance: ``E[mu]``, ``Cov(mu) + E[T / w]``."""
         part = self.parts()
         mu = part["mu"]
-        cov = np.atleast_2d(np.cov(mu, rowvar=False)) + np.diag(np.mean(part["tau"] ** 2, 0))
+        spread2 = part["tau"] ** 2 / self.new_night_weight()[:, None]
+        cov = np.atleast_2d(np.cov(mu, rowvar=False)) + np.diag(np.mean(spread2, 0))
         return mu.mean(axis=0), cov
 
 
@@ -345,6 +426,28 @@ def _nights(runs, terms, per_night, start_stars: int = 0):
     return mount, (*terms, *start), wide, designs, start
 
 
+def nights_spread_scales(designs, fallback: np.ndarray) -> np.ndarray:
+    """The half-Cauchy scales of the spreads from the nights' own fits: per term, the
+    standard deviation over the nights of their own least-squares values (``N - 1``
+    divisor; it estimates ``tau^2`` plus the fits' error variance, so it sits at or above
+    the spread), and never below the fits' RMS standard error (a spread cannot be told
+    below what one night measures). Only nights whose own fit is determined (full column
+    rank, residual degrees of freedom) count; with fewer than two, ``fallback``."""
+    values, errors = [], []
+    for x, y in designs:
+        dof = y.size - x.shape[1]
+        if dof < 1 or np.linalg.matrix_rank(x) < x.shape[1]:
+            continue
+        theta, *_ = np.linalg.lstsq(x, y, rcond=None)
+        s2 = float(np.sum((y - x @ theta) ** 2) / dof)
+        values.append(theta)
+        errors.append(s2 * np.diag(np.linalg.inv(x.T @ x)))
+    if len(values) < 2:
+        return np.asarray(fallback, float)
+    spread2 = np.var(np.asarray(values), axis=0, ddof=1)
+    return np.sqrt(np.maximum(spread2, np.mean(errors, axis=0)))
+
+
 def _mode(data: tuple, layout: _Layout, designs, scales):
     """The posterior mode (L-BFGS from the nights' own least-squares fits) and the Laplace
     covariance there."""
@@ -363,6 +466,8 @@ def _mode(data: tuple, layout: _Layout, designs, scales):
     else:
         log_s = np.log(noise)
         x0 += [log_s, [np.log(max(log_s.std(), 0.1))]]
+    if layout.population == "student":
+        x0.append(np.zeros(layout.n_nights))  # w_n = 1: the normal population
     x0 = np.concatenate(x0)
     lo, hi = _box(layout)
     x0 = np.clip(x0, lo + 1e-6, hi - 1e-6)
@@ -394,7 +499,7 @@ def _means_program(layout: _Layout):
 
     def one(x, stats):
         tau, s, _ = layout.split(x)
-        return mean_posterior(tau, s, stats)
+        return mean_posterior(layout.spreads(x, tau), s, stats)
 
     return jax.jit(jax.vmap(one, in_axes=(0, None)))
 
@@ -478,6 +583,9 @@ def sample_nights(
     seed: int = 0,
     progress: bool = False,
     start_stars: int = 0,
+    spread_prior: str = DEFAULT_SPREAD_PRIOR,
+    population: str = DEFAULT_POPULATION,
+    student_df: float = STUDENT_DF,
 ) -> HierarchicalPosterior:
     """Sample the hierarchical model of ``runs`` (module docstring): ``terms`` default the
     mount's standard terms; ``per_night`` the index terms with the wide spread prior
@@ -485,7 +593,12 @@ def sample_nights(
     until its diagnostics pass up to ``max_steps`` (default :data:`MAX_STEPS_FACTOR` x
     ``steps``; ``max_steps = steps``: never lengthened). With ``start_stars`` K, each
     night's first K stars get start-of-night offsets of the index terms (module docstring:
-    the refresh model)."""
+    the refresh model). ``spread_prior`` ``"fixed"`` (default) scales the spreads'
+    half-Cauchy priors by :data:`INDEX_SPREAD_SCALE` and :data:`PHYSICAL_SPREAD_SCALE`,
+    ``"nights"`` by the nights' own fits (:func:`nights_spread_scales`; module docstring).
+    ``population`` ``"normal"`` (default) or ``"student"``: each night's terms ``mu + tau z /
+    sqrt(w_n)``, ``w_n ~ Gamma(nu/2, nu/2)`` (``nu`` = ``student_df``) sampled with the
+    rest (module docstring)."""
     import dataclasses
 
     if noise not in NOISE_MODELS:
@@ -497,9 +610,17 @@ def sample_nights(
         raise InputError(f"max_steps must be at least steps = {steps}, got {max_steps}")
     if burn is not None and not 0 <= burn < steps:
         raise InputError(f"burn must be from 0 to steps - 1 = {steps - 1}, got {burn}")
+    if spread_prior not in SPREAD_PRIORS:
+        raise InputError(f"spread_prior: {spread_prior!r} is not one of {list(SPREAD_PRIORS)}")
+    if population not in POPULATIONS:
+        raise InputError(f"population: {population!r} is not one of {list(POPULATIONS)}")
+    if not student_df > 0:
+        raise InputError(f"student_df must be positive, got {student_df}")
     mount, terms, wide, designs, offsets = _nights(runs, terms, per_night, start_stars)
     scales = np.array([INDEX_SPREAD_SCALE if t in wide else PHYSICAL_SPREAD_SCALE for t in terms])
-    layout = _Layout(terms, len(runs), noise)
+    if spread_prior == "nights":
+        scales = nights_spread_scales(designs, scales)
+    layout = _Layout(terms, len(runs), noise, population, float(student_df))
     stats = {k: np.asarray(v) for k, v in night_statistics(*pad_nights(designs)).items()}
     data = _data(layout, stats, scales)
     centre, cov = _mode(data, layout, designs, scales)
@@ -533,9 +654,9 @@ def sample_nights(
         draws=np.concatenate(columns, axis=1), diagnostics=diagnostics,
         stats=stats, spread_scales=scales, n_stars=tuple(int(x.shape[0] // 2) for x, _ in designs),
         mount=mount, latitude_rad=float(runs[0].latitude_rad), mode=centre, seed=seed,
-        start_offsets=offsets,
+        start_offsets=offsets, population=population, student_df=float(student_df),
         meta={"walkers": walkers, "steps": lengths[-1], "wall_s": chain.wall_s,
-              "max_steps": max_steps},
+              "max_steps": max_steps, "spread_prior": spread_prior},
     )  # fmt: skip
 
 
@@ -547,8 +668,8 @@ def _predictive(mu, tau, s, gram_a, xty_a, xb):
     return xb @ mean, jnp.einsum("ij,jk,ik->i", xb, cov, xb) + s**2
 
 
-#: each night's conditional terms at every draw: draws x nights
-_night_terms_draws = jax.jit(jax.vmap(jax.vmap(night_terms, in_axes=(None, None, 0, 0, 0)),
+#: each night's conditional terms at every draw (its own spreads): draws x nights
+_night_terms_draws = jax.jit(jax.vmap(jax.vmap(night_terms, in_axes=(None, 0, 0, 0, 0)),
                                       in_axes=(0, 0, 0, None, None)))  # fmt: skip
 _predictive_draws = jax.jit(jax.vmap(_predictive, in_axes=(0, 0, 0, None, None, None)))
 
@@ -583,7 +704,8 @@ def predict_unseen(post: HierarchicalPosterior, run: PointingRun) -> dict:
     xb, yb = _later_stars(post, run)
     part = post.parts()
     p = len(post.terms)
-    mean, var = _predictive_draws(part["mu"], part["tau"], post.new_night_noise(),
+    tau = part["tau"] / np.sqrt(post.new_night_weight())[:, None]
+    mean, var = _predictive_draws(part["mu"], tau, post.new_night_noise(),
                                   np.zeros((p, p)), np.zeros(p), xb)  # fmt: skip
     return _score(np.asarray(mean), np.asarray(var), yb)
 
@@ -613,7 +735,8 @@ def predict_night(
     part = post.parts()
     stats = {k: v[-1] for k, v in post.stats.items()}
     noise = part["s"][:, -1]  # the new night's own noise (per-night: from its stars too)
-    mean, var = _predictive_draws(part["mu"], part["tau"], noise, stats["gram"], stats["xty"], xb)
+    tau = post.night_spreads()[:, -1]  # its own spreads (Student-t: its w from its stars)
+    mean, var = _predictive_draws(part["mu"], tau, noise, stats["gram"], stats["xty"], xb)
     got = _score(np.asarray(mean), np.asarray(var), yb)
     return post, got | {"noise_arcsec": float(np.median(noise))}
 
@@ -624,6 +747,16 @@ def _summary(values: np.ndarray) -> dict:
     return {"mean": float(np.mean(values)), "sd": float(np.std(values)), "median": float(q[2]),
             "ci68": [float(q[1]), float(q[3])], "ci95": [float(q[0]), float(q[4])],
             "unit": "arcsec"}  # fmt: skip
+
+
+def _spread_prior_text(post: HierarchicalPosterior) -> str:
+    if post.meta.get("spread_prior", DEFAULT_SPREAD_PRIOR) == "nights":
+        return ("half-Cauchy(0, c) arcsec, c per term the spread of the nights' own fits "
+                "(population.<term>.spread_prior)")  # fmt: skip
+    return (
+        f"half-Cauchy(0, {INDEX_SPREAD_SCALE:g}) arcsec for {', '.join(post.per_night)}, "
+        f"half-Cauchy(0, {PHYSICAL_SPREAD_SCALE:g}) arcsec for the others"
+    )
 
 
 def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
@@ -641,6 +774,9 @@ def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
                "noise_arcsec": _summary(part["s"][:, n]),
                "terms": {t: _summary(night_draws[:, n, j]) for j, t in enumerate(post.terms)}}
               for n, src in enumerate(sources)]  # fmt: skip
+    if post.population == "student":  # each night's scale w: a night that jumped has w << 1
+        for n, night in enumerate(nights):
+            night["scale_w"] = _summary(part["w"][:, n]) | {"unit": "1"}
     noise = {
         "model": post.noise,
         "new_night_arcsec": _summary(post.new_night_noise()),
@@ -655,9 +791,10 @@ def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
         "kind": "tpoint_hierarchical", "sources": [str(s) for s in sources],
         "mount": post.mount, "terms": list(post.terms), "per_night": list(post.per_night),
         "priors": {"mu": f"normal(0, {MU_SCALE:g}) arcsec",
-                   "tau": f"half-Cauchy(0, {INDEX_SPREAD_SCALE:g}) arcsec for "
-                   f"{', '.join(post.per_night)}, half-Cauchy(0, {PHYSICAL_SPREAD_SCALE:g}) "
-                   "arcsec for the others",
+                   "tau": _spread_prior_text(post),
+                   "population": "normal" if post.population == "normal" else
+                   f"student-t: theta_n = mu + tau z / sqrt(w_n), w_n ~ gamma("
+                   f"{post.student_df / 2:g}, rate {post.student_df / 2:g}) per night",
                    "noise": "log-uniform" if post.noise == "shared" else
                    "log s_n ~ normal(lambda, omega^2), lambda flat (integrated out), omega "
                    "half-normal(0, 1)"},
