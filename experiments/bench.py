@@ -30,8 +30,9 @@ the largest disagreement between the two answers, in the unit the row states):
 - ``eta_surface``: :func:`isp_jax.sweep.pose_surface` of η (eq. 34) on 4096 x 4096
   poses against numpy broadcasting (the details add the same η as one jitted broadcast,
   ``direct_jit_s``, to tell the sweep's cost from XLA's arithmetic) and the 1024 x 1024
-  exact-readout surface against the numpy rotation-matrix chain. ``eta_surface_2dev``: the
-  same on 2 CPU devices (a subprocess with
+  exact-readout surface against the numpy rotation-matrix chain, each side in a fresh
+  process of its own (a 128 MB surface's page faults depend on the heap the rows before it
+  left). ``eta_surface_2dev``: the same on 2 CPU devices (with
   ``XLA_FLAGS=--xla_force_host_platform_device_count=2``).
   agree: max |Δη| in arcsec.
 - ``readout_surface``: the exact-readout surface (``pose_surface("readout_az")``, 1024 x 1024
@@ -448,10 +449,16 @@ def surface_rows(isp: dict, ref: dict, eta_n: int, readout_n: int, suffix: str) 
     }
 
 
-def two_device_surfaces(eta_n: int, readout_n: int) -> dict:
-    """:func:`isp_surfaces` in a subprocess with 2 forced CPU devices."""
-    env = os.environ | {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    cmd = [sys.executable, __file__, "--surface-worker", f"{eta_n},{readout_n}"]
+def surfaces_in_subprocess(side: str, eta_n: int, readout_n: int, repeats: int = 3,
+                           devices: int | None = None) -> dict:  # fmt: skip
+    """:func:`isp_surfaces` (``side`` "isp_jax", on ``devices`` forced CPU devices) or
+    :func:`numpy_surfaces` (``side`` "numpy") in a fresh process each: a 128 MB surface's
+    page faults depend on what the process allocated before (the rows run ahead of it, the
+    other side's arrays), so neither side runs in the other's heap."""
+    env = dict(os.environ)
+    if devices:
+        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    cmd = [sys.executable, __file__, "--surface-worker", f"{side},{eta_n},{readout_n},{repeats}"]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -763,10 +770,11 @@ def run_rows(selected, sizes: dict) -> dict:
         results |= bench_samplers(problem, sizes["sampler_steps"])
     if {"eta_surface", "eta_surface_2dev", "readout_surface"} & set(selected):
         n, m = sizes["eta_n"], sizes["readout_n"]
-        ref = numpy_surfaces(n, m, max(3, sizes["repeats"] // 4))
-        results |= surface_rows(isp_surfaces(n, m), ref, n, m, "")
+        ref = surfaces_in_subprocess("numpy", n, m, max(3, sizes["repeats"] // 4))
+        results |= surface_rows(surfaces_in_subprocess("isp_jax", n, m), ref, n, m, "")
         if "eta_surface_2dev" in selected:
-            results |= surface_rows(two_device_surfaces(n, m), ref, n, m, "_2dev")
+            two = surfaces_in_subprocess("isp_jax", n, m, devices=2)
+            results |= surface_rows(two, ref, n, m, "_2dev")
     if {"cli_warm", "cli_cold"} & set(selected):
         results |= bench_cli(sizes["cli_runs"])
     if "design_21" in selected:
@@ -796,10 +804,17 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="smaller N, same rows (< 2 min)")
     parser.add_argument("--json", metavar="FILE", help="write the results as JSON")
     parser.add_argument("--only", metavar="ROW,...", help="run only these rows")
-    parser.add_argument("--surface-worker", metavar="ETA_N,READOUT_N", help=argparse.SUPPRESS)
+    parser.add_argument("--surface-worker", metavar="SIDE,ETA_N,READOUT_N,REPEATS",
+                        help=argparse.SUPPRESS)  # fmt: skip
     args = parser.parse_args(argv)
     if args.surface_worker:
-        print(json.dumps(isp_surfaces(*map(int, args.surface_worker.split(",")))))
+        side, eta_n, readout_n, repeats = args.surface_worker.split(",")
+        if side == "numpy":
+            print(json.dumps(numpy_surfaces(int(eta_n), int(readout_n), int(repeats))))
+        else:
+            import isp_jax  # noqa: F401  (float64, as every user of the package gets)
+
+            print(json.dumps(isp_surfaces(int(eta_n), int(readout_n))))
         return 0
     import isp_jax  # noqa: F401  (float64, as every user of the package gets)
 
