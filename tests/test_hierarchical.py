@@ -5,6 +5,7 @@ Gaussian algebra, and recovery of simulated population means and spreads."""
 import dataclasses
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -20,6 +21,10 @@ from isp_jax.selection.selection import design
 from isp_jax.units import ARCSEC
 
 DATA = Path(__file__).parent / "data"
+# compiled once per shape, as the sampler runs them (op by op, one test compiled ~100 programs)
+log_marginal = jax.jit(L.log_marginal)
+collapsed_log_marginal = jax.jit(L.collapsed_log_marginal)
+mean_posterior = jax.jit(L.mean_posterior)
 
 
 def _random_nights(rng, sizes=(7, 4, 10), p=3):
@@ -42,10 +47,10 @@ def test_marginal_likelihood_equals_dense_scipy_and_padding_changes_nothing(seed
     tau[0] = 1e-6 * (seed == 0) + tau[0] * (seed != 0)  # a spread near 0 stays finite
     s = np.exp(rng.normal(size=3) * 0.5)
     padded = L.night_statistics(*L.pad_nights(nights))
-    got = float(L.log_marginal(jnp.asarray(mu), jnp.asarray(tau), jnp.asarray(s), padded))
+    got = float(log_marginal(jnp.asarray(mu), jnp.asarray(tau), jnp.asarray(s), padded))
     assert got == pytest.approx(_dense(nights, mu, tau, s), rel=1e-10, abs=1e-8)
     one_by_one = sum(
-        float(L.log_marginal(mu, tau, s[n : n + 1], L.night_statistics(x[None], y[None],
+        float(log_marginal(mu, tau, s[n : n + 1], L.night_statistics(x[None], y[None],
                                                                         np.ones((1, y.size)))))
         for n, (x, y) in enumerate(nights)
     )  # fmt: skip
@@ -55,7 +60,7 @@ def test_marginal_likelihood_equals_dense_scipy_and_padding_changes_nothing(seed
     wide = [np.concatenate([a, rng.normal(size=(3, 30 - a.shape[1], *a.shape[2:]))], axis=1)
             for a in (x, y)]  # fmt: skip
     mask = np.concatenate([mask, np.zeros((3, 30 - mask.shape[1]))], axis=1)
-    again = float(L.log_marginal(mu, tau, s, L.night_statistics(*wide, mask)))
+    again = float(log_marginal(mu, tau, s, L.night_statistics(*wide, mask)))
     assert again == pytest.approx(got, rel=1e-12)
 
 
@@ -67,7 +72,7 @@ def test_mean_integrated_out_equals_the_stacked_dense_gaussian(seed):
     nights = _random_nights(rng, sizes=(6, 5, 8))
     tau, s = np.exp(rng.normal(size=3)), np.exp(rng.normal(size=3) * 0.3)
     stats = L.night_statistics(*L.pad_nights(nights))
-    got = float(L.collapsed_log_marginal(jnp.asarray(tau), jnp.asarray(s), stats))
+    got = float(collapsed_log_marginal(jnp.asarray(tau), jnp.asarray(s), stats))
     x = np.concatenate([xn for xn, _ in nights])
     y = np.concatenate([yn for _, yn in nights])
     blocks = block_diag(*[xn @ np.diag(tau**2) @ xn.T + sn**2 * np.eye(yn.size)
@@ -75,7 +80,7 @@ def test_mean_integrated_out_equals_the_stacked_dense_gaussian(seed):
     dense = multivariate_normal.logpdf(y, np.zeros(y.size), L.MU_SCALE**2 * x @ x.T + blocks)
     assert got == pytest.approx(dense, rel=1e-7)
     # and mu's conditional is the textbook posterior of the stacked linear model
-    mean, cov = (np.asarray(a) for a in L.mean_posterior(jnp.asarray(tau), jnp.asarray(s), stats))
+    mean, cov = (np.asarray(a) for a in mean_posterior(jnp.asarray(tau), jnp.asarray(s), stats))
     inv = np.linalg.inv(blocks)
     want_cov = np.linalg.inv(x.T @ inv @ x + np.eye(3) / L.MU_SCALE**2)
     np.testing.assert_allclose(cov, want_cov, rtol=1e-8)
