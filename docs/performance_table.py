@@ -62,6 +62,21 @@ ROWS = {
         " (agree: the refinement's D gain)",
         None,
     ),
+    "pointing_fit_repeat": (
+        "a repeated in-process `isp_jax.calibrate` of the 54-star AuxTel run (verdict and"
+        " leave-one-out included) vs katpoint's `PointingModel.fit`",
+        ("slower ≤", 10.0),
+    ),
+    "pointing_cli_warm": (
+        "whole `isp-jax fit RUN.dat` process, report and figures included, caches warm, vs a"
+        " katpoint script that reads the run, fits and writes the model; median of the runs",
+        ("slower ≤", 3.0),
+    ),
+    "pointing_terms_auto": (
+        "whole `isp-jax fit RUN.dat --terms auto` process (nested leave-one-out included) vs"
+        " the plain fit's process",
+        None,
+    ),
 }
 
 #: the unit of ``agree`` in the JSON -> how the table writes it
@@ -72,6 +87,8 @@ UNITS = {
     "max |d mean|/posterior sd": "sd",
     "arcsec": "arcsec",
     "D gain of the refinement": "",
+    "|d sky RMS| arcsec, the same 7 terms (katpoint at the raw position)": "arcsec sky RMS",
+    "|d nested LOO| arcsec (sky_model_table)": "arcsec nested LOO",
 }
 
 
