@@ -177,3 +177,15 @@ def snapshot(folder):
 
     folder = Path(folder)
     return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def run_with_offsets(base, y):
+    """``base`` (a pointing run) with raw positions such that its fitted stars' offsets are
+    ``y`` (arcsec; the on-sky azimuth offsets of the stars used, then their elevation
+    offsets: the residual layout of ``isp_jax.kinds.run``)."""
+    used = ~np.asarray(base.masked, bool)
+    n = int(used.sum())
+    raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
+    raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
+    raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
+    return dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el)

@@ -13,17 +13,16 @@ the coverage under exactly calibrated bands (0.19 for 68 %, 0.08 for 95 %: night
 at the MMT population and refreshed with it, as ``experiments/forecast_coverage.py``'s
 calibrated spread simulates them)."""
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import run_with_offsets
 
 from isp_jax.data import load_input
 from isp_jax.selection import hierarchical as H
 from isp_jax.selection.nights import HIERARCHICAL_MAX_STEPS, HIERARCHICAL_STEPS, _split
 from isp_jax.selection.selection import design
-from isp_jax.units import ARCSEC
 
 DATA = Path(__file__).parent / "data"
 TERMS = ("IA", "IE", "NPAE", "CA", "AN", "AW", "TF", "TX")
@@ -31,15 +30,6 @@ MU = np.array([1208.0, 3.5, -1.0, -3.4, 2.1, -14.0, 5.7, -1.4, 0.0, 0.0])
 TAU = np.array([5.3, 1.3, 2.4, 3.8, 2.2, 7.5, 11.4, 1.8, 1.0, 1.3])
 S, K, SETS = 0.8, 5, 4
 PER_NIGHT_SD = {"inside_68": 0.19, "inside_95": 0.08}
-
-
-def _night(base, y):
-    used = ~np.asarray(base.masked, bool)
-    n = int(used.sum())
-    raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
-    raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
-    raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
-    return dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el)
 
 
 @pytest.mark.slow
@@ -53,7 +43,7 @@ def test_held_out_bands_of_the_whole_pipeline_on_nights_with_start_offsets():
             x, _ = design(base, TERMS)
             x = H._with_start_offsets(x, [0, 1], K)
             y = x @ (MU + TAU * rng.normal(size=MU.size)) + S * rng.normal(size=x.shape[0])
-            nights.append(_night(base, y))
+            nights.append(run_with_offsets(base, y))
         for j, night in enumerate(nights):
             others = [r for i, r in enumerate(nights) if i != j]
             for prior, got in rows.items():

@@ -4,17 +4,16 @@ At the true population, the refreshed bands with the offsets in the model cover 
 simulated nights at the nominal rates; the model without them (the refresh stars taken as
 the night's terms) covers too little. The draws are fixed at the truth: the algebra alone."""
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import run_with_offsets
 
 from isp_jax.data import load_input
 from isp_jax.selection import hierarchical as H
 from isp_jax.selection.nights import _split
 from isp_jax.selection.selection import design
-from isp_jax.units import ARCSEC
 
 DATA = Path(__file__).parent / "data"
 TERMS = ("IA", "IE", "CA", "AN", "AW")
@@ -22,15 +21,6 @@ MU = np.array([-280.0, -230.0, 20.0, 40.0, 65.0])
 TAU = np.array([30.0, 25.0, 4.0, 2.0, 3.0])
 OFFSET_MU, OFFSET_TAU = np.array([3.0, -2.0]), np.array([4.0, 3.0])  # arcsec, IA and IE
 S, K = 2.0, 5
-
-
-def _night(base, y):
-    used = ~np.asarray(base.masked, bool)
-    n = int(used.sum())
-    raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
-    raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
-    raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
-    return dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el)
 
 
 def _at_truth(terms, mu, tau, offsets=()):
@@ -70,7 +60,7 @@ def test_start_offsets_in_the_refresh_cover_nights_whose_first_stars_sit_off():
         theta = MU + TAU * rng.normal(size=MU.size)
         offset = OFFSET_MU + OFFSET_TAU * rng.normal(size=2)
         y = x @ theta + first * (x[:, :2] @ offset) + S * rng.normal(size=2 * n)
-        head, tail = _split(_night(base, y), K)
+        head, tail = _split(run_with_offsets(base, y), K)
         found["with"].append(_refreshed(with_offsets, head, tail))
         found["without"].append(_refreshed(without, head, tail))
     inside = {k: (np.mean([f["inside_68"] for f in v]), np.mean([f["inside_95"] for f in v]))

@@ -2,13 +2,13 @@
 likelihood against a dense independent one, the per-night conditioning against textbook
 Gaussian algebra, and recovery of simulated population means and spreads."""
 
-import dataclasses
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import run_with_offsets
 from scipy.linalg import block_diag
 from scipy.optimize import minimize
 from scipy.stats import multivariate_normal
@@ -18,7 +18,6 @@ from isp_jax.errors import InputError
 from isp_jax.selection import hierarchical as H
 from isp_jax.selection import night_marginal as L
 from isp_jax.selection.selection import design
-from isp_jax.units import ARCSEC
 
 DATA = Path(__file__).parent / "data"
 # compiled once per shape, as the sampler runs them (op by op, one test compiled ~100 programs)
@@ -108,13 +107,8 @@ TRUE_S = 2.0
 def _simulated_night(base, rng, theta, noise=TRUE_S):
     """``base``'s sky positions with offsets from ``theta`` (TERMS) plus noise ``noise``."""
     x, _ = design(base, TERMS)
-    used = ~np.asarray(base.masked, bool)
-    n = int(used.sum())
-    y = x @ theta + rng.normal(size=2 * n) * noise
-    raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
-    raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
-    raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
-    return dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el)
+    y = x @ theta + rng.normal(size=x.shape[0]) * noise  # 2n: azimuths, then elevations
+    return run_with_offsets(base, y)
 
 
 @pytest.fixture(scope="module")
@@ -322,10 +316,5 @@ def simulated_small():
     nights = []
     for _ in range(3):
         y = x @ (mu + tau * rng.normal(size=2)) + rng.normal(size=x.shape[0]) * TRUE_S
-        n = y.size // 2
-        used = ~np.asarray(base.masked, bool)
-        raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
-        raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
-        raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
-        nights.append(dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el))
+        nights.append(run_with_offsets(base, y))
     return nights

@@ -3,13 +3,13 @@
 / sqrt(w_n)``, ``w_n ~ Gamma(nu/2, nu/2)``; given the ``w_n`` every night is Gaussian with its
 own spreads, and an unseen night's terms are Student-t."""
 
-import dataclasses
 import json
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import run_with_offsets
 from scipy.linalg import block_diag
 from scipy.stats import gamma, multivariate_normal
 from scipy.stats import t as student_t
@@ -19,7 +19,6 @@ from isp_jax.errors import InputError
 from isp_jax.selection import hierarchical as H
 from isp_jax.selection import night_marginal as L
 from isp_jax.selection.selection import design
-from isp_jax.units import ARCSEC
 
 DATA = Path(__file__).parent / "data"
 TERMS = ("IA", "IE", "CA", "AN", "AW")
@@ -116,13 +115,8 @@ def test_unseen_terms_are_student_t_with_nu_degrees_of_freedom():
 
 def _night(base, rng, theta):
     x, _ = design(base, TERMS)
-    used = ~np.asarray(base.masked, bool)
-    n = int(used.sum())
-    y = x @ theta + rng.normal(size=2 * n) * NOISE
-    raw_az, raw_el = base.obs_az.copy(), base.obs_el.copy()
-    raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
-    raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
-    return dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el)
+    y = x @ theta + rng.normal(size=x.shape[0]) * NOISE  # 2n: azimuths, then elevations
+    return run_with_offsets(base, y)
 
 
 def test_unseen_night_bands_cover_student_nights_and_normal_bands_do_not():
