@@ -17,7 +17,11 @@ and the leave-one-out residuals of both on the training stars, scores every rule
   Akaike weight from 5 %; ``test_strict``: the same from 5 % to 1 %;
 - ``gate``: ``(T - T90) / (T95 - T90)`` clipped, without the Akaike weight: the sky model
   as REML tuned it where the test rejects at 5 %, the standard terms where it does not
-  reject at 10 % (``--terms auto``'s rule, :func:`isp_jax.selection.choice.weight_of`);
+  reject at 10 % (the previous stop's ``--terms auto``);
+- ``interval``: ``(T - T_lo) / (T_hi - T_lo)`` clipped, ``[T_lo, T_hi]`` the 95 % Monte
+  Carlo interval of the null's 90 % point from its draws (order statistics): the test at
+  10 %, ramped across the simulation's own uncertainty of its critical value
+  (``--terms auto``'s rule, :func:`isp_jax.selection.choice.weight_of`);
 - ``stack``: stacking (Breiman 1996, *Machine Learning* 24, 49): the ``w`` of least
   leave-one-out error of the mixture on the training stars (both models' exact LOO
   residuals at their fitted hyperparameters), clipped to [0, 1];
@@ -42,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results"
-RULES = ("standard", "ramp", "test", "test_strict", "gate", "stack", "smooth")
+RULES = ("standard", "ramp", "test", "test_strict", "gate", "interval", "stack", "smooth")
 
 
 def _loo_residuals(matrix: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -59,11 +63,14 @@ def _loo_residuals(matrix: np.ndarray, target: np.ndarray) -> np.ndarray:
 def null_quantiles(data, draws: int) -> dict:
     """The 75, 90, 95 and 99 % points of REML's likelihood ratio without harmonics,
     simulated on the design of all the run's stars (the ratio depends on neither sigma nor
-    the terms)."""
+    the terms), and the Monte Carlo interval of the 90 % point (``T_lo``, ``T_hi``:
+    :func:`isp_jax.selection.choice.critical_interval`)."""
     from isp_jax.selection import choice, sky_model
 
     null = sky_model.null_ratios(choice.decomposition(data, np.arange(data.n_stars)), draws)
-    return {f"T{round(100 * q)}": float(np.quantile(null, q)) for q in (0.75, 0.9, 0.95, 0.99)}
+    lo, hi = choice.critical_interval(null)
+    return {f"T{round(100 * q)}": float(np.quantile(null, q)) for q in (0.75, 0.9, 0.95, 0.99)
+            } | {"T_lo": lo, "T_hi": hi}  # fmt: skip
 
 
 def fold_parts(data, train, test) -> dict:
@@ -99,6 +106,7 @@ def weights(parts: dict, quantiles: dict) -> dict:
     old = akaike * float(np.clip((t - 2.0) / 3.0, 0.0, 1.0))  # the previous stop's rule
     return {"standard": 0.0, "ramp": old, "test": akaike * ramp("T90", "T95"),
             "test_strict": akaike * ramp("T95", "T99"), "gate": ramp("T90", "T95"),
+            "interval": ramp("T_lo", "T_hi"),
             "stack": parts["stack"],
             "smooth": 1.0}  # fmt: skip
 
@@ -164,7 +172,8 @@ def markdown(rows: list[dict]) -> str:
     lines = ["Nested leave-one-out RMS (leave-block-out), arcsec; `/best`: against the best"
              " method of `sky_model_table.md`; `p`: the paired one-sided test of the rule"
              " being worse than the standard terms' nested LOO:", "",
-             "| run (stars) | T all stars (T90, T95, T99) | " + " | ".join(RULES) + " |",
+             "| run (stars) | T all stars (T90 [T_lo, T_hi], T95, T99) | "
+             + " | ".join(RULES) + " |",
              "|---|---|" + "---:|" * len(RULES)]  # fmt: skip
     for r in map(evaluate, rows):
         cells = []
@@ -179,7 +188,8 @@ def markdown(rows: list[dict]) -> str:
             cells.append(text)
         q = r["null"]
         lines.append(f"| {r['run']} ({r['n_stars']}) | {r['ratio_all_stars']:.2f}"
-                     f" ({q['T90']:.2f}, {q['T95']:.2f}, {q['T99']:.2f}) | "
+                     f" ({q['T90']:.2f} [{q['T_lo']:.2f}, {q['T_hi']:.2f}], {q['T95']:.2f},"
+                     f" {q['T99']:.2f}) | "
                      + " | ".join(cells) + " |")  # fmt: skip
     return "\n".join(lines) + "\n"
 

@@ -234,8 +234,8 @@ def test_auto_is_the_sky_model_where_the_test_rejects_and_between_a_weighted_ave
     assert info["likelihood_ratio"] > np.quantile(small.null_ratios, 0.95)
     assert info["weight"] == 1.0
     np.testing.assert_allclose(predict(test), smooth(test), atol=1e-9)
-    # between the test's 10 % and 5 % points: (1 - w) the standard terms on the kept stars
-    # plus w the sky model
+    # within the Monte Carlo interval of the test's critical value: (1 - w) the standard
+    # terms on the kept stars plus w the sky model
     monkeypatch.setattr(choice, "weight_of", lambda ratio, null: 0.3)
     with single_blas_thread():
         predict = choice.fit_auto(small, train)[0]
@@ -250,7 +250,9 @@ def test_auto_is_the_sky_model_where_the_test_rejects_and_between_a_weighted_ave
 def test_structure_test_false_alarm_rate_and_the_weight_without_harmonics():
     # no structure beyond the standard terms: the test's p-value is uniform (the statistic
     # does not depend on sigma, and the null is simulated on each run's own design), so
-    # auto's sky-model weight is above 0 on at most 10 % of such runs and 1 on at most 5 %
+    # auto's sky-model weight is above 0 where T passes the lower end of the Monte Carlo
+    # interval of the null's 90 % point (about its 88 % point with 1000 draws) and 1 past
+    # the upper end (about its 92 % point)
     rng = np.random.default_rng(21)
     runs, alarms, some, full = 150, 0, 0, 0
     with single_blas_thread():
@@ -262,9 +264,10 @@ def test_structure_test_false_alarm_rate_and_the_weight_without_harmonics():
             weight = choice.smooth_weight(data, np.arange(20))[0]
             some, full = some + (weight > 0), full + (weight == 1)
     # binomial(150, 0.05): mean 7.5, SD 2.7; [1, 16] holds 99.8 % of it; binomial(150,
-    # 0.10): mean 15, SD 3.7; [5, 27] holds 99.8 %
+    # 0.08): mean 12, SD 3.3, [3, 22] holds 99.8 %; binomial(150, 0.12): mean 18, SD 4.0,
+    # [7, 31] holds 99.8 %
     assert 1 <= alarms <= 16, alarms
-    assert 1 <= full <= 16 and full <= some <= 27, (full, some)
+    assert 3 <= full <= 22 and full <= some and 7 <= some <= 31, (full, some)
 
 
 @pytest.mark.slow

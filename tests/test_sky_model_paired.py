@@ -119,16 +119,30 @@ def test_auto_is_rarely_called_worse_than_the_standard_terms_on_runs_without_str
     assert alarms <= 11, alarms
 
 
-def test_the_sky_models_weight_ramps_from_the_tests_10_to_its_5_percent_point():
-    # (T - T90) / (T95 - T90) clipped to [0, 1], T90 and T95 the null draws' quantiles
+def test_the_sky_models_weight_ramps_across_the_monte_carlo_interval_of_the_10_percent_point():
+    # the interval: order statistics of the draws, by brute force from the binomial
     null = stats.chi2(3).rvs(size=1000, random_state=np.random.default_rng(3))
-    t90, t95 = np.quantile(null, 0.9), np.quantile(null, 0.95)
-    for ratio in (0.0, t90 - 1e-9, t90, (t90 + t95) / 2, t95, t95 + 1e-9, 40.0):
-        want = min(max((ratio - t90) / (t95 - t90), 0.0), 1.0)
+    ordered = np.sort(null)
+    counts = np.arange(1001)
+    cdf = stats.binom(1000, 0.9).cdf(counts)
+    r = int(np.argmax(cdf >= 0.025))  # smallest r with P(B <= r) >= 2.5 %
+    s = int(np.argmax(cdf >= 0.975)) + 1
+    lo, hi = choice.critical_interval(null)
+    assert (lo, hi) == (ordered[r - 1], ordered[s - 1])
+    assert lo < np.quantile(null, 0.9) < hi
+    for ratio in (0.0, lo - 1e-9, lo, (lo + hi) / 2, hi, hi + 1e-9, 40.0):
+        want = min(max((ratio - lo) / (hi - lo), 0.0), 1.0)
         np.testing.assert_allclose(choice.weight_of(ratio, null), want, rtol=1e-12, atol=0)
-    near = [choice.weight_of(t95 + s, null) - choice.weight_of(t95 - s, null)
-            for s in (1e-6, 1e-9)]  # fmt: skip
+    near = [choice.weight_of(hi + e, null) - choice.weight_of(hi - e, null)
+            for e in (1e-6, 1e-9)]  # fmt: skip
     assert max(near) < 1e-4  # continuous: no switch that one star can flip
+    # coverage of the true 90 % point, chi2(3)'s, over 400 sets of 1000 draws: at least 95 %
+    # by construction; binomial(400, 0.95) has SD 4.4 covered sets, so >= 367 holds 99.9 %
+    rng = np.random.default_rng(4)
+    truth = stats.chi2(3).ppf(0.9)
+    covered = sum(a <= truth <= b for a, b in (choice.critical_interval(stats.chi2(3).rvs(
+        size=1000, random_state=rng)) for _ in range(400)))  # fmt: skip
+    assert covered >= 367, covered
     # AuxTel 2020-01-25 (17 stars): T = 1.25 on all stars, so exactly the standard terms
     run = read_tpoint(RUN_0125)
     data = choice.run_data(run)

@@ -226,9 +226,13 @@ def refresh_markdown(block: dict) -> list[str]:
             data = f"the stars alone {scaled['rho_data']:.2f} ± {scaled['rho_data_se']:.2f}"
         lines[-1:-1] = [f"Carried: {carried['n']} harmonics of a sky model, their persistence"
                         f" refitted: scale rho = {scaled['rho']:.2f} ± {scaled['rho_se']:.2f}"
-                        f" (prior 1 ± {scaled['prior_width']:g}; {data}), held at the model's"
-                        f" values times rho (RMS {carried['rms_arcsec']:.3g} arcsec);"
-                        " `--refit-harmonics hold` keeps the model's values.", ""]  # fmt: skip
+                        f" (prior {scaled.get('prior_mean', 1.0):g} ± {scaled['prior_width']:g};"
+                        f" {data}), held at the model's"
+                        f" values times rho (RMS {carried['rms_arcsec']:.3g} arcsec)"
+                        + ("; the standard terms moved with it, toward their values without"
+                           " the harmonics at rho = 0" if scaled.get("standard_shift_arcsec")
+                           else "")
+                        + "; `--refit-harmonics hold` keeps the model's values.", ""]  # fmt: skip
     elif carried:  # a sky model's harmonics: held as they are, their uncertainty not carried
         lines[-1:-1] = [f"Carried: {carried['n']} harmonics of a sky model, held at the model's"
                         f" values (RMS {carried['rms_arcsec']:.3g} arcsec; shrunk posterior"
@@ -260,7 +264,9 @@ def method_markdown(record: dict) -> str:
     elif record.get("smooth_weight") is not None:
         lines.append(f"REML's test of harmonics beyond the standard terms: p ="
                      f" {record['structure_test']['p_value']:.3f}; the sky model's weight"
-                     f" {record['smooth_weight']:.3f} (0 at p >= 0.10, 1 at p <= 0.05;"
+                     f" {record['smooth_weight']:.3f} (0 where the test does not reject at"
+                     " 10 %, 1 where it does, ramped across the Monte Carlo interval of its"
+                     " critical value;"
                      " between, its harmonics scaled by it and the standard terms fitted"
                      " given them).")  # fmt: skip
     if record.get("nested_loo_rms_arcsec") is not None:

@@ -231,7 +231,8 @@ def method_line(record: dict) -> str:
         test = record["structure_test"]
         text += (f" (REML's test of harmonics beyond the standard terms: p ="
                  f" {test['p_value']:.3f}; the sky model's weight {record['smooth_weight']:.2f},"
-                 " 0 at p >= 0.10, 1 at p <= 0.05)")  # fmt: skip
+                 " 0 where the test does not reject at 10 %, 1 where it does, ramped across"
+                 " the Monte Carlo interval of its critical value)")  # fmt: skip
     if record.get("nested_loo_rms_arcsec") is not None:
         text += (f"; out of sample {record['nested_loo_rms_arcsec']:.3f} arcsec (nested LOO),"
                  f" the standard terms' LOO {record['standard_loo_rms_arcsec']:.3f}; leave"

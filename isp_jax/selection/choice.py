@@ -14,25 +14,27 @@ prediction of other stars:
 **The automatic model** (:func:`fit_auto`, ``--terms auto``): the regularised sky model
 where REML's test finds harmonics beyond the standard terms, else the standard terms. With
 ``T = 2 (log L_smooth - log L_standard)`` REML's likelihood ratio
-(:func:`isp_jax.selection.sky_model.likelihood_ratio`) and ``T90``, ``T95`` the 90 % and
-95 % points of its distribution without harmonics, simulated on the run's own design
-(:attr:`RunData.null_ratios`; ``T`` depends on neither the noise nor the standard terms),
-the sky model's weight is ``w = (T - T90) / (T95 - T90)`` clipped to [0, 1]
-(:func:`weight_of`): 0 unless the test rejects "no harmonics" at
-:data:`NO_STRUCTURE_LEVEL` (10 %), 1 where it rejects at :data:`STRUCTURE_LEVEL` (5 %),
-so a run without harmonics gets the standard terms exactly (least squares on every star,
-no clipping) at least 90 % of the time and the sky model at most 5 %. Between the two the
-prediction is ``(1 - w)`` times the standard terms' plus ``w`` times the sky model's (its
-harmonics scaled by ``w``, the standard terms refitted given them on the stars it kept):
-the ramp keeps the choice continuous in ``T``, as a hard switch near a threshold flips with
-the star left out and predicted that star worse than either model (MMT 2023-07-02's folds
-have ``T`` from 4.2 to 7.5). Where the test rejects, REML has already weighed how much
-harmonic structure the stars support (tau), so the sky model is used as fitted: an
-Akaike-weighted average with the standard terms (the previous rule) shrank it a second time
-and predicted worse on the runs with weak structure (``experiments/sky_model_weight_rule.py``).
-The weight, like REML and the clipping, is redone on the training stars of every fold that
-scores it; the null points come from the design of all the run's stars (positions only,
-not their offsets: one simulation per run).
+(:func:`isp_jax.selection.sky_model.likelihood_ratio`), the test rejects "no harmonics" at
+:data:`TEST_LEVEL` (10 %) where ``T`` exceeds the 90 % point of its distribution without
+harmonics, simulated on the run's own design (:attr:`RunData.null_ratios`, 1000 draws;
+``T`` depends on neither the noise nor the standard terms). The draws give that point only
+to within their Monte Carlo error, so the sky model's weight ramps across the point's
+:data:`MONTE_CARLO_CONFIDENCE` (95 %) interval (:func:`critical_interval`, order
+statistics of the draws): ``w = (T - T_lo) / (T_hi - T_lo)`` clipped to [0, 1]
+(:func:`weight_of`); 0 where the draws say the test does not reject (the standard terms
+exactly: least squares on every star, no clipping), 1 where they say it does (the sky
+model), and between the two its harmonics scaled by ``w`` and the standard terms refitted
+given them on the stars it kept. A run without harmonics gets the standard terms about
+88 % of the time. The ramp keeps the choice continuous in ``T``; its width is the
+simulation's own uncertainty, not a second level of the test. Where the test rejects,
+REML has already weighed how much harmonic structure the stars support (tau), so the sky
+model is used as fitted: shrinking it again predicted worse on the runs with weak
+structure (an Akaike-weighted average, and then a ramp from the 10 % to the 5 % point,
+which scaled the harmonics down in the folds of MMT 2023-07-02 whose ``T`` lay between
+the two: 4.2 to 4.9; ``experiments/sky_model_weight_rule.py``). The weight, like REML and
+the clipping, is redone on the training stars of every fold that scores it; the null
+draws come from the design of all the run's stars (positions only, not their offsets: one
+simulation per run).
 
 **Scores** of any procedure (``auto`` with its weight included): :func:`nested_loo` leaves
 each star out, runs the whole procedure (weight, REML, clipping) on the others and
@@ -49,6 +51,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from scipy import stats
 
 from isp_jax._progress import progress
 from isp_jax.models.tpoint.harmonics import harmonic_basis, harmonic_term
@@ -60,7 +63,7 @@ from isp_jax.selection.selection import DEFAULT_ORDER, _select, candidate_terms,
 
 __all__ = ["RunData", "run_data", "METHODS", "fit_auto", "smooth_weight", "decomposition",
            "nested_loo", "nested_loo_errors", "leave_block_out", "BLOCKS", "weight_of",
-           "NO_STRUCTURE_LEVEL", "STRUCTURE_LEVEL"]  # fmt: skip
+           "critical_interval", "TEST_LEVEL", "MONTE_CARLO_CONFIDENCE"]  # fmt: skip
 
 #: blocks of leave-block-out
 BLOCKS = 10
@@ -195,16 +198,33 @@ def _errors(data: RunData, method, train, test) -> np.ndarray:
     return e[:m] ** 2 + e[m:] ** 2
 
 
-#: the levels of REML's test below whose critical value the sky model's weight is 0, and from
-#: whose critical value it is 1 (module docstring)
-NO_STRUCTURE_LEVEL = 0.10
-STRUCTURE_LEVEL = 0.05
+#: the level of REML's test at which the sky model is used, and the confidence of the Monte
+#: Carlo interval of its critical value across which the sky model's weight ramps (module
+#: docstring)
+TEST_LEVEL = 0.10
+MONTE_CARLO_CONFIDENCE = 0.95
+
+
+def critical_interval(
+    null: np.ndarray, level: float = TEST_LEVEL, confidence: float = MONTE_CARLO_CONFIDENCE
+) -> tuple[float, float]:
+    """The ``confidence`` interval of the ``1 - level`` point of the distribution ``null``
+    was drawn from: the order statistics ``X_(r) <= X_(s)`` of the N draws, ``r`` and
+    ``s - 1`` the ``(1 - confidence) / 2`` and ``(1 + confidence) / 2`` points of
+    Binomial(N, 1 - level); distribution-free, it covers the point with at least that
+    probability."""
+    draws = np.sort(np.asarray(null, dtype=np.float64))
+    n, p = draws.size, 1.0 - level
+    r = int(stats.binom.ppf((1 - confidence) / 2, n, p))
+    s = int(stats.binom.ppf((1 + confidence) / 2, n, p)) + 1
+    return float(draws[max(r, 1) - 1]), float(draws[min(s, n) - 1])
 
 
 def weight_of(ratio: float, null: np.ndarray) -> float:
     """The sky model's weight at REML's likelihood ratio ``T``, given ``null`` draws of
-    ``T`` without harmonics (module docstring)."""
-    lo, hi = np.quantile(null, [1 - NO_STRUCTURE_LEVEL, 1 - STRUCTURE_LEVEL])
+    ``T`` without harmonics: 0 below :func:`critical_interval`, 1 above it, linear across
+    it (module docstring)."""
+    lo, hi = critical_interval(null)
     return float(np.clip((ratio - lo) / (hi - lo), 0.0, 1.0))
 
 
