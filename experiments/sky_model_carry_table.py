@@ -82,13 +82,15 @@ def _folds(n):
         yield keep
 
 
-def scaled_refresh(terms: dict, night) -> dict:
+def scaled_refresh(terms: dict, night, without=None) -> dict:
     """``--refit-harmonics scale`` on ``night``, the rest held: ``rho`` ± SE under its
-    prior and the leave-one-star-out RMS, ``rho`` refitted in every fold."""
+    prior and the leave-one-star-out RMS, ``rho`` refitted in every fold (``without``: the
+    sky model's standard terms without its harmonics, moved back toward with ``rho``)."""
     from isp_jax.selection import persistence
 
-    found = persistence.harmonic_persistence(night, terms, ["IA", "IE"])
-    matrix, target, _ = persistence.persistence_system(night, terms, ["IA", "IE"])
+    found = persistence.harmonic_persistence(night, terms, ["IA", "IE"], without=without)
+    shift = persistence.standard_shift(terms, without)
+    matrix, target, _, _ = persistence.persistence_system(night, terms, ["IA", "IE"], (), shift)
     errors = []
     for keep in _folds(target.size // 2):
         rho = persistence.persistence_fit(matrix, target, 2, mask=keep)["rho"]
@@ -97,44 +99,113 @@ def scaled_refresh(terms: dict, night) -> dict:
             "prior_loo_rms_arcsec": float(np.sqrt(np.mean(errors)))}  # fmt: skip
 
 
-def prior_refresh(model: dict, night) -> dict:
-    """``fit --from``'s default refresh (module docstring) on ``night``: ``rho`` ± SE
-    fitted with the constrained terms, and the leave-one-star-out RMS with the carried
-    harmonics held and scaled by ``rho`` (refitted in every fold)."""
+def _default_system(model: dict, night):
+    """``fit --from``'s default refresh of ``model`` on ``night`` (module docstring): the
+    persistence fit's matrix and target, the constrained terms' covariance, precision and
+    mean, the stars' noise."""
     from isp_jax.selection import persistence
 
-    terms, sigma = model["terms"], float(model["sigma"])
+    terms = model["terms"]
     names, cov = model["covariance_given_harmonics"]
     constrained = [n for n in names if n not in ("IA", "IE")]
     index = [names.index(n) for n in constrained]
     cov = np.asarray(cov)[np.ix_(index, index)]
     precision = np.linalg.inv(cov)
     precision = (precision + precision.T) / 2  # symmetric to rounding
+    shift = persistence.standard_shift(terms, model.get("without_harmonics"))
+    matrix, target, _, _ = persistence.persistence_system(night, terms, ["IA", "IE"],
+                                                          constrained, shift)  # fmt: skip
     mean = [terms[n] for n in constrained]
-    found = persistence.harmonic_persistence(night, terms, ["IA", "IE"], constrained=constrained,
-                                             covariance=cov, sigma_arcsec=sigma)  # fmt: skip
-    matrix, target, _ = persistence.persistence_system(night, terms, ["IA", "IE"], constrained)
-    unshifted = target + matrix[:, 2:-1] @ mean  # _fold takes the prior's mean off itself
+    return matrix, target, cov, precision, mean, float(model["sigma"])
+
+
+def default_loo(model: dict, night, mean: float, width: float) -> float:
+    """Leave-one-star-out RMS of ``fit --from``'s default refresh of ``model`` on ``night``
+    with ``rho``'s prior ``N(mean, width²)``, ``rho`` refitted in every fold."""
+    from isp_jax.selection import persistence
+
+    matrix, target, cov, precision, prior_mean, sigma = _default_system(model, night)
+    unshifted = target + matrix[:, 2:-1] @ prior_mean  # _fold takes the prior's mean off itself
     columns, field = matrix[:, :-1], matrix[:, -1]
-    held, scaled = [], []
+    errors = []
     for keep in _folds(target.size // 2):
-        fold = persistence.persistence_fit(matrix, target, 2, covariance=cov,
-                                           sigma_arcsec=sigma, mask=keep)  # fmt: skip
-        held.append(_fold(columns, unshifted, keep, mean, precision, sigma))
-        scaled.append(_fold(columns, unshifted - (fold["rho"] - 1) * field, keep, mean,
+        fold = persistence.persistence_fit(matrix, target, 2, covariance=cov, sigma_arcsec=sigma,
+                                           mean=mean, width=width, mask=keep)  # fmt: skip
+        errors.append(_fold(columns, unshifted - (fold["rho"] - 1) * field, keep, prior_mean,
                             precision, sigma))  # fmt: skip
+    return float(np.sqrt(np.mean(errors)))
+
+
+def prior_refresh(model: dict, night) -> dict:
+    """``fit --from``'s default refresh (module docstring) on ``night``: ``rho`` ± SE
+    fitted with the constrained terms, the stars alone's ``rho`` ± SE (the night's
+    scatter; what the persistence prior is estimated from), and the leave-one-star-out RMS
+    with the carried harmonics held and scaled by ``rho`` (refitted in every fold)."""
+    from isp_jax.selection import persistence
+
+    matrix, target, cov, precision, mean, sigma = _default_system(model, night)
+    found = persistence.persistence_fit(matrix, target, 2, covariance=cov, sigma_arcsec=sigma)
+    unshifted = target + matrix[:, 2:-1] @ mean
+    held = [_fold(matrix[:, :-1], unshifted, keep, mean, precision, sigma)
+            for keep in _folds(target.size // 2)]  # fmt: skip
     return {"default_rho": found["rho"], "default_rho_se": found["rho_se"],
+            "rho_night": found["rho_data"], "rho_night_se": found["rho_data_se"],
             "default_held_loo_rms_arcsec": float(np.sqrt(np.mean(held))),
-            "default_scaled_loo_rms_arcsec": float(np.sqrt(np.mean(scaled)))}  # fmt: skip
+            "default_scaled_loo_rms_arcsec": default_loo(model, night, persistence.PRIOR_MEAN,
+                                                         persistence.PRIOR_WIDTH)}  # fmt: skip
 
 
-def carry_table() -> list[dict]:
+def random_effects(rho, se) -> dict:
+    """DerSimonian and Laird's random-effects mean of the pairs' ``rho`` (± ``se``): the
+    between-pair variance ``tau2`` by moments (Cochran's ``q`` on ``len - 1`` degrees of
+    freedom), the mean weighted by ``1 / (se² + tau2)``, and the predictive standard
+    deviation of a new pair's ``rho``, ``sqrt(SE(mean)² + tau2)`` (``width``)."""
+    rho, se = np.asarray(rho, dtype=float), np.asarray(se, dtype=float)
+    w = 1 / se**2
+    fixed = np.sum(w * rho) / w.sum()
+    q = float(np.sum(w * (rho - fixed) ** 2))
+    tau2 = max(0.0, (q - (rho.size - 1)) / (w.sum() - np.sum(w**2) / w.sum()))
+    w = 1 / (se**2 + tau2)
+    mean = float(np.sum(w * rho) / w.sum())
+    return {"mean": mean, "width": float(np.sqrt(1 / w.sum() + tau2)), "tau2": tau2, "q": q,
+            "dof": int(rho.size - 1)}  # fmt: skip
+
+
+def persistence_prior(rows: list[dict], models: dict) -> dict:
+    """The persistence prior from the carried ``auto`` models' stars-alone ``rho`` on
+    every pair (:func:`random_effects`), and each pair scored with the prior estimated from
+    the other pairs (leave-one-pair-out: no pair's own stars in its prior)."""
+    import sky_model_table as table
+
+    pairs = [r for r in rows if r["auto"].get("rho_night") is not None]
+    rho = [r["auto"]["rho_night"] for r in pairs]
+    se = [r["auto"]["rho_night_se"] for r in pairs]
+    out = random_effects(rho, se) | {"pairs": [f"{r['from']} -> {r['to']}" for r in pairs]}
+    for i, r in enumerate(pairs):
+        others = [k for k in range(len(pairs)) if k != i]
+        prior = random_effects([rho[k] for k in others], [se[k] for k in others])
+        loo = default_loo(models[(r["from"], r["to"])], table._run(r["to"]), prior["mean"],
+                          prior["width"])  # fmt: skip
+        r["auto"] |= {"lopo_prior_mean": prior["mean"], "lopo_prior_width": prior["width"],
+                      "lopo_scaled_loo_rms_arcsec": loo}  # fmt: skip
+    return out
+
+
+def standard_default_loo(first: str, night) -> float:
+    """The standard terms carried and refreshed as ``fit --from`` does by default."""
+    import sky_model_table as table
+
+    model = table._carried(first, "standard")
+    return table._prior_refreshed_loo(model["terms"], model["covariance"], model["sigma"], night)
+
+
+def carry_table() -> dict:
     import sky_model_table as table
 
     from isp_jax.io.modfile import read_mod
     from isp_jax.runtime.blas_threads import single_blas_thread
 
-    rows = []
+    rows, models = [], {}
     with single_blas_thread():
         for first, second in table.NEXT_NIGHT:
             night = table._run(second)
@@ -144,9 +215,14 @@ def carry_table() -> list[dict]:
                 terms = model["terms"]
                 row[method] = {"held_loo_rms_arcsec": table._refreshed_loo(terms, night),
                                "n_harmonics": sum(map(_harmonic, terms))}  # fmt: skip
+                if method == "standard":
+                    row[method]["default_loo_rms_arcsec"] = standard_default_loo(first, night)
                 if row[method]["n_harmonics"]:
-                    row[method] |= persistence(terms, night) | scaled_refresh(terms, night)
+                    without = model.get("without_harmonics")
+                    row[method] |= persistence(terms, night)
+                    row[method] |= scaled_refresh(terms, night, without)
                     row[method] |= prior_refresh(model, night)
+                    models[(first, second)] = model
             mod = table.DATA / f"{first}_fauto.mod"
             if mod.is_file():
                 saved = read_mod(mod)
@@ -160,49 +236,83 @@ def carry_table() -> list[dict]:
                     row["tpoint_fauto_mod"] |= found
             print(row, flush=True)
             rows.append(row)
-    return rows
+        prior = persistence_prior(rows, models)
+    return {"rows": rows, "persistence_prior": prior}
 
 
-def markdown(rows: list[dict]) -> str:
+def markdown(table: dict) -> str:
     def cell(v, key):
-        return f"{v[key]:.2f}" if key in v else "-"
+        return f"{v[key]:.2f}" if v.get(key) is not None else "-"
 
-    lines = ["Carried to the next night, IA and IE refreshed there, the rest held (exact LOO,"
-             " arcsec); `rho`: the carried harmonics' scale refitted with IA and IE (± its"
-             " SE); `scaled`: that refresh's LOO; `dropped`: the harmonics left out; `prior rho`"
-             " and `--refit-harmonics scale`: rho under its prior N(1, 1) and that refresh's"
-             " LOO (every fold refitted); `default`: the refresh `fit --from` does by default"
-             " (the model's standard terms under their covariance as a prior), rho fitted"
-             " with them, and its LOO with the harmonics held and scaled by rho:", "",
-             "| from -> to | standard | model | held | rho | scaled | dropped | prior rho |"
-             " --refit-harmonics scale | default rho | default held | default scaled |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    def pm(v, key):
+        return f"{v[key]:.2f} ± {v[key + '_se']:.2f}" if v.get(key) is not None else "-"
+
+    def fine(v, key):  # the default refresh's differences are a few 0.1 %: three decimals
+        return f"{v[key]:.3f}" if v.get(key) is not None else "-"
+
+    rows, prior = table["rows"], table["persistence_prior"]
+    lines = ["Carried to the next night and refreshed as `fit --from` does by default (IA, IE"
+             " free, the model's other standard terms under its covariance as a prior, the"
+             " stars weighted by its noise; exact leave-one-star-out RMS, arcsec, rho"
+             " refitted in every fold): the standard terms; the sky model with its harmonics"
+             " held; scaled by rho with the persistence prior"
+             f" N({prior['mean']:.2f}, {prior['width']:.2f}²) of all the pairs (`scaled`),"
+             " and with the prior of the other pairs only (`left-one-pair-out`, its mean ±"
+             " width); `rho`: with that prior, and the stars alone (their scatter).", "",
+             "| from -> to | standard | model | held | scaled | left-one-pair-out | rho |"
+             " rho, the stars alone |",
+             "|---|---:|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in rows:
+        for model in ("smooth", "auto"):
+            v = r[model]
+            if not v["n_harmonics"]:
+                continue
+            lopo = "-"
+            if v.get("lopo_scaled_loo_rms_arcsec") is not None:
+                lopo = (f"{v['lopo_scaled_loo_rms_arcsec']:.3f} ({v['lopo_prior_mean']:.2f}"
+                        f" ± {v['lopo_prior_width']:.2f})")  # fmt: skip
+            standard = r["standard"]["default_loo_rms_arcsec"]
+            lines.append(f"| {r['from']} -> {r['to']} | {standard:.3f}"
+                         f" | {model} ({v['n_harmonics']} harmonics) |"
+                         f" {fine(v, 'default_held_loo_rms_arcsec')} |"
+                         f" {fine(v, 'default_scaled_loo_rms_arcsec')} | {lopo} |"
+                         f" {pm(v, 'default_rho')} | {pm(v, 'rho_night')} |")  # fmt: skip
+    lines += ["", f"The persistence prior: DerSimonian-Laird mean {prior['mean']:.3f}, predictive"
+              f" width {prior['width']:.3f}, between-pair variance {prior['tau2']:.3f}"
+              f" (Cochran's Q = {prior['q']:.2f} on {prior['dof']} degrees of freedom), from"
+              f" `auto`'s stars-alone rho on {', '.join(prior['pairs'])}.", "",
+              "The same, IA and IE refreshed and the rest held (exact LOO, arcsec); `rho`: the"
+              " carried harmonics' scale refitted with IA and IE by least squares (± its SE;"
+              " the harmonics alone, the standard terms not moved); `scaled`: that refresh's"
+              " LOO; `dropped`: the harmonics left out; `prior rho` and"
+              " `--refit-harmonics scale`: rho under the persistence prior, the standard terms"
+              " moved with it, and that refresh's LOO (every fold refitted):", "",
+              "| from -> to | standard | model | held | rho | scaled | dropped | prior rho |"
+              " --refit-harmonics scale |",
+              "|---|---:|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in rows:
         for model in ("smooth", "auto", "tpoint_fauto_mod"):
             if model not in r:
                 continue
             v = r[model]
             rho = f"{v['rho']:.2f} ± {v['rho_se']:.2f}" if "rho" in v else "-"
-            prior = f"{v['prior_rho']:.2f} ± {v['prior_rho_se']:.2f}" if "rho" in v else "-"
-            default = (f"{v['default_rho']:.2f} ± {v['default_rho_se']:.2f}"
-                       if "default_rho" in v else "-")  # fmt: skip
+            scaled = (f"{v['prior_rho']:.2f} ± {v['prior_rho_se']:.2f}"
+                      if "prior_rho" in v else "-")  # fmt: skip
             lines.append(f"| {r['from']} -> {r['to']} | {r['standard']['held_loo_rms_arcsec']:.2f}"
                          f" | {model} ({v['n_harmonics']} harmonics) |"
                          f" {v['held_loo_rms_arcsec']:.2f} | {rho} |"
                          f" {cell(v, 'scaled_loo_rms_arcsec')} |"
-                         f" {cell(v, 'dropped_loo_rms_arcsec')} | {prior} |"
-                         f" {cell(v, 'prior_loo_rms_arcsec')} |"
-                         f" {default} | {cell(v, 'default_held_loo_rms_arcsec')} |"
-                         f" {cell(v, 'default_scaled_loo_rms_arcsec')} |")  # fmt: skip
+                         f" {cell(v, 'dropped_loo_rms_arcsec')} | {scaled} |"
+                         f" {cell(v, 'prior_loo_rms_arcsec')} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
 def main() -> None:
-    rows = carry_table()
+    table = carry_table()
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "sky_model_carry_table.json").write_text(json.dumps(rows, indent=1) + "\n")
-    (RESULTS / "sky_model_carry_table.md").write_text(markdown(rows))
-    print(markdown(rows))
+    (RESULTS / "sky_model_carry_table.json").write_text(json.dumps(table, indent=1) + "\n")
+    (RESULTS / "sky_model_carry_table.md").write_text(markdown(table))
+    print(markdown(table))
 
 
 if __name__ == "__main__":

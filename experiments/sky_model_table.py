@@ -122,7 +122,9 @@ def _carried(name: str, method: str) -> dict:
     covariance (``names``, ``matrix``, arcsec^2) and the noise per coordinate (arcsec).
     For the sky model the covariance is the full posterior one (``covariance``) and the
     standard terms' given the held harmonics (``covariance_given_harmonics``, what
-    ``model.json`` of ``--terms smooth`` carries)."""
+    ``model.json`` of ``--terms smooth`` carries), and the standard terms' least squares on
+    the same stars without the harmonics (``without_harmonics``, as ``model.json``'s
+    statistics carry them)."""
     from isp_jax.selection import choice, sky_model
 
     data = choice.run_data(_run(name))
@@ -142,10 +144,12 @@ def _carried(name: str, method: str) -> dict:
         # auto's harmonics are the sky model's scaled by its weight: their covariance too
         scale = np.concatenate([np.ones(len(data.standard)), np.full(len(data.harmonics), weight)])
         full = full * np.outer(scale, scale)
+        alone = np.linalg.lstsq(x, data.y[data.rows(kept)], rcond=None)[0]
         return {"terms": dict(zip(names, (*b, *c), strict=True)), "sigma": sigma,
                 "covariance": (names, full),
                 "covariance_given_harmonics": (data.standard,
-                                               sigma**2 * np.linalg.inv(x.T @ x))}  # fmt: skip
+                                               sigma**2 * np.linalg.inv(x.T @ x)),
+                "without_harmonics": dict(zip(data.standard, alone, strict=True))}  # fmt: skip
     names = data.standard if method == "standard" else info["selection"].names
     matrix = data.matrix(names, stars)
     theta, rss = np.linalg.lstsq(matrix, data.y, rcond=None)[:2]

@@ -1,6 +1,7 @@
 """A carried sky model's harmonics refitted by one scale rho (``fit --from --refit-harmonics
-scale``): against numpy's posterior written here, undetermined rho -> the carried model,
-and simulated nights whose harmonics are halved."""
+scale``): against numpy's posterior written here (rho's SE the night's scatter's, the
+standard terms moved with the harmonics), undetermined rho -> the prior, rho = 0 -> the
+standard terms without the harmonics, and simulated nights whose harmonics are halved."""
 
 from pathlib import Path
 
@@ -11,7 +12,12 @@ from isp_jax import fit
 from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.models.tpoint.terms import corrections
 from isp_jax.pointing.refresh import refresh_problem
-from isp_jax.selection.persistence import PRIOR_WIDTH, harmonic_persistence
+from isp_jax.selection.persistence import (
+    NEUTRAL_PRIOR,
+    PRIOR_MEAN,
+    PRIOR_WIDTH,
+    harmonic_persistence,
+)
 from isp_jax.units import ARCSEC
 
 STANDARD = {"IA": 30.0, "IE": -20.0, "CA": 8.0, "AN": 5.0, "AW": -4.0, "NPAE": 3.0}
@@ -39,29 +45,37 @@ def offsets(run):
     return np.concatenate([d_x * np.cos(run.obs_el), (run.obs_el - run.raw_el) / ARCSEC])
 
 
-def numpy_posterior(run, model, constrained=(), covariance=None, sigma=None):
-    """rho by the normal equations: IA, IE free, ``constrained`` under ``covariance``,
-    the harmonics' field with rho ~ N(1, 1), the rest held; the stars' noise ``sigma`` or
-    the scatter of the plain least squares with rho free."""
+def numpy_posterior(run, model, constrained=(), covariance=None, sigma=None, without=None,
+                    prior_rho=NEUTRAL_PRIOR):  # fmt: skip
+    """rho by the normal equations: IA, IE free, ``constrained`` under ``covariance``
+    (with the stars' weight ``sigma``, default 1), the harmonics' field plus the standard
+    terms' shift from ``without`` one column with rho ~ N(prior_rho), the rest held; the
+    stars' noise and the covariance both scaled by the night's scatter about the fit with
+    rho free (rss over n - trace H)."""
     free = ["IA", "IE", *constrained]
     columns = np.stack([on_sky(run, {n: 1.0}) for n in free], axis=1)
     harm = {n: v for n, v in model.items() if n.startswith("H")}
     field = on_sky(run, harm)
+    shift = {n: model[n] - v for n, v in (without or {}).items() if n not in ("IA", "IE")}
+    column = field + (on_sky(run, shift) if shift else 0.0)
     held = {n: v for n, v in model.items() if n not in harm and n not in ("IA", "IE")}
     y = offsets(run) - on_sky(run, held) - field  # constrained: the delta from the model
-    a = np.concatenate([columns, field[:, None]], axis=1)
-    if sigma is None:
-        theta = np.linalg.lstsq(a, y, rcond=None)[0]
-        sigma = np.sqrt(np.sum((y - a @ theta) ** 2) / (y.size - a.shape[1]))
+    sigma = 1.0 if sigma is None else sigma
+    a = np.concatenate([columns, column[:, None]], axis=1) / sigma
+    y = y / sigma
     prior = np.zeros((a.shape[1],) * 2)
     if constrained:
         prior[2:-1, 2:-1] = np.linalg.inv(covariance)
-    data = np.linalg.inv(a.T @ a / sigma**2 + prior)
-    prior[-1, -1] = 1.0 / PRIOR_WIDTH**2
-    post = np.linalg.inv(a.T @ a / sigma**2 + prior)
-    theta = post @ a.T @ y / sigma**2
-    rho_data = 1 + (data @ a.T @ y / sigma**2)[-1]
-    return 1 + theta[-1], np.sqrt(post[-1, -1]), rho_data, np.sqrt(data[-1, -1]), theta[:2]
+    data = np.linalg.inv(a.T @ a + prior)
+    theta_data = data @ a.T @ y
+    hat = np.trace(a @ data @ a.T)
+    night = np.sum((y - a @ theta_data) ** 2) / (y.size - hat)
+    mean, width = prior_rho
+    prior[-1, -1] = night / width**2
+    post = np.linalg.inv(a.T @ a + prior)
+    theta = post @ (a.T @ y + prior[:, -1] * (mean - 1))
+    return (1 + theta[-1], np.sqrt(night * post[-1, -1]), 1 + theta_data[-1],
+            np.sqrt(night * data[-1, -1]), theta[:2])  # fmt: skip
 
 
 @pytest.mark.parametrize("prior", [False, True])
@@ -79,7 +93,54 @@ def test_rho_is_numpys_posterior_of_the_harmonics_scale(prior):
     np.testing.assert_allclose([found["rho"], found["rho_se"]], [rho, se], rtol=1e-8)
     np.testing.assert_allclose([found["rho_data"], found["rho_data_se"]], [rho_data, se_data],
                                rtol=1e-8)  # fmt: skip
-    assert found["harmonics"] == list(HARMONICS) and found["prior_width"] == PRIOR_WIDTH
+    assert found["harmonics"] == list(HARMONICS)
+    assert (found["prior_mean"], found["prior_width"]) == NEUTRAL_PRIOR
+
+
+def test_a_sky_models_standard_terms_move_with_rho_under_the_persistence_prior():
+    # the model records its standard terms without the harmonics: their shift joins the
+    # harmonics' column, rho gets the persistence prior, and the refresh holds every
+    # standard term at its value plus (rho - 1) times its shift
+    rng = np.random.default_rng(7)
+    model = STANDARD | HARMONICS
+    without = {"CA": 5.0, "AN": 6.5, "AW": -4.0, "NPAE": 1.0, "IA": 20.0}
+    run = night(rng, 40, STANDARD | {"CA": 6.0, "NPAE": 2.0} | {n: 0.3 * v for n, v in
+                                                             HARMONICS.items()})  # fmt: skip
+    found = harmonic_persistence(run, model, ["IA", "IE"], without=without)
+    prior = (PRIOR_MEAN, PRIOR_WIDTH)
+    rho, se, rho_data, se_data, _ = numpy_posterior(run, model, without=without, prior_rho=prior)
+    got = [found[k] for k in ("rho", "rho_se", "rho_data", "rho_data_se")]
+    np.testing.assert_allclose(got, [rho, se, rho_data, se_data], rtol=1e-8)
+    assert (found["prior_mean"], found["prior_width"]) == (PRIOR_MEAN, PRIOR_WIDTH)
+    assert found["standard_shift_arcsec"] == {"CA": 3.0, "AN": -1.5, "AW": 0.0, "NPAE": 2.0}
+    problem = refresh_problem(run, model, "IA,IE", persist=harmonic_persistence,
+                              without_harmonics=without)  # fmt: skip
+    for name, value in HARMONICS.items():
+        np.testing.assert_allclose(problem.fixed[name], rho * value, rtol=1e-8)
+    for name, shift in found["standard_shift_arcsec"].items():
+        np.testing.assert_allclose(problem.fixed[name], model[name] + (rho - 1) * shift,
+                                   rtol=1e-8)  # fmt: skip
+    assert problem.fixed["AW"] == model["AW"]  # a zero shift: where it was
+
+
+def test_at_rho_zero_the_carried_model_is_the_standard_terms_without_the_harmonics():
+    rng = np.random.default_rng(9)
+    model = STANDARD | HARMONICS
+    without = {"CA": 5.0, "AN": 6.5, "AW": -4.0, "NPAE": 1.0}
+    run = night(rng, 30, STANDARD)
+
+    def gone(*args, **kwargs):  # rho's prior at 0 with no width: the harmonics gone
+        return harmonic_persistence(*args, **kwargs, mean=0.0, width=1e-9)
+
+    # the prior refresh: the constrained terms' prior mean is their values without harmonics
+    names = ["CA", "AN", "AW", "NPAE"]
+    problem = refresh_problem(run, model, "IA,IE", persist=gone, without_harmonics=without,
+                              prior=True, covariance=np.diag([4.0, 2.0, 3.0, 1.0]),
+                              covariance_names=names)  # fmt: skip
+    assert abs(problem.info.refresh["carried_harmonics"]["persistence"]["rho"]) < 1e-6
+    assert all(abs(problem.fixed[n]) < 1e-5 for n in HARMONICS)
+    np.testing.assert_allclose(problem.data["prior_mean"], [without[n] for n in names],
+                               atol=1e-5)  # fmt: skip
 
 
 def _halved_refresh(seed):
@@ -121,10 +182,11 @@ def test_an_undetermined_rho_returns_the_carried_model():
     found = harmonic_persistence(run, STANDARD | tiny, ["IA", "IE"])
     assert found["rho_data_se"] > 100  # the stars alone cannot tell
     # the Gaussian product of the stars' rho and the prior: the prior's, nearly exactly
-    w_data, w_prior = found["rho_data_se"] ** -2, PRIOR_WIDTH**-2
-    want = 1 + (found["rho_data"] - 1) * w_data / (w_data + w_prior)
+    mean, width = NEUTRAL_PRIOR
+    w_data, w_prior = found["rho_data_se"] ** -2, width**-2
+    want = mean + (found["rho_data"] - mean) * w_data / (w_data + w_prior)
     np.testing.assert_allclose(found["rho"], want, rtol=1e-8)
-    assert abs(found["rho"] - 1) < 0.01 and abs(found["rho_se"] - PRIOR_WIDTH) < 1e-3
+    assert abs(found["rho"] - mean) < 0.01 and abs(found["rho_se"] - width) < 1e-3
     one = PointingRun(run.obs_az, run.obs_el, run.raw_az, run.raw_el, np.arange(30) > 0)
     problem = refresh_problem(one, STANDARD | HARMONICS, "IA,IE", persist=harmonic_persistence)
     scaled = problem.info.refresh["carried_harmonics"]["persistence"]
@@ -183,3 +245,28 @@ def test_the_refresh_check_counts_rho_as_a_refitted_degree():
     dof = n - 3
     p = stats.f.sf(np.sum(r[stars] ** 2) / dof, dof, 30)
     assert f"on {dof} dof, F({dof}, 30), p = {p:.2g}" in notes[-1]
+
+
+def test_a_sky_models_plan_records_its_standard_terms_without_the_harmonics():
+    # least squares of the standard terms on the stars the sky model kept (numpy here);
+    # model.json's statistics carry them, checked at the edge like every field
+    from isp_jax.apply.model_schema import check_model_json
+    from isp_jax.errors import InputError
+    from isp_jax.io import read_tpoint
+    from isp_jax.runtime.blas_threads import single_blas_thread
+    from isp_jax.selection import choice
+    from isp_jax.selection.model_plan import method_plan
+
+    run = read_tpoint(Path(__file__).parent / "data" / "auxtel_20200125.dat")
+    with single_blas_thread():
+        plan = method_plan(run, "smooth", score=False)
+    record = plan.meta["smooth"]["standard_terms_without_harmonics"]
+    data = choice.run_data(run)
+    kept = np.flatnonzero(~np.asarray(plan.run.masked, bool)[~np.asarray(run.masked, bool)])
+    x = data.matrix(data.standard, kept)
+    want = np.linalg.lstsq(x, data.y[data.rows(kept)], rcond=None)[0]
+    assert list(record) == list(data.standard)
+    np.testing.assert_allclose(list(record.values()), want, rtol=1e-9, atol=1e-9)
+    bad = {"terms": {}, "free": [], "statistics": {"standard_terms_without_harmonics": {"CA": "x"}}}
+    with pytest.raises(InputError, match="standard_terms_without_harmonics.CA"):
+        check_model_json(bad)

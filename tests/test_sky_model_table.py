@@ -36,9 +36,9 @@ def _section() -> str:
 def test_every_figure_of_the_guide_section_is_in_the_table():
     # the table, and the weight rules' and the carried models' tables beside it
     found = [json.loads(p.read_text()) for p in (TABLE, *EXTRA_TABLES)]
-    known = {f"{x:.2f}" for x in _numbers(found)}
+    known = {f"{x:.{d}f}" for x in _numbers(found) for d in (2, 3)}
     prose = _section().split("```", 2)[-1]  # after the code block that prints the table
-    figures = re.findall(r"(\d+\.\d\d)″", prose)
+    figures = re.findall(r"(\d+\.\d\d\d?)″", prose)  # two decimals, three where it says
     assert len(figures) >= 8
     assert set(figures) <= known, sorted(set(figures) - known)
 
@@ -109,7 +109,7 @@ def test_the_prior_refresh_loo_matches_brute_force_refits_without_each_star():
 def test_the_carry_tables_refolded_refreshes_match_the_tables_exact_ones():
     # the carry table refits every fold (rho in it); its harmonics-held folds must give the
     # sky-model table's exact LOO of the same refreshes, held and under the prior
-    carry = json.loads(EXTRA_TABLES[1].read_text())
+    carry = json.loads(EXTRA_TABLES[1].read_text())["rows"]
     table = {(r["from"], r["to"]): r for r in json.loads(TABLE.read_text())["next_night"]}
     checked = 0
     for row in carry:
@@ -128,3 +128,32 @@ def test_the_carry_tables_refolded_refreshes_match_the_tables_exact_ones():
                 )
                 checked += 1
     assert checked >= 10
+
+
+def test_the_persistence_prior_is_the_carry_tables_and_carries_auto_no_worse():
+    # rho's prior in the code is the carry table's random-effects estimate (two decimals),
+    # rederived here from the pairs' stars-alone rho with numpy (DerSimonian-Laird)
+    from isp_jax.selection import persistence
+
+    carry = json.loads(EXTRA_TABLES[1].read_text())
+    prior = carry["persistence_prior"]
+    cells = [r["auto"] for r in carry["rows"] if r["auto"].get("rho_night") is not None]
+    rho = np.array([c["rho_night"] for c in cells])
+    w = np.array([c["rho_night_se"] for c in cells]) ** -2
+    fixed = np.sum(w * rho) / w.sum()
+    q = np.sum(w * (rho - fixed) ** 2)
+    tau2 = max(0.0, (q - (rho.size - 1)) / (w.sum() - np.sum(w**2) / w.sum()))
+    w = 1 / (w**-1 + tau2)
+    np.testing.assert_allclose([prior["mean"], prior["width"], prior["q"]],
+                               [np.sum(w * rho) / w.sum(), np.sqrt(1 / w.sum() + tau2), q],
+                               rtol=1e-9)  # fmt: skip
+    assert (persistence.PRIOR_MEAN, persistence.PRIOR_WIDTH) == (
+        round(prior["mean"], 2), round(prior["width"], 2))  # fmt: skip
+    # carried and refreshed as fit --from does by default, auto at least as good as the
+    # standard terms on every pair where it carries harmonics (the prior of all the pairs),
+    # and within 0.5 % of them with the prior of the other pairs only
+    for row in carry["rows"]:
+        cell, standard = row["auto"], row["standard"]["default_loo_rms_arcsec"]
+        if "default_scaled_loo_rms_arcsec" in cell:
+            assert cell["default_scaled_loo_rms_arcsec"] <= standard, row["to"]
+            assert cell["lopo_scaled_loo_rms_arcsec"] <= 1.005 * standard, row["to"]

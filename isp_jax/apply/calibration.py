@@ -186,6 +186,12 @@ class Calibration:
             "robust": result.robust,
             "channels": list(dict.fromkeys(np.asarray(problem.channels).tolist())),
         }
+        # a sky model's standard terms without its harmonics: a refresh scales between them
+        # (isp_jax.pointing.refresh.WITHOUT_HARMONICS reads them)
+        key = "standard_terms_without_harmonics"
+        without = ((problem.info.sky_model or {}).get("smooth") or {}).get(key)
+        if without:
+            statistics[key] = dict(without)
         prov = {"source": str(problem.info.source), "from": "fit"} | dict(provenance or {})
         return cls.from_problem(
             problem, result.value, covariance=result.covariance,

@@ -27,7 +27,9 @@ field                         accepted
 ``statistics``                an object or null; the entries readers use typed:
                               ``sigma_arcsec`` (a positive number, an object of them by
                               channel, or null), ``channels`` (names), counts (integers >= 0),
-                              RMS and variances (numbers >= 0 or null), flags (true/false)
+                              RMS and variances (numbers >= 0 or null), flags (true/false),
+                              ``standard_terms_without_harmonics`` (an object of term
+                              values within 180 deg, or absent)
 ``provenance``                an object or null; ``measured_envelope_deg`` an object of
                               ``[lo, hi]`` degree pairs (finite, lo <= hi) naming the setup's
                               envelope commands (the mount's for a model without a setup)
@@ -194,6 +196,12 @@ def _statistics(c: _Checker, obj: dict) -> None:
     for key in _FLAGS:
         if stats.get(key) is not None and not isinstance(stats[key], bool):
             c.fail(f"statistics.{key}", f"must be true/false, not {_kind(stats[key])}")
+    # a sky model's standard terms without its harmonics (a refresh moves them with rho)
+    without = c.obj("statistics.standard_terms_without_harmonics",
+                    stats.get("standard_terms_without_harmonics"))  # fmt: skip
+    for name, value in without.items():
+        c.number(f"statistics.standard_terms_without_harmonics.{name}", value,
+                 low=-MAX_TERM_ARCSEC, high=MAX_TERM_ARCSEC)  # fmt: skip
 
 
 def _envelope_names(obj: dict) -> tuple[str, ...]:

@@ -27,6 +27,11 @@ A sky model's harmonics (``--terms auto``/``smooth``) are held at their values t
 scale ``rho``, their persistence on the night, when the caller gives the fit of it
 (``persist``, :func:`isp_jax.selection.persistence.harmonic_persistence`: inference, a
 layer above this one; ``fit --from``'s default, ``--refit-harmonics hold`` keeps them).
+Where the model says its standard terms' values without the harmonics
+(``model.json``'s ``statistics.standard_terms_without_harmonics``), the standard terms
+move with the scale, by ``(rho - 1)`` times their shift from those values (held ones
+exactly, constrained ones as their prior's mean): at ``rho = 0`` the carried model is the
+standard terms fitted without the harmonics.
 
 Terms are TPOINT terms (:mod:`isp_jax.models.tpoint.terms`); the model's other held terms
 keep their values exactly.
@@ -55,10 +60,14 @@ __all__ = [
     "model_terms",
     "DEFAULT_REFIT",
     "COVERAGE_WARN",
+    "WITHOUT_HARMONICS",
 ]
 
 #: the terms refreshed each night by default, by mount
 DEFAULT_REFIT = {"altaz": ("IA", "IE"), "equat": ("IH", "ID")}
+#: the key of ``model.json``'s ``statistics`` holding a sky model's standard terms fitted
+#: without its harmonics on the same stars (``{TPOINT name: arcsec}``)
+WITHOUT_HARMONICS = "standard_terms_without_harmonics"
 
 
 def _scatter(problem) -> float:
@@ -174,15 +183,20 @@ def carried_harmonics(held: Mapping[str, float], mount: str, persistence=None) -
             "persistence": persistence}  # fmt: skip
 
 
-def _persisted(persist, held, run, terms, refit, **prior) -> tuple[dict, dict | None]:
-    """``held`` with its harmonics scaled by ``persist``'s ``rho``, and what it found."""
+def _persisted(persist, run, terms, refit, without, **prior) -> tuple[dict, dict | None]:
+    """``terms`` with the harmonics scaled by ``persist``'s ``rho`` and the standard terms
+    moved with them by ``(rho - 1)`` times the shift it found (module docstring; ``without``
+    the standard terms' values without the harmonics), and what it found."""
+    if without:
+        prior["without"] = without
     found = None if persist is None else persist(run, terms, refit, **prior)
     if found is None:
-        return held, None
-    scaled = set(found["harmonics"])
-    rho = found["rho"]
+        return terms, None
+    scaled, rho = set(found["harmonics"]), found["rho"]
+    moved = found.get("standard_shift_arcsec") or {}
     found = {k: v for k, v in found.items() if k != "harmonics"}
-    return {n: v * rho if n in scaled else v for n, v in held.items()}, found
+    return {n: v * rho if n in scaled else v + (rho - 1.0) * moved.get(n, 0.0)
+            for n, v in terms.items()}, found  # fmt: skip
 
 
 def refresh_problem(
@@ -196,6 +210,7 @@ def refresh_problem(
     sigma_arcsec: float = 1.0,
     noise: dict | None = None,
     persist=None,
+    without_harmonics: Mapping[str, float] | None = None,
 ) -> object:
     """The Problem refreshing ``model_terms`` (``{TPOINT name: arcsec}``) on ``run``.
 
@@ -205,7 +220,9 @@ def refresh_problem(
     docstring); the other terms stay held. ``noise``: the carried model's noise block
     (:mod:`isp_jax.apply.noise`): the prior fit weighs the stars by it, the verdict checks
     the refresh scatter against it (:func:`isp_jax.fitting.verdict.refresh_check`) and the
-    refreshed model carries it. InputError when a name is not a TPOINT term of the run's
+    refreshed model carries it. ``persist``: the fit of a sky model's harmonics' scale
+    (module docstring); ``without_harmonics``: its standard terms' values without them.
+    InputError when a name is not a TPOINT term of the run's
     mount, ``prior`` is asked without a covariance, or the stars are fewer than the terms.
     """
     mount = getattr(run, "mount", "altaz")
@@ -219,8 +236,11 @@ def refresh_problem(
         prior = False  # every term refitted: nothing left for the prior to constrain
     refresh = {"refit": list(refit), "held": sorted(held), "prior": bool(prior),
                "model_noise": noise, "coverage": sky_coverage(run)}  # fmt: skip
+    without = {k.strip().upper(): float(v) for k, v in (without_harmonics or {}).items()
+               if k.strip().upper() not in refit}  # fmt: skip
     if not prior:
-        held, found = _persisted(persist, held, run, terms, refit)
+        now, found = _persisted(persist, run, terms, refit, without)
+        held = {n: now[n] for n in held}
         refresh["carried_harmonics"] = carried_harmonics(held, mount, found)
         problem = tpoint_problem(run, refit, fixed=held or None, sigma_arcsec=sigma_arcsec)
         return problem.with_info(refresh=refresh, term_order=tuple(order))
@@ -240,13 +260,14 @@ def refresh_problem(
         scale = float(noise["sigma_arcsec"])
     else:
         scale = _scatter(tpoint_problem(run, refit, fixed=at_model or None))
-    held, found = _persisted(persist, held, run, terms, refit, constrained=constrained,
-                             covariance=cov[np.ix_(keep, keep)], sigma_arcsec=scale)  # fmt: skip
+    now, found = _persisted(persist, run, terms, refit, without, constrained=constrained,
+                            covariance=cov[np.ix_(keep, keep)], sigma_arcsec=scale)  # fmt: skip
+    held = {n: now[n] for n in held}
     refresh["carried_harmonics"] = carried_harmonics(held, mount, found)
     free = [*refit, *constrained]
     problem = tpoint_problem(run, free, fixed=held or None, sigma_arcsec=scale,
                              prior_rows=len(constrained))  # fmt: skip
-    problem = _with_prior(problem, constrained, [terms[n] for n in constrained],
+    problem = _with_prior(problem, constrained, [now[n] for n in constrained],
                           cov[np.ix_(keep, keep)])  # fmt: skip
     refresh |= {"constrained": constrained, "star_sigma_arcsec": scale}
     return problem.with_info(refresh=refresh, term_order=tuple(order))
@@ -271,10 +292,11 @@ def refresh_from_model(
 ):
     """:func:`refresh_problem` of a saved TPOINT-term model (``isp_jax.load_model`` of a
     ``model.json`` or ``.mod`` file: ``kind``, ``mount``, ``names``, ``values``, ``fixed``,
-    ``covariance``, ``noise``); ``fixed`` holds further terms at given values (arcsec), over
-    the model's. ``prior=None``: shrink toward the model (the prior refresh) exactly when it
-    carries a covariance, else hold (``isp-jax fit --from``'s default). ``persist``: as
-    :func:`refresh_problem`'s.
+    ``covariance``, ``noise``, ``statistics``); ``fixed`` holds further terms at given values
+    (arcsec), over the model's. ``prior=None``: shrink toward the model (the prior refresh)
+    exactly when it carries a covariance, else hold (``isp-jax fit --from``'s default).
+    ``persist``: as :func:`refresh_problem`'s, with the model's standard terms without its
+    harmonics where it records them (module docstring; the terms of ``fixed`` stay put).
     """
     kind = KINDS.get(getattr(model, "kind", None))
     if kind is None or not kind.tpoint_names:
@@ -299,7 +321,9 @@ def refresh_from_model(
         cov = np.asarray(model.covariance)[np.ix_(keep, keep)]
     if prior is None:  # the default: shrink toward the model when it has a covariance
         prior = cov is not None and len(cov_names) > 0
+    without = (getattr(model, "statistics", None) or {}).get(WITHOUT_HARMONICS)
+    without = {n: v for n, v in (without or {}).items() if n.upper() not in over}
     return refresh_problem(run, {**terms, **over}, refit, covariance=cov,
                            covariance_names=cov_names, prior=prior,
-                           sigma_arcsec=sigma_arcsec,
-                           noise=getattr(model, "noise", None), persist=persist)  # fmt: skip
+                           sigma_arcsec=sigma_arcsec, noise=getattr(model, "noise", None),
+                           persist=persist, without_harmonics=without)  # fmt: skip

@@ -10,7 +10,10 @@ stars and says what to fit:
   unpenalised, so their least-squares fit given the harmonics is the joint one), and
   ``model.json`` and ``model.mod`` carry every harmonic as a TPOINT term. The stars it
   clipped are masked. Its coefficients are shrunk toward 0 by the prior, which the report
-  says;
+  says. The record keeps the standard terms' least-squares values on the same stars
+  without the harmonics (``"standard_terms_without_harmonics"``, carried into
+  ``model.json``'s statistics: a refresh scales the harmonics between the two,
+  :mod:`isp_jax.selection.persistence`);
 - ``auto``: the sky model where REML's test finds harmonics beyond the standard terms,
   else the standard terms (:func:`~isp_jax.selection.choice.fit_auto`), by the sky
   model's weight (``"smooth_weight"``): 1, the sky model as ``smooth`` (``"chosen":
@@ -95,6 +98,13 @@ def _smooth(run, data, info) -> tuple[PointingRun, tuple, dict, dict]:
         "clipped": [{"index": int(i), "line": line} for i, line in
                     zip(clipped, lines or [None] * len(clipped), strict=True)],
     }  # fmt: skip
+    # the standard terms by least squares on the same stars without the harmonics: what a
+    # refresh's scale of the harmonics moves them back to (isp_jax.selection.persistence)
+    stars = np.flatnonzero(kept)
+    alone = np.linalg.lstsq(data.matrix(data.standard, stars), data.y[data.rows(stars)],
+                            rcond=None)[0]  # fmt: skip
+    record["standard_terms_without_harmonics"] = dict(zip(data.standard, map(float, alone),
+                                                          strict=True))  # fmt: skip
     held = {n: float(v) for n, v in zip(data.harmonics, fit.c, strict=True)}
     return dataclasses.replace(run, masked=masked), data.standard, held, record
 
