@@ -136,6 +136,26 @@ def default_loo(model: dict, night, mean: float, width: float) -> float:
     return float(np.sqrt(np.mean(errors)))
 
 
+def previous_loo(model: dict, night) -> float:
+    """The previous stop's default refresh, for comparison: the harmonics alone scaled
+    (no shift of the standard terms), rho ~ N(1, 1) against the stars weighted by the
+    model's noise; leave-one-star-out RMS, rho refitted in every fold."""
+    from isp_jax.fitting.linear import solve_linear
+
+    matrix, target, cov, precision, mean, sigma = _default_system(
+        model | {"without_harmonics": None}, night)  # fmt: skip
+    prior = np.zeros((matrix.shape[1],) * 2)
+    prior[2:-1, 2:-1] = precision
+    prior[-1, -1] = 1.0
+    unshifted = target + matrix[:, 2:-1] @ mean
+    errors = []
+    for keep in _folds(target.size // 2):
+        fit = solve_linear(matrix / sigma, target / sigma, prior_precision=prior, mask=keep)
+        errors.append(_fold(matrix[:, :-1], unshifted - fit.coef[-1] * matrix[:, -1], keep,
+                            mean, precision, sigma))  # fmt: skip
+    return float(np.sqrt(np.mean(errors)))
+
+
 def prior_refresh(model: dict, night) -> dict:
     """``fit --from``'s default refresh (module docstring) on ``night``: ``rho`` ± SE
     fitted with the constrained terms, the stars alone's ``rho`` ± SE (the night's
@@ -152,7 +172,8 @@ def prior_refresh(model: dict, night) -> dict:
             "rho_night": found["rho_data"], "rho_night_se": found["rho_data_se"],
             "default_held_loo_rms_arcsec": float(np.sqrt(np.mean(held))),
             "default_scaled_loo_rms_arcsec": default_loo(model, night, persistence.PRIOR_MEAN,
-                                                         persistence.PRIOR_WIDTH)}  # fmt: skip
+                                                         persistence.PRIOR_WIDTH),
+            "previous_scaled_loo_rms_arcsec": previous_loo(model, night)}  # fmt: skip
 
 
 def random_effects(rho, se) -> dict:
@@ -260,8 +281,8 @@ def markdown(table: dict) -> str:
              " and with the prior of the other pairs only (`left-one-pair-out`, its mean ±"
              " width); `rho`: with that prior, and the stars alone (their scatter).", "",
              "| from -> to | standard | model | held | scaled | left-one-pair-out | rho |"
-             " rho, the stars alone |",
-             "|---|---:|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+             " rho, the stars alone | previous stop's (harmonics alone, N(1, 1)) |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in rows:
         for model in ("smooth", "auto"):
             v = r[model]
@@ -276,7 +297,8 @@ def markdown(table: dict) -> str:
                          f" | {model} ({v['n_harmonics']} harmonics) |"
                          f" {fine(v, 'default_held_loo_rms_arcsec')} |"
                          f" {fine(v, 'default_scaled_loo_rms_arcsec')} | {lopo} |"
-                         f" {pm(v, 'default_rho')} | {pm(v, 'rho_night')} |")  # fmt: skip
+                         f" {pm(v, 'default_rho')} | {pm(v, 'rho_night')} |"
+                         f" {fine(v, 'previous_scaled_loo_rms_arcsec')} |")  # fmt: skip
     lines += ["", f"The persistence prior: DerSimonian-Laird mean {prior['mean']:.3f}, predictive"
               f" width {prior['width']:.3f}, between-pair variance {prior['tau2']:.3f}"
               f" (Cochran's Q = {prior['q']:.2f} on {prior['dof']} degrees of freedom), from"
