@@ -8,21 +8,26 @@ on the second night, arcsec on the sky). The diagnosis: the carried harmonics' f
 ``h = Z c`` (what they add at the second night's stars) gets one more free coefficient,
 its **persistence** ``rho``, fitted with IA and IE (least squares: ``rho = 1`` the
 harmonics persist as fitted, 0 they are gone); the table gives ``rho``, that refresh's
-LOO, and the LOO with the harmonics dropped (the sky model's standard terms only). And
-the refresh ``fit --from MODEL --refit-harmonics scale`` does
-(:func:`isp_jax.selection.persistence.harmonic_persistence`: ``rho`` under its prior
-``N(1, 1)``), its exact leave-one-star-out RMS by refitting without each star (the
-stars' noise and ``rho`` refitted in every fold). Both again for the refresh ``fit --from``
-does by default with ``model.json``'s covariance (the standard terms' given the held
-harmonics, under it as a Gaussian prior, the stars weighted by the model's noise):
-harmonics held, and scaled by ``rho`` (refitted in every fold as above, with the standard
-terms at the model's values).
+LOO, and the LOO with the harmonics dropped (the sky model's standard terms only).
 
-Writes ``experiments/results/sky_model_carry_table.json`` and ``.md``.
+Then the refresh ``fit --from MODEL`` does (:mod:`isp_jax.selection.persistence`): one
+scale ``rho`` of everything the sky model adds to the standard terms (its harmonics, and
+its standard terms' shift from their least-squares values without the harmonics), the
+stars' noise the night's scatter, under the persistence prior; with the other terms held
+(``--refit-harmonics scale``, ``--refit-prior none``), and as ``fit --from`` does by
+default with ``model.json``'s covariance (the standard terms' given the held harmonics,
+under it as a Gaussian prior, the stars weighted by the model's noise): harmonics held,
+scaled by ``rho`` (refitted in every fold), and the previous stop's rule (the harmonics
+alone, ``rho ~ N(1, 1)`` against the model's noise). The persistence prior itself
+(:func:`persistence_prior`): a random-effects mean of ``auto``'s stars-alone ``rho`` over
+the pairs, and each pair scored with the prior of the other pairs only.
+
+Writes ``experiments/results/sky_model_carry_table.json`` and ``.md``; ``--simulate``
+the simulated pairs of :func:`simulate` (``sky_model_carry_simulation.json``).
 
 Usage::
 
-    python experiments/sky_model_carry_table.py
+    python experiments/sky_model_carry_table.py [--simulate]
 """
 
 from __future__ import annotations
@@ -261,6 +266,66 @@ def carry_table() -> dict:
     return {"rows": rows, "persistence_prior": prior}
 
 
+def _simulated_night(rng, n, terms, noise):
+    """``n`` stars above 20 deg whose offsets are ``terms`` (arcsec) and Gaussian noise."""
+    from isp_jax.io.tpoint_file import PointingRun
+    from isp_jax.models.tpoint.terms import corrections
+    from isp_jax.units import ARCSEC
+
+    az, el = rng.uniform(0, 2 * np.pi, n), rng.uniform(np.radians(20), np.radians(80), n)
+    d_x, d_y = corrections(np.array(list(terms.values())), list(terms), az, el)
+    d_x = np.asarray(d_x) + rng.normal(0, noise, n) / np.cos(el)
+    d_y = np.asarray(d_y) + rng.normal(0, noise, n)
+    return PointingRun(az, el, az - d_x * ARCSEC, el - d_y * ARCSEC, np.zeros(n, bool))
+
+
+def simulate(pairs: int = 20, seed: int = 33) -> list[dict]:
+    """Simulated pairs of nights: a first night of 40 stars with the standard terms and two
+    harmonics of twice the noise (1"), ``auto`` fitted there (harmonics up to multiple 2)
+    and carried to a second night of 40 stars whose standard terms moved (2" per term, 10"
+    the index terms) and whose harmonics are the first's times ``persists`` (0, the prior's
+    mean, 1), its noise 1". Each pair's default refresh (leave-one-star-out, rho refitted in
+    every fold) of ``auto``'s model, under the persistence prior and under the previous
+    stop's rule, against the standard terms carried the same way: the mean ratio and the
+    pairs where ``auto`` is worse."""
+    import sky_model_table as table
+
+    from isp_jax.runtime.blas_threads import single_blas_thread
+    from isp_jax.selection import persistence
+
+    rng = np.random.default_rng(seed)
+    standard = {"IA": 30.0, "IE": -20.0, "CA": 8.0, "AN": 5.0, "AW": -4.0, "NPAE": 3.0,
+                "TF": 2.0, "TX": 1.0}  # fmt: skip
+    harmonics = {"HASA2": 2.0, "HECE2": -2.0}
+    rows = []
+    with single_blas_thread():
+        for persists in (0.0, persistence.PRIOR_MEAN, 1.0):
+            ratios, previous, worse = [], [], 0
+            for _ in range(pairs):
+                first = _simulated_night(rng, 40, standard | harmonics, 1.0)
+                model = table._carried("simulated", "auto", run=first, order=2)
+                if not any(_harmonic(n) for n in model["terms"]):
+                    continue  # auto found no harmonics: it carries the standard terms
+                moved = {n: v + rng.normal(0, 10.0 if n in ("IA", "IE") else 2.0)
+                         for n, v in standard.items()}  # fmt: skip
+                night = _simulated_night(rng, 40, moved | {n: persists * v for n, v in
+                                                           harmonics.items()}, 1.0)  # fmt: skip
+                carried = table._carried("simulated", "standard", run=first, order=2)
+                base = table._prior_refreshed_loo(carried["terms"], carried["covariance"],
+                                                  carried["sigma"], night)  # fmt: skip
+                new = default_loo(model, night, persistence.PRIOR_MEAN, persistence.PRIOR_WIDTH)
+                ratios.append(new / base)
+                previous.append(previous_loo(model, night) / base)
+                worse += new > base
+            rows.append({"persists": persists, "pairs": len(ratios),
+                         "mean_ratio": float(np.mean(ratios)),
+                         "max_ratio": float(np.max(ratios)), "worse": int(worse),
+                         "previous_mean_ratio": float(np.mean(previous)),
+                         "previous_max_ratio": float(np.max(previous))})  # fmt: skip
+            print(rows[-1], flush=True)
+    return rows
+
+
 def markdown(table: dict) -> str:
     def cell(v, key):
         return f"{v[key]:.2f}" if v.get(key) is not None else "-"
@@ -330,8 +395,18 @@ def markdown(table: dict) -> str:
 
 
 def main() -> None:
-    table = carry_table()
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--simulate", action="store_true", help="the simulated pairs only"
+                        " (sky_model_carry_simulation.json)")  # fmt: skip
+    args = parser.parse_args()
     RESULTS.mkdir(exist_ok=True)
+    if args.simulate:
+        rows = simulate(pairs=40)
+        (RESULTS / "sky_model_carry_simulation.json").write_text(json.dumps(rows, indent=1) + "\n")
+        return
+    table = carry_table()
     (RESULTS / "sky_model_carry_table.json").write_text(json.dumps(table, indent=1) + "\n")
     (RESULTS / "sky_model_carry_table.md").write_text(markdown(table))
     print(markdown(table))

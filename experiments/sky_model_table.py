@@ -117,17 +117,18 @@ def score_run(name: str, methods=METHODS, previous: Path | None = None) -> dict:
     return out
 
 
-def _carried(name: str, method: str) -> dict:
+def _carried(name: str, method: str, *, run=None, order: int = 8) -> dict:
     """``method`` fitted on all of the run's stars: its terms ``{term: arcsec}``, their
     covariance (``names``, ``matrix``, arcsec^2) and the noise per coordinate (arcsec).
     For the sky model the covariance is the full posterior one (``covariance``) and the
     standard terms' given the held harmonics (``covariance_given_harmonics``, what
     ``model.json`` of ``--terms smooth`` carries), and the standard terms' least squares on
     the same stars without the harmonics (``without_harmonics``, as ``model.json``'s
-    statistics carry them)."""
+    statistics carry them). ``run``: a run in place of the named one (harmonics up to
+    multiple ``order``)."""
     from isp_jax.selection import choice, sky_model
 
-    data = choice.run_data(_run(name))
+    data = choice.run_data(_run(name) if run is None else run, order=order)
     stars = np.arange(data.n_stars)
     _, info = (choice.fit_auto if method == "auto" else choice.METHODS[method])(data, stars)
     if method == "auto" and info["weight"] == 0.0:  # no evidence of harmonics: the standard terms

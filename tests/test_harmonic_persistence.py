@@ -270,3 +270,21 @@ def test_a_sky_models_plan_records_its_standard_terms_without_the_harmonics():
     bad = {"terms": {}, "free": [], "statistics": {"standard_terms_without_harmonics": {"CA": "x"}}}
     with pytest.raises(InputError, match="standard_terms_without_harmonics.CA"):
         check_model_json(bad)
+
+
+def test_rhos_standard_error_is_the_nights_when_the_night_scatters_more_than_the_model():
+    """120 simulated nights whose scatter is 3 times the noise the stars are weighted by
+    (the model's, as the default refresh weighs them), harmonics at 0.3 of the model's:
+    the stars-alone rho's +-1 SE interval covers 0.3 at 68.3 % within 4 binomial SDs (with
+    the model's noise as its scale it would cover about 26 %)."""
+    rng = np.random.default_rng(12)
+    model = STANDARD | HARMONICS
+    truth = STANDARD | {n: 0.3 * v for n, v in HARMONICS.items()}
+    draws, covered = 120, 0
+    for _ in range(draws):
+        run = night(rng, 40, truth, noise=3.0)
+        found = harmonic_persistence(run, model, ["IA", "IE"], sigma_arcsec=1.0)
+        covered += abs(found["rho_data"] - 0.3) < found["rho_data_se"]
+        assert 2.4 < found["sigma_arcsec"] < 3.6  # the night's scatter, not the model's 1"
+    p = 0.683
+    assert abs(covered / draws - p) < 4 * np.sqrt(p * (1 - p) / draws), covered

@@ -94,6 +94,14 @@ def test_auto_writes_the_model_it_scored(tmp_path):
     np.testing.assert_allclose(np.concatenate([residuals[:n], residuals[n : 2 * n]]), expected,
                                atol=1e-6)  # fmt: skip
     assert "the sky model's weight 1.000" in (out / "report.md").read_text()
+    # model.json carries the standard terms without the harmonics (numpy least squares on
+    # the same stars), which a refresh scales the sky model toward
+    without = json.loads((out / "model.json").read_text())["statistics"][
+        "standard_terms_without_harmonics"]  # fmt: skip
+    x = data.matrix(data.standard, stars)
+    np.testing.assert_allclose([without[n] for n in data.standard],
+                               np.linalg.lstsq(x, data.y, rcond=None)[0], atol=1e-9)  # fmt: skip
+    assert load_model(out / "model.json").statistics["standard_terms_without_harmonics"]
 
 
 @pytest.mark.slow
