@@ -6,7 +6,7 @@ stars, ``FIT``, look at the residuals, repeat. Here::
     s = isp_jax.PointingSession("tests/data/auxtel_20220406.dat")  # the standard terms
     s.fit()                       # a FitResult: terms, errors, verdict
     s.add("HESE3").mask(14).fit() # USE a harmonic, MASK the star of file line 14, FIT
-    s.plot("sky.png")             # residual arrows on the sky (or "axes", "histogram")
+    s.plot("sky.svg")             # residual arrows on the sky (or "axes", "histogram")
     s.write("out")                # the result folder of ``isp-jax fit`` for this state
 
 A refit is one linear solve (TPOINT's terms are linear in their coefficients,
@@ -33,6 +33,7 @@ from isp_jax.kinds import mount_of
 from isp_jax.models.tpoint.terms import parse_terms
 from isp_jax.pointing.sky_statistics import sky_stats
 from isp_jax.report import plot_pointing
+from isp_jax.report.svg import SvgFile
 from isp_jax.selection.selection import design, loo_rms
 from isp_jax.workflows.fit import calibrate
 
@@ -152,12 +153,18 @@ class PointingSession:
 
     # ------------------------------------------------------------------ look and keep
 
-    def plot(self, path: str | os.PathLike, kind: str = "sky") -> Path:
-        """Write a residual plot of the current fit to ``path`` (PNG): ``"sky"`` (arrows
-        before and after the fit), ``"axes"`` (against both coordinates) or
-        ``"histogram"``; masked stars drawn as grey crosses. Returns the path."""
+    def plot(self, path: str | os.PathLike, kind: str = "sky") -> SvgFile:
+        """Write a residual plot of the current fit to ``path`` (SVG, the fit's figures):
+        ``"sky"`` (arrows before and after the fit), ``"axes"`` (against both coordinates)
+        or ``"histogram"``; masked stars drawn as hollow grey rings. Returns the written
+        file (``.path``), which a notebook shows as the figure."""
         if kind not in ("sky", "axes", "histogram"):
             raise InputError(f"kind must be 'sky', 'axes' or 'histogram', got {kind!r}")
+        if Path(path).suffix.lower() != ".svg":
+            raise InputError(f"path: the plots are SVG files, name one *.svg, got {str(path)!r}")
+        return SvgFile(Path(self._plot(Path(path), kind)))
+
+    def _plot(self, path: Path, kind: str) -> Path:
         r = self.residuals()
         if kind == "sky":
             before = np.asarray(self.result.problem.residual_fn(

@@ -18,6 +18,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -214,17 +215,19 @@ def test_fit_report_renders_in_chromium_with_every_image_decoded(chromium, tmp_p
         [sys.executable, "-m", "isp_jax", "fit", "--out", str(out)],
         check=True, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
-    pngs = sorted(out.glob("*.png"))
+    figures = sorted([*out.glob("*.png"), *out.glob("*.svg")])  # a grid's maps; SVG the others
     # The report must not need its folder: render a copy of the HTML alone.
     alone = tmp_path / "mailed"
     alone.mkdir()
     shutil.copy(out / "report.html", alone / "report.html")
     state, errors = render(chromium, alone / "report.html")
     assert errors == []
-    assert len(state["images"]) == len(pngs) >= 3
+    assert len(state["images"]) == len(figures) >= 4
+    kinds = sorted(img["src"][: len("data:image/svg+xml")] for img in state["images"])
+    assert kinds == sorted("data:image/svg+xml" if f.suffix == ".svg" else "data:image/png;bas"
+                           for f in figures)  # fmt: skip
     for img in state["images"]:
         assert img["complete"] and img["width"] > 300 and img["height"] > 200, img
-        assert img["src"].startswith("data:image/png;base64,")
     assert state["overflow"] <= 0  # long provenance lines wrap: no horizontal scrolling
     broken, _ = render(chromium, alone / "report.html", _BROKEN_WORDS_JS)
     assert broken == []  # no number, unit or header of a table cut mid-word
@@ -275,3 +278,96 @@ def test_docs_home_page_shows_its_figures(chromium, tmp_path):
     broken = [img for img in state["images"] if img["complete"] and img["width"] == 0]
     assert not broken, broken
     assert not [e for e in errors if "figures/" in e or "ERR_FILE_NOT_FOUND" in e], errors
+
+
+def test_a_pointing_reports_svg_figures_show_in_chromium(chromium, tmp_path):
+    """A pointing fit's report (every figure SVG) in the browser: each image decodes at its
+    size, from an image/svg+xml data URI, with nothing logged."""
+    out = tmp_path / "fit"
+    subprocess.run(
+        [sys.executable, "-m", "isp_jax", "fit", "tests/data/auxtel_20220406.dat", "--out",
+         str(out)], check=True, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    svgs = sorted(out.glob("*.svg"))
+    assert len(svgs) == 5 and not list(out.glob("*.png"))
+    state, errors = render(chromium, out / "report.html")
+    assert errors == []
+    assert len(state["images"]) == len(svgs)
+    for img in state["images"]:
+        assert img["src"].startswith("data:image/svg+xml;base64,"), img["src"]
+        assert img["complete"] and img["width"] > 500 and img["height"] > 300, img
+
+
+# Every text of every inline <svg> that runs off its figure or overlaps another text (two
+# rotated tick labels excepted: their boxes overlap while the words do not).
+_SVG_TEXTS_JS = r"""JSON.stringify(Array.from(document.querySelectorAll('svg')).flatMap(svg => {
+  const box = svg.getBoundingClientRect(), out = [];
+  const texts = Array.from(svg.querySelectorAll('text'), t => ({s: t.textContent,
+    rot: t.hasAttribute('transform'), r: t.getBoundingClientRect()}));
+  for (const a of texts) {
+    if (a.r.left < box.left - 0.5 || a.r.top < box.top - 0.5 || a.r.right > box.right + 0.5
+        || a.r.bottom > box.bottom + 0.5) out.push(`${svg.id}: ${a.s} runs off`);
+  }
+  texts.forEach((a, i) => texts.slice(i + 1).forEach(b => {
+    const overlap = Math.min(a.r.right, b.r.right) - Math.max(a.r.left, b.r.left) > 1
+      && Math.min(a.r.bottom, b.r.bottom) - Math.max(a.r.top, b.r.top) > 1;
+    if (overlap && !(a.rot && b.rot)) out.push(`${svg.id}: ${a.s} overlaps ${b.s}`);
+  }));
+  return out.length ? out : (texts.length > 5 ? [] : [`${svg.id}: only ${texts.length} texts`]);
+}))"""
+
+
+def _svg_cases(folder: Path) -> dict[str, Path]:
+    """The SVG figures with long names and wide numbers (as test_figures_layout's cases)."""
+    import numpy as np
+
+    from isp_jax.report import plot_model, plot_pointing
+
+    az, el = np.linspace(0.1, 6.2, 40), np.radians(np.linspace(20.0, 80.0, 40))
+    names = ("turntable_az_zero", "turntable_az_tilt_x", "platform_el_tilt_z", "mount_x",
+             "mirror_collim_x", "ac_zero_az", "IA", "IE", "CA", "NPAE", "AN", "AW", "TF",
+             "TX")  # fmt: skip
+    corr = np.corrcoef(np.random.default_rng(1).normal(size=(14, 42)))
+    first, second = np.linspace(-170.0, 170.0, 41), np.linspace(5.0, 85.0, 21)
+    top = {"half_width95_arcsec": 4321.0, "mount_azimuth_deg": 170.0, "el_deg": 85.0}
+    env = SimpleNamespace(names=("mount_azimuth", "el"), first_deg=first, second_deg=second,
+                          half_width95={"az": 4321.0 * np.ones((21, 41)),
+                                        "el": 1e-3 * np.ones((21, 41))},
+                          largest={"az": top, "el": top})  # fmt: skip
+    draw = {
+        "residuals_large": lambda p: plot_pointing.plot_residuals_vs_axes(
+            az, el, -12345.6 * np.sin(az), 9876.5 * el, p),
+        "residuals_equatorial_small": lambda p: plot_pointing.plot_residuals_vs_axes(
+            az - np.pi, el, 1e-4 * np.sin(az), -1e-4 * el, p, labels=("hour angle", "declination")),
+        "histogram_large": lambda p: plot_pointing.plot_residual_histogram(
+            -12345.6 * np.sin(az), 9876.5 * el, p),
+        "sky": lambda p: plot_pointing.plot_sky_residuals(
+            az, el, {"before the fit (raw offsets)": (3e3 * el, el), "after": (el, -el)}, p),
+        "correlation_long_names": lambda p: plot_model.plot_correlation(names, corr, p),
+        "correlation_two": lambda p: plot_model.plot_correlation(("a", "b"), np.eye(2), p),
+        "envelope": lambda p: plot_model.plot_envelope_maps(env, p, measured=(first[::2], second)),
+    }  # fmt: skip
+    return {name: f(folder / f"{name}.svg") for name, f in draw.items()}
+
+
+def test_no_text_of_an_svg_figure_runs_off_it_or_overlaps_another(chromium, tmp_path):
+    """The SVG figures' layout as a browser lays out their text (the generic sans-serif
+    font it has): inside the figure, clear of each other, for long term names and
+    numbers from 1e-4 to 1e4 arcsec."""
+    page = tmp_path / "figures.html"
+    inline = [path.read_text(encoding="utf-8").replace("<svg ", f'<svg id="{name}" ', 1)
+              for name, path in _svg_cases(tmp_path).items()]  # fmt: skip
+    page.write_text("<!DOCTYPE html><html><body>" + "".join(inline) + "</body></html>")
+    problems, errors = render(chromium, page, _SVG_TEXTS_JS)
+    assert errors == [] and problems == []
+
+
+def test_the_svg_text_check_sees_a_text_off_the_figure_and_an_overlap(chromium, tmp_path):
+    """The control of the check above."""
+    page = tmp_path / "bad.html"
+    page.write_text('<!DOCTYPE html><html><body><svg id="bad" width="200" height="100">'
+                    + "".join(f'<text x="{x}" y="50">label {k}</text>'
+                              for k, x in enumerate((10, 14, 60, 100, 150, 190)))
+                    + "</svg></body></html>")  # fmt: skip
+    problems, _ = render(chromium, page, _SVG_TEXTS_JS)
+    assert "bad: label 5 runs off" in problems and "bad: label 0 overlaps label 1" in problems

@@ -65,7 +65,7 @@ def test_example_fit_says_so_and_ends_with_the_report_path(example_run):
     assert "embedded SIMULATED example" in lines[0]
     assert lines[-1].endswith(str(folder / "report.md"))
     assert {"fit.json", "report.md", "report.html", "azimuth_compensation.png",
-            "residual_maps.png", "correlation.png"} <= _files(folder)  # fmt: skip
+            "residual_maps.png", "correlation.svg"} <= _files(folder)  # fmt: skip
 
 
 def test_example_fit_json_has_the_issue_schema(example_run):
@@ -153,7 +153,7 @@ def test_tpoint_run_fit_and_report(tmp_path):
     assert fit_json["parameters"]["IA"]["value"] == pytest.approx(1209.2612, abs=fit_json[
         "parameters"]["IA"]["stderr"])  # fmt: skip
     assert 0 < fit_json["sky_rms_arcsec"] < fit_json["popn_sd_arcsec"]
-    assert {"sky_residuals.png", "correlation.png"} <= _files(out)
+    assert {"sky_residuals.svg", "correlation.svg"} <= _files(out)
     text = (out / "report.md").read_text()
     assert "TPOINT-style coefficients" in text and "Popn SD" in text and "Sky RMS" in text
     assert "azimuth_compensation.png" not in text and "Table 2" not in text

@@ -46,7 +46,7 @@ def test_fit_process_exits_0_with_its_output_flushed_and_written(tmp_path):
     assert proc.stdout.strip().splitlines()[-1] == f"report: {out / 'report.md'}"
     fit = json.loads((out / "fit.json").read_text())
     assert fit["converged"] is True
-    for name in ("report.md", "residuals.csv", "residual_maps.png", "envelope.png"):
+    for name in ("report.md", "residuals.csv", "residual_maps.png", "envelope.svg"):
         assert (out / name).stat().st_size > 0, name
 
 
@@ -149,9 +149,10 @@ def _session_members(sid: int) -> list[int]:
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("extra", [[], ["--max-steps", "-1"]], ids=["bad run", "bad option"])
 def test_a_fit_that_fails_after_its_workers_started_leaves_nothing_running(tmp_path, extra):
-    """The figure workers start before the arguments are parsed (cli/__init__.py:run): a
-    run that turns out unreadable, or a bad option, ends with exit 2, one line, and no
-    process of its session left (the unused workers are killed, not waited for)."""
+    """The figure workers start once the input is read as a grid (cli/fit.py; this file
+    is, by the format's fallback): a run that turns out unreadable, or a bad option, ends
+    with exit 2, one line, and no process of its session left (the unused workers are
+    killed, not waited for)."""
     bad = tmp_path / "run.dat"
     bad.write_text("not a pointing run\n1 2 3\n", encoding="utf-8")
     with subprocess.Popen(

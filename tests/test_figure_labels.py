@@ -98,16 +98,19 @@ def test_a_sweep_of_a_custom_setup_labels_its_own_commands(tmp_path, drawn):
     assert not any("Ω" in t for t in _labels(fig))
 
 
-def test_equatorial_residuals_against_hour_angle_and_declination(tmp_path, drawn):
+def test_equatorial_residuals_against_hour_angle_and_declination(tmp_path):
     """TPOINT's plots of an equatorial run: the residuals against hour angle (hours) and
-    declination, the on-sky channel named dH cos D."""
+    declination, the on-sky channel named dH cos D (an SVG, read back)."""
+    from svg_reading import axis_maps, centres, elements, frames, inside, parse
+
     from isp_jax.report.plot_pointing import plot_residuals_vs_axes
 
     ha, dec = np.radians([-45.0, 0.0, 30.0]), np.radians([10.0, 20.0, 40.0])
-    plot_residuals_vs_axes(ha, dec, np.ones(3), np.zeros(3), tmp_path / "r.png",
-                           labels=("hour angle", "declination"))  # fmt: skip
-    (fig,) = [f for f in drawn if f is not None]
-    assert _labels(fig) == {"hour angle (h)", "declination (deg)", "dH cos D (arcsec)",
-                            "dD (arcsec)"}  # fmt: skip
-    first = fig.axes[0].lines[1].get_xdata()  # the fitted stars, against the hour angle
-    np.testing.assert_allclose(first, [-3.0, 0.0, 2.0])
+    root = parse(plot_residuals_vs_axes(ha, dec, np.ones(3), np.zeros(3), tmp_path / "r.svg",
+                                        labels=("hour angle", "declination")))  # fmt: skip
+    texts = {t.text for t in elements(root, "text")}
+    assert {"hour angle (h)", "declination (deg)", "dH cos D (arcsec)", "dD (arcsec)"} <= texts
+    frame = frames(root)[0]  # the fitted stars' dH cos D against the hour angle
+    x_of, _ = axis_maps(root, frame)
+    drawn = inside(centres(root, "star"), frame)
+    np.testing.assert_allclose(np.sort(x_of(drawn[:, 0])), [-3.0, 0.0, 2.0], atol=0.01)

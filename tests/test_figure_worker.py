@@ -1,6 +1,8 @@
 """Figures drawn by the worker process (isp_jax.report.figure_worker): same files, errors
 raised, a dead worker replaced by drawing in this process, the result folder complete or
-absent, and a worker whose parent goes away ends without a traceback."""
+absent, and a worker whose parent goes away ends without a traceback. The worker draws a
+grid's matplotlib maps (isp_jax.report.plot_grid); the SVG figures are drawn in the
+command's process (tests/test_svg_figures.py)."""
 
 from __future__ import annotations
 
@@ -17,8 +19,12 @@ from isp_jax.build import build_problem
 from isp_jax.data import example_grid_path, read_grid
 from isp_jax.report import figure_worker as figures
 from isp_jax.report import fit_report
-from isp_jax.report.plot_grid import plot_correlation
+from isp_jax.report.plot_grid import plot_residual_maps
 from isp_jax.workflows.fit import CalibrationResult
+
+#: the worker's job of these tests, a small map of two poses (then its path)
+MAP = (plot_residual_maps, np.array([0.0, 10.0]), np.array([0.0, 10.0]),
+       {"az": np.array([1.0, -1.0])})  # fmt: skip
 
 
 def write_fit_outputs(out, result, source):
@@ -53,24 +59,23 @@ def test_the_worker_draws_the_same_files(fitted, tmp_path, worker):
     drawn = _pngs(tmp_path / "worker")
     html = (tmp_path / "worker" / "report.html").read_text()
     assert html == (tmp_path / "here" / "report.html").read_text()  # figures embedded
-    assert set(drawn) == {"azimuth_compensation.png", "residual_maps.png", "correlation.png",
-                          "envelope.png"}  # fmt: skip
+    assert set(drawn) == {"azimuth_compensation.png", "residual_maps.png"}
     assert drawn == _pngs(tmp_path / "here")
 
 
 def test_a_figure_error_in_the_worker_is_raised(tmp_path, worker):
-    missing = tmp_path / "no such folder" / "correlation.png"
-    figures.render(plot_correlation, ("a", "b"), np.eye(2), missing)
+    missing = tmp_path / "no such folder" / "residual_maps.png"
+    figures.render(*MAP, missing)
     assert worker["pending"]  # handed to the worker, not drawn here
     with pytest.raises(FileNotFoundError):
         figures.wait_rendered()
 
 
 def test_figures_of_a_dead_worker_are_drawn_here(tmp_path, worker):
-    figures.render(plot_correlation, ("a", "b"), np.eye(2), tmp_path / "one.png")
+    figures.render(*MAP, tmp_path / "one.png")
     worker["process"].kill()
     worker["process"].wait()
-    figures.render(plot_correlation, ("a", "b"), np.eye(2), tmp_path / "two.png")
+    figures.render(*MAP, tmp_path / "two.png")
     figures.wait_rendered()
     assert (tmp_path / "one.png").stat().st_size > 0 and (tmp_path / "two.png").stat().st_size > 0
     assert not figures._WORKERS
@@ -81,8 +86,8 @@ def test_a_failed_figure_leaves_no_result_folder(fitted, tmp_path, worker, monke
     real = figures.render
 
     def broken(function, *args, **kwargs):  # the worker gets a path it cannot write
-        if function is plot_correlation:
-            args = (*args[:-1], tmp_path / "missing" / "correlation.png")
+        if function is plot_residual_maps:
+            args = (*args[:-1], tmp_path / "missing" / "residual_maps.png")
         real(function, *args, **kwargs)
 
     monkeypatch.setattr(fit_report, "render", broken)
@@ -109,7 +114,7 @@ def test_two_workers_one_forked_draw_the_same_files(fitted, tmp_path, monkeypatc
     assert forked.stdin.closed and forked.stdout.closed and not figures._WORKERS
     write_fit_outputs(tmp_path / "here", result, grid)
     assert _pngs(tmp_path / "workers") == _pngs(tmp_path / "here")
-    assert len(_pngs(tmp_path / "here")) == 4
+    assert len(_pngs(tmp_path / "here")) == 2
 
 
 @pytest.mark.skipif(not figures.CAN_FORK, reason="the sibling worker is forked (Linux)")
@@ -121,7 +126,7 @@ def test_figures_of_a_dead_forked_worker_are_drawn_here(tmp_path, monkeypatch):
         first["process"].kill()  # the forked one keeps its own pipes: still drawing
         first["process"].wait()
         for name in ("one", "two", "three"):
-            figures.render(plot_correlation, ("a", "b"), np.eye(2), tmp_path / f"{name}.png")
+            figures.render(*MAP, tmp_path / f"{name}.png")
         figures.wait_rendered()
     finally:
         figures.stop_workers()
@@ -131,11 +136,12 @@ def test_figures_of_a_dead_forked_worker_are_drawn_here(tmp_path, monkeypatch):
 _PARENT = """
 import sys, numpy as np
 from isp_jax.report import figure_worker
-from isp_jax.report.plot_grid import plot_correlation
+from isp_jax.report.plot_grid import plot_residual_maps
 from isp_jax.workflows.fit import CalibrationResult
 assert figure_worker.start_worker()
 for k in range(4):
-    figure_worker.render(plot_correlation, ["a", "b"], np.eye(2), sys.argv[1] + f"/{k}.png")
+    figure_worker.render(plot_residual_maps, np.array([0.0, 10.0]), np.array([0.0, 10.0]),
+                         {"az": np.array([1.0, -1.0])}, sys.argv[1] + f"/{k}.png")
 print("handed", flush=True)
 sys.stdin.read()  # the test kills us here, before a reply is read
 """

@@ -1,11 +1,9 @@
-"""The fit figures' layout (isp_jax.report.plot_grid, and plot_pointing's fixed layouts):
-every title, axis label and tick label lies inside the PNG, clear of every plot area and of
-every other such text, for short and long term names, one to three panels and values from
-1e-7 to 1e4."""
+"""The matplotlib figures' layout (isp_jax.report.plot_grid, a grid's maps): every title,
+axis label and tick label lies inside the PNG, clear of every plot area and of every other
+such text, for one to three panels and values from 1e-7 to 1e4. (The SVG figures:
+tests/test_svg_figures.py and, in a browser, tests/test_browser.py.)"""
 
 from __future__ import annotations
-
-import types
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -13,37 +11,11 @@ import pytest
 from PIL import Image
 
 from isp_jax.report import plot_grid as figures
-from isp_jax.report import plot_pointing
 
 OMEGA = np.tile(np.arange(-20.0, 21.0, 5.0), 7)
 ALPHA = np.repeat(np.arange(-20.0, 11.0, 5.0), 9)
 ERR = 0.01 * OMEGA * ALPHA
 MISSING = np.where(np.isin(np.arange(63), [3, 20, 40]), np.nan, ERR)
-KINEMATIC = (
-    "turntable_az_zero", "turntable_az_tilt_x", "turntable_az_tilt_y", "turntable_el_zero",
-    "turntable_el_tilt_y", "turntable_el_tilt_z", "platform_az_zero", "platform_az_tilt_x",
-    "platform_az_tilt_y", "platform_el_zero", "platform_el_tilt_y", "platform_el_tilt_z",
-    "mount_x", "mount_y", "mount_z", "mirror_collim_x", "mirror_collim_z", "ac_zero_az",
-)  # fmt: skip
-TPOINT = ("IA", "IE", "CA", "NPAE", "AN", "AW", "TF", "TX", "ACEC", "ACES", "ECEC", "ECES")
-
-
-STAR_AZ = np.linspace(0.1, 6.2, 40)
-STAR_EL = np.radians(np.linspace(20.0, 80.0, 40))
-
-
-def _correlation(n: int) -> np.ndarray:
-    return np.corrcoef(np.random.default_rng(n).normal(size=(n, 3 * n)))
-
-
-def _envelope(scale: float):
-    first, second = np.linspace(-170.0, 170.0, 41), np.linspace(5.0, 85.0, 21)
-    half = {"az": scale * (1 + np.add.outer(second**2, first**2) / 1e4), "el": scale * 2.0}
-    half["el"] = half["el"] * np.ones((21, 41))
-    top = {"half_width95_arcsec": 3.0 * scale, "mount_azimuth_deg": 170.0, "el_deg": 85.0}
-    return types.SimpleNamespace(names=("mount_azimuth", "el"), first_deg=first,
-                                 second_deg=second, half_width95=half,
-                                 largest={"az": top, "el": top})  # fmt: skip
 
 
 CASES = {
@@ -63,22 +35,6 @@ CASES = {
         OMEGA, ALPHA, {"az": MISSING}, p),
     "residuals, two channels": lambda p: figures.plot_residual_maps(
         OMEGA, ALPHA, {"az": 1234.5 * MISSING, "el": -0.0123 * ERR}, p),
-    "correlation, two terms": lambda p: figures.plot_correlation(("a", "b"), np.eye(2), p),
-    "correlation, 14 kinematic terms": lambda p: figures.plot_correlation(
-        KINEMATIC[:14], _correlation(14), p),
-    "correlation, 18 kinematic terms": lambda p: figures.plot_correlation(
-        KINEMATIC, _correlation(18), p),
-    "correlation, TPOINT terms": lambda p: figures.plot_correlation(TPOINT, _correlation(12), p),
-    "envelope, small": lambda p: figures.plot_envelope_maps(
-        _envelope(1e-3), p, measured=(OMEGA, ALPHA)),
-    "envelope, large": lambda p: figures.plot_envelope_maps(_envelope(4321.0), p),
-    "run residuals, large": lambda p: plot_pointing.plot_residuals_vs_axes(
-        STAR_AZ, STAR_EL, -12345.6 * np.sin(STAR_AZ), 9876.5 * STAR_EL, p),
-    "run residuals, equatorial, small": lambda p: plot_pointing.plot_residuals_vs_axes(
-        STAR_AZ - np.pi, STAR_EL, 1e-4 * np.sin(STAR_AZ), -1e-4 * STAR_EL, p,
-        labels=("hour angle", "declination")),
-    "run histogram, large": lambda p: plot_pointing.plot_residual_histogram(
-        -12345.6 * np.sin(STAR_AZ), 9876.5 * STAR_EL, p),
 }  # fmt: skip
 
 

@@ -1,4 +1,4 @@
-"""What a sky model's held harmonics add over the sky (``sky_harmonics.png``'s numbers),
+"""What a sky model's held harmonics add over the sky (``sky_harmonics.svg``'s numbers),
 computed by the fit's numbers (workflows/fit_json.py), checked against the harmonics'
 formulas written out here (TPOINT manual: ``HASA2: dA = HASA2 sin 2A``, ``HECE: dE =
 HECE cos E``; on the sky ``dA cos E``)."""

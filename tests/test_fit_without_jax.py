@@ -75,7 +75,7 @@ def test_cli_fit_of_a_run_imports_no_jax(tmp_path):
                           timeout=120)  # fmt: skip
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert report == {"code": 0, "loaded": []}, done.stderr[-2000:]
-    assert {"fit.json", "model.mod", "report.md", "envelope.png"} <= {p.name for p in out.iterdir()}
+    assert {"fit.json", "model.mod", "report.md", "envelope.svg"} <= {p.name for p in out.iterdir()}
 
 
 def _fitted(monkeypatch, folder: Path, *, jax: bool, iterative: bool = False):

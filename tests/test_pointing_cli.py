@@ -1,6 +1,7 @@
 """isp-jax fit on a TPOINT run: model.mod, --terms auto, --reject, --mask, the report's plots."""
 
 import json
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from isp_jax.cli import main
@@ -32,5 +33,5 @@ def test_fit_auto_with_mask_and_reject_writes_mod_selection_and_plots(tmp_path):
     assert f"over {fit['selection_n_candidates']} candidates" in report
     assert "harmonics up to multiple 2 and two-factor products" in report
     assert "by more than 1 paired standard error" in report
-    for png in ("residuals_vs_axes.png", "residual_histogram.png", "sky_residuals.png"):
-        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+    for svg in ("residuals_vs_axes.svg", "residual_histogram.svg", "sky_residuals.svg"):
+        assert ET.parse(out / svg).getroot().tag == "{http://www.w3.org/2000/svg}svg"

@@ -1,6 +1,8 @@
 """The fit report (isp_jax.report): Markdown, the HTML converter, figures and the writer."""
 
+import base64
 import json
+import re
 import struct
 from pathlib import Path
 
@@ -16,6 +18,7 @@ from isp_jax.report import (
 )
 from isp_jax.report import plot_grid as figures
 from isp_jax.report.fit_report import stat_in_deg, strong_correlations
+from isp_jax.report.plot_model import plot_correlation
 from isp_jax.simulate import simulate_grid
 from isp_jax.workflows.fit import CalibrationResult
 
@@ -143,11 +146,21 @@ def test_figures_are_labelled_pngs(tmp_path):
         figures.plot_residual_maps(
             omega, alpha, {"az": err_missing, "el": -err}, tmp_path / "m.png"
         ),
-        figures.plot_correlation(["a", "b"], [[1.0, 0.3], [0.3, 1.0]], tmp_path / "c.png"),
     ]
     for path in paths:
         width, height = _png_size(path)
         assert width > 300 and height > 200
+
+
+def test_the_html_embeds_svg_figures_and_names_a_file_that_is_none(tmp_path):
+    """An SVG figure is embedded as an image/svg+xml data URI (the one-file page), decoding
+    to the file; a file named .svg that is not one is named, not shown."""
+    plot_correlation(["a", "b"], [[1.0, 0.3], [0.3, 1.0]], tmp_path / "c.svg")
+    (tmp_path / "fake.svg").write_text("<html><script>alert(1)</script></html>")
+    page = markdown_to_html("![Correlation](c.svg)\n\n![Fake](fake.svg)\n", base_dir=tmp_path)
+    (uri,) = re.findall(r'<img src="data:image/svg\+xml;base64,([^"]+)"', page)
+    assert base64.b64decode(uri) == (tmp_path / "c.svg").read_bytes()
+    assert "fake.svg is not a PNG, JPEG or SVG" in page and "alert" not in page
 
 
 @pytest.fixture(scope="module")
@@ -170,7 +183,7 @@ def test_write_fit_outputs_writes_everything_consistently(tmp_path, small_fit):
     assert report == out / "report.md"
     names = {p.name for p in out.iterdir()}
     assert {"fit.json", "report.md", "report.html", "azimuth_compensation.png",
-            "residual_maps.png", "correlation.png"} <= names  # fmt: skip
+            "residual_maps.png", "correlation.svg"} <= names  # fmt: skip
     assert not [n for n in names if n.startswith(".")]  # no staging folder left
     fit_json = json.loads((out / "fit.json").read_text())
     assert fit_json["input"]["path"] == "simulated" and fit_json["input"]["n_poses"] == 20

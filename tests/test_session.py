@@ -2,6 +2,9 @@
 least squares of the same terms on the same stars; a refit after a mask compiles
 nothing; bad requests are InputErrors naming what is wrong."""
 
+import os
+import xml.etree.ElementTree as ET
+
 import jax
 import numpy as np
 import pytest
@@ -11,6 +14,7 @@ from isp_jax.errors import InputError
 from isp_jax.units import ARCSEC
 
 RUN = "tests/data/auxtel_20220406.dat"
+SVG = "{http://www.w3.org/2000/svg}"
 
 
 def _numpy_fit(run, masked):
@@ -76,7 +80,8 @@ def test_a_refit_after_masking_a_star_compiles_nothing(session):
         (lambda s: s.add("NOSUCH"), "NOSUCH"),
         (lambda s: s.remove("HESE3"), "not fitted: HESE3"),
         (lambda s: s.mask(99999), "99999"),
-        (lambda s: s.plot("x.png", kind="polar"), "kind"),
+        (lambda s: s.plot("x.svg", kind="polar"), "kind"),
+        (lambda s: s.plot("x.png"), "SVG"),
     ],
 )
 def test_bad_requests_are_input_errors(action, match):
@@ -84,9 +89,15 @@ def test_bad_requests_are_input_errors(action, match):
         action(isp_jax.PointingSession(RUN))
 
 
-def test_the_sky_plot_is_written(tmp_path):
+def test_the_plots_are_svg_files_a_notebook_shows(tmp_path):
     session = isp_jax.PointingSession(RUN).mask(14)
-    assert session.plot(tmp_path / "sky.png").stat().st_size > 0
+    for kind in ("sky", "axes", "histogram"):
+        shown = session.plot(tmp_path / f"{kind}.svg", kind)
+        assert shown.path == tmp_path / f"{kind}.svg" and os.fspath(shown) == str(shown.path)
+        assert shown._repr_svg_() == shown.path.read_text(encoding="utf-8")
+        root = ET.fromstring(shown._repr_svg_())
+        masked = [c for c in root.iter(f"{SVG}circle") if c.get("class") == "masked"]
+        assert len(masked) == (2 if kind == "sky" else 4 if kind == "axes" else 0)
 
 
 @pytest.mark.slow  # a whole result folder: report and figures (about 10 s here)

@@ -56,7 +56,7 @@ def test_smooth_model_is_written_as_tpoint_terms_and_applies_like_any_model(tmp_
     assert record["standard_loo_rms_arcsec"] == pytest.approx(20.64, abs=0.01)  # exact LOO
     assert 0 < record["smooth"]["effective_terms"] < 2 * fit["n_stars"]
     report = (out / "report.md").read_text()
-    assert "shrunk toward 0" in report and "sky_harmonics.png" in report
+    assert "shrunk toward 0" in report and "sky_harmonics.svg" in report
     assert f"{record['nested_loo_rms_arcsec']:.4f}" in report
     # the sky model's posterior at the stars, computed independently of the fit
     run = read_tpoint(run_path)

@@ -270,17 +270,18 @@ def test_outlier_candidates_find_a_displaced_star(run, eight_term_fit):
     assert "No star" in outliers_markdown(flag_outliers(r[:80] * 0, r[80:] * 0, 0.98, 3.0))
 
 
-def test_sky_plot_writes_a_png(tmp_path, run, eight_term_fit):
+def test_sky_plot_writes_an_svg(tmp_path, run, eight_term_fit):
     before = eight_term_fit.problem.residuals(jnp.zeros(8))
     after = eight_term_fit.residuals
     path = plot_sky_residuals(
         run.obs_az,
         run.obs_el,
         {"before fit": (before[:80], before[80:]), "after fit": (after[:80], after[80:])},
-        tmp_path / "sky.png",
+        tmp_path / "sky.svg",
         masked=np.arange(80) == 0,
     )
-    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert path.read_text(encoding="utf-8").startswith("<svg ")
+    assert path.read_text(encoding="utf-8").count('class="arrow"') == 2 * 79 + 2  # and keys
 
 
 # ---------------------------------------------------------------- physical sign of AN, AW

@@ -24,7 +24,6 @@ from isp_jax._version import __version__
 from isp_jax.cli.options import add_summary_options
 from isp_jax.cli.process import GC_THRESHOLDS, exit_promptly, start_command_process
 from isp_jax.errors import InputError, NotConvergedError, NotTrustedError
-from isp_jax.report.figure_worker import start_worker
 
 __all__ = ["main", "run", "exit_promptly", "GC_THRESHOLDS", "SUBCOMMANDS"]
 
@@ -61,7 +60,7 @@ def _wanted(argv: list[str] | None) -> tuple[str, ...]:
 
 
 def _build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
-    # lazy: they import numpy, and `run` starts the figure workers before anything heavy (#34)
+    # lazy: they import numpy, which `--version` does not need (#34)
     from isp_jax.cli.validation import OneLineParser
 
     parser = OneLineParser(
@@ -83,7 +82,7 @@ def _build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    # lazy: they import numpy, and `run` starts the figure workers before anything heavy (#34)
+    # lazy: they import numpy, which `--version` does not need (#34)
     from isp_jax.cli.validation import check_arguments, input_paths
     from isp_jax.outputs import (
         current_command,
@@ -131,23 +130,11 @@ def main(argv: list[str] | None = None) -> int:
         current_command.reset(token)
 
 
-def _draws_figures(argv: list[str]) -> bool:
-    """``argv`` asks for a fit that draws figures into ``--out``: ``fit`` with ``--out``,
-    not for help. Read before parsing, since building ``fit``'s parser imports JAX (the
-    model kinds name its choices); a fit of several nights, which draws none, or one that
-    fails ends the worker it did not use (:func:`~isp_jax.report.figure_worker.stop_workers`)."""
-    words = [w for w in argv if w.startswith("-")]
-    return (bool(argv) and argv[0] == "fit" and not {"-h", "--help"} & set(words)
-            and any(w == "--out" or w.startswith("--out=") for w in words))  # fmt: skip
-
-
 def run() -> NoReturn:
     """The ``isp-jax`` command (the console script and ``python -m isp_jax``): :func:`main`
     on ``sys.argv`` as a process of its own (:mod:`isp_jax.cli.process`: the collector's
     thresholds, the prompt exit) and its exit code."""
     start_command_process()
-    if _draws_figures(sys.argv[1:]):  # matplotlib imported beside JAX, in a second process
-        start_worker()
     exit_promptly(main())
 
 

@@ -260,5 +260,6 @@ def run(args) -> int:
     # measured import-time cost: isp_jax.report loads the fit report (--help stays light)
     from isp_jax.report.figure_worker import start_worker
 
-    start_worker()  # matplotlib imported in a second process while this one fits
+    if workflows.fit.draws_matplotlib(source, args.format):
+        start_worker()  # a grid's figures: matplotlib imported in a second process meanwhile
     return finish(args, workflows.fit.run(source, **calibrate_options(args)))

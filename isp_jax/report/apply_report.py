@@ -39,7 +39,7 @@ def figure_files(source) -> dict[str, str]:
     if source.source_kind == "grid":
         return {f"Before: {BEFORE_TITLE}, arcsec": "before_maps.png",
                 f"After: {AFTER_TITLE}, arcsec": "residual_maps.png"}  # fmt: skip
-    return {f"After: {AFTER_TITLE}, against both coordinates": "residuals_vs_axes.png"}
+    return {f"After: {AFTER_TITLE}, against both coordinates": "residuals_vs_axes.svg"}
 
 
 def _figures(evaluation, source, stage: Path) -> None:
@@ -62,7 +62,7 @@ def _figures(evaluation, source, stage: Path) -> None:
     r_az = np.nan_to_num(table["residual_az_sky_arcsec"])
     r_el = np.nan_to_num(table["residual_el_arcsec"])
     plot_residuals_vs_axes(source.obs_az, source.obs_el, r_az, r_el,
-                           stage / "residuals_vs_axes.png", masked=source.masked,
+                           stage / "residuals_vs_axes.svg", masked=source.masked,
                            labels=mount_of(source).labels)  # fmt: skip
 
 

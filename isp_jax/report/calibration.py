@@ -3,7 +3,7 @@
 :func:`calibration_outputs` writes into a (staging) folder the saved model
 (:class:`isp_jax.apply.CalibrationModel`, ``model.json``), the residual list
 (:func:`isp_jax.apply.residuals.write_residuals`, ``residuals.csv``) and, when the
-model has bands, the envelope figure (``envelope.png``, :mod:`isp_jax.report.envelope`);
+model has bands, the envelope figure (``envelope.svg``, :mod:`isp_jax.report.envelope`);
 it returns the figure files and the report lines. What it writes is computed before
 (:func:`isp_jax.workflows.fit_json.fit_numbers`: the model, the residual table, the
 envelope): this module renders it.
@@ -23,9 +23,7 @@ def calibration_outputs(numbers, out_dir) -> tuple[dict[str, str], list[str]]:
     """``model.json``, ``residuals.csv`` and the envelope figure of a fit's ``numbers``
     (:class:`isp_jax.workflows.fit_json.FitNumbers`) into ``out_dir``.
 
-    The figure goes through :func:`isp_jax.report.figure_worker.render`: with a figure
-    worker running it exists after :func:`isp_jax.report.figure_worker.wait_rendered`,
-    which the fit's folder waits for before it is moved into place.
+    The figure is an SVG drawn here (:func:`isp_jax.report.envelope.render_envelope`).
     """
     out_dir, model, env = Path(out_dir), numbers.model, numbers.envelope
     model.save(out_dir / "model.json")
@@ -37,7 +35,7 @@ def calibration_outputs(numbers, out_dir) -> tuple[dict[str, str], list[str]]:
                 "terms, so the predicted error has no band.")  # fmt: skip
         return {}, ["## Envelope after compensation", "", note, "", *saved]
     setup = model.setup.name if model.setup is not None else None
-    render_envelope(env, out_dir / "envelope.png", measured=numbers.measured, setup=setup)
+    render_envelope(env, out_dir / "envelope.svg", measured=numbers.measured, setup=setup)
     files = {"Predicted error after compensation over the envelope: 95 % half-width, arcsec":
-             "envelope.png"}  # fmt: skip
+             "envelope.svg"}  # fmt: skip
     return files, [*envelope_section(env), *saved]

@@ -10,9 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 from types import SimpleNamespace
 
-from isp_jax.report.figure_worker import render
 from isp_jax.report.plot_common import command_label
-from isp_jax.report.plot_grid import plot_envelope_maps
+from isp_jax.report.plot_model import plot_envelope_maps
 
 __all__ = ["plot_envelope", "render_envelope", "envelope_section"]
 
@@ -20,28 +19,25 @@ _NAMES = {"az": "azimuth", "el": "elevation"}
 
 
 def _plain(env) -> SimpleNamespace:
-    """What the figure reads of an ``EnvelopeMap``, as plain arrays (for the worker)."""
+    """What the figure reads of an ``EnvelopeMap``, as plain arrays."""
     fields = ("names", "first_deg", "second_deg", "half_width95", "largest")
     return SimpleNamespace(**{f: getattr(env, f) for f in fields})
 
 
 def plot_envelope(env, path, *, measured=None) -> Path:
-    """The 95 % half-width maps of ``env`` (an ``EnvelopeMap``) into the PNG ``path``.
+    """The 95 % half-width maps of ``env`` (an ``EnvelopeMap``) into the SVG ``path``.
 
     ``measured``: ``(first_deg, second_deg)`` of the measured poses, drawn as dots.
-    Drawn here, by :func:`isp_jax.report.plot_grid.plot_envelope_maps`.
+    Drawn by :func:`isp_jax.report.plot_model.plot_envelope_maps`.
     """
     return plot_envelope_maps(_plain(env), path, measured=measured)
 
 
 def render_envelope(env, path, *, measured=None, setup: str | None = None) -> Path:
-    """:func:`plot_envelope` through :func:`isp_jax.report.figure_worker.render`: by the
-    figure worker when there is one (the file then exists after
-    :func:`isp_jax.report.figure_worker.wait_rendered`), else here. ``setup``: the name
-    of the setup, whose own names label the axes."""
+    """:func:`plot_envelope` with the axes labelled by the setup's own names (``setup``:
+    the name of the setup)."""
     labels = tuple(command_label(name, setup) for name in env.names)
-    render(plot_envelope_maps, _plain(env), path, measured=measured, labels=labels)
-    return Path(path)
+    return plot_envelope_maps(_plain(env), path, measured=measured, labels=labels)
 
 
 def envelope_section(env) -> list[str]:

@@ -1,8 +1,12 @@
 """Figures drawn off the critical path: worker processes that call plotting functions.
 
-``isp-jax fit`` starts the workers at its start (:func:`start_worker`, called by the
-process :func:`isp_jax.cli.run` before the command imports JAX, and by
-:func:`isp_jax.calibrate` given ``out``): one process imports matplotlib and draws one
+The matplotlib figures of a grid's fit (:mod:`isp_jax.report.plot_grid`) are drawn here;
+a pointing run's figures, and every fit's correlation and envelope figures, are SVG
+drawn in the command's process (:mod:`isp_jax.report.svg`), so a pointing fit starts no
+worker. ``isp-jax fit`` of a grid starts the workers once its input is known to be one
+(:func:`start_worker`, called by :mod:`isp_jax.cli.fit` and by :func:`isp_jax.calibrate`
+given ``out``, through :func:`isp_jax.workflows.fit.draws_matplotlib`): one process
+imports matplotlib and draws one
 throwaway figure (:func:`isp_jax.report.plot_common.warm_up`: fonts and layout caches)
 while the command imports JAX and fits, then forks its siblings
 (``ISP_JAX_FIGURE_WORKERS``, default 2 where the platform forks, else 1), so a second
@@ -13,8 +17,8 @@ Without a worker (the library, or a worker that died) :func:`render` calls the f
 here: the same function on the same arguments, so the same file.
 
 A function travels by reference (pickle: its module and name), so it must be a
-module-level function of a plotting module (:mod:`isp_jax.report.plot_grid`,
-:mod:`isp_jax.report.plot_pointing`). The worker imports those modules without running
+module-level function of a plotting module (:mod:`isp_jax.report.plot_grid`). The
+worker imports that module without running
 ``isp_jax/__init__.py`` (it registers the packages ``isp_jax`` and ``isp_jax.report`` by
 their folders only), so it never imports JAX.
 
@@ -78,7 +82,7 @@ def serve(source, replies):
 
 def main():
     packages(sys.argv[1])
-    import isp_jax.report.plot_grid, isp_jax.report.plot_pointing  # matplotlib, once
+    import isp_jax.report.plot_grid  # matplotlib, once
     from isp_jax.report.plot_common import warm_up
     warm_up()  # fonts and layout caches loaded while the command fits, inherited by siblings
     channels = [(0, 1)] + [tuple(map(int, c.split(":"))) for c in sys.argv[2:]]

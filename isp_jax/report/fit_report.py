@@ -13,8 +13,9 @@ fails), what the fit workflow computed (:mod:`isp_jax.workflows.fit_json`):
 - ``report.html``: the same Markdown through :func:`markdown_to_html`, a small
   converter for exactly the subset written here (headings, paragraphs, lists,
   tables, images, code), which escapes all text;
-- the figures (:mod:`isp_jax.report.plot_grid`; :mod:`isp_jax.report.pointing`
-  for TPOINT runs).
+- the figures: a grid's maps (:mod:`isp_jax.report.plot_grid`, matplotlib PNG in the
+  figure worker), a run's residuals (:mod:`isp_jax.report.pointing`), and both kinds'
+  correlation and envelope figures (:mod:`isp_jax.report.plot_model`), SVG drawn here.
 """
 
 from __future__ import annotations
@@ -30,11 +31,8 @@ from isp_jax.report.calibration import calibration_outputs
 from isp_jax.report.figure_worker import render, wait_rendered
 from isp_jax.report.html import markdown_to_html
 from isp_jax.report.plot_common import command_label
-from isp_jax.report.plot_grid import (
-    plot_azimuth_compensation,
-    plot_correlation,
-    plot_residual_maps,
-)
+from isp_jax.report.plot_grid import plot_azimuth_compensation, plot_residual_maps
+from isp_jax.report.plot_model import plot_correlation
 from isp_jax.report.pointing import render_pointing
 from isp_jax.units import ARCSEC_PER_DEG
 
@@ -445,9 +443,9 @@ def _correlation_figure(result, out_dir: Path) -> dict[str, str]:
     """The correlation matrix figure, when there is a meaningful one (identifiable, > 1 term)."""
     if result.correlation is None or len(result.names) < 2:
         return {}
-    path = out_dir / "correlation.png"
-    render(plot_correlation, list(result.names), np.asarray(result.correlation), path)
-    return {"Correlation matrix of the fitted terms": "correlation.png"}
+    path = out_dir / "correlation.svg"
+    plot_correlation(list(result.names), np.asarray(result.correlation), path)
+    return {"Correlation matrix of the fitted terms": "correlation.svg"}
 
 
 def write_fit_report(

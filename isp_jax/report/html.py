@@ -5,11 +5,11 @@ All text is HTML-escaped and image sources must be plain relative file names,
 so a report built from a user's file cannot inject markup. (The ``markdown``
 package would do more, but is not a dependency.)
 
-Given ``base_dir``, the page is self-contained: each image is read from
-``base_dir`` and embedded as a base64 ``data:`` URI, so the one HTML file can be
-mailed or moved. A Content-Security-Policy allows nothing but inline styles and
-``data:`` images, and long lines (provenance, code, term names) wrap instead of
-being cut off.
+Given ``base_dir``, the page is self-contained: each image (PNG, JPEG or SVG) is read
+from ``base_dir`` and embedded as a base64 ``data:`` URI (an SVG inside an ``<img>``
+runs no script and loads nothing), so the one HTML file can be mailed or moved. A
+Content-Security-Policy allows nothing but inline styles and ``data:`` images, and long
+lines (provenance, code, term names) wrap instead of being cut off.
 """
 
 from __future__ import annotations
@@ -38,7 +38,8 @@ _CSS = (
 # Only inline styles and embedded images: a report that tried to fetch anything
 # (a script, a font, a linked file) would show it as a console error.
 _CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
-_IMAGE_TYPES = {b"\x89PNG\r\n\x1a\n": "image/png", b"\xff\xd8\xff": "image/jpeg"}
+_IMAGE_TYPES = {b"\x89PNG\r\n\x1a\n": "image/png", b"\xff\xd8\xff": "image/jpeg",
+                b"<svg ": "image/svg+xml"}  # fmt: skip
 
 
 def _inline(text: str) -> str:
@@ -68,7 +69,9 @@ def _table_html(rows: list[str]) -> str:
 
 
 def _data_uri(path: Path) -> str | None:
-    """``data:<type>;base64,...`` of a PNG or JPEG file; ``None`` if absent or another type."""
+    """``data:<type>;base64,...`` of a PNG, JPEG or SVG file; ``None`` if absent or another
+    type (an SVG: a file starting with its root element, as :mod:`isp_jax.report.svg`
+    writes them)."""
     if not path.is_file():
         return None
     raw = path.read_bytes()
@@ -86,7 +89,7 @@ def _image_html(line: str, base_dir: Path | None) -> str:
         uri = _data_uri(base_dir / src)
         if uri is None:
             return (
-                f"<p>{_inline(alt)} (image not shown: {_inline(src)} is not a PNG or JPEG file)</p>"
+                f"<p>{_inline(alt)} (image not shown: {_inline(src)} is not a PNG, JPEG or SVG)</p>"
             )
         src = uri
     alt_e, src_e = html.escape(alt, quote=True), html.escape(src, quote=True)
@@ -137,7 +140,7 @@ def markdown_to_html(markdown: str, *, title: str = "isp-jax fit report", base_d
         markdown: the report's Markdown.
         title: the page title.
         base_dir: the folder the image paths are relative to. When given, every
-            image is embedded as a base64 ``data:`` URI (PNG or JPEG; any other
+            image is embedded as a base64 ``data:`` URI (PNG, JPEG or SVG; any other
             file is named, not shown) and a security policy lets the page
             load nothing else. When ``None``, images stay relative links and
             the page works only beside its figures.

@@ -4,7 +4,7 @@ and the pooled fit (``isp-jax fit A.dat B.dat ...``).
 :func:`nights_markdown` writes the verdict, the priors, the population's means and
 spreads beside the unseen night's terms, the unseen night's noise and how to refresh its
 model; :func:`write_nights_report` writes it as ``report.md`` and ``report.html`` with
-the figure of the nights (:func:`isp_jax.report.plot_pointing.plot_night_terms`).
+the figure of the nights (:func:`isp_jax.report.plot_nights.plot_night_terms`).
 :func:`pooled_markdown` and :func:`write_pooled_report`: the pooled fit's verdict, shared
 terms and each night's own.
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from isp_jax.outputs import atomic_write_text
 from isp_jax.report.html import markdown_to_html
-from isp_jax.report.plot_pointing import plot_night_terms
+from isp_jax.report.plot_nights import plot_night_terms
 
 __all__ = ["nights_markdown", "write_nights_report", "pooled_markdown", "write_pooled_report"]
 

@@ -1,10 +1,7 @@
-"""What every figure of the reports shares: matplotlib (Agg), a figure, a PNG, axis labels.
+"""What every matplotlib figure of the reports shares: Agg, a figure, a PNG, axis labels.
 
 - :func:`new_figure`: a figure of a given size in inches, laid out by matplotlib's
-  constrained layout (titles, labels and colour bars get the room they need), or with
-  fixed margins in inches where a figure's labels are of known size (a fixed layout is
-  computed once, not by the layout engine's passes over every text at each draw: the
-  pointing report's figures take about a third less time);
+  constrained layout (titles, labels and colour bars get the room they need);
 - :func:`save_png`: draw it into an opaque PNG at the reports' resolution, with optional
   text metadata (what the figure was drawn from), and close it;
 - :func:`command_label`: the axis label of a setup's command, by the setup's own names;
@@ -12,9 +9,10 @@
   machinery are loaded before the first real figure (the figure worker does it while
   the command is still fitting).
 
-The plotting modules (:mod:`isp_jax.report.plot_grid`, :mod:`isp_jax.report.plot_pointing`)
-import nothing else of isp_jax, so the figure worker (:mod:`isp_jax.report.figure_worker`)
-loads them without JAX.
+The plotting module of the figure worker (:mod:`isp_jax.report.plot_grid`) imports
+nothing else of isp_jax, so the worker (:mod:`isp_jax.report.figure_worker`) loads it
+without JAX. The fit's SVG figures (:mod:`isp_jax.report.svg`) need none of this; they
+share :func:`command_label`.
 """
 
 from __future__ import annotations
@@ -23,8 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DPI", "pyplot", "new_figure", "fixed_layout_fits", "save_png", "command_label",
-           "warm_up"]  # fmt: skip
+__all__ = ["DPI", "pyplot", "new_figure", "save_png", "command_label", "warm_up"]
 
 #: the resolution of every PNG of the reports, dots per inch
 DPI = 130
@@ -47,49 +44,16 @@ def pyplot():
     return plt
 
 
-def new_figure(width_in: float, height_in: float, *, margins_in=None, spacing=(0.2, 0.2)):
-    """A figure ``width_in`` x ``height_in`` inches at :data:`DPI`, with constrained layout.
-
-    ``margins_in``: ``(left, right, bottom, top)`` inches instead, the room of the tick
-    and axis labels and titles around the subplots, and ``spacing`` the subplots'
-    ``(wspace, hspace)`` (fractions of a subplot's width and height): a fixed layout, no
-    layout engine."""
-    if margins_in is None:
-        fig = pyplot().figure(figsize=(width_in, height_in), dpi=DPI)
-        _constrained(fig)
-        return fig
+def new_figure(width_in: float, height_in: float):
+    """A figure ``width_in`` x ``height_in`` inches at :data:`DPI`, with constrained layout."""
     fig = pyplot().figure(figsize=(width_in, height_in), dpi=DPI)
-    left, right, bottom, top = margins_in
-    fig.subplots_adjust(left=left / width_in, right=1.0 - right / width_in,
-                        bottom=bottom / height_in, top=1.0 - top / height_in,
-                        wspace=spacing[0], hspace=spacing[1])  # fmt: skip
+    _constrained(fig)
     return fig
 
 
 def _constrained(fig) -> None:
     fig.set_layout_engine("constrained")
     fig.get_layout_engine().set(w_pad=_PAD_IN, h_pad=_PAD_IN)
-
-
-#: the widest tick label (characters) a fixed layout's margins hold
-FIXED_TICK_CHARS = 4
-
-
-def fixed_layout_fits(fig, max_chars: int = FIXED_TICK_CHARS) -> None:
-    """Keep a fixed layout (:func:`new_figure`'s ``margins_in``) when every drawn axis's tick
-    labels have at most ``max_chars`` characters and no offset text, the labels its margins
-    were sized for; lay the figure out by constrained layout otherwise (residuals of
-    thousands of arcsec, or of 1e-4). The tick labels are formatted, not drawn: cheap."""
-    for ax in fig.axes:
-        if not ax.axison:
-            continue
-        for axis in (ax.xaxis, ax.yaxis):
-            formatter = axis.get_major_formatter()
-            labels = formatter.format_ticks(axis.get_majorticklocs())
-            offset = getattr(formatter, "get_offset", lambda: "")()
-            if offset or max(map(len, labels), default=0) > max_chars:
-                _constrained(fig)
-                return
 
 
 def save_png(fig, path, metadata: dict[str, str] | None = None) -> Path:

@@ -5,15 +5,14 @@
   the first command, one line per value of the second (the paper's Figure 8);
 - :func:`plot_residual_maps`: the residual of each channel over the two commands, on a
   symmetric diverging colour scale;
-- :func:`plot_correlation`: the correlation matrix of the fitted terms;
-- :func:`plot_envelope_maps`: the 95 % half-width of the predicted error after
-  compensation over the envelope (:mod:`isp_jax.report.envelope`);
 - :func:`plot_surface`: a quantity over a regular grid of the two commands
   (``isp-jax sweep``, Figure 7).
 
 Every function takes plain numpy arrays, strings and a path, and returns the path; the
 axes are labelled by the caller's names of the setup's commands
-(:func:`isp_jax.report.plot_common.command_label`) and every value axis has its unit.
+(:func:`isp_jax.report.plot_common.command_label`) and every value axis has its unit. The
+correlation and envelope figures, a run's as a grid's, are SVG
+(:mod:`isp_jax.report.plot_model`).
 """
 
 from __future__ import annotations
@@ -27,8 +26,6 @@ from isp_jax.report.plot_common import command_label, new_figure, pyplot, save_p
 __all__ = [
     "plot_azimuth_compensation",
     "plot_residual_maps",
-    "plot_correlation",
-    "plot_envelope_maps",
     "plot_surface",
 ]
 
@@ -134,60 +131,6 @@ def plot_residual_maps(
     for ax, (channel, value) in zip(axes, residuals.items(), strict=True):
         title = f"{_CHANNELS.get(channel, channel)} {what}"
         _map_panel(ax, first, second, np.asarray(value, float), title, labels, "arcsec")
-    return save_png(fig, path)
-
-
-def plot_correlation(names, matrix, path) -> Path:
-    """The correlation matrix of the fitted terms (dimensionless, -1..1), values written in."""
-    matrix = np.asarray(matrix, float)
-    n = len(names)
-    side = max(0.55 * n, 2.2)
-    # a fixed layout from the longest name (8 pt, about 0.067 in a character; the x labels
-    # at 60 degrees), the colour bar and its label at the right
-    name_in = 0.067 * max((len(str(name)) for name in names), default=1)
-    fig = new_figure(side + 2.6, side + 1.9,
-                     margins_in=(name_in + 0.2, 0.95, 0.87 * name_in + 0.25, 0.35))  # fmt: skip
-    ax = fig.add_subplot()
-    image = ax.imshow(matrix, cmap="RdBu_r", vmin=-1.0, vmax=1.0)
-    ax.set_xticks(range(n), names, rotation=60, ha="right", rotation_mode="anchor", fontsize=8)
-    ax.set_yticks(range(n), names, fontsize=8)
-    if n <= 16:
-        for i in range(n):
-            for j in range(n):
-                colour = "white" if abs(matrix[i, j]) > 0.6 else "black"
-                ax.text(j, i, f"{matrix[i, j]:.2f}", ha="center", va="center", fontsize=7,
-                        color=colour)  # fmt: skip
-    fig.colorbar(image, ax=ax, label="correlation coefficient (dimensionless)")
-    ax.set_title("Correlation of the fitted terms", fontsize=10)
-    return save_png(fig, path)
-
-
-def plot_envelope_maps(env, path, *, measured=None, labels: tuple[str, str] | None = None) -> Path:
-    """The 95 % half-width maps of ``env`` into the PNG ``path``.
-
-    ``env``: anything with the attributes of :class:`isp_jax.apply.envelope.EnvelopeMap`
-    that the figure reads (``names``, ``first_deg``, ``second_deg``, ``half_width95``,
-    ``largest``); ``measured``: ``(first_deg, second_deg)`` of the measured poses, dots;
-    ``labels``: the axis labels (default: the commands' names, degrees).
-    """
-    labels = labels or (command_label(env.names[0]), command_label(env.names[1]))
-    fig = new_figure(10.6, 4.4, margins_in=(0.62, 0.8, 0.5, 0.3), spacing=(0.34, 0))
-    axes = fig.subplots(1, 2)
-    for ax, ch in zip(axes, ("az", "el"), strict=True):
-        value = env.half_width95[ch]
-        image = ax.pcolormesh(env.first_deg, env.second_deg, value, shading="nearest",
-                              cmap="magma_r", vmin=0.0)  # fmt: skip
-        fig.colorbar(image, ax=ax, label="95 % half-width of the predicted error (arcsec)")
-        top = env.largest[ch]
-        x, y = top[f"{env.names[0]}_deg"], top[f"{env.names[1]}_deg"]
-        ax.plot([x], [y], marker="*", color="tab:cyan", markersize=12, markeredgecolor="k")
-        if measured is not None:
-            ax.plot(*measured, "o", color="tab:green", markersize=2.5, label="measured poses")
-            ax.legend(loc="lower right", fontsize=7)
-        ax.set_title(f"{_CHANNELS[ch]}: largest {top['half_width95_arcsec']:.3g} arcsec at "
-                     f"({x:.0f}°, {y:.0f}°)", fontsize=9, wrap=True)  # fmt: skip
-        ax.set_xlabel(labels[0])
-        ax.set_ylabel(labels[1])
     return save_png(fig, path)
 
 

@@ -10,8 +10,8 @@ and compute no statistic:
 - :func:`outliers_markdown`: the stars whose on-sky residual exceeds ``threshold``
   population SDs (3 by default);
 - :func:`render_pointing`: all of it for one fit, with the figures of
-  :mod:`isp_jax.report.plot_pointing` (drawn by the figure worker when one runs),
-  ``model.mod`` and ``model.katpoint``.
+  :mod:`isp_jax.report.plot_pointing` (SVG, drawn here), ``model.mod`` and
+  ``model.katpoint``.
 
 Azimuth is the true one, counted from North through East (East = 90 deg; TPOINT's
 South = 0 is converted on reading), elevations in radians in and degrees on the
@@ -32,7 +32,6 @@ from isp_jax.io.modfile import write_mod
 from isp_jax.kinds import MOUNTS, get_kind, mount_of
 from isp_jax.models.tpoint.harmonics import harmonic_term
 from isp_jax.models.tpoint.terms import lookup
-from isp_jax.report.figure_worker import render
 from isp_jax.report.plot_pointing import (
     plot_residual_histogram,
     plot_residuals_vs_axes,
@@ -240,14 +239,14 @@ def refresh_markdown(block: dict) -> list[str]:
 
 
 def _harmonics_map(p, out_dir) -> str | None:
-    """``sky_harmonics.png``: what a smooth model's harmonics add, on a grid over the sky
+    """``sky_harmonics.svg``: what a smooth model's harmonics add, on a grid over the sky
     and at the stars (:func:`isp_jax.workflows.fit_json.harmonics_map`; None without)."""
     if p.harmonics is None:
         return None
     h = p.harmonics
     panels = {"what the harmonics add (posterior mean), arcsec on the sky": (h.d_x, h.d_y)}
-    render(plot_sky_residuals, h.az, h.el, panels, Path(out_dir) / "sky_harmonics.png")
-    return "sky_harmonics.png"
+    plot_sky_residuals(h.az, h.el, panels, Path(out_dir) / "sky_harmonics.svg")
+    return "sky_harmonics.svg"
 
 
 def method_markdown(record: dict) -> str:
@@ -312,19 +311,19 @@ def _katpoint_note(out_dir, p, fixed, run) -> str | None:
 
 
 def _figures(run, p, out_dir: Path) -> dict[str, str]:
-    """The residual figures of a pointing fit (drawn by the figure worker when one runs)."""
+    """The residual figures of a pointing fit (SVG): caption -> file name."""
     mount, masked, files = mount_of(run), np.asarray(run.masked, bool), {}
     az, el = np.asarray(run.obs_az), np.asarray(run.obs_el)
     if not mount.equatorial:
-        render(plot_sky_residuals, az, el,
-               {"before the fit (raw offsets)": p.before, "after the fit": p.after},
-               out_dir / "sky_residuals.png", masked=masked)  # fmt: skip
-        files["On-sky residuals before and after the fit (quiver), arcsec"] = "sky_residuals.png"
-    render(plot_residuals_vs_axes, az, el, *p.after, out_dir / "residuals_vs_axes.png",
-           masked=masked, labels=mount.labels)  # fmt: skip
-    render(plot_residual_histogram, *p.after, out_dir / "residual_histogram.png", masked=masked)
-    files["Residuals against both coordinates, arcsec"] = "residuals_vs_axes.png"
-    files["Histogram of the residuals, arcsec"] = "residual_histogram.png"
+        plot_sky_residuals(az, el, {"before the fit (raw offsets)": p.before,
+                                    "after the fit": p.after},
+                           out_dir / "sky_residuals.svg", masked=masked)  # fmt: skip
+        files["On-sky residuals before and after the fit (quiver), arcsec"] = "sky_residuals.svg"
+    plot_residuals_vs_axes(az, el, *p.after, out_dir / "residuals_vs_axes.svg", masked=masked,
+                           labels=mount.labels)  # fmt: skip
+    plot_residual_histogram(*p.after, out_dir / "residual_histogram.svg", masked=masked)
+    files["Residuals against both coordinates, arcsec"] = "residuals_vs_axes.svg"
+    files["Histogram of the residuals, arcsec"] = "residual_histogram.svg"
     return files
 
 
@@ -359,8 +358,8 @@ def render_pointing(out_dir, result, run, p) -> tuple[dict[str, str], list[str]]
     fit from its numbers ``p`` (:class:`isp_jax.workflows.fit_json.PointingNumbers`).
 
     Returns ``(figure_files, markdown_lines)``. Writes into ``out_dir``:
-    ``sky_residuals.png`` (quiver maps before/after), ``residuals_vs_axes.png``,
-    ``residual_histogram.png``, ``model.mod`` (:func:`isp_jax.io.modfile.write_mod`:
+    ``sky_residuals.svg`` (quiver maps before/after), ``residuals_vs_axes.svg``,
+    ``residual_histogram.svg``, ``model.mod`` (:func:`isp_jax.io.modfile.write_mod`:
     TPOINT names, layout and sigma convention; fit.json keeps this library's standard
     errors) and ``model.katpoint`` where katpoint has every term.
     """

@@ -1,0 +1,371 @@
+"""A small SVG figure layer, numpy and the standard library only: the fit's figures drawn in
+the command's own process, without matplotlib (whose import alone costs a pointing fit
+several times its fit).
+
+- :class:`Figure`: the document (sized in px, ``viewBox``), its text, colour bars and
+  panels; :meth:`Figure.save` writes it;
+- :class:`Panel`: a rectangle of the figure with linear x and y ranges: markers, lines,
+  arrows (quiver), bars, heat-map cells, a legend, and its frame with ticks, tick labels,
+  axis labels, grid lines and title; :func:`sky_frame`: the polar sky map's rings and
+  spokes instead of a frame;
+- :func:`data_range`: an axis range over the data with matplotlib's margins,
+  :func:`nice_ticks`: the 1-2-5 ticks inside a range, :func:`tick_label`;
+- :data:`DIVERGING` (red-blue, as matplotlib's ``RdBu_r``), :data:`SEQUENTIAL` (as
+  ``magma_r``) and :func:`colour`;
+- :class:`SvgFile`: a written figure's path that a notebook shows (``_repr_svg_``).
+
+The output is deterministic: coordinates are rounded to 0.01 px, text is escaped, fonts
+are the generic ``sans-serif``. Elements a test reads carry a ``class``: ``frame`` (a
+panel's rectangle), ``xtick``/``ytick`` (tick labels), ``star``/``masked`` (markers),
+``arrow`` (a quiver polygon: tail, head, tip), ``bar``, ``cell``.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Figure", "Panel", "sky_frame", "data_range", "nice_ticks", "tick_label",
+           "DIVERGING", "SEQUENTIAL", "colour", "SvgFile"]  # fmt: skip
+
+#: matplotlib's default cycle and greys, so the figures read as before
+BLUE, ORANGE, GREEN, CYAN, GREY = "#1f77b4", "#ff7f0e", "#2ca02c", "#17becf", "#999999"
+
+#: ColorBrewer's RdBu (matplotlib's ``RdBu_r`` order): -1 dark blue, 0 white, +1 dark red
+DIVERGING = ("#053061", "#2166ac", "#4393c3", "#92c5de", "#d1e5f0", "#f7f7f7", "#fddbc7",
+             "#f4a582", "#d6604d", "#b2182b", "#67001f")  # fmt: skip
+#: matplotlib's magma at nine points, reversed (``magma_r``): 0 pale yellow, 1 black
+SEQUENTIAL = ("#fcfdbf", "#fec287", "#fb8861", "#e65164", "#b63679", "#832681", "#51127c",
+              "#1d1147", "#000004")  # fmt: skip
+
+#: colour levels of a map (matplotlib's look-up tables have 256)
+LEVELS = 256
+
+
+def _n(value: float) -> str:
+    """A coordinate rounded to 0.01 px, without trailing zeros (``-0`` written ``0``)."""
+    text = f"{value:.2f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
+
+
+def _rgb(hex_colour: str) -> np.ndarray:
+    return np.array([int(hex_colour[k : k + 2], 16) for k in (1, 3, 5)], float)
+
+
+def colour(cmap: tuple[str, ...], t) -> list[str]:
+    """The colours of ``t`` (0..1, clipped; NaN white) on ``cmap``, interpolated linearly
+    between its stops and quantised to :data:`LEVELS` levels, as ``#rrggbb``."""
+    t = np.atleast_1d(np.asarray(t, float))
+    level = np.round(np.clip(np.nan_to_num(t, nan=0.0), 0.0, 1.0) * (LEVELS - 1)) / (LEVELS - 1)
+    stops = np.array([_rgb(c) for c in cmap])
+    where = np.linspace(0.0, 1.0, len(cmap))
+    rgb = np.column_stack([np.interp(level, where, stops[:, k]) for k in range(3)])
+    out = ["#{:02x}{:02x}{:02x}".format(*np.round(c).astype(int)) for c in rgb]
+    return [("#ffffff" if np.isnan(v) else c) for v, c in zip(t, out, strict=True)]
+
+
+def tick_label(value: float, step: float) -> str:
+    """A tick's label with the decimals its step needs, minus as U+2212 (as matplotlib)."""
+    decimals = max(0, -math.floor(math.log10(step) + 1e-9))
+    text = f"{0.0 if abs(value) < step * 1e-9 else value:.{decimals}f}"
+    return text.replace("-", "\u2212")
+
+
+def _step(span: float, count: int) -> float:
+    """The 1-2-5 step giving about ``count`` intervals over ``span``."""
+    raw = span / max(count, 1)
+    power = 10.0 ** math.floor(math.log10(raw))
+    return next(m * power for m in (1.0, 2.0, 5.0, 10.0) if m * power >= raw * (1 - 1e-9))
+
+
+def data_range(*values, pad: float = 0.05) -> tuple[float, float]:
+    """The axis range of ``values`` (finite ones): their extent widened by ``pad`` of it on
+    each side, as matplotlib's margins, except a limit at 0 (bars, half-widths); a single
+    value gets a range around it."""
+    finite = np.concatenate([np.ravel(np.asarray(v, float)) for v in values] or [np.zeros(0)])
+    finite = finite[np.isfinite(finite)]
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if hi - lo <= 1e-12 * max(abs(lo), abs(hi), 1.0):
+        half = 0.5 * max(abs(lo), 1.0)
+        return lo - half, hi + half
+    span = hi - lo
+    return (lo if lo == 0.0 else lo - pad * span), (hi if hi == 0.0 else hi + pad * span)
+
+
+def nice_ticks(lo: float, hi: float, *, count: int = 8) -> np.ndarray:
+    """Ticks at the 1-2-5 step giving at most about ``count`` intervals, inside
+    ``[lo, hi]`` (:func:`data_range`: they then cover the data to within a step)."""
+    step = _step(float(hi) - float(lo), count)
+    first, last = math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9)
+    return np.arange(first, last + 1) * step
+
+
+def _text(x, y, text, *, size=13.0, anchor="middle", fill="#000000", rotate=None,
+          baseline="central", cls=None, weight=None) -> str:  # fmt: skip
+    attrs = f'x="{_n(x)}" y="{_n(y)}" font-size="{_n(size)}" text-anchor="{anchor}"'
+    attrs += f' dominant-baseline="{baseline}"' if baseline else ""
+    attrs += "" if fill == "#000000" else f' fill="{fill}"'
+    attrs += f' font-weight="{weight}"' if weight else ""
+    attrs += f' transform="rotate({_n(rotate)} {_n(x)} {_n(y)})"' if rotate else ""
+    attrs += f' class="{cls}"' if cls else ""
+    return f"<text {attrs}>{html.escape(str(text), quote=False)}</text>"
+
+
+class Figure:
+    """An SVG document ``width`` x ``height`` px; elements are appended in drawing order."""
+
+    def __init__(self, width: float, height: float):
+        self.width, self.height = float(width), float(height)
+        self.parts: list[str] = []
+
+    def add(self, element: str) -> None:
+        self.parts.append(element)
+
+    def text(self, x, y, text, **style) -> None:
+        """``text`` at ``(x, y)`` px: ``size``, ``anchor``, ``fill``, ``rotate`` (degrees,
+        clockwise), ``baseline``, ``weight``, ``cls``."""
+        self.add(_text(x, y, text, **style))
+
+    def panel(self, left, top, width, height, xlim, ylim) -> Panel:
+        """A :class:`Panel` at ``(left, top)`` px of ``width`` x ``height`` px showing
+        ``xlim`` x ``ylim`` in data units."""
+        return Panel(self, left, top, width, height, xlim, ylim)
+
+    def colour_bar(self, left, top, width, height, cmap, lo, hi, label, *, ticks=None) -> None:
+        """A vertical colour bar of ``cmap`` over ``lo..hi`` (bottom to top), its ticks at
+        the right and ``label`` beside them, rotated."""
+        strips = 128
+        edges = np.linspace(top + height, top, strips + 1)
+        fills = colour(cmap, (np.arange(strips) + 0.5) / strips)
+        for k, fill in enumerate(fills):  # slightly overlapped: no hairline between strips
+            self.add(f'<rect x="{_n(left)}" y="{_n(edges[k + 1])}" width="{_n(width)}" '
+                     f'height="{_n(edges[k] - edges[k + 1] + 0.6)}" fill="{fill}"/>')  # fmt: skip
+        self.add(f'<rect x="{_n(left)}" y="{_n(top)}" width="{_n(width)}" height="{_n(height)}"'
+                 ' fill="none" stroke="#000000" stroke-width="0.8"/>')  # fmt: skip
+        ticks = nice_ticks(lo, hi, count=8) if ticks is None else ticks
+        step = float(np.min(np.diff(ticks))) if len(ticks) > 1 else 1.0
+        widest = 0
+        for t in ticks:
+            y = top + height * (1.0 - (t - lo) / (hi - lo))
+            self.add(f'<line x1="{_n(left + width)}" y1="{_n(y)}" x2="{_n(left + width + 4)}" '
+                     f'y2="{_n(y)}" stroke="#000000" stroke-width="0.8"/>')  # fmt: skip
+            text = tick_label(t, step)
+            widest = max(widest, len(text))
+            self.text(left + width + 7, y, text, size=12, anchor="start", cls="ctick")
+        x = left + width + 14 + 7.2 * widest
+        self.text(x, top + height / 2, label, size=13, rotate=-90)
+
+    def svg(self) -> str:
+        """The document's text."""
+        head = (f'<svg xmlns="http://www.w3.org/2000/svg" width="{_n(self.width)}" '
+                f'height="{_n(self.height)}" viewBox="0 0 {_n(self.width)} {_n(self.height)}" '
+                'font-family="sans-serif">')  # fmt: skip
+        background = f'<rect width="{_n(self.width)}" height="{_n(self.height)}" fill="#ffffff"/>'
+        return "\n".join([head, background, *self.parts, "</svg>"]) + "\n"
+
+    def save(self, path) -> Path:
+        """Write the document to ``path`` (UTF-8); the path."""
+        path = Path(path)
+        path.write_text(self.svg(), encoding="utf-8")
+        return path
+
+
+def _points(xy) -> str:
+    return " ".join(f"{_n(x)},{_n(y)}" for x, y in xy)
+
+
+class Panel:
+    """A rectangle of a :class:`Figure` with linear axes: data ``xlim`` x ``ylim`` mapped
+    onto ``width`` x ``height`` px at ``(left, top)``, y upward."""
+
+    def __init__(self, figure, left, top, width, height, xlim, ylim):
+        self.figure = figure
+        self.left, self.top, self.width, self.height = map(float, (left, top, width, height))
+        self.xlim, self.ylim = tuple(map(float, xlim)), tuple(map(float, ylim))
+
+    def x(self, value) -> np.ndarray:
+        """Data x -> px."""
+        lo, hi = self.xlim
+        return self.left + (np.asarray(value, float) - lo) / (hi - lo) * self.width
+
+    def y(self, value) -> np.ndarray:
+        """Data y -> px (upward)."""
+        lo, hi = self.ylim
+        return self.top + (1.0 - (np.asarray(value, float) - lo) / (hi - lo)) * self.height
+
+    def add(self, element: str) -> None:
+        self.figure.add(element)
+
+    def text(self, x, y, text, **style) -> None:
+        """``text`` at data ``(x, y)`` (style as :meth:`Figure.text`)."""
+        self.figure.text(float(self.x(x)), float(self.y(y)), text, **style)
+
+    def markers(self, x, y, *, fill=BLUE, hollow=False, radius=3.0, fills=None, cls=None) -> None:
+        """Round markers at data ``(x, y)``: filled (``fills``: one colour each), or
+        ``hollow`` rings (masked stars)."""
+        cls = cls or ("masked" if hollow else "star")
+        style = f'fill="none" stroke="{fill}" stroke-width="1.1"' if hollow else None
+        fills = [fill] * np.size(x) if fills is None else fills
+        for px, py, f in zip(self.x(x).ravel(), self.y(y).ravel(), fills, strict=True):
+            paint = style or f'fill="{f}"'
+            self.add(f'<circle class="{cls}" cx="{_n(px)}" cy="{_n(py)}" r="{_n(radius)}" '
+                     f"{paint}/>")  # fmt: skip
+
+    def star(self, x, y, *, fill=CYAN, radius=9.0) -> None:
+        """A five-pointed star at data ``(x, y)``, edged black (a map's largest value)."""
+        cx, cy = float(self.x(x)), float(self.y(y))
+        angles = np.pi / 2 + np.arange(10) * np.pi / 5
+        r = np.where(np.arange(10) % 2 == 0, radius, 0.4 * radius)
+        corners = zip(cx + r * np.cos(angles), cy - r * np.sin(angles), strict=True)
+        self.add(f'<polygon class="peak" points="{_points(corners)}" fill="{fill}" '
+                 'stroke="#000000" stroke-width="0.8"/>')  # fmt: skip
+
+    def polyline(self, x, y, *, stroke="#000000", width=1.0) -> None:
+        xy = zip(self.x(x), self.y(y), strict=True)
+        self.add(f'<polyline points="{_points(xy)}" fill="none" stroke="{stroke}" '
+                 f'stroke-width="{_n(width)}"/>')  # fmt: skip
+
+    def hline(self, y, *, stroke="#b3b3b3", width=1.0) -> None:
+        self.polyline(self.xlim, [y, y], stroke=stroke, width=width)
+
+    def arrows(self, x, y, dx, dy, *, width=2.4, fill="#000000") -> None:
+        """Quiver arrows from data ``(x, y)`` by data ``(dx, dy)``: a shaft ``width`` px
+        wide, a head 3 widths wide and 4.5 long (as matplotlib's quiver), the whole arrow
+        shrunk where it is shorter than its head."""
+        x0, y0 = self.x(x), self.y(y)
+        x1, y1 = self.x(np.asarray(x) + dx), self.y(np.asarray(y) + dy)
+        for ax, ay, bx, by in zip(x0, y0, x1, y1, strict=True):
+            length = math.hypot(bx - ax, by - ay)
+            if length < 1e-3:
+                continue
+            ux, uy = (bx - ax) / length, (by - ay) / length
+            scale = min(1.0, length / (4.5 * width))
+            w, head, half = 0.5 * width * scale, 4.5 * width * scale, 1.5 * width * scale
+            nx, ny = bx - ux * head, by - uy * head  # where the head starts
+            corners = [(ax - uy * w, ay + ux * w), (nx - uy * w, ny + ux * w),
+                       (nx - uy * half, ny + ux * half), (bx, by),
+                       (nx + uy * half, ny - ux * half), (nx + uy * w, ny - ux * w),
+                       (ax + uy * w, ay - ux * w)]  # fmt: skip
+            self.add(f'<polygon class="arrow" points="{_points(corners)}" fill="{fill}"/>')
+
+    def bars(self, edges, heights, *, fill=BLUE, opacity=1.0) -> None:
+        """Histogram bars over ``edges`` (n + 1) of ``heights`` (n), from 0."""
+        edges, heights = np.asarray(edges, float), np.asarray(heights, float)
+        x, base = self.x(edges), float(self.y(0.0))
+        paint = f'fill="{fill}"' + ("" if opacity == 1.0 else f' fill-opacity="{_n(opacity)}"')
+        for k, h in enumerate(heights):
+            top = float(self.y(h))
+            self.add(f'<rect class="bar" x="{_n(x[k])}" y="{_n(top)}" width='
+                     f'"{_n(x[k + 1] - x[k])}" height="{_n(base - top)}" {paint}/>')  # fmt: skip
+
+    def cells(self, x_edges, y_edges, values, cmap, lo, hi) -> None:
+        """Heat-map cells: ``values[j, i]`` fills ``x_edges[i..i+1]`` x ``y_edges[j..j+1]``
+        in ``cmap`` over ``lo..hi``; neighbours of one colour along a row are one rect."""
+        values = np.asarray(values, float)
+        x, y = self.x(x_edges), self.y(y_edges)
+        for j, row in enumerate(values):
+            fills = colour(cmap, (row - lo) / (hi - lo))
+            i = 0
+            while i < len(row):
+                end = i + 1
+                while end < len(row) and fills[end] == fills[i]:
+                    end += 1
+                top, bottom = sorted((y[j], y[j + 1]))
+                self.add(f'<rect class="cell" x="{_n(x[i])}" y="{_n(top)}" '
+                         f'width="{_n(x[end] - x[i])}" height="{_n(bottom - top)}" '
+                         f'fill="{fills[i]}" shape-rendering="crispEdges"/>')  # fmt: skip
+                i = end
+
+    def legend(self, entries, *, corner="upper left") -> None:
+        """A boxed legend of ``entries`` ``(label, kind, colour)`` (kind ``"patch"`` or
+        ``"dot"``) in a corner of the panel."""
+        widest = max(len(label) for label, _, _ in entries)
+        width, height = 34 + 6.4 * widest, 8 + 18 * len(entries)
+        left = self.left + 8 if "left" in corner else self.left + self.width - 8 - width
+        top = self.top + 8 if "upper" in corner else self.top + self.height - 8 - height
+        self.add(f'<rect x="{_n(left)}" y="{_n(top)}" width="{_n(width)}" height="{_n(height)}" '
+                 'fill="#ffffff" fill-opacity="0.8" stroke="#cccccc" rx="3"/>')  # fmt: skip
+        for k, (label, kind, paint) in enumerate(entries):
+            y = top + 13 + 18 * k
+            if kind == "patch":
+                self.add(f'<rect x="{_n(left + 8)}" y="{_n(y - 5)}" width="18" height="10" '
+                         f'fill="{paint}" fill-opacity="0.6"/>')  # fmt: skip
+            else:
+                self.add(f'<circle cx="{_n(left + 17)}" cy="{_n(y)}" r="3" fill="{paint}"/>')
+            self.figure.text(left + 32, y, label, size=11, anchor="start")
+
+    def frame(self, xticks, yticks, *, xlabel="", ylabel="", title="", grid=False,
+              xnames=None, ynames=None, ylabels=True, rotate_x=0.0) -> None:  # fmt: skip
+        """The panel's box, its ticks (labelled by :func:`tick_label`, or by ``xnames`` /
+        ``ynames`` for categories), optional grid lines, axis labels and title."""
+        f, left, top, right, bottom = self.figure, self.left, self.top, self.left + self.width, \
+            self.top + self.height  # fmt: skip
+        xs, ys = self.x(xticks), self.y(yticks)
+        if grid:
+            for px in xs:
+                self.add(f'<line x1="{_n(px)}" y1="{_n(top)}" x2="{_n(px)}" y2="{_n(bottom)}" '
+                         'stroke="#dddddd" stroke-width="0.8"/>')  # fmt: skip
+            for py in ys:
+                self.add(f'<line x1="{_n(left)}" y1="{_n(py)}" x2="{_n(right)}" y2="{_n(py)}" '
+                         'stroke="#dddddd" stroke-width="0.8"/>')  # fmt: skip
+        self.add(f'<rect class="frame" x="{_n(left)}" y="{_n(top)}" width="{_n(self.width)}" '
+                 f'height="{_n(self.height)}" fill="none" stroke="#000000"/>')  # fmt: skip
+        xstep = float(np.min(np.diff(xticks))) if len(xticks) > 1 else 1.0
+        ystep = float(np.min(np.diff(yticks))) if len(yticks) > 1 else 1.0
+        for k, px in enumerate(xs):
+            self.add(f'<line x1="{_n(px)}" y1="{_n(bottom)}" x2="{_n(px)}" y2="{_n(bottom + 5)}" '
+                     'stroke="#000000" stroke-width="0.8"/>')  # fmt: skip
+            label = tick_label(xticks[k], xstep) if xnames is None else xnames[k]
+            if rotate_x:
+                f.text(px + 4, bottom + 10, label, size=11, anchor="end", rotate=-rotate_x,
+                       cls="xtick")  # fmt: skip
+            else:
+                f.text(px, bottom + 16, label, size=12, cls="xtick")
+        for k, py in enumerate(ys):
+            self.add(f'<line x1="{_n(left - 5)}" y1="{_n(py)}" x2="{_n(left)}" y2="{_n(py)}" '
+                     'stroke="#000000" stroke-width="0.8"/>')  # fmt: skip
+            if ylabels:
+                label = tick_label(yticks[k], ystep) if ynames is None else ynames[k]
+                f.text(left - 8, py, label, size=12 if ynames is None else 11, anchor="end",
+                       cls="ytick")  # fmt: skip
+        if xlabel:
+            f.text((left + right) / 2, bottom + 38, xlabel, size=13)
+        if ylabel:
+            widest = max((len(tick_label(t, ystep)) for t in yticks), default=1) if ylabels else 0
+            f.text(left - 16 - 7.2 * widest, (top + bottom) / 2, ylabel, size=13, rotate=-90)
+        if title:
+            f.text((left + right) / 2, top - 12, title, size=14)
+
+
+def sky_frame(panel: Panel, title: str) -> None:
+    """The polar sky map of a panel spanning -100..100 (zenith distance, degrees): rings
+    at elevations 60, 30 and 0 degrees labelled, spokes every 45 degrees of azimuth, N
+    up, E right, S, W, and the title above."""
+    ring = np.linspace(0.0, 2.0 * np.pi, 181)
+    for zd in (30, 60, 90):
+        panel.polyline(zd * np.sin(ring), zd * np.cos(ring), stroke="#cccccc", width=0.9)
+        panel.text(zd * 0.71, zd * 0.71, f"{90 - zd}°", size=11, fill="#808080", anchor="start")
+    for az in np.radians(np.arange(0, 360, 45)):
+        panel.polyline([0.0, 90 * np.sin(az)], [0.0, 90 * np.cos(az)], stroke="#e6e6e6",
+                       width=0.8)  # fmt: skip
+    for label, (x, y) in {"N": (0, 95), "E": (95, 0), "S": (0, -95), "W": (-95, 0)}.items():
+        panel.text(x, y, label, size=14)
+    panel.figure.text(panel.left + panel.width / 2, panel.top - 12, title, size=15)
+
+
+@dataclass(frozen=True)
+class SvgFile:
+    """A written SVG figure: its ``path`` (``os.fspath`` of it too), shown inline by a
+    notebook (IPython calls ``_repr_svg_``)."""
+
+    path: Path
+
+    def __fspath__(self) -> str:
+        return str(self.path)
+
+    def _repr_svg_(self) -> str:
+        return self.path.read_text(encoding="utf-8")

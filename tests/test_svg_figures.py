@@ -1,0 +1,201 @@
+"""The SVG figures (isp_jax.report.svg, plot_pointing, plot_model) read back as a person
+reads them: markers at the data through the drawn tick labels, 1-2-5 ticks covering the
+data, masked stars distinct, numpy's histogram counts, correlation colours by sign and
+size, the sky plot's arrows along the residuals; valid, escaped, deterministic XML."""
+
+from __future__ import annotations
+
+import re
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from svg_reading import axis_maps, centres, elements, frames, inside, number, parse
+
+from isp_jax.report import plot_model, plot_pointing
+from isp_jax.report.svg import data_range, nice_ticks
+
+
+def _stars(n=40, seed=3):
+    rng = np.random.default_rng(seed)
+    az, el = rng.uniform(0, 2 * np.pi, n), np.radians(rng.uniform(15, 85, n))
+    masked = np.zeros(n, bool)
+    masked[[2, 11, 30]] = True
+    return az, el, rng.normal(0, 3, n), rng.normal(0, 2, n), masked
+
+
+@pytest.mark.parametrize("lo, hi", [(0.0, 348.0), (-9.3, 4.1), (21.6, 79.7), (1e-4, 3.2e-4),
+                                    (-4321.0, 5000.0), (0.0, 12.0), (7.0, 7.0)])  # fmt: skip
+def test_ticks_are_1_2_5_steps_that_cover_the_data(lo, hi):
+    low, high = data_range(np.array([lo, hi]))
+    ticks = nice_ticks(low, high)
+    steps = np.diff(ticks)
+    np.testing.assert_allclose(steps, steps[0], rtol=1e-9)
+    mantissa = steps[0] / 10.0 ** np.floor(np.log10(steps[0]))
+    assert min(abs(mantissa - m) for m in (1.0, 2.0, 5.0)) < 1e-9, steps[0]
+    assert 3 <= len(ticks) <= 10
+    assert low - 1e-12 <= ticks[0] and ticks[-1] <= high + 1e-12  # inside the axis range
+    assert ticks[0] - steps[0] < lo and ticks[-1] + steps[0] > hi  # and covering the data
+    span = hi - lo
+    if span > 0:  # matplotlib's 5 % margins, none beyond a limit at 0
+        assert low == (0.0 if lo == 0.0 else pytest.approx(lo - 0.05 * span))
+        assert high == pytest.approx(hi + 0.05 * span)
+
+
+def test_markers_lie_at_the_data_through_the_axes_tick_labels(tmp_path):
+    """Every star of the 2 x 2 residual plot maps back, through the tick labels drawn, to
+    its coordinate and residual; the frame spans the data with 5 % margins (numpy here)."""
+    az, el, r_az, r_el, masked = _stars()
+    root = parse(plot_pointing.plot_residuals_vs_axes(az, el, r_az, r_el, tmp_path / "r.svg",
+                                                      masked=masked))  # fmt: skip
+    panels = frames(root)
+    assert len(panels) == 4
+    coords = (np.degrees(az), np.degrees(el))
+    for k, frame in enumerate(panels):
+        x_of, y_of = axis_maps(root, frame)
+        x, res = coords[k % 2], (r_az, r_el)[k // 2]
+        for cls, chosen in (("star", ~masked), ("masked", masked)):
+            drawn = inside(centres(root, cls), frame)
+            got = np.column_stack([x_of(drawn[:, 0]), y_of(drawn[:, 1])])
+            want = np.column_stack([x[chosen], res[chosen]])
+            order = lambda a: a[np.lexsort(a.T[::-1])]  # noqa: E731
+            np.testing.assert_allclose(order(got), order(want), atol=0.05)
+        left, top, right, bottom = frame
+        for of, ends, value in ((x_of, (left, right), x), (y_of, (bottom, top), res)):
+            span = np.ptp(value)
+            np.testing.assert_allclose(of(np.array(ends)), [value.min() - 0.05 * span,
+                                                            value.max() + 0.05 * span],
+                                       atol=0.05)  # fmt: skip
+
+
+def test_masked_stars_are_hollow_and_unfitted_stars_have_no_arrow(tmp_path):
+    az, el, r_az, r_el, masked = _stars()
+    root = parse(plot_pointing.plot_sky_residuals(az, el, {"after": (r_az, r_el)},
+                                                  tmp_path / "s.svg", masked=masked))  # fmt: skip
+    rings = elements(root, "circle", "masked")
+    assert len(rings) == masked.sum()
+    assert all(r.get("fill") == "none" and r.get("stroke") for r in rings)
+    assert len(elements(root, "polygon", "arrow")) == (~masked).sum() + 1  # and the key's
+
+
+def _arrow(polygon) -> tuple[np.ndarray, np.ndarray]:
+    """An arrow polygon's tail (between its first and last corners) and tip (the 4th)."""
+    pts = np.array([p.split(",") for p in polygon.get("points").split()], float)
+    return 0.5 * (pts[0] + pts[-1]), pts[3]
+
+
+def test_sky_arrows_point_along_the_on_sky_residuals(tmp_path):
+    """On the map (North up, East right, zenith in the centre) +dA moves a star along its
+    circle toward the East of North, +dE toward the zenith: the arrow of each star points
+    so, its length proportional to the residual, its tail at the star."""
+    az, el, r_az, r_el, _ = _stars()
+    root = parse(plot_pointing.plot_sky_residuals(az, el, {"p": (r_az, r_el)}, tmp_path / "s.svg"))
+    arrows = [_arrow(p) for p in elements(root, "polygon", "arrow")][:-1]  # the key last
+    zd = 90.0 - np.degrees(el)
+    # map position (y up) = zd (sin A, cos A); d/dA = zd (cos A, -sin A), d/dE = -(sin A, cos A)
+    along_a = np.column_stack([np.cos(az), -np.sin(az)])
+    toward_zenith = -np.column_stack([np.sin(az), np.cos(az)])
+    want = r_az[:, None] * along_a + r_el[:, None] * toward_zenith
+    want[:, 1] *= -1.0  # SVG's y is down
+    centre, scale = _sky_box(root)
+    tails = np.array([a[0] for a in arrows])
+    np.testing.assert_allclose(tails, centre + scale * zd[:, None] * np.column_stack(
+        [np.sin(az), -np.cos(az)]), atol=0.05)  # fmt: skip
+    got = np.array([a[1] - a[0] for a in arrows])
+    ratio = np.hypot(*got.T) / np.hypot(*want.T)
+    np.testing.assert_allclose(ratio, ratio[0], rtol=1e-3, atol=0.02 / np.hypot(*want.T).min())
+    cos = np.sum(got * want, axis=1) / np.hypot(*got.T) / np.hypot(*want.T)
+    assert cos.min() > np.cos(np.radians(1.0))
+
+
+def _sky_box(root):
+    """The sky map's centre (px) and px per degree, from its 0° ring (the rim, 90° from
+    the zenith): the centre and half the width of the widest ring."""
+    lines = [line.get("points").split() for line in elements(root, "polyline")]
+    rings = [np.array([p.split(",") for p in pts], float) for pts in lines if len(pts) > 100]
+    rim = max(rings, key=np.ptp)
+    centre = 0.5 * (rim.min(axis=0) + rim.max(axis=0))
+    return centre, 0.5 * np.ptp(rim[:, 0]) / 90.0
+
+
+def test_histogram_bars_are_numpys_counts_over_numpys_bins(tmp_path):
+    _, _, r_az, r_el, masked = _stars()
+    root = parse(plot_pointing.plot_residual_histogram(r_az, r_el, tmp_path / "h.svg",
+                                                       masked=masked))  # fmt: skip
+    (frame,) = frames(root)
+    x_of, y_of = axis_maps(root, frame)
+    edges = np.histogram_bin_edges(np.concatenate([r_az[~masked], r_el[~masked]]), bins="auto")
+    bars = elements(root, "rect", "bar")
+    assert len(bars) == 2 * (len(edges) - 1)
+    for k, values in enumerate((r_az[~masked], r_el[~masked])):
+        counts = np.histogram(values, bins=edges)[0]
+        mine = bars[k * len(counts) : (k + 1) * len(counts)]
+        x = np.array([float(b.get("x")) for b in mine])
+        top = np.array([float(b.get("y")) for b in mine])
+        bottom = top + np.array([float(b.get("height")) for b in mine])
+        np.testing.assert_allclose(x_of(x), edges[:-1], atol=0.01)
+        np.testing.assert_allclose(y_of(top), counts, atol=0.02)
+        np.testing.assert_allclose(y_of(bottom), 0.0, atol=0.02)
+
+
+def _rgb(fill: str) -> np.ndarray:
+    return np.array([int(fill[k : k + 2], 16) for k in (1, 3, 5)], float)
+
+
+def test_correlation_cells_are_red_positive_blue_negative_and_darker_the_larger(tmp_path):
+    values = np.linspace(-1.0, 1.0, 9)
+    matrix = np.tile(values, (9, 1))  # every column one value
+    names = [f"T{k}" for k in range(9)]
+    root = parse(plot_model.plot_correlation(names, matrix, tmp_path / "c.svg"))
+    cells = elements(root, "rect", "cell")
+    first_row = sorted(cells, key=lambda c: (float(c.get("y")), float(c.get("x"))))[:9]
+    rgb = np.array([_rgb(c.get("fill")) for c in first_row])
+    red, blue = rgb[:, 0], rgb[:, 2]
+    assert np.all(red[values > 0] > blue[values > 0]) and np.all(blue[values < 0] > red[values < 0])
+    lightness = rgb.sum(axis=1)
+    for side in (values >= 0, values <= 0):  # lighter toward 0, darker toward +-1
+        order = np.argsort(np.abs(values[side]))
+        assert np.all(np.diff(lightness[side][order]) < 0)
+    assert np.all(rgb[4] > 240)  # 0 is (nearly) white
+    written = {t.text for t in elements(root, "text")}
+    assert {f"{v:.2f}" for v in values} <= written
+
+
+def test_envelope_map_stars_its_largest_value_in_its_darkest_cell(tmp_path):
+    first, second = np.arange(0.0, 361.0, 30.0), np.arange(5.0, 86.0, 10.0)
+    value = np.add.outer(0.1 * second, np.cos(np.radians(first)) + 1.0)
+    j, i = np.unravel_index(np.argmax(value), value.shape)
+    largest = {ch: {"half_width95_arcsec": float(value.max()), "az_deg": first[i], "el_deg": s}
+               for ch, s in (("az", second[j]), ("el", second[0]))}  # fmt: skip
+    env = SimpleNamespace(
+        names=("az", "el"),
+        first_deg=first,
+        second_deg=second,
+        half_width95={"az": value, "el": value[::-1]},
+        largest=largest,
+    )
+    root = parse(plot_model.plot_envelope_maps(env, tmp_path / "e.svg",
+                                               measured=(first[:3], second[:3])))  # fmt: skip
+    panel = frames(root)[0]
+    x_of, y_of = axis_maps(root, panel)
+    cells = [c for c in elements(root, "rect", "cell") if float(c.get("x")) < panel[2]]
+    darkest = min(cells, key=lambda c: _rgb(c.get("fill")).sum())
+    cx = float(darkest.get("x")) + 0.5 * float(darkest.get("width"))
+    cy = float(darkest.get("y")) + 0.5 * float(darkest.get("height"))
+    assert abs(y_of(cy) - second[j]) < 5.0 and abs(x_of(cx) - first[i]) < 30.0 * 1.01
+    assert len(elements(root, "polygon", "peak")) == 2
+    assert len(elements(root, "circle", "star")) == 6  # the measured poses, both panels
+
+
+def test_text_is_escaped_numbers_rounded_and_output_deterministic(tmp_path):
+    az, el, r_az, r_el, masked = _stars()
+    title = 'a <b> & "c"'
+    paths = [plot_pointing.plot_sky_residuals(az, el, {title: (r_az, r_el)}, tmp_path / f"{k}.svg",
+                                              masked=masked) for k in range(2)]  # fmt: skip
+    text = paths[0].read_text(encoding="utf-8")
+    assert text == paths[1].read_text(encoding="utf-8")
+    assert title in {t.text for t in elements(parse(paths[0]), "text")}
+    numbers = re.findall(r'(?:x|y|cx|cy|r|width|height)="(-?[0-9.]+)"', text)
+    assert numbers and all(len(n.partition(".")[2]) <= 2 for n in numbers)
+    assert 'font-family="sans-serif"' in text and "viewBox=" in text
+    assert number("\u22122.5") == -2.5
