@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -48,6 +49,49 @@ def test_fit_process_exits_0_with_its_output_flushed_and_written(tmp_path):
     assert fit["converged"] is True
     for name in ("report.md", "residuals.csv", "residual_maps.png", "envelope.svg"):
         assert (out / name).stat().st_size > 0, name
+
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN = "tests/data/auxtel_20220406.dat"
+
+#: the command in a fresh process, then its figure workers and what it imported (JSON)
+_RUNNER = """
+import json, sys
+from isp_jax.cli import main
+from isp_jax.report import figure_worker
+code = main(sys.argv[1:])
+print(json.dumps({"code": code, "workers": len(figure_worker._WORKERS),
+                  "loaded": sorted(m for m in ("matplotlib", "PIL") if m in sys.modules)}))
+"""
+
+
+def test_a_pointing_fit_draws_svg_figures_without_matplotlib_or_a_worker(tmp_path):
+    """``isp-jax fit RUN.dat --out D``: every figure an SVG drawn in the process, embedded in
+    the one-file report; matplotlib never imported, no figure worker started."""
+    out = tmp_path / "fit"
+    done = subprocess.run([sys.executable, "-c", _RUNNER, "fit", RUN, "--out", str(out),
+                           "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                          env=os.environ | {"PYTHONPATH": str(ROOT)})  # fmt: skip
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report == {"code": 0, "workers": 0, "loaded": []}, done.stderr[-2000:]
+    names = {p.name for p in out.iterdir()}
+    figures = {"sky_residuals.svg", "residuals_vs_axes.svg", "residual_histogram.svg",
+               "correlation.svg", "envelope.svg"}  # fmt: skip
+    assert figures <= names and not [n for n in names if n.endswith(".png")]
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert html.count("data:image/svg+xml;base64,") == len(figures)
+
+
+def test_only_a_grids_fit_asks_for_the_matplotlib_worker(tmp_path):
+    from isp_jax.data import example_grid_path, load_input
+    from isp_jax.workflows.fit import draws_matplotlib
+
+    assert draws_matplotlib(None) and draws_matplotlib(example_grid_path())
+    assert draws_matplotlib(load_input(example_grid_path()))
+    assert not draws_matplotlib(ROOT / RUN) and not draws_matplotlib(load_input(ROOT / RUN))
+    assert draws_matplotlib(ROOT / RUN, "grid")  # the format named decides
+    assert not draws_matplotlib(example_grid_path(), "tpoint")
+    assert not draws_matplotlib(tmp_path / "missing.dat")  # the fit says what is wrong
 
 
 def test_bad_input_process_exits_2_with_one_line(tmp_path):
