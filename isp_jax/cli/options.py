@@ -29,7 +29,7 @@ __all__ = [
 
 def setup_help(default: str = "paper") -> str:
     """One help line per built-in setup, then how to give a file."""
-    # lazy: the registries import JAX, and the CLI starts its figure workers before JAX (#34)
+    # lazy: the registries import JAX, which a linear fit never imports (#34)
     from isp_jax.models.setups import SETUPS
 
     names = "; ".join(f"{name}: {s.description}" for name, s in SETUPS.items())
@@ -61,7 +61,7 @@ def registry_option(parser, flag: str, registry, *, default, what: str, type=Non
 
 def add_format_option(parser) -> None:
     """``--format`` with the choices of :data:`isp_jax.data.INPUT_FORMATS`."""
-    # lazy: the registries import JAX, and the CLI starts its figure workers before JAX (#34)
+    # lazy: the registries import JAX, which a linear fit never imports (#34)
     from isp_jax.data import INPUT_FORMATS
 
     registry_option(
@@ -71,7 +71,7 @@ def add_format_option(parser) -> None:
 
 def add_model_option(parser, *, help_text: str) -> None:
     """``--model`` with the choices of :data:`isp_jax.kinds.catalog.MODELS`."""
-    # lazy: the registries import JAX, and the CLI starts its figure workers before JAX (#34)
+    # lazy: the registries import JAX, which a linear fit never imports (#34)
     from isp_jax.kinds.catalog import MODELS
 
     parser.add_argument("--model", choices=MODELS, default=None, help=help_text)

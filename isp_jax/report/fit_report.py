@@ -481,9 +481,9 @@ def render_fit_folder(folder, calibration) -> None:
     (:class:`isp_jax.workflows.fit.CalibrationResult`: ``fit``, ``source``, ``pointing``,
     ``numbers``), whose numbers are rendered here, not computed.
 
-    The figures are handed to the figure worker first (it draws them while the rest is
-    written) and all of them are drawn before this returns
-    (:func:`isp_jax.report.figure_worker.wait_rendered`).
+    A grid's matplotlib maps are handed to the figure worker first (it draws them while
+    the rest is written; the SVG figures are drawn here) and all of them are drawn before
+    this returns (:func:`isp_jax.report.figure_worker.wait_rendered`).
     """
     folder, result, source = Path(folder), calibration.fit, calibration.source
     try:

@@ -22,6 +22,7 @@ panel's rectangle), ``xtick``/``ytick`` (tick labels), ``star``/``masked`` (mark
 
 from __future__ import annotations
 
+import functools
 import html
 import math
 from dataclasses import dataclass
@@ -56,16 +57,25 @@ def _rgb(hex_colour: str) -> np.ndarray:
     return np.array([int(hex_colour[k : k + 2], 16) for k in (1, 3, 5)], float)
 
 
+@functools.cache
+def _table(cmap: tuple[str, ...]) -> tuple[str, ...]:
+    """The :data:`LEVELS` colours of ``cmap``, interpolated linearly between its stops."""
+    stops = np.array([_rgb(c) for c in cmap])
+    where, level = np.linspace(0.0, 1.0, len(cmap)), np.linspace(0.0, 1.0, LEVELS)
+    rgb = np.column_stack([np.interp(level, where, stops[:, k]) for k in range(3)])
+    return tuple("#{:02x}{:02x}{:02x}".format(*c) for c in np.round(rgb).astype(int).tolist())
+
+
 def colour(cmap: tuple[str, ...], t) -> list[str]:
     """The colours of ``t`` (0..1, clipped; NaN white) on ``cmap``, interpolated linearly
     between its stops and quantised to :data:`LEVELS` levels, as ``#rrggbb``."""
     t = np.atleast_1d(np.asarray(t, float))
-    level = np.round(np.clip(np.nan_to_num(t, nan=0.0), 0.0, 1.0) * (LEVELS - 1)) / (LEVELS - 1)
-    stops = np.array([_rgb(c) for c in cmap])
-    where = np.linspace(0.0, 1.0, len(cmap))
-    rgb = np.column_stack([np.interp(level, where, stops[:, k]) for k in range(3)])
-    out = ["#{:02x}{:02x}{:02x}".format(*np.round(c).astype(int)) for c in rgb]
-    return [("#ffffff" if np.isnan(v) else c) for v, c in zip(t, out, strict=True)]
+    level = np.round(np.clip(np.nan_to_num(t, nan=0.0), 0.0, 1.0) * (LEVELS - 1)).astype(int)
+    table = _table(tuple(cmap))
+    return [
+        ("#ffffff" if nan else table[k])
+        for k, nan in zip(level.tolist(), np.isnan(t).tolist(), strict=True)
+    ]
 
 
 def tick_label(value: float, step: float) -> str:

@@ -77,7 +77,7 @@ class PointingNumbers:
         katpoint_missing: the terms katpoint's model lacks (None: no katpoint file is
             considered: an equatorial mount or drift terms).
         refresh: fit.json's ``refresh`` block (``--from``), or None.
-        harmonics: what the held harmonics add over the sky (``sky_harmonics.png``), or None.
+        harmonics: what the held harmonics add over the sky (``sky_harmonics.svg``), or None.
     """
 
     stats: dict
