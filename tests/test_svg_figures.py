@@ -5,6 +5,8 @@ size, the sky plot's arrows along the residuals; valid, escaped, deterministic X
 
 from __future__ import annotations
 
+import base64
+import io
 import re
 from types import SimpleNamespace
 
@@ -13,7 +15,7 @@ import pytest
 from svg_reading import axis_maps, centres, elements, frames, inside, number, parse
 
 from isp_jax.report import plot_model, plot_pointing
-from isp_jax.report.svg import data_range, nice_ticks
+from isp_jax.report.svg import SEQUENTIAL, colour, data_range, nice_ticks
 
 
 def _stars(n=40, seed=3):
@@ -199,3 +201,33 @@ def test_text_is_escaped_numbers_rounded_and_output_deterministic(tmp_path):
     assert numbers and all(len(n.partition(".")[2]) <= 2 for n in numbers)
     assert 'font-family="sans-serif"' in text and "viewBox=" in text
     assert number("\u22122.5") == -2.5
+
+
+def test_a_large_regular_map_is_one_unsmoothed_image_of_its_cells(tmp_path):
+    """An envelope map of 61 x 41 cells: one embedded PNG, a pixel per cell, the highest
+    elevation on its top row, laid exactly over the panel; its pixels the colours the
+    same values get as rects, darker for a larger half-width."""
+    from PIL import Image
+
+    first, second = np.linspace(0.0, 360.0, 61), np.linspace(5.0, 85.0, 41)
+    value = np.add.outer(second, 10.0 * np.cos(np.radians(first)) + 20.0)
+    largest = {"half_width95_arcsec": float(value.max()), "az_deg": 0.0, "el_deg": 85.0}
+    env = SimpleNamespace(names=("az", "el"), first_deg=first, second_deg=second,
+                          half_width95={"az": value, "el": value},
+                          largest={"az": largest, "el": largest})  # fmt: skip
+    root = parse(plot_model.plot_envelope_maps(env, tmp_path / "e.svg"))
+    images = elements(root, "image", "cells")
+    assert len(images) == 2 and not elements(root, "rect", "cell")
+    left, top, right, bottom = frames(root)[0]
+    box = [float(images[0].get(k)) for k in ("x", "y", "width", "height")]
+    np.testing.assert_allclose(box, [left, top, right - left, bottom - top], atol=0.011)
+    uri = images[0].get("href")
+    assert uri.startswith("data:image/png;base64,")
+    pixels = np.asarray(Image.open(io.BytesIO(base64.b64decode(uri.split(",", 1)[1]))))
+    assert pixels.shape == (41, 61, 3)
+    want = colour(SEQUENTIAL, (value / value.max())[::-1].ravel())  # top row: el 85
+    got = ["#{:02x}{:02x}{:02x}".format(*p) for p in pixels.reshape(-1, 3).tolist()]
+    assert got == want
+    darkness = -pixels.astype(int).sum(axis=2)[::-1]  # back to [el, az]
+    order = np.argsort(value.ravel())
+    assert np.all(np.diff(darkness.ravel()[order]) >= 0)

@@ -22,9 +22,12 @@ panel's rectangle), ``xtick``/``ytick`` (tick labels), ``star``/``masked`` (mark
 
 from __future__ import annotations
 
+import base64
 import functools
 import html
 import math
+import struct
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,6 +48,8 @@ SEQUENTIAL = ("#fcfdbf", "#fec287", "#fb8861", "#e65164", "#b63679", "#832681", 
 
 #: colour levels of a map (matplotlib's look-up tables have 256)
 LEVELS = 256
+#: the most heat-map cells drawn as rects (more, on a regular grid: one image)
+MAX_RECTS = 1024
 
 
 def _n(value: float) -> str:
@@ -58,20 +63,30 @@ def _rgb(hex_colour: str) -> np.ndarray:
 
 
 @functools.cache
-def _table(cmap: tuple[str, ...]) -> tuple[str, ...]:
-    """The :data:`LEVELS` colours of ``cmap``, interpolated linearly between its stops."""
+def _table_rgb(cmap: tuple[str, ...]) -> np.ndarray:
+    """The :data:`LEVELS` colours of ``cmap`` (RGB bytes), linear between its stops."""
     stops = np.array([_rgb(c) for c in cmap])
     where, level = np.linspace(0.0, 1.0, len(cmap)), np.linspace(0.0, 1.0, LEVELS)
     rgb = np.column_stack([np.interp(level, where, stops[:, k]) for k in range(3)])
-    return tuple("#{:02x}{:02x}{:02x}".format(*c) for c in np.round(rgb).astype(int).tolist())
+    return np.round(rgb).astype(np.uint8)
+
+
+@functools.cache
+def _table(cmap: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple("#{:02x}{:02x}{:02x}".format(*c) for c in _table_rgb(cmap).tolist())
+
+
+def _levels(t) -> np.ndarray:
+    """``t`` (0..1, clipped; NaN as 0) as colour levels 0..LEVELS-1."""
+    t = np.nan_to_num(np.asarray(t, float), nan=0.0)
+    return np.round(np.clip(t, 0.0, 1.0) * (LEVELS - 1)).astype(int)
 
 
 def colour(cmap: tuple[str, ...], t) -> list[str]:
     """The colours of ``t`` (0..1, clipped; NaN white) on ``cmap``, interpolated linearly
     between its stops and quantised to :data:`LEVELS` levels, as ``#rrggbb``."""
     t = np.atleast_1d(np.asarray(t, float))
-    level = np.round(np.clip(np.nan_to_num(t, nan=0.0), 0.0, 1.0) * (LEVELS - 1)).astype(int)
-    table = _table(tuple(cmap))
+    level, table = _levels(t), _table(tuple(cmap))
     return [
         ("#ffffff" if nan else table[k])
         for k, nan in zip(level.tolist(), np.isnan(t).tolist(), strict=True)
@@ -184,6 +199,26 @@ class Figure:
         return path
 
 
+def _even(px) -> bool:
+    """Edges (px) evenly spaced to 0.05 px: cells a PNG's pixels can be."""
+    steps = np.diff(np.asarray(px, float))
+    return bool(steps.size) and float(np.ptp(steps)) <= 0.05
+
+
+def _png(rgb: np.ndarray) -> bytes:
+    """An 8-bit RGB PNG of ``rgb`` ``(rows, columns, 3)``, by zlib (deterministic)."""
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        body = kind + data
+        return struct.pack(">I", len(data)) + body + struct.pack(">I", zlib.crc32(body))
+
+    rows, columns = rgb.shape[:2]
+    raw = b"".join(b"\x00" + row.tobytes() for row in np.ascontiguousarray(rgb, np.uint8))
+    head = struct.pack(">IIBBBBB", columns, rows, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", head) + chunk(b"IDAT", zlib.compress(raw, 9))
+            + chunk(b"IEND", b""))  # fmt: skip
+
+
 def _points(xy) -> str:
     return " ".join(f"{_n(x)},{_n(y)}" for x, y in xy)
 
@@ -274,9 +309,15 @@ class Panel:
 
     def cells(self, x_edges, y_edges, values, cmap, lo, hi) -> None:
         """Heat-map cells: ``values[j, i]`` fills ``x_edges[i..i+1]`` x ``y_edges[j..j+1]``
-        in ``cmap`` over ``lo..hi``; neighbours of one colour along a row are one rect."""
+        in ``cmap`` over ``lo..hi`` (NaN white). Up to :data:`MAX_RECTS` cells, or on
+        unevenly spaced edges, each row's runs of one colour are rects (a test reads their
+        fills); more cells on a regular grid are one embedded PNG of a pixel per cell,
+        drawn unsmoothed (an envelope map: 3721 cells would be 400 kB of rects)."""
         values = np.asarray(values, float)
         x, y = self.x(x_edges), self.y(y_edges)
+        if values.size > MAX_RECTS and _even(x) and _even(y):
+            self._raster(x, y, values, cmap, lo, hi)
+            return
         for j, row in enumerate(values):
             fills = colour(cmap, (row - lo) / (hi - lo))
             i = 0
@@ -289,6 +330,18 @@ class Panel:
                          f'width="{_n(x[end] - x[i])}" height="{_n(bottom - top)}" '
                          f'fill="{fills[i]}" shape-rendering="crispEdges"/>')  # fmt: skip
                 i = end
+
+    def _raster(self, x, y, values, cmap, lo, hi) -> None:
+        rgb = _table_rgb(tuple(cmap))[_levels((values - lo) / (hi - lo))]
+        rgb[np.isnan(values)] = 255
+        rgb = rgb[::-1] if y[-1] < y[0] else rgb  # the image's first row is the top one
+        rgb = rgb[:, ::-1] if x[-1] < x[0] else rgb
+        uri = "data:image/png;base64," + base64.b64encode(_png(rgb)).decode("ascii")
+        left, top = min(x[0], x[-1]), min(y[0], y[-1])
+        self.add(f'<image class="cells" x="{_n(left)}" y="{_n(top)}" '
+                 f'width="{_n(abs(x[-1] - x[0]))}" height="{_n(abs(y[-1] - y[0]))}" '
+                 f'preserveAspectRatio="none" style="image-rendering:pixelated" '
+                 f'href="{uri}"/>')  # fmt: skip
 
     def legend(self, entries, *, corner="upper left") -> None:
         """A boxed legend of ``entries`` ``(label, kind, colour)`` (kind ``"patch"`` or
