@@ -15,7 +15,7 @@ import pytest
 from svg_reading import axis_maps, centres, elements, frames, inside, number, parse
 
 from isp_jax.report import plot_model, plot_pointing
-from isp_jax.report.svg import SEQUENTIAL, colour, data_range, nice_ticks
+from isp_jax.report.svg_scales import SEQUENTIAL, colour, data_range, nice_ticks
 
 
 def _stars(n=40, seed=3):

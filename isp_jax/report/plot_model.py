@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from isp_jax.report.plot_common import command_label
-from isp_jax.report.svg import DIVERGING, GREEN, SEQUENTIAL, Figure, nice_ticks
+from isp_jax.report.svg import Figure
+from isp_jax.report.svg_scales import DIVERGING, GREEN, SEQUENTIAL, nice_ticks
 
 __all__ = ["plot_correlation", "plot_envelope_maps"]
 

@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from isp_jax.report.svg import BLUE, GREY, ORANGE, Figure, data_range, nice_ticks, sky_frame
+from isp_jax.report.svg import Figure, sky_frame
+from isp_jax.report.svg_scales import BLUE, GREY, ORANGE, data_range, nice_ticks
 
 __all__ = ["plot_sky_residuals", "plot_residuals_vs_axes", "plot_residual_histogram"]
 
