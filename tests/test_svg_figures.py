@@ -231,3 +231,16 @@ def test_a_large_regular_map_is_one_unsmoothed_image_of_its_cells(tmp_path):
     darkness = -pixels.astype(int).sum(axis=2)[::-1]  # back to [el, az]
     order = np.argsort(value.ravel())
     assert np.all(np.diff(darkness.ravel()[order]) >= 0)
+
+
+def test_a_histogram_with_a_non_finite_residual_counts_the_finite_ones(tmp_path):
+    """Regression: numpy's bins of a NaN raise; the figure counts the finite residuals and
+    puts its legend in the upper corner over the lower bars."""
+    r_x, r_y = np.array([np.nan, -3.0, -2.9, -2.8, 1.0]), np.array([-3.0, -2.9, np.inf, 0.5, 1.0])
+    root = parse(plot_pointing.plot_residual_histogram(r_x, r_y, tmp_path / "h.svg"))
+    (frame,) = frames(root)
+    _, y_of = axis_maps(root, frame)
+    tops = [y_of(float(b.get("y"))) for b in elements(root, "rect", "bar")]
+    assert round(sum(tops)) == 4 + 4
+    legend = next(r for r in elements(root, "rect") if r.get("fill-opacity") == "0.8")
+    assert float(legend.get("x")) > (frame[0] + frame[2]) / 2  # the tall bars are at the left

@@ -140,11 +140,20 @@ def plot_residuals_vs_axes(x_rad, y_rad, r_x, r_y, path, *, masked=None,
     return fig.save(path)
 
 
+def _legend_corner(counts) -> str:
+    """The upper corner whose third of the bins is the lower, for the legend."""
+    tallest = np.max(counts, axis=0)
+    third = max(1, len(tallest) // 3)
+    return "upper left" if tallest[:third].max() <= tallest[-third:].max() else "upper right"
+
+
 def plot_residual_histogram(r_x, r_y, path, *, masked=None) -> Path:
-    """Histogram of the on-sky residuals of both channels (fitted stars only), arcsec: the
-    two channels' bars over the same bins (numpy's ``"auto"`` rule on both together)."""
+    """Histogram of the on-sky residuals of both channels (fitted stars only, finite
+    values), arcsec: the two channels' bars over the same bins (numpy's ``"auto"`` rule on
+    both together)."""
     skip = np.zeros(np.shape(r_x), bool) if masked is None else np.asarray(masked, bool)
     first, second = np.asarray(r_x, float)[~skip], np.asarray(r_y, float)[~skip]
+    first, second = first[np.isfinite(first)], second[np.isfinite(second)]
     both = np.concatenate([first, second])
     edges = np.histogram_bin_edges(both, bins="auto") if both.size else np.linspace(0, 1, 11)
     counts = [np.histogram(values, bins=edges)[0] for values in (first, second)]
@@ -154,6 +163,6 @@ def plot_residual_histogram(r_x, r_y, path, *, masked=None) -> Path:
     for values, paint in zip(counts, (BLUE, ORANGE), strict=True):
         panel.bars(edges, values, fill=paint, opacity=0.6)
     panel.frame(nice_ticks(*xlim), nice_ticks(*ylim), xlabel="residual (arcsec)", ylabel="stars")
-    panel.legend([("first coordinate (on sky)", "patch", BLUE),
-                  ("second coordinate", "patch", ORANGE)])  # fmt: skip
+    entries = [("first coordinate (on sky)", "patch", BLUE), ("second coordinate", "patch", ORANGE)]
+    panel.legend(entries, corner=_legend_corner(counts))
     return fig.save(path)
