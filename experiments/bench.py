@@ -468,9 +468,7 @@ def surfaces_in_subprocess(side: str, eta_n: int, readout_n: int, repeats: int =
 
 CLI_WORKER = r"""
 import json, sys, time
-t0 = time.perf_counter()
-from isp_jax.report.figure_worker import start_worker
-start_worker()  # before JAX is imported, as the isp-jax command does (isp_jax.cli.run)
+t0 = time.perf_counter()  # main starts the figure worker once it reads a grid (cli/fit.py)
 events = {}
 import jax.monitoring
 def on_duration(name, secs, **kw):
