@@ -22,6 +22,16 @@ alone, ``rho ~ N(1, 1)`` against the model's noise). The persistence prior itsel
 (:func:`persistence_prior`): a random-effects mean of ``auto``'s stars-alone ``rho`` over
 the pairs, and each pair scored with the prior of the other pairs only.
 
+Why TPOINT's own ``.mod`` of 2020-03-14 carries to 2022-04-06 better than any of them:
+beside ``fdr`` (chosen on the first night only) and each method's nested LOO on the first
+night (``sky_model_table.json``), the term lists carried under their full covariance (what
+``fit --from model.json`` does), under its diagonal (what a ``.mod`` carries: sigmas, no
+correlations; :func:`mod_diagnosis` refits the ``.mod``'s terms on its night to carry them
+both ways), and scaled by the drift ``k`` the second night's stars measure
+(:func:`drift_likelihood`), beside the second night's own standard terms; the carried
+harmonics' persistence by group (:func:`group_persistence`), the ``.mod``'s terms refitted
+on the second night, and refreshes on a few of its stars (:func:`few_star_refresh`).
+
 Writes ``experiments/results/sky_model_carry_table.json`` and ``.md``; ``--simulate``
 the simulated pairs of :func:`simulate` (``sky_model_carry_simulation.json``).
 
@@ -67,6 +77,35 @@ def persistence(terms: dict, night) -> dict:
             "dropped_loo_rms_arcsec": loo_rms(index, target)}  # fmt: skip
 
 
+def group_persistence(terms: dict, night) -> dict:
+    """``persistence`` by group: the carried harmonics of elevation only (azimuth multiple
+    0) and those with an azimuth multiple, each group's field with its own ``rho``, fitted
+    with IA and IE by least squares (the other terms held): ``{group: {"n", "rho",
+    "rho_se", "field_rms_arcsec"}}`` (the field's RMS at the night's stars)."""
+    from isp_jax.selection.selection import design
+    from isp_jax.selection.sky_model import harmonic_orders
+
+    harmonics = [n for n in terms if _harmonic(n)]
+    orders = harmonic_orders(harmonics)
+    groups = {
+        "elevation_only": [n for n, o in zip(harmonics, orders, strict=True) if o[0] == 0],
+        "with_azimuth": [n for n, o in zip(harmonics, orders, strict=True) if o[0] != 0],
+    }
+    groups = {g: names for g, names in groups.items() if names}
+    held = [n for n in terms if n not in ("IA", "IE") and n not in harmonics]
+    index, target = design(night, ["IA", "IE"])
+    if held:
+        target = target - design(night, held)[0] @ np.array([terms[n] for n in held])
+    fields = [design(night, g)[0] @ np.array([terms[n] for n in g]) for g in groups.values()]
+    matrix = np.column_stack([index, *fields])
+    theta = np.linalg.lstsq(matrix, target, rcond=None)[0]
+    sigma2 = float(np.sum((target - matrix @ theta) ** 2)) / (target.size - matrix.shape[1])
+    se = np.sqrt(sigma2 * np.diag(np.linalg.inv(matrix.T @ matrix)))
+    return {g: {"n": len(names), "rho": float(theta[2 + k]), "rho_se": float(se[2 + k]),
+                "field_rms_arcsec": float(np.sqrt(np.mean(fields[k] ** 2)))}
+            for k, (g, names) in enumerate(groups.items())}  # fmt: skip
+
+
 def _fold(matrix, target, keep, mean=(), precision=None, sigma=1.0):
     """A refresh's squared on-sky error of the star left out of ``keep``: IA, IE (the
     first two columns) free, the others under ``N(mean, precision^-1)``."""
@@ -78,6 +117,11 @@ def _fold(matrix, target, keep, mean=(), precision=None, sigma=1.0):
         prior[2:, 2:] = precision
     fit = solve_linear(matrix / sigma, shifted / sigma, mask=keep, prior_precision=prior)
     return float(np.sum((shifted - matrix @ fit.coef)[~keep] ** 2))
+
+
+def _rms(errors, folds) -> float:
+    """The on-sky RMS of the scored stars over ``folds`` (each error a fold's sum)."""
+    return float(np.sqrt(np.sum(errors) / sum(np.sum(~keep) // 2 for keep in folds)))
 
 
 def _folds(n):
@@ -124,21 +168,22 @@ def _default_system(model: dict, night):
     return matrix, target, cov, precision, mean, float(model["sigma"])
 
 
-def default_loo(model: dict, night, mean: float, width: float) -> float:
+def default_loo(model: dict, night, mean: float, width: float, folds=None) -> float:
     """Leave-one-star-out RMS of ``fit --from``'s default refresh of ``model`` on ``night``
-    with ``rho``'s prior ``N(mean, width²)``, ``rho`` refitted in every fold."""
+    with ``rho``'s prior ``N(mean, width²)``, ``rho`` refitted in every fold (``folds``:
+    the refresh's stars of each fold, the others scored; default one left out each)."""
     from isp_jax.selection import persistence
 
     matrix, target, cov, precision, prior_mean, sigma = _default_system(model, night)
     unshifted = target + matrix[:, 2:-1] @ prior_mean  # _fold takes the prior's mean off itself
     columns, field = matrix[:, :-1], matrix[:, -1]
-    errors = []
-    for keep in _folds(target.size // 2):
+    errors, folds = [], list(_folds(target.size // 2)) if folds is None else folds
+    for keep in folds:
         fold = persistence.persistence_fit(matrix, target, 2, covariance=cov, sigma_arcsec=sigma,
                                            mean=mean, width=width, mask=keep)  # fmt: skip
         errors.append(_fold(columns, unshifted - (fold["rho"] - 1) * field, keep, prior_mean,
                             precision, sigma))  # fmt: skip
-    return float(np.sqrt(np.mean(errors)))
+    return _rms(errors, folds)
 
 
 def previous_loo(model: dict, night) -> float:
@@ -217,35 +262,236 @@ def persistence_prior(rows: list[dict], models: dict) -> dict:
     return out
 
 
-def standard_default_loo(first: str, night) -> float:
-    """The standard terms carried and refreshed as ``fit --from`` does by default."""
+def _prior_system(terms: dict, covariance, night):
+    """The prior refresh's system of ``terms`` on ``night`` (``_prior_refreshed_loo``'s):
+    the matrix (IA, IE, then the constrained terms of ``covariance``), the target less the
+    held terms, the constrained terms' names, mean and covariance."""
+    from isp_jax.selection.selection import design
+
+    names, cov = covariance
+    keep = [k for k, n in enumerate(names) if n not in ("IA", "IE")]
+    constrained = [names[k] for k in keep]
+    held = [n for n in terms if n not in ("IA", "IE") and n not in constrained]
+    matrix, target = design(night, ["IA", "IE", *constrained])
+    if held:
+        target = target - design(night, held)[0] @ np.array([terms[n] for n in held])
+    mean = np.array([terms[n] for n in constrained])
+    return matrix, target, constrained, mean, np.asarray(cov)[np.ix_(keep, keep)]
+
+
+def drift_likelihood(matrix, target, mean, cov, keep=None):
+    """The night's stars' log marginal likelihood of the prior refresh with its carried
+    covariance scaled by ``k`` and the stars' noise ``s`` (IA, IE, the first two columns,
+    flat: projected out), maximised over both: ``{"k", "s", "log_likelihood"}``. With
+    ``z = Qᵀ (y - X_c mu)`` (``Q`` an orthonormal basis of what IA, IE leave) and ``Qᵀ X_c
+    L = U S Vᵀ`` (``C = L Lᵀ``), ``z ~ N(0, s² I + k U S² Uᵀ)``: how far the terms moved
+    since the carried night, measured on this night's stars (``keep``: those of a fold)."""
+    from scipy.optimize import minimize
+
+    rows = np.ones(target.size, bool) if keep is None else keep
+    a, y = matrix[rows], target[rows] - matrix[rows, 2:] @ mean
+    q = np.linalg.svd(a[:, :2], full_matrices=True)[0][:, 2:]
+    z = q.T @ y
+    u, sv = np.linalg.svd(q.T @ a[:, 2:] @ np.linalg.cholesky(cov), full_matrices=False)[:2]
+    proj, rest = u.T @ z, float(z @ z - (u.T @ z) @ (u.T @ z))
+    dof_rest = z.size - sv.size
+
+    def minus(log):
+        s2, k = np.exp(2 * log[0]), np.exp(log[1])
+        v = s2 + k * sv**2
+        return 0.5 * (np.sum(np.log(v)) + dof_rest * np.log(s2) + np.sum(proj**2 / v)
+                      + rest / s2)  # fmt: skip
+
+    start = [0.5 * np.log(max(float(z @ z) / z.size, 1e-12)), 0.0]
+    found = min((minimize(minus, [start[0], k0], method="Nelder-Mead",
+                          options={"xatol": 1e-6, "fatol": 1e-9, "maxiter": 4000})
+                 for k0 in (0.0, np.log(100.0))), key=lambda r: r.fun)  # fmt: skip
+    return {"k": float(np.exp(found.x[1])), "s": float(np.exp(found.x[0])),
+            "log_likelihood": float(-found.fun)}  # fmt: skip
+
+
+def drift_refresh(terms: dict, covariance, night) -> dict:
+    """The prior refresh with the carried covariance scaled by the night's own ``k`` (and
+    the stars weighted by its ``s``, :func:`drift_likelihood`): ``k`` and ``s`` on all the
+    night's stars, and the leave-one-star-out RMS with both re-estimated in every fold (no
+    star scored by a prior learned from it)."""
+    matrix, target, _, mean, cov = _prior_system(terms, covariance, night)
+    found = drift_likelihood(matrix, target, mean, cov)
+    errors = []
+    for keep in _folds(target.size // 2):
+        fold = drift_likelihood(matrix, target, mean, cov, keep)
+        precision = np.linalg.inv(fold["k"] * cov)
+        errors.append(_fold(matrix, target, keep, mean, (precision + precision.T) / 2,
+                            fold["s"]))  # fmt: skip
+    return {"drift_k": found["k"], "drift_s_arcsec": found["s"],
+            "drift_loo_rms_arcsec": float(np.sqrt(np.mean(errors)))}  # fmt: skip
+
+
+def prior_strength(terms: dict, covariance, sigma: float, night) -> dict:
+    """A term list carried as ``fit --from`` does by default (its full covariance as
+    prior), with the diagonal of that covariance only (as a ``.mod`` file carries it: no
+    correlations), and with the covariance scaled by the night's own drift
+    (:func:`drift_refresh`); exact LOO RMS, arcsec."""
     import sky_model_table as table
 
-    model = table._carried(first, "standard")
-    return table._prior_refreshed_loo(model["terms"], model["covariance"], model["sigma"], night)
+    names, cov = covariance
+    cov = np.asarray(cov)
+    return {"default_loo_rms_arcsec": table._prior_refreshed_loo(terms, (names, cov), sigma,
+                                                                  night),
+            "diagonal_loo_rms_arcsec": table._prior_refreshed_loo(
+                terms, (names, np.diag(np.diag(cov))), sigma, night),
+            **drift_refresh(terms, (names, cov), night)}  # fmt: skip
+
+
+def night_alone(night) -> float:
+    """The second night's own standard terms, least squares on its stars (exact LOO): what
+    the night says without any carried model."""
+    from isp_jax.selection import choice
+    from isp_jax.selection.selection import loo_rms
+
+    data = choice.run_data(night, order=1)
+    return loo_rms(data.matrix(data.standard, np.arange(data.n_stars)), data.y)
+
+
+def _subsets(n: int, size: int, draws: int, rng):
+    """``draws`` folds whose refresh stars are ``size`` of the ``n`` drawn at random."""
+    for _ in range(draws):
+        keep = np.zeros(2 * n, bool)
+        stars = rng.choice(n, size, replace=False)
+        keep[np.concatenate([stars, n + stars])] = True
+        yield keep
+
+
+def few_star_refresh(carried: dict, night, sizes=(6, 12), draws: int = 40, seed: int = 33):
+    """The models of ``carried`` (``label: (terms, covariance, sigma)``, a term list; or
+    ``label: model``, a sky model) refreshed on a few of the night's stars (``sizes``,
+    ``draws`` random sets each, the same sets for every model) predicting the others, as
+    an observatory refreshes: ``fit --from``'s default refresh, the term lists also with
+    their covariance's diagonal and scaled by the drift ``k`` those stars measure
+    (:func:`drift_likelihood`), beside the night's own standard terms fitted on them
+    (``night_alone``); on-sky RMS of the predicted stars, arcsec."""
+    from isp_jax.fitting.linear import solve_linear
+    from isp_jax.selection import choice, persistence
+
+    n = night.obs_az.size - int(np.sum(night.masked))
+    data = choice.run_data(night, order=1)
+    standard = data.matrix(data.standard, np.arange(data.n_stars))
+    out = {}
+    for size in sizes:
+        folds = list(_subsets(n, size, draws, np.random.default_rng(seed + size)))
+        row = {}
+        alone = []
+        for keep in folds:
+            coef = solve_linear(standard, data.y, mask=keep).coef
+            alone.append(float(np.sum((data.y - standard @ coef)[~keep] ** 2)))
+        row["night_alone"] = _rms(alone, folds)
+        for label, model in carried.items():
+            if isinstance(model, dict):  # a sky model: its default refresh, rho per fold
+                row[label] = default_loo(model, night, persistence.PRIOR_MEAN,
+                                         persistence.PRIOR_WIDTH, folds)  # fmt: skip
+                continue
+            terms, (names, cov), sigma = model
+            for how, scaled in (("default", cov), ("diagonal", np.diag(np.diag(cov))),
+                                ("drift", None)):  # fmt: skip
+                matrix, target, _, mean, c = _prior_system(
+                    terms, (names, scaled if scaled is not None else cov), night
+                )
+                errors = []
+                for keep in folds:
+                    s = sigma
+                    if scaled is None:
+                        found = drift_likelihood(matrix, target, mean, c, keep)
+                        c_fold, s = found["k"] * c, found["s"]
+                    else:
+                        c_fold = c
+                    precision = np.linalg.inv(c_fold)
+                    errors.append(_fold(matrix, target, keep, mean,
+                                        (precision + precision.T) / 2, s))  # fmt: skip
+                row[f"{label}_{how}"] = _rms(errors, folds)
+        out[str(size)] = row
+    return out
+
+
+def mod_diagnosis(first: str, night) -> dict:
+    """Why TPOINT's ``.mod`` of ``first`` carries as it does: refreshed as ``fit --from
+    FILE.mod`` does (its sigmas a diagonal covariance); its term list refitted by least
+    squares on the first night's stars and carried with that fit's full covariance and
+    with its diagonal; and each free term's value beside its refit on the second night
+    (the ``.mod``'s term list and IE free there; ± standard errors)."""
+    import sky_model_table as table
+
+    from isp_jax.apply import load_model
+    from isp_jax.selection.selection import design
+
+    tpoint = load_model(table.DATA / f"{first}_fauto.mod")
+    free = list(tpoint.names)
+    terms = {**dict(zip(free, tpoint.values, strict=True)), **dict(tpoint.fixed)}
+    cov = np.asarray(tpoint.covariance)
+    out = {"default_loo_rms_arcsec": table._prior_refreshed_loo(
+        terms, (tuple(free), cov), float(tpoint.noise["sigma_arcsec"]), night)}  # fmt: skip
+    matrix, target = design(table._run(first), free)
+    theta = np.linalg.lstsq(matrix, target, rcond=None)[0]
+    s2 = float(np.sum((target - matrix @ theta) ** 2)) / (target.size - len(free))
+    refit = dict(zip(free, theta, strict=True))
+    full = s2 * np.linalg.inv(matrix.T @ matrix)
+    sigma = float(np.sqrt(s2))
+    out["refit_full_loo_rms_arcsec"] = table._prior_refreshed_loo(refit, (tuple(free), full),
+                                                                  sigma, night)  # fmt: skip
+    out["refit_diagonal_loo_rms_arcsec"] = table._prior_refreshed_loo(
+        refit, (tuple(free), np.diag(np.diag(full))), sigma, night
+    )
+    second = [*free, *(["IE"] if "IE" not in free else [])]
+    matrix, target = design(night, second)
+    theta, s2 = np.linalg.lstsq(matrix, target, rcond=None)[0], None
+    s2 = float(np.sum((target - matrix @ theta) ** 2)) / (target.size - len(second))
+    se2 = np.sqrt(s2 * np.diag(np.linalg.inv(matrix.T @ matrix)))
+    out["terms"] = {n: {"value": terms[n], "se": float(np.sqrt(cov[k, k])),
+                        "second_night": float(theta[second.index(n)]),
+                        "second_night_se": float(se2[second.index(n)]),
+                        "harmonic": _harmonic(n)}
+                    for k, n in enumerate(free)}  # fmt: skip
+    return out
 
 
 def carry_table() -> dict:
     import sky_model_table as table
 
+    from isp_jax.apply import load_model
     from isp_jax.io.modfile import read_mod
     from isp_jax.runtime.blas_threads import single_blas_thread
 
+    nested = {
+        r["run"]: {m: v["nested_loo_rms_arcsec"] for m, v in r["methods"].items()}
+        for r in json.loads((RESULTS / "sky_model_table.json").read_text())["runs"]
+    }
     rows, models = [], {}
     with single_blas_thread():
         for first, second in table.NEXT_NIGHT:
             night = table._run(second)
-            row = {"from": first, "to": second}
-            for method in ("standard", "smooth", "auto"):
+            row = {"from": first, "to": second, "first_night_nested_loo_rms_arcsec":
+                   nested[first], "night_alone_loo_rms_arcsec": night_alone(night)}  # fmt: skip
+            carried = {}  # what the few-star refresh carries
+            for method in ("standard", "smooth", "auto", "fdr"):
                 model = table._carried(first, method)
                 terms = model["terms"]
+                if method in ("standard", "fdr"):
+                    carried[method] = (terms, model["covariance"], model["sigma"])
+                elif method == "auto" and any(map(_harmonic, terms)):
+                    carried[method] = model
                 row[method] = {"held_loo_rms_arcsec": table._refreshed_loo(terms, night),
                                "n_harmonics": sum(map(_harmonic, terms))}  # fmt: skip
-                if method == "standard":
-                    row[method]["default_loo_rms_arcsec"] = standard_default_loo(first, night)
+                if method in ("standard", "fdr"):  # term lists: fit --from's prior refresh
+                    row[method] |= prior_strength(terms, model["covariance"], model["sigma"],
+                                                  night)  # fmt: skip
+                    row[method]["terms"] = list(terms)
+                    if row[method]["n_harmonics"]:
+                        row[method] |= persistence(terms, night)
+                        row[method]["groups"] = group_persistence(terms, night)
+                    continue
                 if row[method]["n_harmonics"]:
                     without = model.get("without_harmonics")
                     row[method] |= persistence(terms, night)
+                    row[method]["groups"] = group_persistence(terms, night)
                     row[method] |= scaled_refresh(terms, night, without)
                     row[method] |= prior_refresh(model, night)
                     models[(first, second)] = model
@@ -259,7 +505,14 @@ def carry_table() -> dict:
                 }
                 if row["tpoint_fauto_mod"]["n_harmonics"]:
                     found = persistence(terms, night) | scaled_refresh(terms, night)
-                    row["tpoint_fauto_mod"] |= found
+                    row["tpoint_fauto_mod"] |= found | {"groups": group_persistence(terms, night)}
+                row["tpoint_fauto_mod"] |= mod_diagnosis(first, night)
+                tpoint = load_model(mod)
+                carried["tpoint_fauto_mod"] = (
+                    {**dict(zip(tpoint.names, tpoint.values, strict=True)), **dict(tpoint.fixed)},
+                    (tuple(tpoint.names), np.asarray(tpoint.covariance)),
+                    float(tpoint.noise["sigma_arcsec"]))  # fmt: skip
+            row["few_stars"] = few_star_refresh(carried, night)
             print(row, flush=True)
             rows.append(row)
         prior = persistence_prior(rows, models)
@@ -378,8 +631,8 @@ def markdown(table: dict) -> str:
               " --refit-harmonics scale |",
               "|---|---:|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in rows:
-        for model in ("smooth", "auto", "tpoint_fauto_mod"):
-            if model not in r:
+        for model in ("smooth", "auto", "fdr", "tpoint_fauto_mod"):
+            if model not in r or (model == "fdr" and not r[model]["n_harmonics"]):
                 continue
             v = r[model]
             rho = f"{v['rho']:.2f} ± {v['rho_se']:.2f}" if "rho" in v else "-"
@@ -391,7 +644,113 @@ def markdown(table: dict) -> str:
                          f" {cell(v, 'scaled_loo_rms_arcsec')} |"
                          f" {cell(v, 'dropped_loo_rms_arcsec')} | {scaled} |"
                          f" {cell(v, 'prior_loo_rms_arcsec')} |")  # fmt: skip
-    return "\n".join(lines) + "\n"
+    return "\n".join([*carried_markdown(rows), *lines]) + "\n"
+
+
+def _default(row: dict, method: str):
+    """``method``'s LOO on the second night, refreshed as ``fit --from`` does by default
+    (``auto`` without harmonics: the standard terms)."""
+    v = row.get(method)
+    if v is None:
+        return None
+    if method in ("smooth", "auto"):
+        return v.get("default_scaled_loo_rms_arcsec", row["standard"]["default_loo_rms_arcsec"])
+    return v["default_loo_rms_arcsec"]
+
+
+def carried_markdown(rows: list[dict]) -> list[str]:
+    """The methods carried side by side, why TPOINT's ``.mod`` carries, and its terms."""
+
+    def f(x):
+        return "-" if x is None else f"{x:.2f}"
+
+    methods = ("standard", "smooth", "auto", "fdr", "tpoint_fauto_mod")
+    chosen = ("standard", "smooth", "auto", "fdr")
+    lines = ["Every method fitted on the first night and carried to the next with `fit --from`'s"
+             " default refresh (exact leave-one-star-out RMS on the second night, arcsec; a term"
+             " list under its full covariance, a `.mod` under its sigmas, a sky model scaled by"
+             " rho), beside the second night's own standard terms (`night alone`, least squares"
+             " on its stars) and each method's nested LOO on the first night"
+             " (`sky_model_table.md`):", "",
+             "| from -> to | night alone | " + " | ".join(methods)
+             + " | first night's nested LOO: " + " / ".join(chosen) + " |",
+             "|---|" + "---:|" * (len(methods) + 2)]  # fmt: skip
+    for r in rows:
+        nested = " / ".join(f(r["first_night_nested_loo_rms_arcsec"][m]) for m in chosen)
+        lines.append(
+            f"| {r['from']} -> {r['to']} | {f(r['night_alone_loo_rms_arcsec'])} | "
+            + " | ".join(f(_default(r, m)) for m in methods)
+            + f" | {nested} |"
+        )
+    lines += ["", "Why the `.mod` carries: the prior's strength. A `.mod` file carries sigmas, no"
+              " correlations, so `fit --from FILE.mod` constrains each term by its marginal"
+              " standard error alone. The same term list refitted on the first night here and"
+              " carried with that fit's full covariance (`refit, full`) or its diagonal"
+              " (`refit, diagonal`), the standard terms and `fdr` likewise, and with the full"
+              " covariance scaled by `k`, the drift the second night's own stars measure"
+              " (marginal likelihood, IA and IE flat, `k` and the noise re-estimated in every"
+              " fold; exact LOO RMS, arcsec):", "",
+              "| from -> to | night alone | .mod (fit --from) | .mod refit, full | .mod refit,"
+              " diagonal | standard, full | standard, diagonal | standard, drift (k) | fdr,"
+              " full | fdr, diagonal | fdr, drift (k) |",
+              "|---|" + "---:|" * 10]  # fmt: skip
+    for r in rows:
+        mod, std, fdr = r.get("tpoint_fauto_mod", {}), r["standard"], r["fdr"]
+        cells = [f(r["night_alone_loo_rms_arcsec"]), f(mod.get("default_loo_rms_arcsec")),
+                 f(mod.get("refit_full_loo_rms_arcsec")),
+                 f(mod.get("refit_diagonal_loo_rms_arcsec"))]  # fmt: skip
+        for v in (std, fdr):
+            cells += [f(v["default_loo_rms_arcsec"]), f(v["diagonal_loo_rms_arcsec"]),
+                      f"{v['drift_loo_rms_arcsec']:.2f} ({v['drift_k']:.0f})"]  # fmt: skip
+        lines.append(f"| {r['from']} -> {r['to']} | " + " | ".join(cells) + " |")
+    for r in rows:
+        mod = r.get("tpoint_fauto_mod", {})
+        if not mod.get("n_harmonics"):
+            continue
+        fdr = set(r["fdr"]["terms"])
+        lines += ["", f"The terms of TPOINT's `.mod` of {r['from']}: its value ± sigma (as"
+                  f" `fit --from` reads it), the same terms (and IE) refitted by least squares"
+                  f" on {r['to']}, and whether `fdr` chose the term on {r['from']}:", "",
+                  "| term | harmonic | .mod | refitted on the second night | in fdr's"
+                  " selection |", "|---|---|---:|---:|---|"]  # fmt: skip
+        for name, v in mod["terms"].items():
+            lines.append(f"| {name} | {'yes' if v['harmonic'] else 'no'} |"
+                         f" {v['value']:.2f} ± {v['se']:.2f} |"
+                         f" {v['second_night']:.2f} ± {v['second_night_se']:.2f} |"
+                         f" {'yes' if name in fdr else 'no'} |")  # fmt: skip
+    sizes = list(rows[0]["few_stars"])
+    labels = [("night_alone", "night alone")]
+    for m in ("standard", "fdr", "tpoint_fauto_mod"):
+        labels += [(f"{m}_{h}", f"{m}, {h}") for h in ("default", "diagonal", "drift")]
+    labels.insert(4, ("auto", "auto, default"))
+    lines += ["", "Refreshed on a few stars of the second night (random sets of "
+              + " and ".join(sizes) + " stars, 40 each, the same for every model), predicting"
+              " its other stars (on-sky RMS, arcsec): the night's own standard terms fitted on"
+              " those stars, and each model carried with `fit --from`'s default refresh, with its"
+              " covariance's diagonal, and scaled by the drift `k` those stars measure:", "",
+              "| from -> to | stars | " + " | ".join(t for _, t in labels) + " |",
+              "|---|---:|" + "---:|" * len(labels)]  # fmt: skip
+    for r in rows:
+        for size in sizes:
+            v = r["few_stars"][size]
+            lines.append(f"| {r['from']} -> {r['to']} | {size} | "
+                         + " | ".join(f(v.get(k)) for k, _ in labels) + " |")  # fmt: skip
+    lines += ["", "The carried harmonics' persistence by group (IA and IE refitted beside one rho"
+              " per group, the other terms held; least squares, ± SE; the group's field RMS at"
+              " the second night's stars, arcsec): harmonics of elevation only, and those with"
+              " an azimuth multiple:", "",
+              "| from -> to | model | elevation only: n, field, rho | with azimuth: n, field,"
+              " rho |", "|---|---|---:|---:|"]  # fmt: skip
+    for r in rows:
+        for model in ("smooth", "auto", "fdr", "tpoint_fauto_mod"):
+            groups = r.get(model, {}).get("groups")
+            if not groups:
+                continue
+            cells = [f"{g['n']}, {g['field_rms_arcsec']:.2f}, {g['rho']:.2f} ± {g['rho_se']:.2f}"
+                     if g else "-" for g in (groups.get("elevation_only"),
+                                            groups.get("with_azimuth"))]  # fmt: skip
+            lines.append(f"| {r['from']} -> {r['to']} | {model} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def main() -> None:

@@ -157,3 +157,110 @@ def test_the_persistence_prior_is_the_carry_tables_and_carries_auto_no_worse():
         if "default_scaled_loo_rms_arcsec" in cell:
             assert cell["default_scaled_loo_rms_arcsec"] <= standard, row["to"]
             assert cell["lopo_scaled_loo_rms_arcsec"] <= 1.005 * standard, row["to"]
+
+
+def _carry_script(monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "experiments"))  # it imports sky_model_table
+    spec = importlib.util.spec_from_file_location(
+        "sky_model_carry_table", ROOT / "experiments" / "sky_model_carry_table.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_drift_likelihood_is_scipys_and_its_maximum(monkeypatch):
+    # the night's marginal likelihood of the carried covariance scaled by k (IA, IE flat):
+    # scipy's Gaussian density of the night's offsets projected off IA, IE (another
+    # orthonormal basis, scipy's null space) at the found (k, s), and no nearby (k, s) higher
+    from scipy.linalg import null_space
+    from scipy.stats import multivariate_normal
+
+    script = _carry_script(monkeypatch)
+    table = _table_script()
+    model = table._carried("auxtel_20200125", "standard")
+    night = table._run("auxtel_20200219")
+    matrix, target, _, mean, cov = script._prior_system(model["terms"], model["covariance"], night)
+    found = script.drift_likelihood(matrix, target, mean, cov)
+
+    def density(k, s):
+        q = null_space(matrix[:, :2].T)
+        z = q.T @ (target - matrix[:, 2:] @ mean)
+        x = q.T @ matrix[:, 2:]
+        return multivariate_normal(np.zeros(z.size), s**2 * np.eye(z.size) + k * x @ cov @ x.T
+                                   ).logpdf(z)  # fmt: skip
+
+    k, s = found["k"], found["s"]
+    constant = -0.5 * (target.size - 2) * np.log(2 * np.pi)  # scipy keeps the 2 pi
+    np.testing.assert_allclose(found["log_likelihood"] + constant, density(k, s), rtol=1e-9)
+    for dk, ds in ((1.1, 1), (1 / 1.1, 1), (1, 1.02), (1, 1 / 1.02)):
+        assert density(k * dk, s * ds) < density(k, s)
+
+
+def test_group_persistence_recovers_each_groups_scale(monkeypatch):
+    # a night whose elevation-only harmonics are half the carried ones and whose azimuth
+    # harmonics are gone (no noise, IA and IE moved): rho = (0.5, 0) exactly
+    from isp_jax.io.tpoint_file import PointingRun
+    from isp_jax.models.tpoint.terms import corrections
+    from isp_jax.units import ARCSEC
+
+    script = _carry_script(monkeypatch)
+    rng = np.random.default_rng(3)
+    az, el = rng.uniform(0, 2 * np.pi, 30), rng.uniform(np.radians(20), np.radians(80), 30)
+    carried = {"IA": 10.0, "IE": -5.0, "AN": 3.0, "HESE2": 4.0, "HECE3": -3.0, "HACA2": 5.0}
+    truth = {"IA": 40.0, "IE": 7.0, "AN": 3.0, "HESE2": 2.0, "HECE3": -1.5, "HACA2": 0.0}
+    d_x, d_y = corrections(np.array(list(truth.values())), list(truth), az, el)
+    night = PointingRun(az, el, az - np.asarray(d_x) * ARCSEC, el - np.asarray(d_y) * ARCSEC,
+                        np.zeros(30, bool))  # fmt: skip
+    groups = script.group_persistence(carried, night)
+    assert (groups["elevation_only"]["n"], groups["with_azimuth"]["n"]) == (2, 1)
+    np.testing.assert_allclose([groups["elevation_only"]["rho"], groups["with_azimuth"]["rho"]],
+                               [0.5, 0.0], atol=1e-8)  # fmt: skip
+
+
+def test_the_few_star_refresh_is_the_map_of_those_stars(monkeypatch):
+    # fit --from's default refresh of the standard terms on 6 of the night's stars, the
+    # others predicted: numpy's MAP (IA, IE free, the rest under the carried covariance,
+    # the stars weighted by the carried noise) on the same random sets
+    from isp_jax.selection.selection import design
+
+    script = _carry_script(monkeypatch)
+    table = _table_script()
+    model = table._carried("auxtel_20200125", "standard")
+    night = table._run("auxtel_20200219")
+    carried = {"standard": (model["terms"], model["covariance"], model["sigma"])}
+    got = script.few_star_refresh(carried, night, sizes=(6,), draws=5, seed=1)["6"]
+    names, cov = model["covariance"]
+    matrix, target = design(night, names)  # IA, IE first
+    precision = np.linalg.inv(np.asarray(cov)[2:, 2:])
+    mean = np.array([model["terms"][n] for n in names[2:]])
+    s2, n = model["sigma"] ** 2, target.size // 2
+    errors, scored = 0.0, 0
+    rng = np.random.default_rng(1 + 6)
+    for _ in range(5):
+        stars = rng.choice(n, 6, replace=False)
+        rows = np.concatenate([stars, n + stars])
+        out = np.setdiff1d(np.arange(2 * n), rows)
+        a, y = matrix[rows], target[rows]
+        lhs, rhs = a.T @ a / s2, a.T @ y / s2
+        lhs[2:, 2:] += precision
+        rhs[2:] += precision @ mean
+        errors += np.sum((target[out] - matrix[out] @ np.linalg.solve(lhs, rhs)) ** 2)
+        scored += n - 6
+    np.testing.assert_allclose(got["standard_default"], np.sqrt(errors / scored), rtol=1e-8)
+
+
+def test_the_carry_table_records_fdr_and_why_the_mod_carries():
+    # the fdr rows and the .mod's diagnosis are on record, and agree with the sky-model
+    # table's refreshes of the same models (computed there by its own loop)
+    carry = json.loads(EXTRA_TABLES[1].read_text())["rows"]
+    table = {(r["from"], r["to"]): r for r in json.loads(TABLE.read_text())["next_night"]}
+    for row in carry:
+        prior = table[row["from"], row["to"]]["carried_prior_refreshed_loo_rms_arcsec"]
+        for method in ("standard", "fdr"):
+            np.testing.assert_allclose(row[method]["default_loo_rms_arcsec"], prior[method],
+                                       rtol=1e-9)  # fmt: skip
+        if "tpoint_fauto_mod" in row:
+            np.testing.assert_allclose(row["tpoint_fauto_mod"]["default_loo_rms_arcsec"],
+                                       prior["tpoint_fauto_mod"], rtol=1e-9)  # fmt: skip
+        assert set(row["few_stars"]) == {"6", "12"}
