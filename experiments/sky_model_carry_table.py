@@ -47,6 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
+from isp_jax.pointing.drift import drift_likelihood
+
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
@@ -277,37 +279,6 @@ def _prior_system(terms: dict, covariance, night):
         target = target - design(night, held)[0] @ np.array([terms[n] for n in held])
     mean = np.array([terms[n] for n in constrained])
     return matrix, target, constrained, mean, np.asarray(cov)[np.ix_(keep, keep)]
-
-
-def drift_likelihood(matrix, target, mean, cov, keep=None):
-    """The night's stars' log marginal likelihood of the prior refresh with its carried
-    covariance scaled by ``k`` and the stars' noise ``s`` (IA, IE, the first two columns,
-    flat: projected out), maximised over both: ``{"k", "s", "log_likelihood"}``. With
-    ``z = Qᵀ (y - X_c mu)`` (``Q`` an orthonormal basis of what IA, IE leave) and ``Qᵀ X_c
-    L = U S Vᵀ`` (``C = L Lᵀ``), ``z ~ N(0, s² I + k U S² Uᵀ)``: how far the terms moved
-    since the carried night, measured on this night's stars (``keep``: those of a fold)."""
-    from scipy.optimize import minimize
-
-    rows = np.ones(target.size, bool) if keep is None else keep
-    a, y = matrix[rows], target[rows] - matrix[rows, 2:] @ mean
-    q = np.linalg.svd(a[:, :2], full_matrices=True)[0][:, 2:]
-    z = q.T @ y
-    u, sv = np.linalg.svd(q.T @ a[:, 2:] @ np.linalg.cholesky(cov), full_matrices=False)[:2]
-    proj, rest = u.T @ z, float(z @ z - (u.T @ z) @ (u.T @ z))
-    dof_rest = z.size - sv.size
-
-    def minus(log):
-        s2, k = np.exp(2 * log[0]), np.exp(log[1])
-        v = s2 + k * sv**2
-        return 0.5 * (np.sum(np.log(v)) + dof_rest * np.log(s2) + np.sum(proj**2 / v)
-                      + rest / s2)  # fmt: skip
-
-    start = [0.5 * np.log(max(float(z @ z) / z.size, 1e-12)), 0.0]
-    found = min((minimize(minus, [start[0], k0], method="Nelder-Mead",
-                          options={"xatol": 1e-6, "fatol": 1e-9, "maxiter": 4000})
-                 for k0 in (0.0, np.log(100.0))), key=lambda r: r.fun)  # fmt: skip
-    return {"k": float(np.exp(found.x[1])), "s": float(np.exp(found.x[0])),
-            "log_likelihood": float(-found.fun)}  # fmt: skip
 
 
 def drift_refresh(terms: dict, covariance, night) -> dict:
@@ -579,6 +550,91 @@ def simulate(pairs: int = 20, seed: int = 33) -> list[dict]:
     return rows
 
 
+def drift_simulation(pairs: int = 40, seed: int = 29, sizes=(6, 12), draws: int = 10) -> list:
+    """Simulated pairs of nights for the drift refresh (``--refit-prior drift``): a first
+    night of 40 stars (the standard terms, noise 1"), its least squares carried with its
+    covariance to a second night of 40 stars whose terms did not drift (only IA and IE
+    moved: ``k`` should be near 1), and whose other terms drifted by 2" each (10" IA and
+    IE). Each pair: the default refresh (``--refit-prior model``) and the drift refresh,
+    exact LOO on the full night and few-star refreshes (``sizes`` stars, ``draws`` sets)
+    predicting the other stars; the drift refresh's ``k``, and how often its interval
+    holds 1 on the nights without drift."""
+    import sky_model_table as table
+
+    from isp_jax.runtime.blas_threads import single_blas_thread
+
+    rng = np.random.default_rng(seed)
+    standard = {"IA": 30.0, "IE": -20.0, "CA": 8.0, "AN": 5.0, "AW": -4.0, "NPAE": 3.0,
+                "TF": 2.0, "TX": 1.0}  # fmt: skip
+    rows = []
+    with single_blas_thread():
+        for drift in (0.0, 2.0):
+            found = {"loo_ratio": [], "k": [], "covers_1": []} | {
+                f"few_{n}_ratio": [] for n in sizes
+            }
+            for _ in range(pairs):
+                first = _simulated_night(rng, 40, standard, 1.0)
+                model = table._carried("simulated", "standard", run=first, order=2)
+                terms, covariance, sigma = model["terms"], model["covariance"], model["sigma"]
+                moved = {n: v + rng.normal(0, 10.0 if n in ("IA", "IE") else drift)
+                         for n, v in standard.items()}  # fmt: skip
+                night = _simulated_night(rng, 40, moved, 1.0)
+                default = table._prior_refreshed_loo(terms, covariance, sigma, night)
+                refresh = drift_refresh(terms, covariance, night)
+                found["loo_ratio"].append(refresh["drift_loo_rms_arcsec"] / default)
+                found["k"].append(refresh["drift_k"])
+                matrix, target, _, mean, c = _prior_system(terms, covariance, night)
+                lo, hi = drift_likelihood(matrix, target, mean, c)["k_interval"]
+                found["covers_1"].append(lo <= 1.0 <= hi)
+                for size in sizes:
+                    folds = list(_subsets(40, size, draws, rng))
+                    precision = np.linalg.inv(c)
+                    both = {"model": [], "drift": []}
+                    for keep in folds:
+                        both["model"].append(
+                            _fold(matrix, target, keep, mean, (precision + precision.T) / 2, sigma)
+                        )
+                        fold = drift_likelihood(matrix, target, mean, c, keep)
+                        p = np.linalg.inv(fold["k"] * c)
+                        both["drift"].append(_fold(matrix, target, keep, mean, (p + p.T) / 2,
+                                                   fold["s"]))  # fmt: skip
+                    found[f"few_{size}_ratio"].append(
+                        _rms(both["drift"], folds) / _rms(both["model"], folds)
+                    )
+            row = {"drift_arcsec": drift, "pairs": pairs,
+                   "k_median": float(np.median(found["k"])),
+                   "k_quartiles": [float(q) for q in np.percentile(found["k"], [25, 75])],
+                   "k_interval_holds_1": float(np.mean(found["covers_1"]))}  # fmt: skip
+            for key in ("loo_ratio", *(f"few_{n}_ratio" for n in sizes)):
+                row[key] = {"mean": float(np.mean(found[key])), "max": float(np.max(found[key])),
+                            "worse": int(np.sum(np.asarray(found[key]) > 1.0))}  # fmt: skip
+            print(row, flush=True)
+            rows.append(row)
+    return rows
+
+
+def drift_markdown(rows: list[dict]) -> list[str]:
+    """The simulated pairs of :func:`drift_simulation`."""
+    lines = ["", "Simulated pairs for the drift refresh (`--refit-prior drift`; "
+             f"{rows[0]['pairs']} pairs each, 40 stars a night, noise 1\", the standard terms"
+             " fitted on the first night and carried with their covariance): the drift"
+             " refresh's RMS over the default's (`--refit-prior model`), mean / max / pairs"
+             " worse, on the full night (exact LOO) and refreshed on 6 and 12 stars predicting"
+             " the others; its k (median, quartiles) and how often k's 68 % interval holds 1:",
+             "", "| the other terms drift by | k: median (quartiles) | interval holds 1 |"
+             " full night | 6 stars | 12 stars |", "|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+
+    def ratio(v):
+        return f"{v['mean']:.3f} / {v['max']:.3f} / {v['worse']}"
+
+    for r in rows:
+        lo, hi = r["k_quartiles"]
+        lines.append(f"| {r['drift_arcsec']:g}\" | {r['k_median']:.2f} ({lo:.2f} to {hi:.2f}) |"
+                     f" {100 * r['k_interval_holds_1']:.0f} % | {ratio(r['loo_ratio'])} |"
+                     f" {ratio(r['few_6_ratio'])} | {ratio(r['few_12_ratio'])} |")  # fmt: skip
+    return [*lines, ""]
+
+
 def markdown(table: dict) -> str:
     def cell(v, key):
         return f"{v[key]:.2f}" if v.get(key) is not None else "-"
@@ -759,11 +815,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--simulate", action="store_true", help="the simulated pairs only"
                         " (sky_model_carry_simulation.json)")  # fmt: skip
+    parser.add_argument("--drift", action="store_true", help="the drift refresh's simulated"
+                        " pairs only (sky_model_drift_simulation.json)")  # fmt: skip
     args = parser.parse_args()
     RESULTS.mkdir(exist_ok=True)
     if args.simulate:
         rows = simulate(pairs=40)
         (RESULTS / "sky_model_carry_simulation.json").write_text(json.dumps(rows, indent=1) + "\n")
+        return
+    if args.drift:
+        rows = drift_simulation()
+        (RESULTS / "sky_model_drift_simulation.json").write_text(json.dumps(rows, indent=1) + "\n")
+        print("\n".join(drift_markdown(rows)))
         return
     table = carry_table()
     (RESULTS / "sky_model_carry_table.json").write_text(json.dumps(table, indent=1) + "\n")

@@ -170,7 +170,8 @@ def _carry_script(monkeypatch):
 
 
 def test_the_drift_likelihood_is_scipys_and_its_maximum(monkeypatch):
-    # the night's marginal likelihood of the carried covariance scaled by k (IA, IE flat):
+    # the night's marginal likelihood of the carried covariance scaled by k (IA, IE flat;
+    # the library's, isp_jax.pointing.drift, that the experiment imports) on a real pair:
     # scipy's Gaussian density of the night's offsets projected off IA, IE (another
     # orthonormal basis, scipy's null space) at the found (k, s), and no nearby (k, s) higher
     from scipy.linalg import null_space
@@ -191,8 +192,7 @@ def test_the_drift_likelihood_is_scipys_and_its_maximum(monkeypatch):
                                    ).logpdf(z)  # fmt: skip
 
     k, s = found["k"], found["s"]
-    constant = -0.5 * (target.size - 2) * np.log(2 * np.pi)  # scipy keeps the 2 pi
-    np.testing.assert_allclose(found["log_likelihood"] + constant, density(k, s), rtol=1e-9)
+    np.testing.assert_allclose(found["log_likelihood"], density(k, s), rtol=1e-9)
     for dk, ds in ((1.1, 1), (1 / 1.1, 1), (1, 1.02), (1, 1 / 1.02)):
         assert density(k * dk, s * ds) < density(k, s)
 

@@ -474,7 +474,8 @@ def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     """A refresh (``fit --from MODEL``): its stars' scatter against the carried model's
     noise ``s`` (``problem.info.refresh``). With ``n`` star residuals and ``k`` refitted
     terms (a carried sky model's harmonic scale ``rho`` counted when the night's stars
-    determined it), ``dof = n - k`` and ``chi2 = RSS / s^2``: against ``chi2(dof)`` when
+    determined it, and the drift refresh's prior scale and noise, both estimated on the
+    stars), ``dof = n - k`` and ``chi2 = RSS / s^2``: against ``chi2(dof)`` when
     the noise was given, ``F(dof, nu)`` of ``chi2 / dof`` when it was estimated with ``nu``
     degrees of freedom, at :data:`REFRESH_ALPHA` (one-sided; the held terms' own uncertainty
     is left out, which errs toward not trusted). Returns (reasons, notes): the failed check, and the
@@ -491,6 +492,8 @@ def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     # a carried sky model's harmonics rescaled on the night (rho) used a degree of the stars
     if ((info.get("carried_harmonics") or {}).get("persistence") or {}).get("rho_data") is not None:
         refit.append("the harmonics' scale rho")
+    if info.get("prior_scale"):  # the drift refresh estimated its prior's scale and s on them
+        refit += ["the prior scale k", "the stars' noise s"]
     n, k = int(stars.sum()), len(refit)
     dof = n - k
     noise = info.get("model_noise")

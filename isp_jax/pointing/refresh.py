@@ -17,7 +17,13 @@ file read with :func:`isp_jax.apply.load_model`):
   posterior of a Gaussian model with noise ``s``, and its minimum is the MAP estimate.
 
 With the carried model's noise known (``model.json``'s ``noise``, a ``.mod`` file's ``T``
-record) the stars are weighted by it instead (the noise the prior was learned with). The
+record) the stars are weighted by it instead (the noise the prior was learned with).
+- **drift** (``prior="drift"``): the prior refresh with ``C`` scaled to ``k C`` and the
+  stars weighted by ``s``, both estimated on the night's stars by maximum marginal
+  likelihood (:mod:`isp_jax.pointing.drift`): ``C`` is the carried night's in-sample
+  uncertainty, and the terms drift between nights by more. The refresh block's
+  ``prior_scale`` records ``k``, its interval and ``s``; a sky model's harmonic scale is
+  then fitted under ``k C``. The
 command line's default is the prior refresh when the model carries a covariance
 (``--refit-prior none`` holds instead). The verdict checks the refresh scatter against the
 model's noise (:func:`isp_jax.fitting.verdict.refresh_check`); :func:`sky_coverage` says
@@ -165,6 +171,24 @@ def _with_prior(problem, names, mean, covariance) -> object:
     )  # fmt: skip
 
 
+def _drift(run, refit, constrained, held, mean, cov) -> dict:
+    """The prior scale ``k`` and the stars' noise ``s`` of the drift refresh on ``run``'s
+    stars (:func:`isp_jax.pointing.drift.drift_likelihood`; the refitted terms flat, the
+    harmonics and other held terms at the model's values), and what the search covered."""
+    from isp_jax.pointing.drift import drift_likelihood
+
+    problem = tpoint_problem(run, [*refit, *constrained], fixed=held or None)
+    n = problem.n_params
+    base = np.asarray(problem.residuals(np.zeros(n)))
+    matrix = np.stack([base - np.asarray(problem.residuals(np.eye(n)[j])) for j in range(n)],
+                      axis=1)  # fmt: skip
+    used = np.asarray(problem.data["mask"]) > 0
+    found = drift_likelihood(matrix, base, mean, cov, keep=used, n_free=len(refit))
+    return {"k": found["k"], "k_interval": found["k_interval"], "level": found["level"],
+            "k_bounds": found["k_bounds"], "at_bound": found["at_bound"], "s": found["s"],
+            "log_likelihood": found["log_likelihood"]}  # fmt: skip
+
+
 def carried_harmonics(held: Mapping[str, float], mount: str, persistence=None) -> dict | None:
     """What a refresh carries of a sky model's harmonics, or None without harmonics: their
     number, the RMS of the values held (arcsec) and their ``persistence`` (None when held
@@ -206,7 +230,7 @@ def refresh_problem(
     *,
     covariance=None,
     covariance_names: Sequence[str] | None = None,
-    prior: bool = False,
+    prior: bool | str = False,
     sigma_arcsec: float = 1.0,
     noise: dict | None = None,
     persist=None,
@@ -217,7 +241,8 @@ def refresh_problem(
     ``refit``: the terms fitted freely (default IA, IE; IH, ID for an equatorial run).
     ``prior``: also fit the terms of ``covariance_names`` (the model's free terms) with
     the model's ``covariance`` (arcsec^2, in that order) as a Gaussian prior (module
-    docstring); the other terms stay held. ``noise``: the carried model's noise block
+    docstring); ``"drift"``: with that covariance scaled by the night's own ``k``; the
+    other terms stay held. ``noise``: the carried model's noise block
     (:mod:`isp_jax.apply.noise`): the prior fit weighs the stars by it, the verdict checks
     the refresh scatter against it (:func:`isp_jax.fitting.verdict.refresh_check`) and the
     refreshed model carries it. ``persist``: the fit of a sky model's harmonics' scale
@@ -245,8 +270,8 @@ def refresh_problem(
         problem = tpoint_problem(run, refit, fixed=held or None, sigma_arcsec=sigma_arcsec)
         return problem.with_info(refresh=refresh, term_order=tuple(order))
     if covariance is None or covariance_names is None:
-        raise InputError("prior=True (the command line's --prior-from-model): the model has no "
-                         "covariance (sigmas) to use")  # fmt: skip
+        raise InputError("a prior refresh (the command line's --refit-prior model or drift): "
+                         "the model has no covariance (sigmas) to use")  # fmt: skip
     cov_names = [n.upper() for n in covariance_names]
     cov = np.asarray(covariance, dtype=np.float64)
     keep = [k for k, n in enumerate(cov_names) if n not in refit]
@@ -256,20 +281,24 @@ def refresh_problem(
         raise InputError(f"the covariance names terms the model lacks: {unknown}")
     held = {n: v for n, v in held.items() if n not in constrained}
     at_model = {**held, **{n: terms[n] for n in constrained}}
-    if noise is not None:  # the model's noise: what the stars scatter by, if it holds
+    cov = cov[np.ix_(keep, keep)]
+    drift = None
+    if prior == "drift":  # k C and s from the night's stars (isp_jax.pointing.drift)
+        drift = _drift(run, refit, constrained, held, [terms[n] for n in constrained], cov)
+        cov, scale = drift["k"] * cov, drift["s"]
+    elif noise is not None:  # the model's noise: what the stars scatter by, if it holds
         scale = float(noise["sigma_arcsec"])
     else:
         scale = _scatter(tpoint_problem(run, refit, fixed=at_model or None))
     now, found = _persisted(persist, run, terms, refit, without, constrained=constrained,
-                            covariance=cov[np.ix_(keep, keep)], sigma_arcsec=scale)  # fmt: skip
+                            covariance=cov, sigma_arcsec=scale)  # fmt: skip
     held = {n: now[n] for n in held}
     refresh["carried_harmonics"] = carried_harmonics(held, mount, found)
     free = [*refit, *constrained]
     problem = tpoint_problem(run, free, fixed=held or None, sigma_arcsec=scale,
                              prior_rows=len(constrained))  # fmt: skip
-    problem = _with_prior(problem, constrained, [now[n] for n in constrained],
-                          cov[np.ix_(keep, keep)])  # fmt: skip
-    refresh |= {"constrained": constrained, "star_sigma_arcsec": scale}
+    problem = _with_prior(problem, constrained, [now[n] for n in constrained], cov)
+    refresh |= {"constrained": constrained, "star_sigma_arcsec": scale, "prior_scale": drift}
     return problem.with_info(refresh=refresh, term_order=tuple(order))
 
 
@@ -285,7 +314,7 @@ def refresh_from_model(
     model,
     refit=None,
     *,
-    prior: bool | None = False,
+    prior: bool | str | None = False,
     fixed: Mapping[str, float] | None = None,
     sigma_arcsec: float = 1.0,
     persist=None,
@@ -294,7 +323,8 @@ def refresh_from_model(
     ``model.json`` or ``.mod`` file: ``kind``, ``mount``, ``names``, ``values``, ``fixed``,
     ``covariance``, ``noise``, ``statistics``); ``fixed`` holds further terms at given values
     (arcsec), over the model's. ``prior=None``: shrink toward the model (the prior refresh)
-    exactly when it carries a covariance, else hold (``isp-jax fit --from``'s default).
+    exactly when it carries a covariance, else hold (``isp-jax fit --from``'s default);
+    ``"drift"``: the prior scaled by the night's drift (module docstring).
     ``persist``: as :func:`refresh_problem`'s, with the model's standard terms without its
     harmonics where it records them (module docstring; the terms of ``fixed`` stay put).
     """

@@ -215,6 +215,16 @@ def refresh_markdown(block: dict) -> list[str]:
     how = ("the model's other terms fitted with its covariance as a Gaussian prior (shrunk "
            "toward the carried model)" if block["prior"] else
            "the model's other terms held at its values")  # fmt: skip
+    scale = block.get("prior_scale")
+    if scale:  # the drift refresh: the prior's covariance scaled by the night's own k
+        lo, hi = scale["k_interval"]
+        how = (f"the model's other terms fitted with its covariance times k = {scale['k']:.3g}"
+               f" as a Gaussian prior, k the terms' drift since the model's night ({lo:.3g} to"
+               f" {hi:.3g}, {100 * scale['level']:.0f} % profile likelihood; searched"
+               f" {scale['k_bounds'][0]:g} to {scale['k_bounds'][1]:g}"
+               + (", at its bound" if scale["at_bound"] else "")
+               + f"), the stars weighted by s = {scale['s']:.3g} arcsec; k and s by marginal"
+               " likelihood on this night's stars")  # fmt: skip
     lines = ["## Refresh of a carried model", "",
              f"Refitted: {', '.join(block['refit'])}; {how}.", ""]  # fmt: skip
     carried = block.get("carried_harmonics")

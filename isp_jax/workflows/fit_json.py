@@ -309,8 +309,8 @@ def refresh_block(result) -> dict | None:
     if not info:
         return None
     reasons, notes = refresh_check(result)
-    keys = ("refit", "held", "prior", "constrained", "star_sigma_arcsec", "model_noise",
-            "coverage", "carried_harmonics")  # fmt: skip
+    keys = ("refit", "held", "prior", "constrained", "star_sigma_arcsec", "prior_scale",
+            "model_noise", "coverage", "carried_harmonics")  # fmt: skip
     return {k: info.get(k) for k in keys} | {"reasons": reasons, "notes": list(notes)}
 
 

@@ -1,0 +1,126 @@
+"""How far a carried model's terms drifted since its night: the prior scale ``k``.
+
+A refresh (:mod:`isp_jax.pointing.refresh`) shrinks the carried terms toward their values
+with the model's covariance ``C`` as prior. ``C`` is the first night's in-sample
+uncertainty; between nights the terms drift by more (on the AuxTel and MMT pairs, ``k``
+of 6 to 5284: ``experiments/sky_model_carry_table.py``). The drift refresh scales the prior
+to ``k C`` with ``k`` and the stars' noise ``s`` estimated on the new night's stars by
+maximum marginal likelihood: everything is linear, so with the refitted terms flat
+(projected out) and the constrained ones integrated over their prior, the stars'
+residuals at the carried values are Gaussian,
+
+    z = Q^T (y - X_c mu) ~ N(0, s^2 I + k B B^T),   B = Q^T X_c L,  C = L L^T,
+
+``Q`` an orthonormal basis of what the refitted columns leave. With ``B = U S V^T`` the
+density needs only the projections ``U^T z`` and the rest of ``|z|^2``. ``k`` is searched in
+:data:`K_BOUNDS` (a profile over ``k``, ``s`` maximised at each); its interval is where the
+profile log likelihood is within ``chi2_1(0.68) / 2`` of its maximum (cut at the bounds).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import brentq, minimize_scalar
+from scipy.stats import chi2
+
+from isp_jax.errors import InputError
+
+__all__ = ["K_BOUNDS", "LEVEL", "drift_likelihood", "log_marginal"]
+
+#: the range searched for the prior scale k (k = 1: the carried covariance as it is)
+K_BOUNDS = (1e-2, 1e5)
+#: the coverage of k's profile-likelihood interval
+LEVEL = 0.68
+
+
+def _system(matrix, target, mean, cov, keep=None, n_free=2):
+    """``(U^T z, rest of |z|^2, S^2, dim z)`` of the module docstring's marginal."""
+    rows = np.ones(np.asarray(target).size, bool) if keep is None else np.asarray(keep, bool)
+    a = np.asarray(matrix, np.float64)[rows]
+    y = np.asarray(target, np.float64)[rows] - a[:, n_free:] @ np.asarray(mean, np.float64)
+    if n_free:
+        u, sv = np.linalg.svd(a[:, :n_free], full_matrices=True)[:2]
+        rank = int(np.sum(sv > sv.max() * 1e-10 * max(a.shape))) if sv.size else 0
+        q = u[:, rank:]
+    else:
+        q = np.eye(y.size)
+    z = q.T @ y
+    try:
+        lower = np.linalg.cholesky(np.asarray(cov, np.float64))
+    except np.linalg.LinAlgError:
+        raise InputError("the model's covariance is not positive definite") from None
+    u, sv = np.linalg.svd(q.T @ a[:, n_free:] @ lower, full_matrices=False)[:2]
+    proj = u.T @ z
+    if z.size <= sv.size:
+        raise InputError(
+            f"{z.size} residuals left after the refitted terms for "
+            f"{sv.size} constrained ones: too few stars to measure their drift"
+        )
+    return proj, max(float(z @ z - proj @ proj), 0.0), sv**2, z.size
+
+
+def _minus(log_s2, k, proj, rest, sv2, dim):
+    """Minus the log density of ``z`` at ``s^2 = exp(log_s2)`` and ``k``."""
+    s2 = np.exp(log_s2)
+    v = s2 + k * sv2
+    return 0.5 * (dim * np.log(2 * np.pi) + np.sum(np.log(v)) + (dim - sv2.size) * np.log(s2)
+                  + np.sum(proj**2 / v) + rest / s2)  # fmt: skip
+
+
+def log_marginal(matrix, target, mean, cov, k, s, keep=None, n_free=2) -> float:
+    """The log density of the projected residuals ``z`` (module docstring) at ``k`` and
+    ``s`` (arcsec): the first ``n_free`` columns of ``matrix`` flat, the rest with prior
+    ``N(mean, k cov)``; ``keep`` the rows used."""
+    system = _system(matrix, target, mean, cov, keep, n_free)
+    return -float(_minus(2 * np.log(s), k, *system))
+
+
+def drift_likelihood(matrix, target, mean, cov, keep=None, n_free=2) -> dict:
+    """``k`` and ``s`` by maximum marginal likelihood (module docstring): ``{"k", "s",
+    "log_likelihood", "k_interval", "level", "k_bounds", "at_bound"}``.
+
+    ``matrix``: the stars' design (arcsec of residual per arcsec of term), refitted
+    columns first (``n_free``) then the constrained ones; ``target``: the residuals at
+    zero terms; ``mean`` and ``cov``: the carried values and covariance of the
+    constrained terms; ``keep``: the rows used (e.g. a fold's)."""
+    proj, rest, sv2, dim = _system(matrix, target, mean, cov, keep, n_free)
+    total = float(proj @ proj + rest) / dim
+    s2_bounds = (np.log(max(total, 1e-30) * 1e-10), np.log(max(total, 1e-30) * 10.0))
+
+    def profile(log_k):  # minus the log likelihood, s maximised at this k
+        k = np.exp(log_k)
+        found = minimize_scalar(
+            _minus,
+            bounds=s2_bounds,
+            method="bounded",
+            args=(k, proj, rest, sv2, dim),
+            options={"xatol": 1e-8},
+        )
+        return float(found.fun), float(found.x)
+
+    lo, hi = np.log(K_BOUNDS[0]), np.log(K_BOUNDS[1])
+    grid = np.linspace(lo, hi, 43)
+    values = [profile(g)[0] for g in grid]
+    i = int(np.argmin(values))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    best = minimize_scalar(
+        lambda g: profile(g)[0], bounds=(a, b), method="bounded", options={"xatol": 1e-6}
+    )
+    log_k = float(best.x) if best.fun <= values[i] else float(grid[i])
+    fun, log_s2 = profile(log_k)
+    drop = chi2.ppf(LEVEL, 1) / 2
+
+    def excess(g):
+        return profile(g)[0] - fun - drop
+
+    ends = []
+    for end, bound in zip((lo, hi), K_BOUNDS, strict=True):
+        if excess(end) < 0 or end == log_k:  # the profile stays high to the bound: cut there
+            ends.append(float(bound))
+        else:
+            ends.append(float(np.exp(brentq(excess, *sorted((log_k, end)), xtol=1e-6))))
+    k = float(np.clip(np.exp(log_k), *K_BOUNDS))
+    at_bound = bool(np.isclose(log_k, lo, atol=1e-3) or np.isclose(log_k, hi, atol=1e-3))
+    return {"k": k, "s": float(np.exp(0.5 * log_s2)), "log_likelihood": -fun,
+            "k_interval": ends, "level": LEVEL, "k_bounds": list(K_BOUNDS),
+            "at_bound": at_bound}  # fmt: skip
