@@ -33,11 +33,13 @@ harmonics' persistence by group (:func:`group_persistence`), the ``.mod``'s term
 on the second night, and refreshes on a few of its stars (:func:`few_star_refresh`).
 
 Writes ``experiments/results/sky_model_carry_table.json`` and ``.md``; ``--simulate``
-the simulated pairs of :func:`simulate` (``sky_model_carry_simulation.json``).
+the simulated pairs of :func:`simulate` (``sky_model_carry_simulation.json``), ``--drift``
+those of the drift refresh (``fit --from --refit-prior drift``, :func:`drift_simulation`,
+``sky_model_drift_simulation.json``, in the ``.md`` when there).
 
 Usage::
 
-    python experiments/sky_model_carry_table.py [--simulate]
+    python experiments/sky_model_carry_table.py [--simulate | --drift | --markdown]
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from isp_jax.pointing.drift import drift_likelihood
+from isp_jax.pointing.prior_scale import drift_likelihood
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -363,15 +365,16 @@ def few_star_refresh(carried: dict, night, sizes=(6, 12), draws: int = 40, seed:
                 continue
             terms, (names, cov), sigma = model
             for how, scaled in (("default", cov), ("diagonal", np.diag(np.diag(cov))),
-                                ("drift", None)):  # fmt: skip
+                                ("drift", None), ("drift_noise", None)):  # fmt: skip
                 matrix, target, _, mean, c = _prior_system(
                     terms, (names, scaled if scaled is not None else cov), night
                 )
                 errors = []
                 for keep in folds:
                     s = sigma
-                    if scaled is None:
-                        found = drift_likelihood(matrix, target, mean, c, keep)
+                    if scaled is None:  # drift_noise: k alone, the stars at the model's noise
+                        given = sigma if how == "drift_noise" else None
+                        found = drift_likelihood(matrix, target, mean, c, keep, s=given)
                         c_fold, s = found["k"] * c, found["s"]
                     else:
                         c_fold = c
@@ -777,13 +780,16 @@ def carried_markdown(rows: list[dict]) -> list[str]:
     sizes = list(rows[0]["few_stars"])
     labels = [("night_alone", "night alone")]
     for m in ("standard", "fdr", "tpoint_fauto_mod"):
-        labels += [(f"{m}_{h}", f"{m}, {h}") for h in ("default", "diagonal", "drift")]
-    labels.insert(4, ("auto", "auto, default"))
+        labels += [(f"{m}_{h}", f"{m}, {h.replace('_', ' ')}")
+                   for h in ("default", "diagonal", "drift", "drift_noise")]  # fmt: skip
+    labels.insert(5, ("auto", "auto, default"))
     lines += ["", "Refreshed on a few stars of the second night (random sets of "
               + " and ".join(sizes) + " stars, 40 each, the same for every model), predicting"
               " its other stars (on-sky RMS, arcsec): the night's own standard terms fitted on"
               " those stars, and each model carried with `fit --from`'s default refresh, with its"
-              " covariance's diagonal, and scaled by the drift `k` those stars measure:", "",
+              " covariance's diagonal, and scaled by the drift `k` those stars measure"
+              " (`drift`: `k` and the noise `s`, `fit --from --refit-prior drift`; `drift"
+              " noise`: `k` alone, the stars at the model's noise):", "",
               "| from -> to | stars | " + " | ".join(t for _, t in labels) + " |",
               "|---|---:|" + "---:|" * len(labels)]  # fmt: skip
     for r in rows:
@@ -817,6 +823,8 @@ def main() -> None:
                         " (sky_model_carry_simulation.json)")  # fmt: skip
     parser.add_argument("--drift", action="store_true", help="the drift refresh's simulated"
                         " pairs only (sky_model_drift_simulation.json)")  # fmt: skip
+    parser.add_argument("--markdown", action="store_true", help="the .md again from the saved"
+                        " sky_model_carry_table.json")  # fmt: skip
     args = parser.parse_args()
     RESULTS.mkdir(exist_ok=True)
     if args.simulate:
@@ -828,10 +836,17 @@ def main() -> None:
         (RESULTS / "sky_model_drift_simulation.json").write_text(json.dumps(rows, indent=1) + "\n")
         print("\n".join(drift_markdown(rows)))
         return
-    table = carry_table()
-    (RESULTS / "sky_model_carry_table.json").write_text(json.dumps(table, indent=1) + "\n")
-    (RESULTS / "sky_model_carry_table.md").write_text(markdown(table))
-    print(markdown(table))
+    if args.markdown:
+        table = json.loads((RESULTS / "sky_model_carry_table.json").read_text())
+    else:
+        table = carry_table()
+        (RESULTS / "sky_model_carry_table.json").write_text(json.dumps(table, indent=1) + "\n")
+    text = markdown(table)
+    simulated = RESULTS / "sky_model_drift_simulation.json"
+    if simulated.is_file():  # the drift refresh's simulated pairs (--drift)
+        text += "\n".join(drift_markdown(json.loads(simulated.read_text())))
+    (RESULTS / "sky_model_carry_table.md").write_text(text)
+    print(text)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """The drift refresh (``fit --from MODEL --refit-prior drift``): the carried covariance
 scaled by ``k``, with ``k`` and the stars' noise by maximum marginal likelihood
-(:mod:`isp_jax.pointing.drift`)."""
+(:mod:`isp_jax.pointing.prior_scale`)."""
 
 import json
 from pathlib import Path
@@ -11,7 +11,8 @@ from scipy.linalg import null_space
 from scipy.stats import multivariate_normal
 
 from isp_jax.cli import main
-from isp_jax.pointing.drift import K_BOUNDS, LEVEL, drift_likelihood, log_marginal
+from isp_jax.errors import InputError
+from isp_jax.pointing.prior_scale import K_BOUNDS, LEVEL, drift_likelihood, log_marginal
 
 DATA = Path(__file__).parent / "data"
 
@@ -60,6 +61,12 @@ def test_the_marginal_likelihood_is_scipys_and_the_found_k_s_its_maximum():
 
     for end in (lo, hi):
         assert abs(best - profile(end) - 0.4944) < 0.01
+    # the noise given: k alone, the maximum at that s
+    given = drift_likelihood(matrix, target, mean, cov, s=1.3)
+    assert given["s"] == pytest.approx(1.3)
+    at = _scipy_density(matrix, target, mean, cov, given["k"], 1.3)
+    assert at > max(_scipy_density(matrix, target, mean, cov, given["k"] * f, 1.3)
+                    for f in (1.05, 1 / 1.05))  # fmt: skip
     # a fold: the rows of keep only
     keep = np.arange(matrix.shape[0]) % 4 != 0
     np.testing.assert_allclose(
@@ -95,6 +102,9 @@ def test_k_is_bounded_and_says_so():
     assert K_BOUNDS[0] <= found["k"] <= K_BOUNDS[1]
     assert found["k_interval"][0] == pytest.approx(K_BOUNDS[0])
     assert found["k_interval"][1] == pytest.approx(K_BOUNDS[1])
+    # two stars: 4 residuals, 2 left after IA and IE, for the two variances: refused
+    with pytest.raises(InputError, match="too few stars"):
+        drift_likelihood(matrix[:4], target[:4], mean, cov)
 
 
 def test_the_drift_refresh_of_a_mod_file_end_to_end(tmp_path):

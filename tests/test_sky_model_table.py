@@ -171,7 +171,7 @@ def _carry_script(monkeypatch):
 
 def test_the_drift_likelihood_is_scipys_and_its_maximum(monkeypatch):
     # the night's marginal likelihood of the carried covariance scaled by k (IA, IE flat;
-    # the library's, isp_jax.pointing.drift, that the experiment imports) on a real pair:
+    # the library's, isp_jax.pointing.prior_scale, that the experiment imports) on a real pair:
     # scipy's Gaussian density of the night's offsets projected off IA, IE (another
     # orthonormal basis, scipy's null space) at the found (k, s), and no nearby (k, s) higher
     from scipy.linalg import null_space

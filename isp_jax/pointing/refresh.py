@@ -20,7 +20,7 @@ With the carried model's noise known (``model.json``'s ``noise``, a ``.mod`` fil
 record) the stars are weighted by it instead (the noise the prior was learned with).
 - **drift** (``prior="drift"``): the prior refresh with ``C`` scaled to ``k C`` and the
   stars weighted by ``s``, both estimated on the night's stars by maximum marginal
-  likelihood (:mod:`isp_jax.pointing.drift`): ``C`` is the carried night's in-sample
+  likelihood (:mod:`isp_jax.pointing.prior_scale`): ``C`` is the carried night's in-sample
   uncertainty, and the terms drift between nights by more. The refresh block's
   ``prior_scale`` records ``k``, its interval and ``s``; a sky model's harmonic scale is
   then fitted under ``k C``. The
@@ -173,9 +173,9 @@ def _with_prior(problem, names, mean, covariance) -> object:
 
 def _drift(run, refit, constrained, held, mean, cov) -> dict:
     """The prior scale ``k`` and the stars' noise ``s`` of the drift refresh on ``run``'s
-    stars (:func:`isp_jax.pointing.drift.drift_likelihood`; the refitted terms flat, the
+    stars (:func:`isp_jax.pointing.prior_scale.drift_likelihood`; the refitted terms flat, the
     harmonics and other held terms at the model's values), and what the search covered."""
-    from isp_jax.pointing.drift import drift_likelihood
+    from isp_jax.pointing.prior_scale import drift_likelihood
 
     problem = tpoint_problem(run, [*refit, *constrained], fixed=held or None)
     n = problem.n_params
@@ -283,7 +283,7 @@ def refresh_problem(
     at_model = {**held, **{n: terms[n] for n in constrained}}
     cov = cov[np.ix_(keep, keep)]
     drift = None
-    if prior == "drift":  # k C and s from the night's stars (isp_jax.pointing.drift)
+    if prior == "drift":  # k C and s from the night's stars (isp_jax.pointing.prior_scale)
         drift = _drift(run, refit, constrained, held, [terms[n] for n in constrained], cov)
         cov, scale = drift["k"] * cov, drift["s"]
     elif noise is not None:  # the model's noise: what the stars scatter by, if it holds

@@ -198,7 +198,7 @@ REFIT_PRIORS = ("auto", "model", "drift", "none")
 
 def refit_prior_of(refit_prior, prior_from_model) -> bool | str | None:
     """True (the prior refresh), ``"drift"`` (its prior scaled by the night's drift,
-    :mod:`isp_jax.pointing.drift`), False (held) or None (auto: the prior when the model has
+    :mod:`isp_jax.pointing.prior_scale`), False (held) or None (auto: the prior when the model has
     a covariance); InputError for an unknown choice or a contradiction."""
     choice = "auto" if refit_prior is None else str(refit_prior)
     if choice not in REFIT_PRIORS:

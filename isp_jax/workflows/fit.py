@@ -259,7 +259,7 @@ def run(
             Gaussian prior (:func:`isp_jax.pointing.refresh.refresh_from_model`), the
             default when the model carries a covariance; ``refit_prior``: ``"model"`` (the
             prior; ``prior_from_model=True`` says the same), ``"drift"`` (the prior scaled
-            by the night's drift, :mod:`isp_jax.pointing.drift`), ``"none"`` (hold), or None
+            by the night's drift, :mod:`isp_jax.pointing.prior_scale`), ``"none"`` (hold), or None
             (``"auto"``: the default); ``fixed`` holds further terms. ``refit_harmonics``:
             a carried sky model's harmonics, ``"scale"`` (default: their scale ``rho``
             refitted with the refreshed terms, :mod:`isp_jax.selection.persistence`) or

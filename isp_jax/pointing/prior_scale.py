@@ -1,4 +1,5 @@
-"""How far a carried model's terms drifted since its night: the prior scale ``k``.
+"""How far a carried model's terms drifted since its night (not the drift terms of
+:mod:`isp_jax.models.tpoint.drift`, within a night): the prior scale ``k``.
 
 A refresh (:mod:`isp_jax.pointing.refresh`) shrinks the carried terms toward their values
 with the model's covariance ``C`` as prior. ``C`` is the first night's in-sample
@@ -51,10 +52,10 @@ def _system(matrix, target, mean, cov, keep=None, n_free=2):
         raise InputError("the model's covariance is not positive definite") from None
     u, sv = np.linalg.svd(q.T @ a[:, n_free:] @ lower, full_matrices=False)[:2]
     proj = u.T @ z
-    if z.size <= sv.size:
+    if z.size < 3:  # two variances (k, s) from fewer than three numbers: nothing to tell
         raise InputError(
-            f"{z.size} residuals left after the refitted terms for "
-            f"{sv.size} constrained ones: too few stars to measure their drift"
+            f"{z.size} residual(s) left after the refitted terms: too few stars to measure "
+            "how far the model's terms drifted (--refit-prior drift); observe more stars"
         )
     return proj, max(float(z @ z - proj @ proj), 0.0), sv**2, z.size
 
@@ -75,20 +76,23 @@ def log_marginal(matrix, target, mean, cov, k, s, keep=None, n_free=2) -> float:
     return -float(_minus(2 * np.log(s), k, *system))
 
 
-def drift_likelihood(matrix, target, mean, cov, keep=None, n_free=2) -> dict:
+def drift_likelihood(matrix, target, mean, cov, keep=None, n_free=2, s=None) -> dict:
     """``k`` and ``s`` by maximum marginal likelihood (module docstring): ``{"k", "s",
     "log_likelihood", "k_interval", "level", "k_bounds", "at_bound"}``.
 
     ``matrix``: the stars' design (arcsec of residual per arcsec of term), refitted
     columns first (``n_free``) then the constrained ones; ``target``: the residuals at
     zero terms; ``mean`` and ``cov``: the carried values and covariance of the
-    constrained terms; ``keep``: the rows used (e.g. a fold's)."""
+    constrained terms; ``keep``: the rows used (e.g. a fold's); ``s``: the stars' noise
+    given (arcsec), ``k`` alone estimated."""
     proj, rest, sv2, dim = _system(matrix, target, mean, cov, keep, n_free)
     total = float(proj @ proj + rest) / dim
     s2_bounds = (np.log(max(total, 1e-30) * 1e-10), np.log(max(total, 1e-30) * 10.0))
 
     def profile(log_k):  # minus the log likelihood, s maximised at this k
         k = np.exp(log_k)
+        if s is not None:
+            return float(_minus(2 * np.log(s), k, proj, rest, sv2, dim)), 2 * np.log(s)
         found = minimize_scalar(
             _minus,
             bounds=s2_bounds,
