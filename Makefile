@@ -29,11 +29,11 @@ docs: $(BIN)/.docs-installed
 	NO_MKDOCS_2_WARNING=1 MPLBACKEND=Agg $(BIN)/mkdocs build --strict --site-dir site
 
 # The README's and the docs home page's figure: the one `make demo` writes, copied.
-README_FIGURE = docs/figures/demo_azimuth_compensation.png
+README_FIGURE = docs/figures/demo_azimuth_compensation.svg
 readme-figure: $(BIN)/.installed
 	rm -rf out/readme-figure
 	$(BIN)/isp-jax fit --out out/readme-figure
-	cp out/readme-figure/azimuth_compensation.png $(README_FIGURE)
+	cp out/readme-figure/azimuth_compensation.svg $(README_FIGURE)
 
 # The performance page's table, from the committed bench JSON.
 performance-table: $(BIN)/.installed

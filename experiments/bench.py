@@ -46,8 +46,8 @@ the largest disagreement between the two answers, in the unit the row states):
 - ``pointing_cli_warm``: the whole process ``isp-jax fit RUN.dat --out D`` (report and
   figures, a filled compile cache) against the whole process of the katpoint script
   (reads the run, fits, writes the model), each the median of ``cli_runs`` processes
-  taking turns; the details add each process's CPU seconds, its waited-for children (the
-  figure workers) included (``cpu_s``, ``peer_cpu_s``, ``cpu_ratio``: what a loaded machine
+  taking turns; the details add each process's CPU seconds, its waited-for children
+  included (``cpu_s``, ``peer_cpu_s``, ``cpu_ratio``: what a loaded machine
   distorts least). agree: |Δ sky RMS| arcsec. Both pointing rows need katpoint (``pip install
   .[peers]``) and are skipped with a message without it.
 - ``pointing_terms_auto``: the whole process ``isp-jax fit RUN.dat --terms auto --out D``
@@ -468,7 +468,7 @@ def surfaces_in_subprocess(side: str, eta_n: int, readout_n: int, repeats: int =
 
 CLI_WORKER = r"""
 import json, sys, time
-t0 = time.perf_counter()  # main starts the figure worker once it reads a grid (cli/fit.py)
+t0 = time.perf_counter()
 events = {}
 import jax.monitoring
 def on_duration(name, secs, **kw):
@@ -667,7 +667,7 @@ def _katpoint_span_rms() -> float:
 
 def _process(command, **options) -> tuple[float, float]:
     """``(wall, cpu)`` seconds of one process: its CPU time with every descendant it waited
-    for (the figure workers), which a loaded machine leaves closer to the truth than wall."""
+    for, which a loaded machine leaves closer to the truth than wall."""
     import resource
 
     def children() -> float:

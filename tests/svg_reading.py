@@ -72,3 +72,26 @@ def inside(points: np.ndarray, frame) -> np.ndarray:
     left, top, right, bottom = frame
     keep = (points[:, 0] >= left) & (points[:, 0] <= right)
     return points[keep & (points[:, 1] >= top) & (points[:, 1] <= bottom)]
+
+
+def metadata(root) -> dict[str, str]:
+    """The figure's metadata entries, key -> text."""
+    ns = "{urn:isp-jax:figure}"
+    return {e.get("key"): e.text or "" for e in root.iter(f"{ns}entry")}
+
+
+def squares(root, cls: str = "pose") -> tuple[np.ndarray, list[str]]:
+    """``(n, 2)`` px centres of the rects of class ``cls`` and their fills."""
+    found = elements(root, "rect", cls)
+    xy = [(float(r.get("x")) + 0.5 * float(r.get("width")),
+           float(r.get("y")) + 0.5 * float(r.get("height"))) for r in found]  # fmt: skip
+    return np.array(xy).reshape(-1, 2), [r.get("fill") for r in found]
+
+
+def crosses(root) -> np.ndarray:
+    """``(n, 2)`` px centres of the crosses (``path`` of class ``missing``)."""
+    out = []
+    for p in elements(root, "path", "missing"):
+        xy = np.array([float(v) for v in p.get("d").replace("M", " ").replace("L", " ").split()])
+        out.append(xy.reshape(-1, 2).mean(axis=0))
+    return np.array(out).reshape(-1, 2)

@@ -107,8 +107,8 @@ def test_apply_report_has_before_after_titled_maps_and_the_drift(campaigns):
     report = (out / "report.md").read_text(encoding="utf-8")
     assert "## Before and after" in report and "**Verdict: recalibrate**" in report
     assert "not refitted" in report and "after the full fit" not in report
-    assert (out / "report.html").is_file() and (out / "before_maps.png").is_file()
-    assert set(applied["figures"].values()) == {"before_maps.png", "residual_maps.png"}
+    assert (out / "report.html").is_file() and (out / "before_maps.svg").is_file()
+    assert set(applied["figures"].values()) == {"before_maps.svg", "residual_maps.svg"}
     code = main(["apply", str(campaigns / "again.json"), str(campaigns / "again.csv"),
                  "--baseline", str(campaigns / "first.json"), "--out", str(out)])  # fmt: skip
     assert code == 0

@@ -215,7 +215,7 @@ def test_fit_report_renders_in_chromium_with_every_image_decoded(chromium, tmp_p
         [sys.executable, "-m", "isp_jax", "fit", "--out", str(out)],
         check=True, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
-    figures = sorted([*out.glob("*.png"), *out.glob("*.svg")])  # a grid's maps; SVG the others
+    figures = sorted([*out.glob("*.png"), *out.glob("*.svg")])
     # The report must not need its folder: render a copy of the HTML alone.
     alone = tmp_path / "mailed"
     alone.mkdir()
@@ -223,9 +223,9 @@ def test_fit_report_renders_in_chromium_with_every_image_decoded(chromium, tmp_p
     state, errors = render(chromium, alone / "report.html")
     assert errors == []
     assert len(state["images"]) == len(figures) >= 4
-    kinds = sorted(img["src"][: len("data:image/svg+xml")] for img in state["images"])
-    assert kinds == sorted("data:image/svg+xml" if f.suffix == ".svg" else "data:image/png;bas"
-                           for f in figures)  # fmt: skip
+    assert not [f for f in figures if f.suffix != ".svg"]  # a grid's maps too
+    for img in state["images"]:
+        assert img["src"].startswith("data:image/svg+xml;base64,"), img["src"][:40]
     for img in state["images"]:
         assert img["complete"] and img["width"] > 300 and img["height"] > 200, img
     assert state["overflow"] <= 0  # long provenance lines wrap: no horizontal scrolling
@@ -317,6 +317,48 @@ _SVG_TEXTS_JS = r"""JSON.stringify(Array.from(document.querySelectorAll('svg')).
 }))"""
 
 
+def _grid_cases(np) -> dict:
+    """A grid's figures: one to three panels, degrees and arcsec, values 1e-7 to 1e4,
+    unmeasured poses, a long title (drawn by :func:`_svg_cases`)."""
+    from isp_jax.report import plot_grid
+
+    omega, alpha = (
+        np.tile(np.arange(-20.0, 21.0, 5.0), 7),
+        np.repeat(np.arange(-20.0, 11.0, 5.0), 9),
+    )
+    err = 0.01 * omega * alpha
+    missing = np.where(np.isin(np.arange(63), [3, 20, 40]), np.nan, err)
+    three = {
+        "before compensation": (1500 * err, "arcsec"),
+        "after η-only (eq. 34)": (missing, "arcsec"),
+        "after the full fit (kinematic model)": (1e-3 * err, "arcsec"),
+    }
+    mixed = {
+        "before compensation": (err, "°"),
+        "after η-only (eq. 34)": (err, "°"),
+        "after the full fit (kinematic model)": (3.6 * err, "arcsec"),
+    }
+    return {
+        "azimuth_three_arcsec": lambda p: plot_grid.plot_azimuth_compensation(
+            omega, alpha, three, p),
+        "azimuth_degrees_and_arcsec": lambda p: plot_grid.plot_azimuth_compensation(
+            omega, alpha, mixed, p),
+        "azimuth_one_panel": lambda p: plot_grid.plot_azimuth_compensation(
+            omega, alpha, {"before": (missing, "°")}, p),
+        "azimuth_tiny": lambda p: plot_grid.plot_azimuth_compensation(
+            omega, alpha, {"a title as wide as the panel is": (1e-7 * err, "°"),
+                           "after": (1e-7 * err, "°")}, p),
+        "maps_one_missing": lambda p: plot_grid.plot_residual_maps(
+            omega, alpha, {"az": missing}, p,
+            what="readout minus the ideal gimbal (no correction)"),
+        "maps_two_wide": lambda p: plot_grid.plot_residual_maps(
+            omega, alpha, {"az": 1234.5 * missing, "el": -0.0123 * err}, p),
+        "maps_custom_setup": lambda p: plot_grid.plot_residual_maps(
+            omega, alpha, {"az": err}, p, labels=("a_long_yaw_command_name command (°)",
+                                                   "pitch command (°)")),
+    }  # fmt: skip
+
+
 def _svg_cases(folder: Path) -> dict[str, Path]:
     """The SVG figures with long names and wide numbers (as test_figures_layout's cases)."""
     import numpy as np
@@ -346,6 +388,7 @@ def _svg_cases(folder: Path) -> dict[str, Path]:
         "correlation_long_names": lambda p: plot_model.plot_correlation(names, corr, p),
         "correlation_two": lambda p: plot_model.plot_correlation(("a", "b"), np.eye(2), p),
         "envelope": lambda p: plot_model.plot_envelope_maps(env, p, measured=(first[::2], second)),
+        **_grid_cases(np),
     }  # fmt: skip
     return {name: f(folder / f"{name}.svg") for name, f in draw.items()}
 

@@ -64,8 +64,8 @@ def test_example_fit_says_so_and_ends_with_the_report_path(example_run):
     assert code == 0
     assert "embedded SIMULATED example" in lines[0]
     assert lines[-1].endswith(str(folder / "report.md"))
-    assert {"fit.json", "report.md", "report.html", "azimuth_compensation.png",
-            "residual_maps.png", "correlation.svg"} <= _files(folder)  # fmt: skip
+    assert {"fit.json", "report.md", "report.html", "azimuth_compensation.svg",
+            "residual_maps.svg", "correlation.svg"} <= _files(folder)  # fmt: skip
 
 
 def test_example_fit_json_has_the_issue_schema(example_run):
@@ -94,7 +94,7 @@ def test_example_report_carries_the_table2_numbers(example_run):
     assert "-0.1703" in text and "0.0492" in text  # the paper's own numbers beside them
     assert "SIMULATED" in text and "identifiable" in text
     html = (folder / "report.html").read_text()
-    assert "<table>" in html and 'src="data:image/png;base64,' in html  # figures embedded
+    assert "<table>" in html and 'src="data:image/svg+xml;base64,' in html  # figures embedded
 
 
 def test_example_fit_is_consistent_with_its_truth(example_run):
@@ -156,7 +156,7 @@ def test_tpoint_run_fit_and_report(tmp_path):
     assert {"sky_residuals.svg", "correlation.svg"} <= _files(out)
     text = (out / "report.md").read_text()
     assert "TPOINT-style coefficients" in text and "Popn SD" in text and "Sky RMS" in text
-    assert "azimuth_compensation.png" not in text and "Table 2" not in text
+    assert "azimuth_compensation.svg" not in text and "Table 2" not in text
 
 
 def test_forced_non_convergence_exits_3_with_results(tmp_path, capsys):

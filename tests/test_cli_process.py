@@ -1,4 +1,4 @@
-"""The ``isp-jax`` command as a process: exit codes, flushed output, no workers left.
+"""The ``isp-jax`` command as a process: exit codes, flushed output, nothing left running.
 
 :func:`isp_jax.cli.run` ends the process without the interpreter's teardown
 (:func:`isp_jax.cli.exit_promptly`); these check that nothing a user sees is lost by it.
@@ -11,7 +11,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -27,19 +26,6 @@ def _command(*args, env=None) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
-def _children_of(pid: int) -> list[int]:
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
-                        out.append(int(entry))
-            except (OSError, ValueError, IndexError):
-                pass
-    return out
-
-
 def test_fit_process_exits_0_with_its_output_flushed_and_written(tmp_path):
     out = tmp_path / "res"
     proc = _command("fit", "--out", str(out))
@@ -47,51 +33,51 @@ def test_fit_process_exits_0_with_its_output_flushed_and_written(tmp_path):
     assert proc.stdout.strip().splitlines()[-1] == f"report: {out / 'report.md'}"
     fit = json.loads((out / "fit.json").read_text())
     assert fit["converged"] is True
-    for name in ("report.md", "residuals.csv", "residual_maps.png", "envelope.svg"):
+    for name in ("report.md", "residuals.csv", "residual_maps.svg", "envelope.svg"):
         assert (out / name).stat().st_size > 0, name
 
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = "tests/data/auxtel_20220406.dat"
 
-#: the command in a fresh process, then its figure workers and what it imported (JSON)
+#: the command in a fresh process, then its child processes and what it imported (JSON)
 _RUNNER = """
-import json, sys
+import json, multiprocessing, sys
 from isp_jax.cli import main
-from isp_jax.report import figure_worker
 code = main(sys.argv[1:])
-print(json.dumps({"code": code, "workers": len(figure_worker._WORKERS),
+print(json.dumps({"code": code, "children": len(multiprocessing.active_children()),
                   "loaded": sorted(m for m in ("matplotlib", "PIL") if m in sys.modules)}))
 """
 
+_FIGURES = {
+    "run": {"sky_residuals.svg", "residuals_vs_axes.svg", "residual_histogram.svg",
+            "correlation.svg", "envelope.svg"},
+    "grid": {"azimuth_compensation.svg", "residual_maps.svg", "correlation.svg",
+             "envelope.svg"},
+}  # fmt: skip
 
-def test_a_pointing_fit_draws_svg_figures_without_matplotlib_or_a_worker(tmp_path):
-    """``isp-jax fit RUN.dat --out D``: every figure an SVG drawn in the process, embedded in
-    the one-file report; matplotlib never imported, no figure worker started."""
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("kind", ["run", "grid"])
+def test_a_fit_draws_svg_figures_without_matplotlib_and_leaves_nothing_running(tmp_path, kind):
+    """``isp-jax fit RUN.dat --out D`` and ``isp-jax fit --out D`` (the embedded grid):
+    every figure an SVG drawn in the process, embedded in the one-file report; matplotlib
+    never imported, no child process started, none of the command's session left after
+    it."""
     out = tmp_path / "fit"
-    done = subprocess.run([sys.executable, "-c", _RUNNER, "fit", RUN, "--out", str(out),
-                           "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120,
-                          env=os.environ | {"PYTHONPATH": str(ROOT)})  # fmt: skip
-    report = json.loads(done.stdout.strip().splitlines()[-1])
-    assert report == {"code": 0, "workers": 0, "loaded": []}, done.stderr[-2000:]
+    source = [RUN] if kind == "run" else []
+    with subprocess.Popen([sys.executable, "-c", _RUNNER, "fit", *source, "--out", str(out),
+                           "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True, start_new_session=True,
+                          env=os.environ | {"PYTHONPATH": str(ROOT)}) as proc:  # fmt: skip
+        stdout, stderr = proc.communicate(timeout=300)
+        assert _session_members(proc.pid) == []
+    report = json.loads(stdout.strip().splitlines()[-1])
+    assert report == {"code": 0, "children": 0, "loaded": []}, stderr[-2000:]
     names = {p.name for p in out.iterdir()}
-    figures = {"sky_residuals.svg", "residuals_vs_axes.svg", "residual_histogram.svg",
-               "correlation.svg", "envelope.svg"}  # fmt: skip
-    assert figures <= names and not [n for n in names if n.endswith(".png")]
+    assert _FIGURES[kind] <= names and not [n for n in names if n.endswith(".png")]
     html = (out / "report.html").read_text(encoding="utf-8")
-    assert html.count("data:image/svg+xml;base64,") == len(figures)
-
-
-def test_only_a_grids_fit_asks_for_the_matplotlib_worker(tmp_path):
-    from isp_jax.data import example_grid_path, load_input
-    from isp_jax.workflows.fit import draws_matplotlib
-
-    assert draws_matplotlib(None) and draws_matplotlib(example_grid_path())
-    assert draws_matplotlib(load_input(example_grid_path()))
-    assert not draws_matplotlib(ROOT / RUN) and not draws_matplotlib(load_input(ROOT / RUN))
-    assert draws_matplotlib(ROOT / RUN, "grid")  # the format named decides
-    assert not draws_matplotlib(example_grid_path(), "tpoint")
-    assert not draws_matplotlib(tmp_path / "missing.dat")  # the fit says what is wrong
+    assert html.count("data:image/svg+xml;base64,") == len(_FIGURES[kind])
 
 
 def test_bad_input_process_exits_2_with_one_line(tmp_path):
@@ -101,40 +87,6 @@ def test_bad_input_process_exits_2_with_one_line(tmp_path):
     assert len(lines) == 1 and "unknown terms ['nonsense']" in lines[0]
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "res").exists()
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_no_figure_worker_outlives_the_command(tmp_path):
-    """The figure workers (forked) are stopped by the exit handlers the prompt exit runs."""
-    script = (
-        "import os, sys; sys.argv = ['isp-jax', 'fit', '--out', sys.argv[1]];"
-        "print(os.getpid(), flush=True); from isp_jax.cli import run; run()"
-    )
-    proc = subprocess.Popen(
-        [sys.executable, "-c", script, str(tmp_path / "res")],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    pid = int(proc.stdout.readline())
-    seen: set[int] = set()
-    while proc.poll() is None:
-        seen.update(_children_of(pid))
-        time.sleep(0.05)
-    assert proc.returncode == 0
-    assert seen, "the command started no figure worker: the test checks nothing"
-    deadline = time.monotonic() + 5.0
-    alive = [c for c in seen if os.path.exists(f"/proc/{c}")]
-    while alive and time.monotonic() < deadline:
-        time.sleep(0.05)
-        alive = [c for c in seen if os.path.exists(f"/proc/{c}") and _is_running(c)]
-    assert not alive
-
-
-def _is_running(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def test_the_command_raises_the_collector_thresholds_and_exits_with_mains_code(monkeypatch):
@@ -192,11 +144,9 @@ def _session_members(sid: int) -> list[int]:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("extra", [[], ["--max-steps", "-1"]], ids=["bad run", "bad option"])
-def test_a_fit_that_fails_after_its_workers_started_leaves_nothing_running(tmp_path, extra):
-    """The figure workers start once the input is read as a grid (cli/fit.py; this file
-    is, by the format's fallback): a run that turns out unreadable, or a bad option, ends
-    with exit 2, one line, and no process of its session left (the unused workers are
-    killed, not waited for)."""
+def test_a_fit_that_fails_leaves_nothing_running(tmp_path, extra):
+    """A file read as a grid (by the format's fallback) that turns out unreadable, or a bad
+    option, ends with exit 2, one line, and no process of its session left."""
     bad = tmp_path / "run.dat"
     bad.write_text("not a pointing run\n1 2 3\n", encoding="utf-8")
     with subprocess.Popen(

@@ -6,10 +6,10 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from svg_reading import axis_maps, elements, frames, parse
 
 import isp_jax as ij
 from isp_jax.cli import main
-from isp_jax.report import figure_worker
 from isp_jax.report.fit_report import grid_figures
 from isp_jax.report.plot_common import command_label
 
@@ -30,9 +30,7 @@ range_deg = [-60, 60]
 
 @pytest.fixture
 def drawn(monkeypatch):
-    """The figures closed by the plotting functions, kept for inspection (drawn in this
-    process: the workers an earlier test of this process started are stopped)."""
-    figure_worker.stop_workers()
+    """The matplotlib figures closed by the plotting functions, kept for inspection."""
     kept, close = [], plt.close
 
     def keep(fig=None):
@@ -54,7 +52,11 @@ def test_command_labels():
     assert command_label("yaw") == "yaw command (°)"
 
 
-def test_a_custom_setup_fit_labels_its_own_commands(tmp_path, drawn):
+def _svg_texts(path) -> list[str]:
+    return [t.text for t in elements(parse(path), "text")]
+
+
+def test_a_custom_setup_fit_labels_its_own_commands(tmp_path):
     setup = tmp_path / "yaw_pitch.toml"
     setup.write_text(YAW_PITCH)
     # inside the autocollimator's +-5 deg field, as simulate_grid requires
@@ -63,28 +65,30 @@ def test_a_custom_setup_fit_labels_its_own_commands(tmp_path, drawn):
                             noise_arcsec=1.0, poses=tuple(p.ravel() for p in poses))  # fmt: skip
     problem = ij.build_problem(grid, model="kinematic", setup=str(setup),
                                free=["yaw_zero", "pitch_zero"])  # fmt: skip
-    grid_figures(ij.fit(problem), grid, tmp_path)
-    assert drawn
-    labels = set().union(*(_labels(fig) for fig in drawn))
-    assert {"yaw command (°)", "pitch command (°)"} <= labels
-    assert not any("Ω" in t or "turntable" in t for t in labels), labels
-    colour_bars = [
-        ax.get_ylabel() for fig in drawn for ax in fig.axes if "residual" in ax.get_ylabel()
-    ]
+    files = grid_figures(ij.fit(problem), grid, tmp_path)
+    maps = _svg_texts(tmp_path / "residual_maps.svg")
+    assert "residual_maps.svg" in files.values()
+    assert {"yaw command (°)", "pitch command (°)"} <= set(maps)
+    assert not any("Ω" in t or "turntable" in t for t in maps), maps
+    colour_bars = [t for t in maps if t.startswith("residual (")]
     assert colour_bars and all("arcsec" in t for t in colour_bars)
 
 
-def test_the_paper_fit_figure_has_its_full_fit_panel_in_arcsec(tmp_path, drawn):
+def test_the_paper_fit_figure_has_its_full_fit_panel_in_arcsec(tmp_path):
     grid = ij.read_grid(ij.example_grid_path())
     result = ij.fit(ij.build_problem(grid, model="kinematic", setup="paper"))
     grid_figures(result, grid, tmp_path)
-    compensation = next(f for f in drawn if "compensation" in f.get_suptitle())
-    units = [ax.get_ylabel() for ax in compensation.axes]
-    assert units == ["azimuth error (°)", "", "azimuth error (arcsec)"]
-    full_fit = compensation.axes[2]
-    low, high = full_fit.get_ylim()
+    path = tmp_path / "azimuth_compensation.svg"
+    texts = _svg_texts(path)
+    assert "Azimuth readout error over the grid, before and after compensation" in texts
+    units = [t for t in texts if t.startswith("azimuth error")]
+    assert units == ["azimuth error (°)", "azimuth error (arcsec)"]  # the η panel shares °
+    root = parse(path)
+    full_fit = frames(root)[2]
+    y_of = axis_maps(root, full_fit)[1]
+    low, high = y_of(full_fit[3]), y_of(full_fit[1])
     assert 1.0 < high - low < 60.0  # arcsec: the residual of a 2-arcsec grid, not flat
-    assert "turntable azimuth Ω (°)" in _labels(compensation)
+    assert texts.count("turntable azimuth Ω (°)") == 3
 
 
 def test_a_sweep_of_a_custom_setup_labels_its_own_commands(tmp_path, drawn):

@@ -1,9 +1,10 @@
 """The README's figure is the one ``make demo`` writes, and its caption states that run's numbers.
 
-``make readme-figure`` copies ``out/.../azimuth_compensation.png`` of a demo run to
-``docs/figures/demo_azimuth_compensation.png``; the fit writes into every such PNG the
-SHA-256 of the grid it was drawn from. The captions (README and docs home page) give the
-demo's azimuth statistics; they are compared with a fit of the same grid here.
+``make readme-figure`` copies ``out/.../azimuth_compensation.svg`` of a demo run to
+``docs/figures/demo_azimuth_compensation.svg``; the fit writes into every such SVG's
+metadata the SHA-256 of the grid it was drawn from. The captions (README and docs home
+page) give the demo's azimuth statistics; they are compared with a fit of the same grid
+here.
 """
 
 from __future__ import annotations
@@ -14,21 +15,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
+from svg_reading import metadata, parse
 
 import isp_jax as ij
-from isp_jax.report.figure_worker import wait_rendered
 from isp_jax.report.fit_report import grid_figures
 
 ROOT = Path(__file__).resolve().parents[1]
-FIGURE = ROOT / "docs" / "figures" / "demo_azimuth_compensation.png"
-PAGES = {"README.md": "docs/figures/demo_azimuth_compensation.png",
-         "docs/index.md": "figures/demo_azimuth_compensation.png"}  # fmt: skip
+FIGURE = ROOT / "docs" / "figures" / "demo_azimuth_compensation.svg"
+PAGES = {"README.md": "docs/figures/demo_azimuth_compensation.svg",
+         "docs/index.md": "figures/demo_azimuth_compensation.svg"}  # fmt: skip
 
 
 def _info(path) -> dict:
-    with Image.open(path) as image:
-        return dict(image.info)
+    return metadata(parse(path))
 
 
 def _sha256(path) -> str:
@@ -60,9 +59,8 @@ def test_a_fit_writes_the_tag_that_the_check_reads(demo, tmp_path):
     hash)."""
     result, grid = demo
     files = grid_figures(result, grid, tmp_path)
-    wait_rendered()  # a figure worker of an earlier test in this process may draw it
-    assert files[next(k for k in files if "Figure 8" in k)] == "azimuth_compensation.png"
-    info = _info(tmp_path / "azimuth_compensation.png")
+    assert files[next(k for k in files if "Figure 8" in k)] == "azimuth_compensation.svg"
+    info = _info(tmp_path / "azimuth_compensation.svg")
     assert info["isp_jax.grid_sha256"] == _sha256(grid.source)
     other = ij.example_grid_path("paper_table2")
     assert _sha256(other) != info["isp_jax.grid_sha256"]

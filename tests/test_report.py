@@ -3,8 +3,6 @@
 import base64
 import json
 import re
-import struct
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +14,6 @@ from isp_jax.report import (
     markdown_to_html,
     render_markdown,
 )
-from isp_jax.report import plot_grid as figures
 from isp_jax.report.fit_report import stat_in_deg, strong_correlations
 from isp_jax.report.plot_model import plot_correlation
 from isp_jax.simulate import simulate_grid
@@ -26,12 +23,6 @@ from isp_jax.workflows.fit import CalibrationResult
 def write_fit_outputs(out, result, source):
     """The result folder of the fit ``result`` of ``source``, as the fit workflow writes it."""
     return CalibrationResult.of_fit(result, source).write(out) / "report.md"
-
-
-def _png_size(path) -> tuple[int, int]:
-    head = Path(path).read_bytes()[:24]
-    assert head[:8] == b"\x89PNG\r\n\x1a\n"
-    return struct.unpack(">II", head[16:24])
 
 
 def _stats(mean, variance, top, bottom):
@@ -80,7 +71,7 @@ def test_table2_statistics_in_degrees():
 
 
 def test_report_has_table2_comparison_terms_and_verdict():
-    text = render_markdown(_fit_json(), PROVENANCE, {"Figure 8": "azimuth_compensation.png"})
+    text = render_markdown(_fit_json(), PROVENANCE, {"Figure 8": "azimuth_compensation.svg"})
     for stage in ("before", "eta_only"):
         for stat in ("mean", "variance", "max", "min"):
             assert f"{PAPER_TABLE2_DEG[stage][stat]:.4f}" in text
@@ -92,7 +83,7 @@ def test_report_has_table2_comparison_terms_and_verdict():
     assert "`a_zero` and `b_tilt`: correlation -0.9700" in text
     assert "The fit converged after 7 iterations." in text
     assert "SIMULATED <test>" in text  # provenance is quoted as code
-    assert "![Figure 8](azimuth_compensation.png)" in text
+    assert "![Figure 8](azimuth_compensation.svg)" in text
 
 
 def test_report_says_not_converged_and_not_identifiable():
@@ -134,24 +125,6 @@ def test_html_converter_escapes_and_refuses_unsafe_images(src):
     assert "<img" not in page
 
 
-def test_figures_are_labelled_pngs(tmp_path):
-    omega = np.tile(np.arange(-20.0, 21.0, 5.0), 7)
-    alpha = np.repeat(np.arange(-20.0, 11.0, 5.0), 9)
-    err = 0.01 * omega * alpha
-    err_missing = err.copy()
-    err_missing[3] = np.nan
-    panels = {"before": (err, "°"), "after": (err_missing, "arcsec")}
-    paths = [
-        figures.plot_azimuth_compensation(omega, alpha, panels, tmp_path / "fig8.png"),
-        figures.plot_residual_maps(
-            omega, alpha, {"az": err_missing, "el": -err}, tmp_path / "m.png"
-        ),
-    ]
-    for path in paths:
-        width, height = _png_size(path)
-        assert width > 300 and height > 200
-
-
 def test_the_html_embeds_svg_figures_and_names_a_file_that_is_none(tmp_path):
     """An SVG figure is embedded as an image/svg+xml data URI (the one-file page), decoding
     to the file; a file named .svg that is not one is named, not shown."""
@@ -182,8 +155,8 @@ def test_write_fit_outputs_writes_everything_consistently(tmp_path, small_fit):
     out = tmp_path / "out"
     assert report == out / "report.md"
     names = {p.name for p in out.iterdir()}
-    assert {"fit.json", "report.md", "report.html", "azimuth_compensation.png",
-            "residual_maps.png", "correlation.svg"} <= names  # fmt: skip
+    assert {"fit.json", "report.md", "report.html", "azimuth_compensation.svg",
+            "residual_maps.svg", "correlation.svg"} <= names  # fmt: skip
     assert not [n for n in names if n.startswith(".")]  # no staging folder left
     fit_json = json.loads((out / "fit.json").read_text())
     assert fit_json["input"]["path"] == "simulated" and fit_json["input"]["n_poses"] == 20

@@ -1,7 +1,9 @@
-"""The SVG figures (isp_jax.report.svg, plot_pointing, plot_model) read back as a person
-reads them: markers at the data through the drawn tick labels, 1-2-5 ticks covering the
-data, masked stars distinct, numpy's histogram counts, correlation colours by sign and
-size, the sky plot's arrows along the residuals; valid, escaped, deterministic XML."""
+"""The SVG figures (isp_jax.report.svg, plot_pointing, plot_model, plot_grid) read back as a
+person reads them: markers at the data through the drawn tick labels, 1-2-5 ticks covering
+the data, masked stars distinct, numpy's histogram counts, correlation colours by sign and
+size, the sky plot's arrows along the residuals, a grid's lines per elevation and its
+residual squares by sign and size, unmeasured poses as crosses; valid, escaped,
+deterministic XML."""
 
 from __future__ import annotations
 
@@ -12,9 +14,20 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from svg_reading import axis_maps, centres, elements, frames, inside, number, parse
+from svg_reading import (
+    axis_maps,
+    centres,
+    crosses,
+    elements,
+    frames,
+    inside,
+    metadata,
+    number,
+    parse,
+    squares,
+)
 
-from isp_jax.report import plot_model, plot_pointing
+from isp_jax.report import plot_grid, plot_model, plot_pointing
 from isp_jax.report.svg_scales import SEQUENTIAL, colour, data_range, nice_ticks
 
 
@@ -244,3 +257,122 @@ def test_a_histogram_with_a_non_finite_residual_counts_the_finite_ones(tmp_path)
     assert round(sum(tops)) == 4 + 4
     legend = next(r for r in elements(root, "rect") if r.get("fill-opacity") == "0.8")
     assert float(legend.get("x")) > (frame[0] + frame[2]) / 2  # the tall bars are at the left
+
+
+# ---------------------------------------------------------------- a grid's figures
+
+_OMEGA = np.tile(np.arange(-20.0, 21.0, 5.0), 7)
+_ALPHA = np.repeat(np.arange(-20.0, 11.0, 5.0), 9)
+
+
+def _compensation(tmp_path, metadata=None):
+    err = 0.01 * _OMEGA * _ALPHA
+    missing = err.copy()
+    missing[[3, 20]] = np.nan
+    panels = {"before compensation": (err, "°"), "after η-only": (0.2 * missing, "°"),
+              "after the full fit": (36.0 * np.sin(_OMEGA + _ALPHA), "arcsec")}  # fmt: skip
+    path = plot_grid.plot_azimuth_compensation(_OMEGA, _ALPHA, panels, tmp_path / "a.svg",
+                                               metadata=metadata)  # fmt: skip
+    return parse(path), panels
+
+
+def test_compensation_dots_lie_at_the_data_one_line_per_elevation(tmp_path):
+    """Every pose's dot maps back, through its panel's tick labels, to its azimuth command
+    and error; NaN poses have none; each panel one line per elevation; panels of one unit
+    on one error axis, the other unit its own, labelled."""
+    root, panels = _compensation(tmp_path)
+    boxes = frames(root)
+    assert len(boxes) == 3
+    dots = centres(root, "pose")
+    limits = []
+    for frame, (value, _) in zip(boxes, panels.values(), strict=True):
+        x_of, y_of = axis_maps(root, frame)
+        drawn = inside(dots, frame)
+        finite = np.isfinite(value)
+        assert len(drawn) == finite.sum()
+        got = np.array(sorted(zip(np.round(x_of(drawn[:, 0]), 6), y_of(drawn[:, 1]), strict=True)))
+        want = np.array(sorted(zip(_OMEGA[finite], value[finite], strict=True)))
+        np.testing.assert_allclose(got[:, 0], want[:, 0], atol=0.05)
+        np.testing.assert_allclose(got[:, 1], want[:, 1], atol=0.003 * np.ptp(value[finite]))
+        limits.append((y_of(frame[3]), y_of(frame[1])))
+    assert len(elements(root, "polyline", "line")) == 3 * 7
+    np.testing.assert_allclose(limits[0], limits[1])  # degrees: one axis
+    assert abs(limits[2][1] - 36.0) < 0.2 * 36.0  # arcsec: its own, around its data
+    texts = [t.text for t in elements(root, "text")]
+    assert texts.count("azimuth error (°)") == 1 and texts.count("azimuth error (arcsec)") == 1
+
+
+def test_compensation_legend_names_each_elevation_in_viridis_order(tmp_path):
+    """The legend (first panel) lists the seven elevations under the command's label, each
+    line's colour that of its dots: dark (low elevation) to light (high), monotone."""
+    root, _ = _compensation(tmp_path)
+    texts = {t.text for t in elements(root, "text", "legend-title")}
+    assert texts == {"turntable elevation α (°)"}
+    labels = [t.text for t in elements(root, "text", "legend-label")]
+    assert labels == [f"{v:g}°" for v in np.unique(_ALPHA)]
+    lines = elements(root, "polyline", "line")[:7]  # the first panel's, by elevation
+    lightness = [_rgb(p.get("stroke")).sum() for p in lines]
+    assert np.all(np.diff(lightness) > 0)
+    left, top, right, bottom = frames(root)[0]
+    on_first = [c for c in elements(root, "circle", "pose") if left <= float(c.get("cx")) <= right]
+    y_of = axis_maps(root, frames(root)[0])[1]
+    lowest = min(on_first, key=lambda c: y_of(float(c.get("cy"))))  # -1.4°: Ω 20, α -20
+    assert lowest.get("fill") == lines[0].get("stroke")
+
+
+def test_the_figure_records_what_it_was_drawn_from(tmp_path):
+    info = {"Source": "isp-jax fit of grid.csv", "isp_jax.grid_sha256": "ab" * 32}
+    root, _ = _compensation(tmp_path, metadata=info)
+    assert metadata(root) == info
+    assert metadata(parse(plot_grid.plot_residual_maps(_OMEGA, _ALPHA, {"az": _OMEGA},
+                                                       tmp_path / "m.svg"))) == {}  # fmt: skip
+
+
+def test_residual_map_squares_at_the_poses_red_positive_blue_negative(tmp_path):
+    """Each measured pose's square maps back to its two commands; its colour runs from
+    blue (negative) through white to red (positive), monotone in the residual, on a scale
+    symmetric about 0 whose colour bar is labelled in arcsec; NaN poses are crosses
+    (named), no square."""
+    rng = np.random.default_rng(4)
+    value = rng.normal(0.0, 3.0, _OMEGA.size)
+    value[[5, 40]] = np.nan
+    root = parse(plot_grid.plot_residual_maps(_OMEGA, _ALPHA, {"az": value, "el": -value},
+                                              tmp_path / "m.svg"))  # fmt: skip
+    boxes = frames(root)
+    assert len(boxes) == 2
+    at, fills = squares(root)
+    missing = crosses(root)
+    finite = np.isfinite(value)
+    for frame, signed in zip(boxes, (value, -value), strict=True):
+        x_of, y_of = axis_maps(root, frame)
+        mine = [(x_of(x), y_of(y), f) for (x, y), f in zip(at, fills, strict=True)
+                if frame[0] <= x <= frame[2]]  # fmt: skip
+        assert len(mine) == finite.sum()
+        by_pose = {(round(float(x)), round(float(y))): f for x, y, f in mine}
+        assert set(by_pose) == set(
+            zip(_OMEGA[finite].astype(int), _ALPHA[finite].astype(int), strict=True)
+        )
+        rgb = np.array([_rgb(by_pose[(int(o), int(a))])
+                        for o, a in zip(_OMEGA[finite], _ALPHA[finite], strict=True)])  # fmt: skip
+        v = signed[finite]
+        hue = np.sign(rgb[:, 0] - rgb[:, 2])  # red or blue
+        big = np.abs(v) > 0.5
+        assert np.all(hue[big] == np.sign(v[big]))
+        shade = hue * (765.0 - rgb.sum(axis=1))  # signed distance from white
+        assert np.all(np.diff(shade[np.argsort(v)]) >= 0)
+        drawn_x = inside(missing, frame)
+        got = sorted(zip(np.round(x_of(drawn_x[:, 0])), np.round(y_of(drawn_x[:, 1])), strict=True))
+        assert got == sorted(zip(_OMEGA[~finite], _ALPHA[~finite], strict=True))
+    ticks = [number(t.text) for t in elements(root, "text", "ctick")]
+    assert min(ticks) == -max(ticks) and max(ticks) <= np.nanmax(np.abs(value))
+    texts = [t.text for t in elements(root, "text")]
+    assert texts.count("residual (arcsec)") == 2 and texts.count("not measured") == 2
+    assert "azimuth residual after the full fit" in texts
+
+
+def test_a_map_of_unmeasured_poses_only_draws_their_crosses(tmp_path):
+    """No finite residual: no square, a cross per pose, still a readable figure."""
+    root = parse(plot_grid.plot_residual_maps(_OMEGA[:9], _ALPHA[:9], {"el": np.full(9, np.nan)},
+                                              tmp_path / "m.svg"))  # fmt: skip
+    assert squares(root)[0].size == 0 and len(crosses(root)) == 9
+    assert len(frames(root)) == 1

@@ -257,9 +257,4 @@ def run(args) -> int:
     if source is None:
         say(args, f"no input file given: fitting the embedded SIMULATED example grid "
                   f"{example_grid_path()}")  # fmt: skip
-    # measured import-time cost: isp_jax.report loads the fit report (--help stays light)
-    from isp_jax.report.figure_worker import start_worker
-
-    if workflows.fit.draws_matplotlib(source, args.format):
-        start_worker()  # a grid's figures: matplotlib imported in a second process meanwhile
     return finish(args, workflows.fit.run(source, **calibrate_options(args)))

@@ -9,7 +9,7 @@ the collector and the interpreter's exit alone.
   collections over the process's objects are a noticeable part of a warm command;
   peak memory did not grow (``experiments/bench.py`` measures the commands).
 - :func:`exit_promptly`: the process ends once the exit handlers registered while the
-  command ran have run (the figure workers stop, temporary folders go) and the streams
+  command ran have run (temporary folders go) and the streams
   are flushed, skipping the interpreter's teardown and the handlers registered before
   the command started (freeing JAX's runtime and its loaded executables). Every output is
   written, renamed into place and closed before the command returns.

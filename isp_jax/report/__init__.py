@@ -1,9 +1,9 @@
-"""Reports of fits: figures (SVG, :mod:`isp_jax.report.svg`; matplotlib PNG for a grid's
-maps and the other commands) and the Markdown/HTML fit report.
+"""Reports of fits: figures (a fit's SVG, :mod:`isp_jax.report.svg`; matplotlib PNG for
+the other commands) and the Markdown/HTML fit report.
 
 The names are loaded on first use (PEP 562), so that importing a module of this package,
-such as :mod:`isp_jax.report.figure_worker`, does not import the fit report and, with
-it, what the fit report imports.
+such as :mod:`isp_jax.report.svg`, does not import the fit report and, with it, what the
+fit report imports.
 """
 
 from isp_jax._lazy import lazy_exports

@@ -37,8 +37,8 @@ BEFORE_TITLE = "readout minus the ideal gimbal (no correction)"
 def figure_files(source) -> dict[str, str]:
     """The figures of the folder: title -> file name (a grid's maps, a run's residuals)."""
     if source.source_kind == "grid":
-        return {f"Before: {BEFORE_TITLE}, arcsec": "before_maps.png",
-                f"After: {AFTER_TITLE}, arcsec": "residual_maps.png"}  # fmt: skip
+        return {f"Before: {BEFORE_TITLE}, arcsec": "before_maps.svg",
+                f"After: {AFTER_TITLE}, arcsec": "residual_maps.svg"}  # fmt: skip
     return {f"After: {AFTER_TITLE}, against both coordinates": "residuals_vs_axes.svg"}
 
 
@@ -54,9 +54,9 @@ def _figures(evaluation, source, stage: Path) -> None:
         channels, used = np.asarray(problem.channels), np.asarray(problem.mask) > 0
         before = {c: np.where(used[channels == c], raw[channels == c], np.nan) for c in after}
         labels = (command_label(first), command_label(second))
-        plot_residual_maps(x, y, before, stage / "before_maps.png", labels=labels,
+        plot_residual_maps(x, y, before, stage / "before_maps.svg", labels=labels,
                            what=BEFORE_TITLE)  # fmt: skip
-        plot_residual_maps(x, y, after, stage / "residual_maps.png", labels=labels,
+        plot_residual_maps(x, y, after, stage / "residual_maps.svg", labels=labels,
                            what=AFTER_TITLE)  # fmt: skip
         return
     r_az = np.nan_to_num(table["residual_az_sky_arcsec"])

@@ -13,9 +13,9 @@ fails), what the fit workflow computed (:mod:`isp_jax.workflows.fit_json`):
 - ``report.html``: the same Markdown through :func:`markdown_to_html`, a small
   converter for exactly the subset written here (headings, paragraphs, lists,
   tables, images, code), which escapes all text;
-- the figures: a grid's maps (:mod:`isp_jax.report.plot_grid`, matplotlib PNG in the
-  figure worker), a run's residuals (:mod:`isp_jax.report.pointing`), and both kinds'
-  correlation and envelope figures (:mod:`isp_jax.report.plot_model`), SVG drawn here.
+- the figures, SVG drawn here: a grid's maps (:mod:`isp_jax.report.plot_grid`), a run's
+  residuals (:mod:`isp_jax.report.pointing`), and both kinds' correlation and envelope
+  figures (:mod:`isp_jax.report.plot_model`).
 """
 
 from __future__ import annotations
@@ -28,7 +28,6 @@ import numpy as np
 
 from isp_jax.outputs import atomic_write_json, atomic_write_text
 from isp_jax.report.calibration import calibration_outputs
-from isp_jax.report.figure_worker import render, wait_rendered
 from isp_jax.report.html import markdown_to_html
 from isp_jax.report.plot_common import command_label
 from isp_jax.report.plot_grid import plot_azimuth_compensation, plot_residual_maps
@@ -399,7 +398,7 @@ def _per_pose(problem, values, channel: str) -> np.ndarray:
 
 
 def _figure_source(grid) -> dict[str, str]:
-    """PNG text chunks naming the grid a figure was drawn from: file name and SHA-256."""
+    """The SVG metadata naming the grid a figure was drawn from: file name and SHA-256."""
     path = Path(grid.source)
     info = {"Source": f"isp-jax fit of {path.name}"}
     if path.is_file():
@@ -425,17 +424,17 @@ def grid_figures(result, grid, out_dir: Path) -> dict[str, str]:
             "after η-only compensation (eq. 34)": (eta_only / ARCSEC_PER_DEG, "°"),
             f"after the full fit ({problem.model} model)": (after, "arcsec"),
         }
-        render(plot_azimuth_compensation, omega_deg, alpha_deg, panels,
-               out_dir / "azimuth_compensation.png", labels=labels,
-               metadata=_figure_source(grid))  # fmt: skip
+        plot_azimuth_compensation(omega_deg, alpha_deg, panels,
+                                  out_dir / "azimuth_compensation.svg", labels=labels,
+                                  metadata=_figure_source(grid))  # fmt: skip
         files[
             "Azimuth error before compensation and after the η-only compensation (degrees), "
             "and after the full fit (arcsec), as the paper's Figure 8"
-        ] = "azimuth_compensation.png"
+        ] = "azimuth_compensation.svg"
     residuals = {c: _per_pose(problem, result.residuals, c) for c in channels}
-    render(plot_residual_maps, omega_deg, alpha_deg, residuals, out_dir / "residual_maps.png",
-           labels=labels)  # fmt: skip
-    files["Residuals of the full fit over the grid, arcsec"] = "residual_maps.png"
+    plot_residual_maps(omega_deg, alpha_deg, residuals, out_dir / "residual_maps.svg",
+                       labels=labels)  # fmt: skip
+    files["Residuals of the full fit over the grid, arcsec"] = "residual_maps.svg"
     return files | _correlation_figure(result, out_dir)
 
 
@@ -469,7 +468,6 @@ def write_fit_report(
         fit_json, provenance, figure_files, meanings=meanings, extra_sections=extra_sections
     )
     atomic_write_text(out_dir / "report.md", markdown)
-    wait_rendered()  # the HTML embeds the figures: all drawn (by the worker) first
     atomic_write_text(out_dir / "report.html", markdown_to_html(markdown, base_dir=out_dir))
     return out_dir / "report.md"
 
@@ -479,24 +477,16 @@ def render_fit_folder(folder, calibration) -> None:
     figures, ``model.json``, ``residuals.csv``, a pointing run's ``model.mod``, then
     ``fit.json`` and the report. ``calibration``: the fit workflow's result
     (:class:`isp_jax.workflows.fit.CalibrationResult`: ``fit``, ``source``, ``pointing``,
-    ``numbers``), whose numbers are rendered here, not computed.
-
-    A grid's matplotlib maps are handed to the figure worker first (it draws them while
-    the rest is written; the SVG figures are drawn here) and all of them are drawn before
-    this returns (:func:`isp_jax.report.figure_worker.wait_rendered`).
+    ``numbers``), whose numbers are rendered here, not computed. Every figure is an SVG
+    drawn in this process, before the report that embeds it.
     """
     folder, result, source = Path(folder), calibration.fit, calibration.source
-    try:
-        if calibration.pointing is None:
-            figure_files, extra = grid_figures(result, source, folder), []
-        else:
-            figure_files, extra = render_pointing(folder, result, source, calibration.pointing)
-            figure_files |= _correlation_figure(result, folder)
-        numbers = calibration.numbers
-        files, lines = calibration_outputs(numbers, folder)
-        write_fit_report(folder, numbers.json, numbers.provenance, figure_files | files,
-                         meanings=numbers.meanings, extra_sections=extra + lines)  # fmt: skip
-    except BaseException:
-        wait_rendered(raise_errors=False)  # no worker writes into a removed stage
-        raise
-    wait_rendered()  # every figure is in the stage before it is moved into place
+    if calibration.pointing is None:
+        figure_files, extra = grid_figures(result, source, folder), []
+    else:
+        figure_files, extra = render_pointing(folder, result, source, calibration.pointing)
+        figure_files |= _correlation_figure(result, folder)
+    numbers = calibration.numbers
+    files, lines = calibration_outputs(numbers, folder)
+    write_fit_report(folder, numbers.json, numbers.provenance, figure_files | files,
+                     meanings=numbers.meanings, extra_sections=extra + lines)  # fmt: skip

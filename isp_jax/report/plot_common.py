@@ -4,15 +4,11 @@
   constrained layout (titles, labels and colour bars get the room they need);
 - :func:`save_png`: draw it into an opaque PNG at the reports' resolution, with optional
   text metadata (what the figure was drawn from), and close it;
-- :func:`command_label`: the axis label of a setup's command, by the setup's own names;
-- :func:`warm_up`: draw one small throwaway figure, so that the fonts and the layout
-  machinery are loaded before the first real figure (the figure worker does it while
-  the command is still fitting).
+- :func:`command_label`: the axis label of a setup's command, by the setup's own names.
 
-The plotting module of the figure worker (:mod:`isp_jax.report.plot_grid`) imports
-nothing else of isp_jax, so the worker (:mod:`isp_jax.report.figure_worker`) loads it
-without JAX. The fit's SVG figures (:mod:`isp_jax.report.svg`) need none of this; they
-share :func:`command_label`.
+matplotlib is imported by :func:`pyplot`, when a figure is drawn, not by this module's
+import. The fit's SVG figures (:mod:`isp_jax.report.svg`) need none of this; they share
+:func:`command_label`.
 """
 
 from __future__ import annotations
@@ -21,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DPI", "pyplot", "new_figure", "save_png", "command_label", "warm_up"]
+__all__ = ["DPI", "pyplot", "new_figure", "save_png", "command_label"]
 
 #: the resolution of every PNG of the reports, dots per inch
 DPI = 130
@@ -86,25 +82,3 @@ def command_label(command: str, setup: str | None = None, unit: str = "°") -> s
     if setup in _PAPER_SETUPS and command in _PAPER_COMMANDS:
         return f"{_PAPER_COMMANDS[command]} ({unit})"
     return f"{command} command ({unit})"
-
-
-def warm_up() -> None:
-    """Draw (in memory, nothing written) one small figure with what the reports' figures
-    use: constrained layout, a title, a suptitle, a legend, a colour bar, rotated tick
-    labels, a mesh and the degree sign, then close it. Loads the fonts and the text and
-    layout caches of this process, so a later figure does not pay for them."""
-    fig = new_figure(3.0, 2.0)
-    left, right = fig.subplots(1, 2)
-    points = left.scatter([0.0, 1.0], [0.0, 1.0], c=[0.0, 1.0], cmap="RdBu_r")
-    fig.colorbar(points, ax=left, label="residual (arcsec)")
-    left.set_xticks([0.0, 1.0], ["IA", "IE"], rotation=60, ha="right", fontsize=8)
-    right.pcolormesh(np.zeros((2, 2)), cmap="magma_r", shading="nearest")
-    right.plot([0.0, 1.0], [0.0, 1.0], "o-", ms=3, label="0°")
-    right.legend(fontsize=7, title="elevation α (°)", title_fontsize=7)
-    right.text(0.0, 0.0, "0.50", fontsize=7)
-    right.set_title("after η-only compensation (eq. 34)", fontsize=10, wrap=True)
-    fig.suptitle("Ω α η", fontsize=11)
-    try:
-        fig.canvas.draw()
-    finally:
-        pyplot().close(fig)

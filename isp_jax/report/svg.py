@@ -2,10 +2,11 @@
 the command's own process, without importing matplotlib (the largest part of a pointing
 fit's process before).
 
-- :class:`Figure`: the document (sized in px, ``viewBox``), its text, colour bars and
-  panels; :meth:`Figure.save` writes it;
+- :class:`Figure`: the document (sized in px, ``viewBox``), its text, colour bars, panels
+  and metadata (what it was drawn from); :meth:`Figure.save` writes it;
 - :class:`Panel`: a rectangle of the figure with linear x and y ranges: markers, lines,
-  arrows (quiver), bars, heat-map cells, a legend, and its frame with ticks, tick labels,
+  arrows (quiver), bars, heat-map cells, squares at points and crosses (a grid's poses
+  and its unmeasured ones), a legend, and its frame with ticks, tick labels,
   axis labels, grid lines and title; :func:`sky_frame`: the polar sky map's rings and
   spokes instead of a frame (ticks, colours: :mod:`isp_jax.report.svg_scales`);
 - :class:`SvgFile`: a written figure's path that a notebook shows (``_repr_svg_``).
@@ -14,7 +15,10 @@ The output is deterministic: coordinates are rounded to 0.01 px, text is escaped
 are the generic ``sans-serif``. Elements a test reads carry a ``class``: ``frame`` (a
 panel's rectangle), ``xtick``/``ytick`` (tick labels), ``star``/``masked`` (markers),
 ``arrow`` (a quiver polygon: tail, head, tip), ``bar``, ``cell`` (a heat map's rect) or
-``cells`` (its image), ``peak``.
+``cells`` (its image), ``peak``, ``line`` (a polyline of data), ``pose`` (a grid's pose:
+a dot on a line, or a square coloured by its value), ``missing`` (a cross), ``legend``.
+The metadata is ``<isp:entry key="...">`` elements (namespace :data:`METADATA_NS`) in the
+``<metadata>``.
 """
 
 from __future__ import annotations
@@ -29,10 +33,13 @@ import numpy as np
 
 from isp_jax.report.svg_scales import BLUE, CYAN, colour, nice_ticks, png, rgb_levels, tick_label
 
-__all__ = ["Figure", "Panel", "sky_frame", "SvgFile"]
+__all__ = ["Figure", "Panel", "sky_frame", "SvgFile", "METADATA_NS"]
 
 #: the most heat-map cells drawn as rects (more, on a regular grid: one image)
 MAX_RECTS = 1024
+
+#: the namespace of the figure's metadata entries
+METADATA_NS = "urn:isp-jax:figure"
 
 
 def _n(value: float) -> str:
@@ -59,11 +66,13 @@ def _text(x, y, text, *, size=13.0, anchor="middle", fill="#000000", rotate=None
 
 
 class Figure:
-    """An SVG document ``width`` x ``height`` px; elements are appended in drawing order."""
+    """An SVG document ``width`` x ``height`` px; elements are appended in drawing order.
+    ``metadata``: text entries (key -> value) written into the document's ``<metadata>``."""
 
-    def __init__(self, width: float, height: float):
+    def __init__(self, width: float, height: float, metadata: dict[str, str] | None = None):
         self.width, self.height = float(width), float(height)
         self.parts: list[str] = []
+        self.metadata = dict(metadata or {})
 
     def add(self, element: str) -> None:
         self.parts.append(element)
@@ -108,7 +117,15 @@ class Figure:
                 f'height="{_n(self.height)}" viewBox="0 0 {_n(self.width)} {_n(self.height)}" '
                 'font-family="sans-serif">')  # fmt: skip
         background = f'<rect width="{_n(self.width)}" height="{_n(self.height)}" fill="#ffffff"/>'
-        return "\n".join([head, background, *self.parts, "</svg>"]) + "\n"
+        return "\n".join([head, *self._metadata(), background, *self.parts, "</svg>"]) + "\n"
+
+    def _metadata(self) -> list[str]:
+        if not self.metadata:
+            return []
+        entries = "".join(f'<isp:entry key="{html.escape(str(k))}">'
+                          f"{html.escape(str(v), quote=False)}</isp:entry>"
+                          for k, v in self.metadata.items())  # fmt: skip
+        return [f'<metadata xmlns:isp="{METADATA_NS}">{entries}</metadata>']
 
     def save(self, path) -> Path:
         """Write the document to ``path`` (UTF-8); the path."""
@@ -167,10 +184,28 @@ class Panel:
         self.add(f'<polygon class="peak" points="{_points(corners)}" fill="{fill}" '
                  'stroke="#000000" stroke-width="0.8"/>')  # fmt: skip
 
-    def polyline(self, x, y, *, stroke="#000000", width=1.0) -> None:
+    def polyline(self, x, y, *, stroke="#000000", width=1.0, cls=None) -> None:
         xy = zip(self.x(x), self.y(y), strict=True)
-        self.add(f'<polyline points="{_points(xy)}" fill="none" stroke="{stroke}" '
+        attrs = f' class="{cls}"' if cls else ""
+        self.add(f'<polyline{attrs} points="{_points(xy)}" fill="none" stroke="{stroke}" '
                  f'stroke-width="{_n(width)}"/>')  # fmt: skip
+
+    def squares(self, x, y, fills, *, side=16.0, stroke="#4d4d4d") -> None:
+        """Squares ``side`` px wide centred on data ``(x, y)``, one fill each, edged thinly
+        (a grid's poses coloured by a value)."""
+        h = side / 2.0
+        for px, py, f in zip(self.x(x).ravel(), self.y(y).ravel(), fills, strict=True):
+            self.add(f'<rect class="pose" x="{_n(px - h)}" y="{_n(py - h)}" width="{_n(side)}" '
+                     f'height="{_n(side)}" fill="{f}" stroke="{stroke}" '
+                     'stroke-width="0.5"/>')  # fmt: skip
+
+    def crosses(self, x, y, *, size=8.0, stroke="#666666") -> None:
+        """Crosses ``size`` px wide at data ``(x, y)`` (poses not measured)."""
+        h = size / 2.0
+        for px, py in zip(self.x(x).ravel(), self.y(y).ravel(), strict=True):
+            self.add(f'<path class="missing" d="M{_n(px - h)} {_n(py - h)}L{_n(px + h)} '
+                     f'{_n(py + h)}M{_n(px - h)} {_n(py + h)}L{_n(px + h)} {_n(py - h)}" '
+                     f'stroke="{stroke}" stroke-width="1.3"/>')  # fmt: skip
 
     def hline(self, y, *, stroke="#b3b3b3", width=1.0) -> None:
         self.polyline(self.xlim, [y, y], stroke=stroke, width=width)
@@ -240,23 +275,50 @@ class Panel:
                  f'preserveAspectRatio="none" style="image-rendering:pixelated" '
                  f'href="{uri}"/>')  # fmt: skip
 
-    def legend(self, entries, *, corner="upper left") -> None:
-        """A boxed legend of ``entries`` ``(label, kind, colour)`` (kind ``"patch"`` or
-        ``"dot"``) in a corner of the panel."""
-        widest = max(len(label) for label, _, _ in entries)
-        width, height = 34 + 6.4 * widest, 8 + 18 * len(entries)
+    def _corner(self, corner, width, height) -> tuple[float, float]:
         left = self.left + 8 if "left" in corner else self.left + self.width - 8 - width
         top = self.top + 8 if "upper" in corner else self.top + self.height - 8 - height
-        self.add(f'<rect x="{_n(left)}" y="{_n(top)}" width="{_n(width)}" height="{_n(height)}" '
-                 'fill="#ffffff" fill-opacity="0.8" stroke="#cccccc" rx="3"/>')  # fmt: skip
+        return left, top
+
+    def legend(self, entries, *, corner="upper left", title="", avoid=None) -> None:
+        """A boxed legend of ``entries`` ``(label, kind, colour)`` (kind ``"patch"``,
+        ``"dot"``, ``"line"`` (a line through a dot) or ``"cross"``) in a corner of the
+        panel, under an optional ``title``; ``corner="best"``: the corner whose box covers
+        the fewest of the data points ``avoid`` ``(x, y)``."""
+        head = 18 if title else 0
+        widest = max(6.4 * max(len(label) for label, _, _ in entries) + 34, 6.4 * len(title) + 16)
+        width, height = widest, 8 + head + 18 * len(entries)
+        if corner == "best":
+            px, py = self.x(avoid[0]), self.y(avoid[1])
+
+            def covered(name):
+                x0, y0 = self._corner(name, width, height)
+                return int(np.sum((px >= x0) & (px <= x0 + width) & (py >= y0)
+                                  & (py <= y0 + height)))  # fmt: skip
+
+            corners = ("upper right", "upper left", "lower left", "lower right")
+            corner = min(corners, key=covered)  # the first of the least covered
+        left, top = self._corner(corner, width, height)
+        self.add(f'<rect class="legend" x="{_n(left)}" y="{_n(top)}" width="{_n(width)}" '
+                 f'height="{_n(height)}" fill="#ffffff" fill-opacity="0.8" stroke="#cccccc" '
+                 'rx="3"/>')  # fmt: skip
+        if title:
+            self.figure.text(left + width / 2, top + 13, title, size=11, cls="legend-title")
         for k, (label, kind, paint) in enumerate(entries):
-            y = top + 13 + 18 * k
+            y, mid = top + head + 13 + 18 * k, left + 17
             if kind == "patch":
                 self.add(f'<rect x="{_n(left + 8)}" y="{_n(y - 5)}" width="18" height="10" '
                          f'fill="{paint}" fill-opacity="0.6"/>')  # fmt: skip
+            elif kind == "cross":
+                self.add(f'<path d="M{_n(mid - 4)} {_n(y - 4)}L{_n(mid + 4)} {_n(y + 4)}'
+                         f'M{_n(mid - 4)} {_n(y + 4)}L{_n(mid + 4)} {_n(y - 4)}" '
+                         f'stroke="{paint}" stroke-width="1.3"/>')  # fmt: skip
             else:
-                self.add(f'<circle cx="{_n(left + 17)}" cy="{_n(y)}" r="3" fill="{paint}"/>')
-            self.figure.text(left + 32, y, label, size=11, anchor="start")
+                if kind == "line":
+                    self.add(f'<line x1="{_n(left + 7)}" y1="{_n(y)}" x2="{_n(left + 27)}" '
+                             f'y2="{_n(y)}" stroke="{paint}" stroke-width="1.3"/>')  # fmt: skip
+                self.add(f'<circle cx="{_n(mid)}" cy="{_n(y)}" r="3" fill="{paint}"/>')
+            self.figure.text(left + 32, y, label, size=11, anchor="start", cls="legend-label")
 
     def frame(self, xticks, yticks, *, xlabel="", ylabel="", title="", grid=False,
               xnames=None, ynames=None, ylabels=True, rotate_x=0.0) -> None:  # fmt: skip

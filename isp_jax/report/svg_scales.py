@@ -5,8 +5,9 @@ colours: numpy and the standard library only.
   :func:`nice_ticks`: the 1-2-5 ticks inside a range, :func:`tick_label` (the decimals
   the step needs, matplotlib's minus sign);
 - :data:`DIVERGING` (red-blue, as matplotlib's ``RdBu_r``), :data:`SEQUENTIAL` (as
-  ``magma_r``), :func:`colour` (quantised to :data:`LEVELS` levels, as matplotlib's
-  look-up tables) and :func:`png` (an image of a pixel per heat-map cell);
+  ``magma_r``), :data:`VIRIDIS` (lines of an ordered family), :func:`colour` (quantised
+  to :data:`LEVELS` levels, as matplotlib's look-up tables) and :func:`png` (an image of
+  a pixel per heat-map cell);
 - the palette: matplotlib's default colours (``BLUE``, ``ORANGE``, ...).
 """
 
@@ -19,8 +20,9 @@ import zlib
 
 import numpy as np
 
-__all__ = ["data_range", "nice_ticks", "tick_label", "DIVERGING", "SEQUENTIAL", "LEVELS",
-           "colour", "rgb_levels", "png", "BLUE", "ORANGE", "GREEN", "CYAN", "GREY"]  # fmt: skip
+__all__ = ["data_range", "nice_ticks", "tick_label", "DIVERGING", "SEQUENTIAL", "VIRIDIS",
+           "LEVELS", "colour", "rgb_levels", "png", "BLUE", "ORANGE", "GREEN", "CYAN",
+           "GREY"]  # fmt: skip
 
 #: matplotlib's default cycle and greys, so the figures read as before
 BLUE, ORANGE, GREEN, CYAN, GREY = "#1f77b4", "#ff7f0e", "#2ca02c", "#17becf", "#999999"
@@ -31,6 +33,9 @@ DIVERGING = ("#053061", "#2166ac", "#4393c3", "#92c5de", "#d1e5f0", "#f7f7f7", "
 #: matplotlib's magma at nine points, reversed (``magma_r``): 0 pale yellow, 1 black
 SEQUENTIAL = ("#fcfdbf", "#fec287", "#fb8861", "#e65164", "#b63679", "#832681", "#51127c",
               "#1d1147", "#000004")  # fmt: skip
+#: matplotlib's viridis at nine points: 0 dark purple, 1 yellow (one line per value)
+VIRIDIS = ("#440154", "#472d7b", "#3b528b", "#2c728e", "#21918c", "#28ae80", "#5ec962",
+           "#addc30", "#fde725")  # fmt: skip
 
 #: colour levels of a map (matplotlib's look-up tables have 256)
 LEVELS = 256

@@ -40,11 +40,8 @@ from pathlib import Path
 from typing import ClassVar
 
 from isp_jax._arguments import check_path
-from isp_jax._textfile import read_user_text
-from isp_jax.errors import InputError, NotConvergedError, NotTrustedError
-from isp_jax.io.formats import FALLBACK, sniff_format
+from isp_jax.errors import NotConvergedError, NotTrustedError
 from isp_jax.outputs import check_output_dir
-from isp_jax.report.figure_worker import start_worker
 from isp_jax.report.fit_report import render_fit_folder
 from isp_jax.report.summary import fit_summary
 from isp_jax.runtime.persistent import enable_default_cache
@@ -311,9 +308,7 @@ def calibrate(source=None, *, out: str | os.PathLike | None = None, **options) -
     """Fit as ``isp-jax fit`` does (:func:`run`, the same keywords) and, with ``out=DIR``,
     write the result folder (replaced whole; see :mod:`isp_jax.outputs`).
 
-    ``out`` is checked before any work (a fit must not be lost to it); a grid's matplotlib
-    figures are drawn by a figure worker, which imports matplotlib while the fit runs
-    (:func:`draws_matplotlib`).
+    ``out`` is checked before any work (a fit must not be lost to it).
 
     Raises:
         InputError: a bad input or argument (the message names the argument).
@@ -322,24 +317,5 @@ def calibrate(source=None, *, out: str | os.PathLike | None = None, **options) -
         return run(source, **options)
     # before any work: a fit must not be lost to its folder
     target = check_output_dir(check_path("out", out))
-    if draws_matplotlib(source, options.get("format")):
-        start_worker()  # matplotlib imported in a second process while this one fits
     result = run(source, **options)
     return result.written_to(result.write(target))
-
-
-def draws_matplotlib(source, format: str | None = None) -> bool:
-    """Whether the fit of ``source`` draws matplotlib figures (a grid's maps, by the figure
-    worker): the embedded example (None), a ``Grid``, a file read as a grid (``format``,
-    else sniffed). A pointing run's figures are SVG drawn in the process: no worker."""
-    if source is None:
-        return True
-    if not isinstance(source, str | os.PathLike):
-        return getattr(source, "source_kind", None) == "grid"
-    if format is not None:
-        return format == FALLBACK
-    try:
-        text = read_user_text(Path(source), "a grid or run", latin1_fallback=True)
-    except (InputError, OSError):
-        return False  # the fit says what is wrong with it
-    return sniff_format(text) == FALLBACK
