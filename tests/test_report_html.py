@@ -3,6 +3,7 @@
 import base64
 import io
 import re
+import xml.etree.ElementTree as ET
 from html.parser import HTMLParser
 
 import matplotlib
@@ -93,7 +94,7 @@ def test_a_missing_or_non_image_file_is_named_not_linked(tmp_path):
     md = "![Missing](gone.png)\n\n![Fake](notes.png)\n"
     page = markdown_to_html(md, base_dir=tmp_path)
     assert "<img" not in page
-    assert "gone.png" in page and "notes.png" in page and "not a PNG or JPEG" in page
+    assert "gone.png" in page and "notes.png" in page and "not a PNG, JPEG or SVG" in page
 
 
 @pytest.mark.parametrize("src", ["../secret.png", "/etc/passwd", "javascript:alert(1)"])
@@ -129,13 +130,15 @@ def test_write_fit_outputs_writes_a_self_contained_report(tmp_path):
     write_fit_outputs(out, result, grid)
     page = (out / "report.html").read_text()
     refs = _parse(page)
-    pngs = sorted(p.name for p in out.glob("*.png"))
-    assert len(refs.images) == len(pngs) >= 2
-    embedded = {_decoded(img["src"]) for img in refs.images}
-    assert embedded == {(out / name).read_bytes() for name in pngs}
+    svgs = sorted(p.name for p in out.glob("*.svg"))
+    assert not list(out.glob("*.png")) and len(refs.images) == len(svgs) >= 4
+    prefix = "data:image/svg+xml;base64,"
+    assert all(img["src"].startswith(prefix) for img in refs.images)
+    embedded = {base64.b64decode(img["src"][len(prefix) :], validate=True) for img in refs.images}
+    assert embedded == {(out / name).read_bytes() for name in svgs}
     for raw in embedded:
-        image = mpimg.imread(io.BytesIO(raw), format="png")
-        assert image.shape[0] > 100 and image.shape[1] > 100 and np.ptp(image) > 0
+        root = ET.fromstring(raw)
+        assert float(root.get("width")) > 300 and float(root.get("height")) > 200
     assert all(ref.startswith("data:") for ref in refs.refs)
 
 
