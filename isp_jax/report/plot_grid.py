@@ -55,7 +55,7 @@ def _value_range(values) -> tuple[float, float]:
     (the zero line is drawn)."""
     finite = np.concatenate([np.ravel(v) for v in values])
     finite = finite[np.isfinite(finite)]
-    lo, hi = min(float(finite.min(initial=0.0)), 0.0), max(float(finite.max(initial=0.0)), 0.0)
+    lo, hi = float(finite.min(initial=0.0)), float(finite.max(initial=0.0))
     return data_range(np.array([lo, hi])) if hi > lo else data_range(np.array([0.0]))
 
 
