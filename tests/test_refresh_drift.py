@@ -161,3 +161,22 @@ def test_the_drift_refresh_end_to_end(tmp_path):
     assert f"on {n - 4} dof" in " ".join(refresh["reasons"])
     assert "at the model's noise" in " ".join(result["verdict"]["reasons"])
     assert f"k = {scale['k']:.3g}" in (out / "report.md").read_text()
+
+
+@pytest.mark.slow  # a sky model's fit and its refresh
+def test_the_drift_refresh_of_a_sky_model_estimates_k_and_s_with_its_harmonics_scaled(tmp_path):
+    # auto's sky model of 2020-03-14 carried to 2022-04-06, where its harmonics are nearly
+    # gone (rho ~ 0.05): k and s estimated again with them scaled, so the stars' weight s
+    # is the refreshed fit's own scatter (chi2/dof ~ 1), and the scatter check counts rho,
+    # k and s among the estimated (2n - 5 degrees of freedom)
+    fitted = tmp_path / "auto"
+    assert main(["fit", str(DATA / "auxtel_20200314.dat"), "--terms", "auto", "--out",
+                 str(fitted)]) == 0  # fmt: skip
+    out = tmp_path / "drift"
+    assert main(["fit", str(DATA / "auxtel_20220406.dat"), "--from", str(fitted / "model.json"),
+                 "--refit-prior", "drift", "--out", str(out)]) == 0  # fmt: skip
+    result = json.loads((out / "fit.json").read_text())
+    refresh = result["refresh"]
+    assert refresh["carried_harmonics"]["persistence"]["rho"] < 0.3
+    assert 0.8 < result["residual_variance"] < 1.25
+    assert f"on {2 * result['n_stars'] - 5} dof" in " ".join(refresh["notes"])

@@ -22,8 +22,9 @@ record) the stars are weighted by it instead (the noise the prior was learned wi
   stars weighted by ``s``, both estimated on the night's stars by maximum marginal
   likelihood (:mod:`isp_jax.pointing.prior_scale`): ``C`` is the carried night's in-sample
   uncertainty, and the terms drift between nights by more. The refresh block's
-  ``prior_scale`` records ``k``, its interval and ``s``; a sky model's harmonic scale is
-  then fitted under ``k C``. The
+  ``prior_scale`` records ``k``, its interval and ``s``. With a sky model's harmonics
+  ``k`` and ``s`` are estimated with them at the model's values, their scale ``rho``
+  fitted under ``k C``, and ``k`` and ``s`` estimated once more with them scaled. The
 command line's default is the prior refresh when the model carries a covariance
 (``--refit-prior none`` holds instead). The verdict checks the refresh scatter against the
 model's noise (:func:`isp_jax.fitting.verdict.refresh_check`); :func:`sky_coverage` says
@@ -173,8 +174,8 @@ def _with_prior(problem, names, mean, covariance) -> object:
 
 def _drift(run, refit, constrained, held, mean, cov) -> dict:
     """The prior scale ``k`` and the stars' noise ``s`` of the drift refresh on ``run``'s
-    stars (:func:`isp_jax.pointing.prior_scale.drift_likelihood`; the refitted terms flat, the
-    harmonics and other held terms at the model's values), and what the search covered."""
+    stars (:func:`isp_jax.pointing.prior_scale.drift_likelihood`; the refitted terms flat,
+    the ``held`` terms at their values), and what the search covered."""
     from isp_jax.pointing.prior_scale import drift_likelihood
 
     problem = tpoint_problem(run, [*refit, *constrained], fixed=held or None)
@@ -282,10 +283,10 @@ def refresh_problem(
     held = {n: v for n, v in held.items() if n not in constrained}
     at_model = {**held, **{n: terms[n] for n in constrained}}
     cov = cov[np.ix_(keep, keep)]
-    drift = None
+    drift, carried = None, cov
     if prior == "drift":  # k C and s from the night's stars (isp_jax.pointing.prior_scale)
-        drift = _drift(run, refit, constrained, held, [terms[n] for n in constrained], cov)
-        cov, scale = drift["k"] * cov, drift["s"]
+        drift = _drift(run, refit, constrained, held, [terms[n] for n in constrained], carried)
+        cov, scale = drift["k"] * carried, drift["s"]
     elif noise is not None:  # the model's noise: what the stars scatter by, if it holds
         scale = float(noise["sigma_arcsec"])
     else:
@@ -293,6 +294,9 @@ def refresh_problem(
     now, found = _persisted(persist, run, terms, refit, without, constrained=constrained,
                             covariance=cov, sigma_arcsec=scale)  # fmt: skip
     held = {n: now[n] for n in held}
+    if drift is not None and found is not None:  # k and s again, the harmonics now scaled
+        drift = _drift(run, refit, constrained, held, [now[n] for n in constrained], carried)
+        cov, scale = drift["k"] * carried, drift["s"]
     refresh["carried_harmonics"] = carried_harmonics(held, mount, found)
     free = [*refit, *constrained]
     problem = tpoint_problem(run, free, fixed=held or None, sigma_arcsec=scale,
