@@ -13,12 +13,13 @@ colours: numpy and the standard library only.
 
 from __future__ import annotations
 
-import functools
 import math
 import struct
 import zlib
 
 import numpy as np
+
+from isp_jax.runtime.caches import bounded_cache
 
 __all__ = ["data_range", "nice_ticks", "tick_label", "DIVERGING", "SEQUENTIAL", "VIRIDIS",
            "LEVELS", "colour", "rgb_levels", "png", "BLUE", "ORANGE", "GREEN", "CYAN",
@@ -45,7 +46,7 @@ def _rgb(hex_colour: str) -> np.ndarray:
     return np.array([int(hex_colour[k : k + 2], 16) for k in (1, 3, 5)], float)
 
 
-@functools.cache
+@bounded_cache(16)
 def _table_rgb(cmap: tuple[str, ...]) -> np.ndarray:
     """The :data:`LEVELS` colours of ``cmap`` (RGB bytes), linear between its stops."""
     stops = np.array([_rgb(c) for c in cmap])
@@ -54,7 +55,7 @@ def _table_rgb(cmap: tuple[str, ...]) -> np.ndarray:
     return np.round(rgb).astype(np.uint8)
 
 
-@functools.cache
+@bounded_cache(16)
 def _table(cmap: tuple[str, ...]) -> tuple[str, ...]:
     return tuple("#{:02x}{:02x}{:02x}".format(*c) for c in _table_rgb(cmap).tolist())
 
