@@ -11,28 +11,29 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from isp_jax._lazy import lazy_exports
 from isp_jax.errors import InputError
-from isp_jax.io.angle_text import to_radians
-from isp_jax.io.formats import INPUT_FORMATS, load_input, sniff_format
-from isp_jax.io.grid import (
-    READOUT_COLUMNS,
-    SIGMA_COLUMNS,
-    Grid,
-    Repeats,
-    average_repeats,
-    directions_from_history,
-)
-from isp_jax.io.grid_csv import MAX_READOUT_DEG, ORDER_COLUMN, format_grid, write_grid
-from isp_jax.models.setups import Setup
+
+if TYPE_CHECKING:
+    from isp_jax.io.grid import Grid
+    from isp_jax.models.setups import Setup
+
+# name -> the io module that defines it, loaded on first use: a pointing run's fit asks this
+# module for the examples' paths and never loads the grid machinery (#34)
+_LAZY = {
+    **dict.fromkeys(("Grid", "READOUT_COLUMNS", "SIGMA_COLUMNS", "Repeats", "average_repeats",
+                     "directions_from_history"), "isp_jax.io.grid"),
+    **dict.fromkeys(("MAX_READOUT_DEG", "ORDER_COLUMN", "format_grid", "write_grid"),
+                    "isp_jax.io.grid_csv"),
+    **dict.fromkeys(("INPUT_FORMATS", "load_input", "sniff_format"), "isp_jax.io.formats"),
+}  # fmt: skip
 
 __all__ = [
-    "Grid",
     "read_grid",
-    "write_grid",
-    "format_grid",
     "paper_poses",
     "parse_grid_spec",
     "grid_spec_axes",
@@ -40,19 +41,12 @@ __all__ = [
     "example_truth_path",
     "example_run_path",
     "EXAMPLES",
-    "INPUT_FORMATS",
-    "load_input",
-    "sniff_format",
     "require_enough",
-    "READOUT_COLUMNS",
-    "SIGMA_COLUMNS",
-    "MAX_READOUT_DEG",
     "MAX_SPEC_POSES",
-    "ORDER_COLUMN",
-    "Repeats",
-    "average_repeats",
-    "directions_from_history",
+    *_LAZY,
 ]
+
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _LAZY, __all__)
 
 #: the most poses parse_grid_spec builds (a sweep of a million poses is already large)
 MAX_SPEC_POSES = 1_000_000
@@ -65,6 +59,8 @@ def read_grid(path: str | os.PathLike, setup: Setup | str = "paper") -> Grid:
     ``setup`` is a built-in name, a setup TOML file or a :class:`Setup`; its joint
     commands are the command columns. InputError on any bad input.
     """
+    from isp_jax.io.formats import load_input
+
     return load_input(path, "grid", setup)
 
 
@@ -131,6 +127,8 @@ def parse_grid_spec(spec: str) -> tuple[np.ndarray, np.ndarray]:
 def _deg_to_rad(deg: np.ndarray) -> np.ndarray:
     """Degrees -> radians exactly as the CSV reader converts them (one rounding), so that a
     simulated grid writes 15, not 14.999999999999998 (``np.deg2rad`` rounds twice)."""
+    from isp_jax.io.angle_text import to_radians
+
     return np.array([to_radians(repr(float(d)), "deg") for d in deg], dtype=np.float64)
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from isp_jax.data import MAX_READOUT_DEG
 from isp_jax.kinds import MOUNTS
 from isp_jax.runtime.after_import import is_traced
 
@@ -99,6 +98,8 @@ def in_field(model, readout_az, readout_el) -> np.ndarray:
     target = "line_of_sight" if model.setup is None else model.setup.target
     az, el = np.broadcast_arrays(np.asarray(readout_az, float), np.asarray(readout_el, float))
     if target == "mirror":
+        from isp_jax.data import MAX_READOUT_DEG  # lazy: the grid format's, for a grid's model
+
         worst = np.maximum(np.abs(np.degrees(az)), np.abs(np.degrees(el)))
         return np.isfinite(worst) & (worst <= MAX_READOUT_DEG)
     el_deg = np.degrees(el)

@@ -8,6 +8,13 @@ the collector and the interpreter's exit alone.
   runs. JAX's tracing and emcee's steps allocate many short-lived objects, and the default
   collections over the process's objects are a noticeable part of a warm command;
   peak memory did not grow (``experiments/bench.py`` measures the commands).
+- :data:`BLAS_THREADS`: numpy's and scipy's OpenBLAS start with one thread (unless the
+  environment sets ``OPENBLAS_NUM_THREADS``). The package's numpy linear algebra is small
+  matrices (a run's design, a model's covariance), where OpenBLAS's threads do not help;
+  its idle threads spin for a while after it loads and after each threaded call, which
+  cost a pointing fit more CPU than its arithmetic. JAX's programs run on XLA's own
+  threads; :func:`~isp_jax.runtime.blas_threads.single_blas_thread` does the same for one
+  block in a library call.
 - :func:`exit_promptly`: the process ends once the exit handlers registered while the
   command ran have run (the figure workers stop, temporary folders go) and the streams
   are flushed, skipping the interpreter's teardown and the handlers registered before
@@ -24,10 +31,13 @@ import os
 import sys
 from typing import NoReturn
 
-__all__ = ["GC_THRESHOLDS", "start_command_process", "exit_promptly"]
+__all__ = ["GC_THRESHOLDS", "BLAS_THREADS", "start_command_process", "exit_promptly"]
 
 #: the cyclic garbage collector's thresholds while the command runs (Python's: 700, 10, 10)
 GC_THRESHOLDS = (100_000, 50, 50)
+
+#: OpenBLAS's thread count in the command's process (read when numpy first loads it)
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
 
 #: the exit code :func:`exit_promptly` ends with; None: an ordinary exit
 _EXIT_CODE: list[int | None] = [None]
@@ -35,10 +45,13 @@ _ARMED: list[bool] = [False]
 
 
 def start_command_process() -> None:
-    """Before the command runs: the collector at :data:`GC_THRESHOLDS`, and the prompt
-    exit armed (its handler registered now, so it runs after every handler the command
-    registers: :mod:`atexit` runs them last registered first)."""
+    """Before the command runs: the collector at :data:`GC_THRESHOLDS`, OpenBLAS at
+    :data:`BLAS_THREADS` (before numpy is imported; a value the environment sets is kept),
+    and the prompt exit armed (its handler registered now, so it runs after every handler
+    the command registers: :mod:`atexit` runs them last registered first)."""
     gc.set_threshold(*GC_THRESHOLDS)
+    for name, value in BLAS_THREADS.items():
+        os.environ.setdefault(name, value)
     if not _ARMED[0]:
         atexit.register(_end_without_teardown)
         _ARMED[0] = True

@@ -16,7 +16,7 @@ from isp_jax._arguments import check_path
 from isp_jax._textfile import read_user_text
 from isp_jax.errors import InputError
 from isp_jax.io.format_base import LIKELY, SURE, InputFormat
-from isp_jax.io.grid_csv import GridCsv
+from isp_jax.io.grid_format import GridCsv
 from isp_jax.io.mmt_log import MmtLog
 from isp_jax.io.tpoint_file import TpointRun
 

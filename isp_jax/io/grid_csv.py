@@ -33,8 +33,8 @@ no unit), or, without that column, the command history in file order (the measur
 Inside the library every angle is float64 radians. Decimal text is converted
 to radians with one correctly rounded step (:mod:`isp_jax.io.angle_text`), and
 :func:`write_grid` writes the shortest decimal that converts back to the same double, so
-``read_grid_csv(write_grid(g)) == g`` bit for bit. :class:`GridCsv` is the format's reader
-in the registry :data:`isp_jax.io.formats.INPUT_FORMATS`.
+``read_grid_csv(write_grid(g)) == g`` bit for bit. The format's reader in the registry
+:data:`isp_jax.io.formats.INPUT_FORMATS` is :class:`isp_jax.io.grid_format.GridCsv`.
 """
 
 from __future__ import annotations
@@ -52,7 +52,6 @@ from isp_jax._arguments import check_path
 from isp_jax._textfile import read_user_text
 from isp_jax.errors import InputError
 from isp_jax.io.angle_text import RAD_PER_UNIT, from_radians, to_radians
-from isp_jax.io.format_base import SURE, InputFormat
 from isp_jax.io.grid import (
     READOUT_COLUMNS,
     SIGMA_COLUMNS,
@@ -63,7 +62,7 @@ from isp_jax.io.grid import (
 from isp_jax.models.setups import SETUPS, Setup, load_setup
 from isp_jax.outputs import atomic_write_text
 
-__all__ = ["GridCsv", "read_grid_csv", "format_grid", "write_grid", "MAX_READOUT_DEG",
+__all__ = ["read_grid_csv", "format_grid", "write_grid", "MAX_READOUT_DEG",
            "ORDER_COLUMN"]  # fmt: skip
 
 
@@ -198,24 +197,6 @@ def _check_required(seen: dict[str, str], setup: Setup, *, path, line: int) -> N
 
 
 # ---------------------------------------------------------------- reading
-
-
-_UNIT_SUFFIXES = tuple(f"_{unit}" for unit in RAD_PER_UNIT)
-
-
-class GridCsv(InputFormat):
-    """The grid CSV format (module docstring): a header of unit-suffixed columns decides."""
-
-    name = "grid"
-    help = "measured grid CSV"
-
-    def sniff_line(self, line: str) -> int:
-        cells = line.split(",")
-        return SURE if len(cells) > 1 and any(c.strip().endswith(_UNIT_SUFFIXES)
-                                              for c in cells) else 0  # fmt: skip
-
-    def read(self, path, setup="paper") -> Grid:
-        return read_grid_csv(path, setup)
 
 
 def _data_lines(text: str, path):

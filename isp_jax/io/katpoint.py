@@ -35,7 +35,6 @@ too. Imports only the base layer.
 
 from __future__ import annotations
 
-import configparser
 import math
 import os
 import re
@@ -169,6 +168,8 @@ def read_katpoint(path: str | os.PathLike) -> tuple[list[float], dict[str, str]]
         where = {"path": path, "line": text.splitlines().index(lines[0]) + 1}
         params = [_value(p, w, where) for p, w in enumerate(words, start=1)]
         return params + [0.0] * (N_PARAMS - len(params)), {}
+    import configparser  # lazy: only a katpoint file read needs it (a fit writes one)
+
     cfg = configparser.ConfigParser(inline_comment_prefixes=(";", "#"), interpolation=None)
     try:
         cfg.read_string(text, source=str(path))

@@ -140,6 +140,32 @@ def joined(parts):
     return out
 
 
+def _numpy_fixed_point(step, x, y) -> np.ndarray:
+    """``p = step(x, y, p)`` from ``p = (x, y)``, :data:`FIXED_POINT_STEPS` times, in numpy:
+    ``(2, *poses)``. A step acts pose by pose, so at a pose the last step left unchanged it
+    would return its input again: each step is evaluated only at the poses the previous one
+    moved, the same values bit for bit (most poses reach float64 precision in four or five
+    steps, the last steps move a few ulps at a few poses)."""
+    shape = np.broadcast_shapes(np.shape(x), np.shape(y))
+    x, y = (np.broadcast_to(v, shape).ravel() for v in (x, y))
+    p = np.stack([x, y])
+    moving = None  # every pose, while every pose moves
+    for _ in range(FIXED_POINT_STEPS):
+        if moving is None:
+            new = step(x, y, p)
+            moved = np.any(new != p, axis=0)
+            p = new
+            moving = None if moved.all() else np.flatnonzero(moved)
+        else:
+            new = step(x[moving], y[moving], p[:, moving])
+            moved = np.any(new != p[:, moving], axis=0)
+            p[:, moving] = new
+            moving = moving[moved]
+        if moving is not None and not moving.size:
+            break
+    return p.reshape(2, *shape)
+
+
 def _python_loop(lower: int, upper: int, body, value):
     """``lax.fori_loop``'s meaning, in Python (the numpy readouts)."""
     for i in range(lower, upper):
@@ -308,10 +334,10 @@ class ModelKind(abc.ABC):
                          latitude_rad=0.0, loop=None):  # fmt: skip
         """:meth:`readout_fn` uncompiled, in the array namespace of its inputs: numpy for
         numpy (a linear kind's forward model is then numpy throughout, no JAX). ``loop``:
-        ``loop(lower, upper, body, init)`` (default a Python loop)."""
+        ``loop(lower, upper, body, init)`` (default: numpy's :func:`_numpy_fixed_point`,
+        else a Python loop)."""
         forward = self.forward(setup, tuple(free), tuple(n for n, _ in fixed), mount)
         values = [v for _, v in fixed]
-        loop = loop or _python_loop
 
         def fn(theta, commands):
             xp = array_namespace(theta, *commands.values())
@@ -320,12 +346,15 @@ class ModelKind(abc.ABC):
             if forward.offset is None:
                 return x, y
 
-            def step(_, p):
+            def step(base_x, base_y, p):
                 d_x, d_y = forward.offset(theta, held, p[0], p[1], latitude_rad)
-                return xp.stack([x + d_x * ARCSEC, y + d_y * ARCSEC])
+                return xp.stack([base_x + d_x * ARCSEC, base_y + d_y * ARCSEC])
 
-            start = xp.stack(xp.broadcast_arrays(x, y))
-            p = loop(0, FIXED_POINT_STEPS, step, start)
+            if loop is None and xp is np:
+                p = _numpy_fixed_point(step, x, y)
+            else:
+                start = xp.stack(xp.broadcast_arrays(x, y))
+                p = (loop or _python_loop)(0, FIXED_POINT_STEPS, lambda _, q: step(x, y, q), start)
             return p[0], p[1]
 
         return fn

@@ -20,7 +20,6 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from isp_jax.data import Grid
 from isp_jax.errors import InputError
 from isp_jax.io.modfile import MAX_TERM_ARCSEC
 from isp_jax.problem import Problem, ProblemInfo
@@ -276,6 +275,7 @@ def grid_problem(
 
 def grid_template(kind, setup, free, noise_arcsec: float, first, second) -> Problem:
     """The Problem of candidate poses ``(first, second)`` (rad): readouts the ideal ones."""
+    from isp_jax.io.grid import Grid  # lazy: the grid type, loaded with a grid's work
     from isp_jax.models import chain
 
     az, el = (np.asarray(x) for x in chain.readout(setup, {}, setup.pose_commands(first, second)))

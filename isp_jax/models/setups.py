@@ -41,7 +41,6 @@ import dataclasses
 import math
 import os
 import re
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -336,6 +335,8 @@ def setup_from_dict(obj: Mapping, *, source: str = "<dict>") -> Setup:
 
 
 def _read_toml(path: Path) -> dict:
+    import tomllib  # lazy: a setup file read on first use (a pointing fit reads none)
+
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:

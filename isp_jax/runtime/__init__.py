@@ -14,28 +14,27 @@
 - :mod:`~isp_jax.runtime.blas_threads`: :func:`~isp_jax.runtime.blas_threads.single_blas_thread`,
   one OpenBLAS thread for many small numpy linear-algebra calls.
 
-Nothing here imports JAX at import time.
+Nothing here imports JAX at import time; the names are loaded on first use.
 """
 
 from __future__ import annotations
 
-from isp_jax.runtime.caches import BoundedDict, bounded_cache, clear_caches
-from isp_jax.runtime.compile_options import small_program_jit
-from isp_jax.runtime.kept import kept_program, kept_value
-from isp_jax.runtime.persistent import (
-    disable_compile_cache,
-    enable_compile_cache,
-    enable_default_cache,
-)
+from isp_jax._lazy import lazy_exports
 
-__all__ = [
-    "BoundedDict",
-    "bounded_cache",
-    "clear_caches",
-    "small_program_jit",
-    "kept_program",
-    "kept_value",
-    "enable_compile_cache",
-    "disable_compile_cache",
-    "enable_default_cache",
-]
+# name -> module that defines it, loaded on first use: `import isp_jax` reaches this package
+# (runtime.after_import), and a numpy-only command needs none of the JAX machinery below
+_LAZY = {
+    "BoundedDict": "isp_jax.runtime.caches",
+    "bounded_cache": "isp_jax.runtime.caches",
+    "clear_caches": "isp_jax.runtime.caches",
+    "small_program_jit": "isp_jax.runtime.compile_options",
+    "kept_program": "isp_jax.runtime.kept",
+    "kept_value": "isp_jax.runtime.kept",
+    "enable_compile_cache": "isp_jax.runtime.persistent",
+    "disable_compile_cache": "isp_jax.runtime.persistent",
+    "enable_default_cache": "isp_jax.runtime.persistent",
+}
+
+__all__ = list(_LAZY)
+
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _LAZY, __all__)

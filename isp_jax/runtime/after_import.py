@@ -19,7 +19,6 @@ importing JAX when nothing handed to it came from JAX.
 
 from __future__ import annotations
 
-import importlib.abc
 import sys
 import threading
 from collections.abc import Callable
@@ -64,8 +63,9 @@ def is_traced(*values) -> bool:
     return jax is not None and any(isinstance(v, jax.core.Tracer) for v in values)
 
 
-class _Loader(importlib.abc.Loader):
-    """The module's own loader, then its pending settings."""
+class _Loader:
+    """The module's own loader, then its pending settings (the loader protocol, PEP 451:
+    not a subclass of ``importlib.abc.Loader``, whose import loads ``importlib.resources``)."""
 
     def __init__(self, loader, name: str):
         self._loader, self._name = loader, name
@@ -86,8 +86,9 @@ class _Loader(importlib.abc.Loader):
         return getattr(self._loader, name)
 
 
-class _Finder(importlib.abc.MetaPathFinder):
-    """Finds a pending module's spec by the other finders and wraps its loader."""
+class _Finder:
+    """Finds a pending module's spec by the other finders and wraps its loader (the
+    meta path finder protocol: ``find_spec``)."""
 
     def find_spec(self, fullname, path=None, target=None):
         if fullname not in _PENDING:

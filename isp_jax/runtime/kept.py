@@ -26,8 +26,6 @@ import dataclasses
 import functools
 import hashlib
 import json
-import logging
-import pickle
 import re
 import warnings
 from pathlib import Path
@@ -46,7 +44,13 @@ __all__ = [
     "stable_text",
 ]
 
-_log = logging.getLogger(__name__)
+
+def _info(message: str, *args) -> None:
+    """``message`` logged at INFO (logging loaded here: only an entry rebuilt says anything)."""
+    import logging
+
+    logging.getLogger(__name__).info(message, *args)
+
 
 #: the folder of exported programs while they are kept, else None
 _PROGRAMS: list[Path | None] = [None]
@@ -178,6 +182,8 @@ def _atomic_write(path: Path, data: bytes) -> None:
 
 def _read(path: Path, key: str):
     """The exported program stored under ``key`` at ``path``, or None (missing, stale, corrupt)."""
+    import pickle
+
     import jax
 
     try:
@@ -186,10 +192,10 @@ def _read(path: Path, key: str):
     except FileNotFoundError:
         return None
     except OSError as exc:  # a folder that cannot be read: traced, and the write will say
-        _log.info("kept program %s not readable (%s)", path.name, exc)
+        _info("kept program %s not readable (%s)", path.name, exc)
         return None
     except Exception as exc:  # noqa: BLE001  an unreadable entry is rebuilt, never an error
-        _log.info("kept program %s unreadable (%s): rebuilt", path.name, exc)
+        _info("kept program %s unreadable (%s): rebuilt", path.name, exc)
         with contextlib.suppress(OSError):
             path.unlink()
         return None
@@ -197,7 +203,7 @@ def _read(path: Path, key: str):
         try:
             return jax.export.deserialize(bytearray(payload["exported"]))
         except Exception as exc:  # noqa: BLE001  written by another version: rebuilt
-            _log.info("kept program %s not deserialised (%s): rebuilt", path.name, exc)
+            _info("kept program %s not deserialised (%s): rebuilt", path.name, exc)
     return None
 
 
@@ -242,6 +248,8 @@ def exported_program(name: str, fn_key: str | None, make, args):
             )
             return None
         try:  # the VJP is not serialised (vjp_order=0): no caller differentiates this call
+            import pickle
+
             blob = bytes(exported.serialize())
             _atomic_write(path, pickle.dumps({"key": key, "exported": blob}))
         except Exception as exc:  # noqa: BLE001  the program runs; only keeping it failed
@@ -319,7 +327,7 @@ def kept_value(name: str, parts, compute):
     except FileNotFoundError:
         pass
     except (OSError, ValueError, AttributeError, KeyError) as exc:
-        _log.info("kept value %s unreadable (%s): computed again", path.name, exc)
+        _info("kept value %s unreadable (%s): computed again", path.name, exc)
     value = compute()
     try:
         _atomic_write(path, json.dumps({"name": name, "value": value}).encode())

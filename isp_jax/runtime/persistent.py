@@ -24,8 +24,6 @@ import os
 import warnings
 from pathlib import Path
 
-from isp_jax.runtime import kept
-
 __all__ = [
     "CACHE_ENV",
     "cache_folder",
@@ -94,6 +92,8 @@ def enable_compile_cache(folder=None, *, programs: bool = True) -> Path | None:
     import jax
     from jax.experimental.compilation_cache import compilation_cache
 
+    from isp_jax.runtime import kept  # lazy: with JAX, whose programs it keeps
+
     folder = cache_folder() if folder is None else Path(folder)
     if folder is None:
         return None
@@ -115,6 +115,8 @@ def disable_compile_cache() -> None:
     compiled again in each new process."""
     import jax
     from jax.experimental.compilation_cache import compilation_cache
+
+    from isp_jax.runtime import kept  # lazy: with JAX, whose programs it keeps
 
     jax.config.update("jax_enable_compilation_cache", False)
     compilation_cache.reset_cache()

@@ -73,8 +73,8 @@ def drift_term(name: str, term: TpointTerm) -> TpointTerm:
     base, covariate = split_drift(name)
     unit = COVARIATES[covariate]
 
-    def basis(x, y, latitude=0.0):
-        xp = namespace(x, y)
+    def basis(x, y, latitude=0.0, xp=None):
+        xp = namespace(x, y) if xp is None else xp
         zero = xp.zeros_like(xp.asarray(y, dtype=xp.float64))
         return zero, zero
 

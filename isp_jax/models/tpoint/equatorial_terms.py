@@ -54,8 +54,8 @@ def _eq(name, meaning, equation, fn) -> TpointTerm:
     """``fn(h, d, phi, xp)`` in the array namespace of its inputs (numpy for numpy arrays,
     ``jax.numpy`` inside the compiled programs)."""
 
-    def basis(h, d, phi=0.0):
-        return fn(h, d, phi, namespace(h, d, phi))
+    def basis(h, d, phi=0.0, xp=None):
+        return fn(h, d, phi, namespace(h, d, phi) if xp is None else xp)
 
     return TpointTerm(name, meaning, equation, basis, "equat")
 

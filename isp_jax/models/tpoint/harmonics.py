@@ -78,8 +78,8 @@ def _factor_fn(fn: str, letter: str, multiple: int):
 
 
 def _basis(result: str, factors):
-    def basis(x, y, phi=0.0):
-        xp = namespace(x, y)
+    def basis(x, y, phi=0.0, xp=None):
+        xp = namespace(x, y) if xp is None else xp
         value = xp.ones_like(xp.asarray(y, dtype=xp.float64))
         for f in factors:
             value = value * f(x, y, xp)

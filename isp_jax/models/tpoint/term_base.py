@@ -22,9 +22,10 @@ def namespace(*arrays):
 class TpointTerm:
     """One TPOINT term: its name, meaning, and its corrections per arcsec of value.
 
-    ``basis(x_rad, y_rad, latitude_rad)`` returns the corrections ``(dX, dY)``
+    ``basis(x_rad, y_rad, latitude_rad, xp=None)`` returns the corrections ``(dX, dY)``
     (arcsec, ``dX`` along the first coordinate, not yet times ``cos Y``) of a
-    term of value 1 arcsec. For an alt-az mount ``(x, y)`` is the azimuth
+    term of value 1 arcsec, in the array namespace ``xp`` (default :func:`namespace`
+    of the inputs). For an alt-az mount ``(x, y)`` is the azimuth
     (counted from North) and the elevation, for an equatorial mount the hour
     angle and the declination. ``mount`` is ``"altaz"`` or ``"equat"``.
     """

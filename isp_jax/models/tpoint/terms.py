@@ -42,6 +42,7 @@ from isp_jax.models.tpoint.drift import drift_term, split_drift
 from isp_jax.models.tpoint.equatorial_terms import DEFAULT_EQUAT_TERMS, EQUAT_TERMS
 from isp_jax.models.tpoint.harmonics import harmonic_corrections, harmonic_term
 from isp_jax.models.tpoint.term_base import TpointTerm, namespace
+from isp_jax.runtime.shared_trig import SharedTrig
 from isp_jax.units import ARCSEC
 
 __all__ = [
@@ -69,8 +70,13 @@ def _one(el, xp):
 
 def _altaz(name, meaning, equation, fn) -> TpointTerm:
     """``fn(a, e, xp)`` in the array namespace of its inputs (numpy for numpy arrays:
-    the columns of a run without JAX dispatch; ``jax.numpy`` inside the fits)."""
-    return TpointTerm(name, meaning, equation, lambda a, e, phi=0.0: fn(a, e, namespace(a, e)))
+    the columns of a run without JAX dispatch; ``jax.numpy`` inside the fits), or in the
+    ``xp`` given (:class:`~isp_jax.runtime.shared_trig.SharedTrig`, :func:`corrections`)."""
+
+    def basis(a, e, phi=0.0, xp=None):
+        return fn(a, e, namespace(a, e) if xp is None else xp)
+
+    return TpointTerm(name, meaning, equation, basis)
 
 
 #: TPOINT's standard alt-az terms (TPOINT manual, "Altazimuth" terms), azimuth from North
@@ -231,10 +237,12 @@ def corrections(values_arcsec, names: Sequence[str], az_rad, el_rad, *, mount="a
             mount,
         )
         d_x, d_y = d_x + h_x, d_y + h_y
+    # numpy: each function of the position once for all the terms (the same values)
+    shared = SharedTrig() if xp is np else xp
     for k, name in enumerate(names):
         if k in set(harmonic):
             continue
-        basis_x, basis_y = lookup(name, mount).basis(az_rad, el_rad, latitude_rad)
+        basis_x, basis_y = lookup(name, mount).basis(az_rad, el_rad, latitude_rad, xp=shared)
         d_x = d_x + values_arcsec[k] * basis_x
         d_y = d_y + values_arcsec[k] * basis_y
     return d_x, d_y
