@@ -14,16 +14,21 @@ from collections.abc import Mapping, Sequence
 
 from isp_jax.errors import InputError
 from isp_jax.io.source import is_source
-from isp_jax.kinds import get_kind, kinds_for
-from isp_jax.kinds.kinematic import DEFAULT_SELECT_RTOL, kinematic_candidates
+from isp_jax.kinds import fits, get_kind, kinds_for
 from isp_jax.problem import Problem
 from isp_jax.units import ARCSEC
 
-__all__ = ["build_problem", "default_free", "default_free_choice", "DEFAULT_SELECT_RTOL",
-           "GRID_MODELS", "kinematic_candidates", "ARCSEC"]  # fmt: skip
+__all__ = ["build_problem", "default_free", "default_free_choice", "kinematic_candidates",
+           "ARCSEC"]  # fmt: skip
 
-#: the kinds that fit a measured grid
-GRID_MODELS = kinds_for("grid")
+
+def kinematic_candidates(setup) -> tuple[str, ...]:
+    """The kinematic kind's candidate free terms of ``setup``
+    (:func:`isp_jax.kinds.kinematic.kinematic_candidates`)."""
+    # lazy: the kinematic kind loads with a grid's work (a pointing run's problem needs none)
+    from isp_jax.kinds.kinematic import kinematic_candidates as candidates
+
+    return candidates(setup)
 
 
 def default_free(grid, *, model="kinematic", setup="paper", fixed=None, sigma_arcsec=None):
@@ -71,7 +76,7 @@ def build_problem(
     if not is_source(source):
         raise InputError(f"source must be a Grid or a PointingRun, got {type(source).__name__}")
     what = source.source_kind
-    kind = get_kind(model) if model in kinds_for(what) else None
+    kind = get_kind(model) if fits(model, what) else None
     if kind is None:
         where = "a grid" if what == "grid" else "a pointing run"
         raise InputError(f"model={model!r} is not one of {list(kinds_for(what))} for {where}")

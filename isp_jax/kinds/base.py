@@ -31,7 +31,6 @@ import numpy as np
 
 from isp_jax.errors import InputError
 from isp_jax.io.source import is_source
-from isp_jax.kinds.grid import as_float
 from isp_jax.models.setups import load_setup
 from isp_jax.runtime.after_import import array_namespace
 from isp_jax.runtime.caches import bounded_cache
@@ -164,6 +163,16 @@ def _numpy_fixed_point(step, x, y) -> np.ndarray:
         if moving is not None and not moving.size:
             break
     return p.reshape(2, *shape)
+
+
+def as_float(value) -> float:
+    """A ``sigma_arcsec`` value as a float; InputError for text, a bool or a non-number."""
+    if isinstance(value, str | bytes | bool):  # float("2") would read a string: not a number
+        raise InputError(f"sigma_arcsec must be a number (arcsec), got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"sigma_arcsec={value!r} is not a number (arcsec)") from None
 
 
 def _python_loop(lower: int, upper: int, body, value):

@@ -22,6 +22,7 @@ import numpy as np
 
 from isp_jax.errors import InputError
 from isp_jax.io.modfile import MAX_TERM_ARCSEC
+from isp_jax.kinds.base import as_float
 from isp_jax.problem import Problem, ProblemInfo
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.runtime.compile_options import small_program_jit
@@ -94,15 +95,6 @@ def sigmas(sigma_arcsec, channels) -> dict[str, float]:
     if bad:
         raise InputError(f"sigma_arcsec must be positive and finite (arcsec), got {bad}")
     return sigma
-
-
-def as_float(value) -> float:
-    if isinstance(value, str | bytes | bool):  # float("2") would read a string: not a number
-        raise InputError(f"sigma_arcsec must be a number (arcsec), got {value!r}")
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"sigma_arcsec={value!r} is not a number (arcsec)") from None
 
 
 def grid_commands(grid, wanted: tuple[str, ...], what: str) -> dict[str, np.ndarray]:

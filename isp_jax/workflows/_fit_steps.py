@@ -16,7 +16,7 @@ from isp_jax.data import example_grid_path, load_input
 from isp_jax.errors import InputError
 from isp_jax.fitting.single import fit
 from isp_jax.io.source import is_source
-from isp_jax.kinds import default_kind, get_kind, kinds_for
+from isp_jax.kinds import default_kind, fits, get_kind, kinds_for
 from isp_jax.models.setups import SETUPS
 from isp_jax.selection.auto import annotate, method_word, plan
 from isp_jax.selection.auto import reject as reject_stars
@@ -119,7 +119,7 @@ def input_kind(source) -> str:
 def model_of(model, kind: str, terms) -> str:
     """The model to fit: given, else the default of the input's kind; InputError if unfit."""
     chosen = model or default_kind(kind).name
-    if chosen not in kinds_for(kind):
+    if not fits(chosen, kind):
         what = "a TPOINT run (RUN.dat), not a grid CSV" if kind == "grid" else "a grid CSV"
         raise InputError(f"{arg('model')} {chosen} needs {what}; for this input use one of "
                          f"{', '.join(kinds_for(kind))}")  # fmt: skip
