@@ -97,9 +97,11 @@ def test_the_command_raises_the_collector_thresholds_and_exits_with_mains_code(m
     import isp_jax.cli as cli
 
     seen = {}
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)  # restored afterwards
 
     def fake_main():
         seen["thresholds"] = gc.get_threshold()
+        seen["blas"] = os.environ.get("OPENBLAS_NUM_THREADS")
         return 3
 
     def fake_exit(code):
@@ -114,6 +116,28 @@ def test_the_command_raises_the_collector_thresholds_and_exits_with_mains_code(m
     finally:
         gc.set_threshold(*before)
     assert stop.value.code == 3 and seen["thresholds"] == cli.GC_THRESHOLDS
+    assert seen["blas"] == "1"  # before numpy loads OpenBLAS (cli/process.py)
+
+
+def test_the_command_keeps_the_users_blas_threads(monkeypatch):
+    from isp_jax.cli import process
+
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")
+    before = gc.get_threshold()
+    try:
+        process.start_command_process()
+    finally:
+        gc.set_threshold(*before)
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "3"
+
+
+def test_the_command_imports_numpy_after_setting_blas_threads():
+    """``isp_jax.cli`` itself imports no numpy: its OpenBLAS reads the thread count that
+    :func:`isp_jax.cli.process.start_command_process` sets."""
+    done = subprocess.run([sys.executable, "-c", "import sys, isp_jax.cli; "
+                           "print('numpy' in sys.modules)"], capture_output=True, text=True,
+                          check=True, timeout=60)  # fmt: skip
+    assert done.stdout.strip() == "False"
 
 
 def test_a_reader_that_goes_away_ends_the_command_silently_with_141(tmp_path):

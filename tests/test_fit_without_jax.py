@@ -1,6 +1,8 @@
 """A linear TPOINT fit never imports JAX, and numpy gives JAX's numbers.
 
-``isp-jax fit RUN --out D`` (default terms) runs in a process that never imports JAX; the
+``isp-jax fit RUN --out D`` (default terms) runs in a process that never imports JAX nor
+the grid machinery (:data:`GRID_MACHINERY`: the kinematic and paper kinds, the grids'
+problems, the grid type and its CSV format, the kinematic chain); the
 fit's fit.json equals, to 1e-9 relative, the fit of the same run through the JAX path (the
 residuals by their compiled program, the envelope by the compiled prediction; in the slow
 tier the optimistix solve and the Jacobian by ``jacfwd`` too), and its model.mod is that
@@ -33,13 +35,19 @@ from isp_jax.report import pointing
 RUN = "tests/data/auxtel_20220406.dat"
 ROOT = Path(__file__).resolve().parents[1]
 
-#: the command in a fresh process, then what it imported (one JSON line on stdout)
+#: what a fit of a run needs none of: JAX and its libraries, and the grid machinery
+JAX = ("jax", "jaxlib", "optimistix", "equinox", "scipy")
+GRID_MACHINERY = ("isp_jax.kinds.kinematic", "isp_jax.kinds.paper", "isp_jax.kinds.grid",
+                  "isp_jax.kinds.mounts", "isp_jax.io.grid", "isp_jax.io.grid_csv",
+                  "isp_jax.io.angle_text", "isp_jax.models.chain")  # fmt: skip
+
+#: the command in a fresh process, then which of ``sys.argv``'s modules it imported (one
+#: JSON line on stdout)
 _RUNNER = """
 import json, sys
 from isp_jax.cli import main
-code = main(sys.argv[1:])
-print(json.dumps({"code": code, "loaded": sorted(m for m in ("jax", "jaxlib", "optimistix",
-                  "equinox", "scipy") if m in sys.modules)}))
+code, watched = main(sys.argv[2:]), sys.argv[1].split(",")
+print(json.dumps({"code": code, "loaded": [m for m in watched if m in sys.modules]}))
 """
 
 
@@ -66,13 +74,14 @@ def _numbers(tree, path=""):
         yield path, float(tree)
 
 
-def test_cli_fit_of_a_run_imports_no_jax(tmp_path):
+def test_cli_fit_of_a_run_imports_neither_jax_nor_the_grid_machinery(tmp_path):
     """The whole command, report and figures included, in a fresh process."""
     out = tmp_path / "fit"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "ISP_JAX_FIGURE_WORKERS": "1"}
-    done = subprocess.run([sys.executable, "-c", _RUNNER, "fit", RUN, "--out", str(out),
-                           "--quiet"], cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=120)  # fmt: skip
+    watched = ",".join(JAX + GRID_MACHINERY)
+    done = subprocess.run([sys.executable, "-c", _RUNNER, watched, "fit", RUN, "--out",
+                           str(out), "--quiet"], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert report == {"code": 0, "loaded": []}, done.stderr[-2000:]
     assert {"fit.json", "model.mod", "report.md", "envelope.png"} <= {p.name for p in out.iterdir()}

@@ -20,7 +20,6 @@ from isp_jax.kinds import default_kind, fits, get_kind, kinds_for
 from isp_jax.models.setups import SETUPS
 from isp_jax.selection.auto import annotate, method_word, plan
 from isp_jax.selection.auto import reject as reject_stars
-from isp_jax.selection.persistence import harmonic_persistence
 from isp_jax.workflows._options import arg
 
 __all__ = [
@@ -235,6 +234,7 @@ def refresh_of(source, kind, model, from_model, refit, prior, terms, free, fixed
     # a refresh's modules (and what they import) are loaded by a refresh only
     from isp_jax.apply import load_model
     from isp_jax.pointing.refresh import refresh_from_model
+    from isp_jax.selection.persistence import harmonic_persistence
 
     if isinstance(from_model, str | os.PathLike):
         from_model = load_model(from_model, latitude_deg=source.site.get("latitude_deg"))
