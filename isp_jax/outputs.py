@@ -324,14 +324,13 @@ def sibling(out_dir: str | os.PathLike, kind: str) -> Path:
 
 
 def _siblings(out_dir: Path, kind: str) -> list[tuple[Path, int]]:
-    pattern = re.compile(
-        rf"^\.{re.escape(short_name(out_dir.name))}\.isp-jax-{kind}-(\d+)-[0-9a-f]{{8}}$"
-    )
-    try:
-        entries = list(out_dir.parent.iterdir())
+    prefix = f".{short_name(out_dir.name)}.isp-jax-{kind}-"
+    pattern = re.compile(rf"^{re.escape(prefix)}(\d+)-[0-9a-f]{{8}}$")
+    try:  # names, not paths: the parent may be a large folder (/tmp)
+        names = [n for n in os.listdir(out_dir.parent) if n.startswith(prefix)]
     except OSError:
         return []
-    found = [(p, pattern.match(p.name)) for p in entries]
+    found = [(out_dir.parent / n, pattern.match(n)) for n in names]
     return sorted((p, int(m.group(1))) for p, m in found if m)
 
 
