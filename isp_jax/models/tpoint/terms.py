@@ -42,6 +42,7 @@ from isp_jax.models.tpoint.drift import drift_term, split_drift
 from isp_jax.models.tpoint.equatorial_terms import DEFAULT_EQUAT_TERMS, EQUAT_TERMS
 from isp_jax.models.tpoint.harmonics import harmonic_corrections, harmonic_term
 from isp_jax.models.tpoint.term_base import TpointTerm, namespace
+from isp_jax.runtime.caches import bounded_cache
 from isp_jax.runtime.shared_trig import SharedTrig
 from isp_jax.units import ARCSEC
 
@@ -214,6 +215,16 @@ def parse_terms(terms: str | Sequence[str] | None, mount: str = "altaz") -> tupl
     return names
 
 
+@bounded_cache(256)
+def _model_terms(names: tuple[str, ...], mount: str):
+    """``(harmonic, others)`` of a model's term names: the positions of its generic
+    harmonics, and ``(position, term)`` of each other term (a model is evaluated at every
+    step of a readout's fixed point: its names are looked up once)."""
+    harmonic = tuple(k for k, n in enumerate(names) if harmonic_term(n, mount) is not None)
+    others = tuple((k, lookup(n, mount)) for k, n in enumerate(names) if k not in harmonic)
+    return harmonic, others
+
+
 def corrections(values_arcsec, names: Sequence[str], az_rad, el_rad, *, mount="altaz",
                 latitude_rad=0.0):  # fmt: skip
     """The model's ``(dX, dY)`` in arcsec (``true = raw + d``) at ``(x, y)``.
@@ -227,7 +238,7 @@ def corrections(values_arcsec, names: Sequence[str], az_rad, el_rad, *, mount="a
     d_x = xp.zeros_like(xp.asarray(el_rad, dtype=xp.float64))
     d_y = d_x
     # the generic harmonics together, in a few array operations (a sky model has hundreds)
-    harmonic = [k for k, n in enumerate(names) if harmonic_term(n, mount) is not None]
+    harmonic, others = _model_terms(tuple(names), mount)
     if harmonic:
         h_x, h_y = harmonic_corrections(
             xp.asarray(values_arcsec)[np.asarray(harmonic)],
@@ -239,10 +250,8 @@ def corrections(values_arcsec, names: Sequence[str], az_rad, el_rad, *, mount="a
         d_x, d_y = d_x + h_x, d_y + h_y
     # numpy: each function of the position once for all the terms (the same values)
     shared = SharedTrig() if xp is np else xp
-    for k, name in enumerate(names):
-        if k in set(harmonic):
-            continue
-        basis_x, basis_y = lookup(name, mount).basis(az_rad, el_rad, latitude_rad, xp=shared)
+    for k, term in others:
+        basis_x, basis_y = term.basis(az_rad, el_rad, latitude_rad, xp=shared)
         d_x = d_x + values_arcsec[k] * basis_x
         d_y = d_y + values_arcsec[k] * basis_y
     return d_x, d_y
