@@ -36,25 +36,32 @@ import re
 import numpy as np
 
 from isp_jax.models.tpoint.term_base import TpointTerm, namespace
+from isp_jax.runtime.caches import bounded_cache
 
 __all__ = [
     "harmonic_term",
     "harmonic_names",
     "harmonic_basis",
     "harmonic_corrections",
-    "HARMONIC_PATTERN",
+    "harmonic_pattern",
 ]
 
 _RESULTS = {"altaz": "AEZS", "equat": "HDX"}
 _COORDS = {"altaz": "AEZ", "equat": "HD"}
 #: the results and coordinates of the harmonics offered to term selection (no Z)
 _SELECTED = {"altaz": ("AES", "AE"), "equat": ("HDX", "HD")}
-HARMONIC_PATTERN = {
-    mount: re.compile(
+
+
+@bounded_cache(4)
+def harmonic_pattern(mount: str = "altaz") -> re.Pattern:
+    """The pattern of a generic harmonic's name on ``mount`` (alt-az for any other), compiled
+    on first use: a model of standard terms never needs it (every harmonic starts with H)."""
+    mount = mount if mount in _RESULTS else "altaz"
+    return re.compile(
         rf"^H([{_RESULTS[mount]}])((?:[SC][{_COORDS[mount]}](?:[1-9][0-9]*)?){{1,2}})$"
     )
-    for mount in _RESULTS
-}
+
+
 _FACTOR = re.compile(r"([SC])([AEZHD])([0-9]*)")
 _WORDS = {"A": "azimuth", "E": "elevation", "Z": "zenith distance", "S": "sideways (dA cos E)",
           "H": "hour angle", "D": "declination", "X": "sideways (dH cos D)"}  # fmt: skip
@@ -101,7 +108,8 @@ def _basis(result: str, factors):
 
 def harmonic_term(name: str, mount: str = "altaz") -> TpointTerm | None:
     """The :class:`TpointTerm` of a generic harmonic ``name``, or None if it is not one."""
-    match = HARMONIC_PATTERN.get(mount, HARMONIC_PATTERN["altaz"]).match(name.upper())
+    key = name.upper()
+    match = harmonic_pattern(mount).match(key) if key.startswith("H") else None
     if match is None:
         return None
     result, body = match.groups()
@@ -140,7 +148,7 @@ def harmonic_names(mount: str = "altaz", *, order: int = 3) -> tuple[str, ...]:
 
 def _parse(name: str, mount: str):
     """``(result, [(is_sine, coordinate letter, multiple), ...])`` of a harmonic name."""
-    match = HARMONIC_PATTERN.get(mount, HARMONIC_PATTERN["altaz"]).match(name.upper())
+    match = harmonic_pattern(mount).match(name.upper())
     result, body = match.groups()
     return result, [(fn == "S", c, int(m or 1)) for fn, c, m in _FACTOR.findall(body)]
 
