@@ -159,7 +159,8 @@ def finish(args, result) -> int:
     and warnings (stderr), its failure raised (exit 3)."""
     out = getattr(args, "out", None)
     written = result.write(out) if out is not None else None
-    print_summary(args, result.summary(written))
+    if not getattr(args, "quiet", False):  # --quiet: no summary built, as none is printed
+        print_summary(args, result.summary(written))
     for line in result.remarks(written):
         say(args, line)
     for line in result.warnings(written):

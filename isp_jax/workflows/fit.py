@@ -46,7 +46,6 @@ from isp_jax.io.formats import FALLBACK, sniff_format
 from isp_jax.outputs import check_output_dir
 from isp_jax.report.figure_worker import start_worker
 from isp_jax.report.fit_report import render_fit_folder
-from isp_jax.report.summary import fit_summary
 from isp_jax.runtime.persistent import enable_default_cache
 from isp_jax.workflows._fit_steps import (
     REFIT_PRIORS,
@@ -185,6 +184,8 @@ class CalibrationResult(WorkflowResult):
 
     def summary(self, out: Path | None = None) -> dict:
         """The terminal summary (:func:`isp_jax.report.summary.fit_summary`)."""
+        from isp_jax.report.summary import fit_summary  # lazy: --quiet builds no summary
+
         return fit_summary(self.numbers.json, out)
 
     def failure(self, out: Path | None = None) -> Exception | None:
