@@ -16,7 +16,7 @@ the collector and the interpreter's exit alone.
   threads; :func:`~isp_jax.runtime.blas_threads.single_blas_thread` does the same for one
   block in a library call.
 - :func:`exit_promptly`: the process ends once the exit handlers registered while the
-  command ran have run (the figure workers stop, temporary folders go) and the streams
+  command ran have run (temporary folders go) and the streams
   are flushed, skipping the interpreter's teardown and the handlers registered before
   the command started (freeing JAX's runtime and its loaded executables). Every output is
   written, renamed into place and closed before the command returns.
