@@ -16,11 +16,10 @@ from isp_jax.data import example_grid_path, load_input
 from isp_jax.errors import InputError
 from isp_jax.fitting.single import fit
 from isp_jax.io.source import is_source
-from isp_jax.kinds import default_kind, get_kind, kinds_for
+from isp_jax.kinds import default_kind, fits, get_kind, kinds_for
 from isp_jax.models.setups import SETUPS
 from isp_jax.selection.auto import annotate, method_word, plan
 from isp_jax.selection.auto import reject as reject_stars
-from isp_jax.selection.persistence import harmonic_persistence
 from isp_jax.workflows._options import arg
 
 __all__ = [
@@ -119,7 +118,7 @@ def input_kind(source) -> str:
 def model_of(model, kind: str, terms) -> str:
     """The model to fit: given, else the default of the input's kind; InputError if unfit."""
     chosen = model or default_kind(kind).name
-    if chosen not in kinds_for(kind):
+    if not fits(chosen, kind):
         what = "a TPOINT run (RUN.dat), not a grid CSV" if kind == "grid" else "a grid CSV"
         raise InputError(f"{arg('model')} {chosen} needs {what}; for this input use one of "
                          f"{', '.join(kinds_for(kind))}")  # fmt: skip
@@ -235,6 +234,7 @@ def refresh_of(source, kind, model, from_model, refit, prior, terms, free, fixed
     # a refresh's modules (and what they import) are loaded by a refresh only
     from isp_jax.apply import load_model
     from isp_jax.pointing.refresh import refresh_from_model
+    from isp_jax.selection.persistence import harmonic_persistence
 
     if isinstance(from_model, str | os.PathLike):
         from_model = load_model(from_model, latitude_deg=source.site.get("latitude_deg"))
