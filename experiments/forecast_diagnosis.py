@@ -61,12 +61,11 @@ def night_figures(post, head, tail, run) -> dict:
 
     xb, yb = H._later_stars(post, tail)
     part = post.parts()
-    stats = {k: v[-1] for k, v in post.stats.items()}
     terms_z, mahalanobis = _terms_against_own_fit(post, tail)
-    noise = part["s"][:, -1]
-    spreads = post.night_spreads()
+    new = H.refreshed_night(post)
+    noise = new["s"]
     mean, var = (np.asarray(a) for a in H._predictive_draws(
-        part["mu"], spreads[:, -1], noise, stats["gram"], stats["xty"], xb))  # fmt: skip
+        new["mu"], new["tau"], new["s_refresh"], noise, new["gram"], new["xty"], xb))  # fmt: skip
     got = H._score(mean, var, yb)
     pit = got["pit"]
     m, total = mean.mean(0), var.mean(0) + mean.var(0)

@@ -8,7 +8,9 @@ telescope's real nights (posterior medians of ``mu``, ``tau`` and the shared noi
 spread priors, the wider). Each set of
 nights keeps the real nights' sky positions; night n's terms are ``mu + tau z``, its first 5
 stars carry offsets of the index terms drawn from their population, its noise is the
-population's. Each night of a set is held out in turn and predicted by
+population's (``--noise per-night``: learned and simulated per night, ``log s_n ~ N(lambda,
+omega^2)``, and predicted with per-night noise; ``experiments/results/
+forecast_simulation_per_night.json``). Each night of a set is held out in turn and predicted by
 :func:`isp_jax.selection.hierarchical.predict_night` exactly as
 ``experiments/forecast_coverage.py`` predicts the real nights (chain lengthened until it
 converges); the coverage is averaged over every held-out night of every set, with its
@@ -23,7 +25,7 @@ with the Student-t population (``experiments/results/forecast_simulation_student
 
     python experiments/forecast_simulation.py [--telescope MMT] [--spread-prior fixed]
                                               [--sets 8] [--population student]
-                                              [--json OUT]
+                                              [--noise per-night] [--json OUT]
 """
 
 from __future__ import annotations
@@ -59,17 +61,22 @@ def simulated_run(base, y: np.ndarray):
 
 def population(runs, seed: int = 0, steps: int = 4000, **options) -> dict:
     """The posterior medians of the hierarchical model with start offsets of ``runs``
-    (``options``: :func:`isp_jax.selection.hierarchical.sample_nights`'s ``population``
-    and ``student_df``)."""
+    (``options``: :func:`isp_jax.selection.hierarchical.sample_nights`'s ``noise``,
+    ``population`` and ``student_df``; per-night noise: the noise population's ``lambda``
+    and ``omega``)."""
     from isp_jax.selection.hierarchical import sample_nights
 
     post = sample_nights(runs, seed=seed, steps=steps, start_stars=REFRESH, spread_prior="fixed",
                          **options)  # fmt: skip
     part = post.parts()
     df = post.student_df if post.population == "student" else None
-    return {"terms": list(post.terms), "mu": np.median(part["mu"], 0).tolist(),
-            "tau": np.median(part["tau"], 0).tolist(),
-            "noise": float(np.median(part["s"][:, 0])), "student_df": df}  # fmt: skip
+    pop = {"terms": list(post.terms), "mu": np.median(part["mu"], 0).tolist(),
+           "tau": np.median(part["tau"], 0).tolist(),
+           "noise": float(np.median(part["s"][:, 0])), "student_df": df}  # fmt: skip
+    if post.noise == "per-night":  # each night's noise a draw of the learned lognormal
+        pop |= {"noise": None, "log_noise_mean": float(np.median(part["lam"])),
+                "log_noise_sd": float(np.median(part["omega"]))}  # fmt: skip
+    return pop
 
 
 def simulate_set(runs, pop: dict, rng) -> list:
@@ -88,7 +95,10 @@ def simulate_set(runs, pop: dict, rng) -> list:
         # a Student-t population: the whole night's terms at one scale w ~ Gamma(df/2, df/2)
         scale = 1.0 if df is None else 1.0 / np.sqrt(rng.gamma(0.5 * df, 2.0 / df))
         theta = mu + scale * tau * rng.normal(size=mu.size)
-        y = x @ theta + pop["noise"] * rng.normal(size=x.shape[0])
+        noise = pop["noise"]
+        if noise is None:  # per-night noise: log s ~ N(lambda, omega^2)
+            noise = np.exp(pop["log_noise_mean"] + pop["log_noise_sd"] * rng.normal())
+        y = x @ theta + noise * rng.normal(size=x.shape[0])
         out.append(simulated_run(run, y))
     return out
 
@@ -149,7 +159,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             runs = [load_input(p, None, setup="altaz")
                     for p in sorted(DATA.glob(TELESCOPES[name]))]  # fmt: skip
-            pop = population(runs, **model)
+            pop = population(runs, noise=args.noise, **model)
             rng = np.random.default_rng(1)  # the same nights for every prior: paired
             rows = []
             for k in range(args.sets):

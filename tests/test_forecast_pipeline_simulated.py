@@ -62,3 +62,37 @@ def test_held_out_bands_of_the_whole_pipeline_on_nights_with_start_offsets():
     # (experiments/forecast_simulation.py: 83 % and 99.6 % on 32 such nights)
     assert mean["fixed"]["inside_68"] > mean["nights"]["inside_68"]
     assert mean["fixed"]["inside_95"] >= mean["nights"]["inside_95"]
+
+
+#: per-night noise: the nights' log-noise population (MMT-like: 0.8", a factor e^0.25)
+LOG_S, OMEGA = np.log(0.8), 0.25
+
+
+@pytest.mark.slow
+def test_held_out_bands_with_per_night_noise_on_nights_of_lognormal_noise():
+    """Each night's noise drawn from a lognormal population, predicted with per-night
+    noise (the refreshed night's noise a draw of the population learned from the other
+    nights) and the nights-scaled spread priors: the bands hold their nominal rates within
+    three standard errors of the mean over the held-out nights."""
+    bases = [load_input(p, None, setup="altaz") for p in sorted(DATA.glob("mmt_raw_*.dat"))]
+    rng = np.random.default_rng(5)
+    rows = []
+    for _ in range(SETS):
+        nights = []
+        for base in bases:
+            x, _ = design(base, TERMS)
+            x = H._with_start_offsets(x, [0, 1], K)
+            noise = np.exp(LOG_S + OMEGA * rng.normal())
+            y = x @ (MU + TAU * rng.normal(size=MU.size)) + noise * rng.normal(size=x.shape[0])
+            nights.append(run_with_offsets(base, y))
+        for j, night in enumerate(nights):
+            others = [r for i, r in enumerate(nights) if i != j]
+            post, row = H.predict_night(others, *_split(night, K), terms=TERMS, seed=j,
+                                        noise="per-night", spread_prior="nights",
+                                        steps=HIERARCHICAL_STEPS,
+                                        max_steps=HIERARCHICAL_MAX_STEPS)  # fmt: skip
+            assert post.diagnostics.converged
+            rows.append(row)
+    for key, nominal in (("inside_68", 0.68), ("inside_95", 0.95)):
+        mean = np.mean([r[key] for r in rows])
+        assert mean == pytest.approx(nominal, abs=3 * PER_NIGHT_SD[key] / np.sqrt(len(rows)))

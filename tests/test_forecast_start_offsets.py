@@ -40,8 +40,8 @@ def _refreshed(post, head, tail):
         x = H._with_start_offsets(x, [0, 1], K)
     xb, yb = H._later_stars(post, tail)
     part = post.parts()
-    mean, var = H._predictive_draws(part["mu"], part["tau"], part["s"][:, 0], x.T @ x, x.T @ y,
-                                    xb)  # fmt: skip
+    s = part["s"][:, 0]
+    mean, var = H._predictive_draws(part["mu"], part["tau"], s, s, x.T @ x, x.T @ y, xb)
     return H._score(np.asarray(mean), np.asarray(var), yb)
 
 

@@ -65,7 +65,8 @@ def add_parser(subparsers):
     parser.add_argument(
         "--noise", choices=("per-night", "shared"), default=None,
         help="the hierarchical model's noise: each night its own, drawn from a population "
-             "learned from the nights (per-night), or one for all nights (shared); default "
+             "learned from the nights, the held-out night's a draw of it (per-night: its "
+             "refresh stars cannot tell it), or one for all nights (shared); default "
              f"{DEFAULT_NOISE}",
     )  # fmt: skip
     parser.add_argument(

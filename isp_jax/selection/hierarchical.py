@@ -8,14 +8,10 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
 - noise ``e_n ~ N(0, s_n^2 I)``: ``noise="shared"`` (default) one ``s`` for all nights;
   ``noise="per-night"`` gives each night its own ``s_n`` with ``log s_n ~ N(lambda,
   omega^2)``, a noise population learned from the nights, so that a new night's noise is
-  predicted (lognormal) and, refreshed, estimated from its own stars with shrinkage to
-  the population. Shared is the default because it predicted the held-out nights at least
-  as well (``experiments/forecast_coverage.py``, K = 5 refresh stars, means over the
-  held-out nights: 95 % bands covering 94 % (MMT) and 90 % (AuxTel) of the held-out
-  residuals against 84 % and 92 % with per-night noise, 68 % bands 49 % and 64 % against
-  45 % and 58 %): on these nights the bands' width is the terms' night-to-night spread,
-  not the noise, and the per-night model, which lets the refreshed night's noise shrink to
-  the population's (about 0.8" on the MMT), narrows them.
+  predicted (lognormal). A refreshed night's noise is that prediction too: its refresh
+  stars cannot tell it (**A refreshed night's noise**, below). Shared is the default: with
+  per-night noise the held-out 95 % bands on the AuxTel runs are too wide (the
+  ``experiments/forecast_coverage.py`` table in the pointing guide, section 10).
 
 **Marginal likelihood** (:mod:`isp_jax.selection.night_marginal`): ``theta_n`` is
 integrated out analytically, ``y_n ~ N(X_n mu, X_n T X_n^T + s_n^2 I)``, in information
@@ -87,6 +83,23 @@ nights (half-Cauchy(0, 10") on the spread): on the training nights the other sta
 the offsets from the terms; on the refreshed night they widen, and shift, what its first
 stars say of the rest of it.
 
+**A refreshed night's noise** (per-night noise). ``s_n`` stands for all that the terms
+leave at a star: the measurement error and a misfit that varies smoothly over the sky. A
+night's first stars lie close together (the MMT's first 5 on 2025-03-26 are 2 places read
+2 and 3 times, two of 2021-08-21's lie 1 deg apart, the AuxTel's of 2022-04-06 in one
+quarter of the sky) and, fitted on them alone, the terms take that misfit up: the first 5
+stars' scatter about their own least-squares fit of the standard terms (2 degrees of
+freedom) is 0.03-1.5 times the noise of the rest of their night, below 0.12 times on three
+of the eight nights in ``tests/data`` (each less likely than 1.5 % for a scatter with 2
+degrees of freedom). Counted as the night's noise, as one more member of the noise
+population, those stars pulled the refreshed MMT nights' noise to 0.02-0.1" (the other
+nights' 0.6-1") and the population's spread ``omega`` up with it (median 1.0-1.5, a factor
+3-4.5 between nights). So with ``refreshed`` (:func:`predict_night`) the last night's stars
+keep a noise of their own, flat in ``log s`` like the shared noise and outside the noise
+population, at which its terms are conditioned on them; the rest of the night's noise is a
+new draw of the population learned from the other nights, ``log s ~ N(lambda, omega^2)``,
+as an unseen night's.
+
 **Each night's terms**: per draw, Gaussian conditioning
 (:func:`isp_jax.selection.night_marginal.night_terms`).
 
@@ -96,8 +109,8 @@ N(lambda, omega^2)`` (:meth:`HierarchicalPosterior.noise_population`: the lognor
 over draws of ``N(x^T mu, x^T T x + s^2)``. **Refreshed** on its first K stars
 (:func:`predict_night`): those stars are one more night of the model, sampled with the
 others, so that all the new night's terms are conditioned on them (with shrinkage to the
-population) and its noise ``s`` is that night's own; the other stars
-are predicted by the mixture of ``N(x^T m, x^T V x + s^2)``. (Weighting the draws of the
+population) and its noise ``s`` is the shared one or, per-night, the noise population's
+draw (above); the other stars are predicted by the mixture of ``N(x^T m, x^T V x + s^2)``. (Weighting the draws of the
 other nights by the K stars' likelihood instead is the same posterior in principle, but
 its effective sample size was 3 of 2,000 draws on the MMT nights.) A residual lies in the
 central 68 % (95 %) band when its mixture CDF value is within 0.34 (0.475) of one half.
@@ -105,6 +118,7 @@ central 68 % (95 %) band when its mixture CDF value is within 0.34 (0.475) of on
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -130,6 +144,7 @@ from isp_jax.selection.night_sampler import run_chain
 from isp_jax.selection.selection import design
 
 __all__ = ["HierarchicalPosterior", "sample_nights", "predict_night", "predict_unseen",
+           "refreshed_night", "score_refreshed",
            "posterior_json", "NOISE_MODELS", "INDEX_SPREAD_SCALE",
            "PHYSICAL_SPREAD_SCALE"]  # fmt: skip
 
@@ -171,6 +186,14 @@ class _Layout:
     noise: str
     population: str = DEFAULT_POPULATION
     df: float = STUDENT_DF
+    #: the last night is a refreshed night's first stars alone: with per-night noise their
+    #: noise is their own, outside the noise population (module docstring)
+    refreshed: bool = False
+
+    @property
+    def population_nights(self) -> int:
+        """The nights whose noise is drawn from the noise population."""
+        return self.n_nights - (self.refreshed and self.noise == "per-night")
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -214,11 +237,13 @@ def _log_prior(layout: _Layout, x, scales):
     lp = jnp.sum(log_tau - jnp.log1p((tau / scales) ** 2))
     if layout.noise == "per-night":
         # log s_n ~ N(lambda, omega^2), lambda flat and integrated out analytically:
-        # omega^-(N-1) exp(-sum (log s_n - mean)^2 / (2 omega^2)) (no lambda-omega funnel)
-        log_s, log_omega = x[p : p + n], x[p + n]
+        # omega^-(N-1) exp(-sum (log s_n - mean)^2 / (2 omega^2)) (no lambda-omega funnel);
+        # a refreshed night's first stars' noise (the last) is flat in log s, outside it
+        m = layout.population_nights
+        log_s, log_omega = x[p : p + m], x[p + n]
         omega = jnp.exp(log_omega)
         spread = jnp.sum((log_s - jnp.mean(log_s)) ** 2)
-        lp += -(n - 1) * log_omega - 0.5 * spread / omega**2
+        lp += -(m - 1) * log_omega - 0.5 * spread / omega**2
         lp += log_omega - 0.5 * (omega / OMEGA_SCALE) ** 2  # half-normal, in log omega
     if layout.population == "student":
         # w_n ~ Gamma(nu/2, nu/2), in log w_n (Jacobian w_n)
@@ -324,7 +349,7 @@ class HierarchicalPosterior:
     @property
     def layout(self) -> _Layout:
         return _Layout(self.terms, len(self.n_stars), self.noise, self.population,
-                       self.student_df)  # fmt: skip
+                       self.student_df, bool(self.meta.get("refreshed", False)))  # fmt: skip
 
     def parts(self, draws=None) -> dict:
         """The draws as ``mu, tau (n, p)``, ``s, w (n, N)``, ``lam, omega (n,)`` (numpy;
@@ -368,7 +393,7 @@ class HierarchicalPosterior:
         part = self.parts()
         sd = float(np.sqrt(np.mean(part["omega"] ** 2) + np.var(part["lam"])))
         return {"log_sigma_mean": float(np.mean(part["lam"])), "log_sigma_sd": sd,
-                "n_nights": len(self.n_stars)}  # fmt: skip
+                "n_nights": self.layout.population_nights}  # fmt: skip
 
     def night_terms(self) -> tuple[np.ndarray, np.ndarray]:
         """Each night's terms: draws ``(n_draws, N, p)`` (Gaussian conditioning per draw plus
@@ -525,11 +550,12 @@ def _hessian(grad, x: np.ndarray, lo, hi, step: float = 1e-4) -> np.ndarray:
 
 def _draw_log_noise_mean(layout: _Layout, sampled: np.ndarray, seed: int) -> np.ndarray:
     """Per-night noise: per draw, ``lambda | log s_n, omega ~ N(mean log s_n, omega^2 / N)``
-    (its flat prior integrated out of the sampled density, drawn back exactly)."""
-    p, n = len(layout.terms), layout.n_nights
-    log_s, omega = sampled[:, p : p + n], np.exp(sampled[:, p + n])
+    over the nights of the noise population (its flat prior integrated out of the sampled
+    density, drawn back exactly)."""
+    p, n, m = len(layout.terms), layout.n_nights, layout.population_nights
+    log_s, omega = sampled[:, p : p + m], np.exp(sampled[:, p + n])
     z = np.random.default_rng(seed + 5).standard_normal(omega.shape)
-    return log_s.mean(axis=1) + omega / np.sqrt(n) * z
+    return log_s.mean(axis=1) + omega / np.sqrt(m) * z
 
 
 def _lengthened(steps: int, tau_max: float, bound: int) -> int:
@@ -586,6 +612,7 @@ def sample_nights(
     spread_prior: str = DEFAULT_SPREAD_PRIOR,
     population: str = DEFAULT_POPULATION,
     student_df: float = STUDENT_DF,
+    refreshed: bool = False,
 ) -> HierarchicalPosterior:
     """Sample the hierarchical model of ``runs`` (module docstring): ``terms`` default the
     mount's standard terms; ``per_night`` the index terms with the wide spread prior
@@ -598,9 +625,9 @@ def sample_nights(
     ``"nights"`` by the nights' own fits (:func:`nights_spread_scales`; module docstring).
     ``population`` ``"normal"`` (default) or ``"student"``: each night's terms ``mu + tau z /
     sqrt(w_n)``, ``w_n ~ Gamma(nu/2, nu/2)`` (``nu`` = ``student_df``) sampled with the
-    rest (module docstring)."""
-    import dataclasses
-
+    rest (module docstring). ``refreshed``: the last run is a new night's refresh stars
+    alone (:func:`predict_night`); with per-night noise their noise is their own, not a
+    member of the noise population (module docstring)."""
     if noise not in NOISE_MODELS:
         raise InputError(f"noise: {noise!r} is not one of {list(NOISE_MODELS)}")
     if steps < 4:
@@ -620,7 +647,7 @@ def sample_nights(
     scales = np.array([INDEX_SPREAD_SCALE if t in wide else PHYSICAL_SPREAD_SCALE for t in terms])
     if spread_prior == "nights":
         scales = nights_spread_scales(designs, scales)
-    layout = _Layout(terms, len(runs), noise, population, float(student_df))
+    layout = _Layout(terms, len(runs), noise, population, float(student_df), bool(refreshed))
     stats = {k: np.asarray(v) for k, v in night_statistics(*pad_nights(designs)).items()}
     data = _data(layout, stats, scales)
     centre, cov = _mode(data, layout, designs, scales)
@@ -656,22 +683,23 @@ def sample_nights(
         mount=mount, latitude_rad=float(runs[0].latitude_rad), mode=centre, seed=seed,
         start_offsets=offsets, population=population, student_df=float(student_df),
         meta={"walkers": walkers, "steps": lengths[-1], "wall_s": chain.wall_s,
-              "max_steps": max_steps, "spread_prior": spread_prior},
+              "max_steps": max_steps, "spread_prior": spread_prior,
+              "refreshed": bool(refreshed)},
     )  # fmt: skip
 
 
 # ---------------------------------------------------------------- an unseen night
-def _predictive(mu, tau, s, gram_a, xty_a, xb):
-    """One draw's terms conditioned on a night's stars; the other stars' predictive means
-    and variances ``x^T m``, ``x^T V x + s^2``."""
-    mean, cov = night_terms(mu, tau, s, gram_a, xty_a)
+def _predictive(mu, tau, s_a, s, gram_a, xty_a, xb):
+    """One draw's terms conditioned on a night's stars at their noise ``s_a``; the other
+    stars' predictive means and variances ``x^T m``, ``x^T V x + s^2``."""
+    mean, cov = night_terms(mu, tau, s_a, gram_a, xty_a)
     return xb @ mean, jnp.einsum("ij,jk,ik->i", xb, cov, xb) + s**2
 
 
 #: each night's conditional terms at every draw (its own spreads): draws x nights
 _night_terms_draws = jax.jit(jax.vmap(jax.vmap(night_terms, in_axes=(None, 0, 0, 0, 0)),
                                       in_axes=(0, 0, 0, None, None)))  # fmt: skip
-_predictive_draws = jax.jit(jax.vmap(_predictive, in_axes=(0, 0, 0, None, None, None)))
+_predictive_draws = jax.jit(jax.vmap(_predictive, in_axes=(0, 0, 0, 0, None, None, None)))
 
 
 def _score(mean: np.ndarray, var: np.ndarray, yb: np.ndarray) -> dict:
@@ -705,9 +733,25 @@ def predict_unseen(post: HierarchicalPosterior, run: PointingRun) -> dict:
     part = post.parts()
     p = len(post.terms)
     tau = part["tau"] / np.sqrt(post.new_night_weight())[:, None]
-    mean, var = _predictive_draws(part["mu"], tau, post.new_night_noise(),
-                                  np.zeros((p, p)), np.zeros(p), xb)  # fmt: skip
+    noise = post.new_night_noise()
+    mean, var = _predictive_draws(part["mu"], tau, noise, noise, np.zeros((p, p)), np.zeros(p),
+                                  xb)  # fmt: skip
     return _score(np.asarray(mean), np.asarray(var), yb)
+
+
+def refreshed_night(post: HierarchicalPosterior) -> dict:
+    """Per draw, what :func:`predict_night` predicts the rest of the refreshed night (the
+    chain's last night) with: ``mu``, the night's spreads ``tau (n_draws, p)``, the noise
+    ``s_refresh`` its terms are conditioned with on its refresh stars, and ``s`` the noise
+    of its other stars. Shared noise: both the shared one. Per-night noise: ``s_refresh``
+    the refresh stars' own, ``s`` a draw of the noise population (module docstring: a
+    night's first stars cannot tell its noise)."""
+    part = post.parts()
+    own = part["s"][:, -1]
+    rest = post.new_night_noise() if post.layout.population_nights < len(post.n_stars) else own
+    stats = {k: np.asarray(v[-1]) for k, v in post.stats.items()}
+    return {"mu": part["mu"], "tau": post.night_spreads()[:, -1], "s_refresh": own, "s": rest,
+            "gram": stats["gram"], "xty": stats["xty"]}  # fmt: skip
 
 
 def predict_night(
@@ -721,24 +765,31 @@ def predict_night(
     """A new night refreshed on the stars of ``head`` and scored on those of ``tail`` (the
     night's first K stars and the others, as the validation splits it):
     the hierarchical model is sampled on ``others`` plus ``head`` as one more night
-    (:func:`sample_nights` with ``options``), so the refresh updates all the new night's
-    terms with shrinkage, and the population, the spreads and the noise learn from its
-    stars as from any night's; ``tail``'s residuals are predicted by the mixture over draws
-    of ``N(x^T m, x^T V x + s^2)`` (``m``, ``V`` the new night's conditional terms, ``s``
-    its noise). With ``start_offsets`` (default), every night's first K stars (K those of
-    ``head``) carry the start-of-night offsets of the index terms (module docstring), so
-    that how far a night's first stars mislead about the rest of it is learned from the
-    other nights. Returns the posterior and :func:`predict_unseen`'s dictionary."""
+    (:func:`sample_nights` with ``options``, ``refreshed``), so the refresh updates all the
+    new night's terms with shrinkage, and the population and the spreads learn from its
+    stars as from any night's; ``tail``'s residuals are predicted by the mixture over
+    draws of ``N(x^T m, x^T V x + s^2)`` (:func:`score_refreshed`: ``m``, ``V`` the new
+    night's conditional terms, ``s`` its noise: the shared one, or per-night a draw of the
+    noise population). With ``start_offsets`` (default), every night's first K stars (K
+    those of ``head``) carry the start-of-night offsets of the index terms (module
+    docstring), so that how far a night's first stars mislead about the rest of it is
+    learned from the other nights. Returns the posterior and :func:`predict_unseen`'s
+    dictionary with the new night's median ``noise_arcsec``."""
     first = int(np.sum(~np.asarray(head.masked, bool))) if start_offsets else 0
-    post = sample_nights([*others, head], start_stars=first, **options)
+    post = sample_nights([*others, head], start_stars=first, refreshed=True, **options)
+    return post, score_refreshed(post, tail)
+
+
+def score_refreshed(post: HierarchicalPosterior, tail: PointingRun) -> dict:
+    """``tail``'s residuals against the mixture over draws of ``N(x^T m, x^T V x + s^2)``,
+    the refreshed night's terms conditioned on its refresh stars (:func:`refreshed_night`):
+    :func:`predict_unseen`'s dictionary with the night's median ``noise_arcsec``."""
     xb, yb = _later_stars(post, tail)
-    part = post.parts()
-    stats = {k: v[-1] for k, v in post.stats.items()}
-    noise = part["s"][:, -1]  # the new night's own noise (per-night: from its stars too)
-    tau = post.night_spreads()[:, -1]  # its own spreads (Student-t: its w from its stars)
-    mean, var = _predictive_draws(part["mu"], tau, noise, stats["gram"], stats["xty"], xb)
+    new = refreshed_night(post)
+    mean, var = _predictive_draws(new["mu"], new["tau"], new["s_refresh"], new["s"],
+                                  new["gram"], new["xty"], xb)  # fmt: skip
     got = _score(np.asarray(mean), np.asarray(var), yb)
-    return post, got | {"noise_arcsec": float(np.median(noise))}
+    return got | {"noise_arcsec": float(np.median(new["s"]))}
 
 
 # ---------------------------------------------------------------- posterior.json

@@ -312,7 +312,7 @@ def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed, noise, ma
                               **prior)  # fmt: skip
     keep = ("rms_arcsec", "inside_68", "inside_95", "n_stars", "noise_arcsec")
     return {"held_out": label, "model": "hierarchical", **{k: got[k] for k in keep},
-            "noise_from": "refresh stars and the noise population" if post.noise == "per-night"
+            "noise_from": "the nights' noise population" if post.noise == "per-night"
             else "shared by the nights", "converged": bool(post.diagnostics.converged),
             "steps": int(post.meta["steps"])}  # fmt: skip
 
