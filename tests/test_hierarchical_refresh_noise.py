@@ -157,7 +157,8 @@ def test_repeated_first_stars_leave_the_refreshed_nights_noise_at_the_population
     """MMT 2025-03-26's first 5 stars are 2 places (read 2 and 3 times): fitted on them the
     terms leave 0.02", where the night's stars scatter by 0.8" about its terms. Held out,
     its noise for the rest of the night is the population's (within a factor 1.5 of
-    0.8"; counted as the night's noise it came out at 0.02-0.04"), and its bands hold."""
+    0.8"; counted as a member of the noise population it came out at 0.03", omega at 1.4),
+    and its 95 % band holds more than 90 % of the other stars."""
     bases = [load_input(p, None, setup="altaz") for p in sorted(DATA.glob("mmt_raw_*.dat"))]
     rng = np.random.default_rng(8)
     nights = [_night_with_misfit_at_its_places(b, rng) for b in bases]

@@ -110,10 +110,13 @@ over draws of ``N(x^T mu, x^T T x + s^2)``. **Refreshed** on its first K stars
 (:func:`predict_night`): those stars are one more night of the model, sampled with the
 others, so that all the new night's terms are conditioned on them (with shrinkage to the
 population) and its noise ``s`` is the shared one or, per-night, the noise population's
-draw (above); the other stars are predicted by the mixture of ``N(x^T m, x^T V x + s^2)``. (Weighting the draws of the
-other nights by the K stars' likelihood instead is the same posterior in principle, but
-its effective sample size was 3 of 2,000 draws on the MMT nights.) A residual lies in the
-central 68 % (95 %) band when its mixture CDF value is within 0.34 (0.475) of one half.
+draw (above); the other stars are predicted by the mixture of ``N(x^T m, x^T V x +
+s^2)``. (Weighting the draws of the other nights by the K stars' likelihood instead is the
+same posterior in principle, but its effective sample size was 3 of 2,000 draws on the MMT
+nights; predicting from the other nights' posterior alone, the refresh stars conditioning
+only the new night's terms, pointed worse: MMT 6.74" against 3.82", per-night noise.) A
+residual lies in the central 68 % (95 %) band when its mixture CDF value is within 0.34
+(0.475) of one half.
 """
 
 from __future__ import annotations
