@@ -98,7 +98,9 @@ nights' 0.6-1") and the population's spread ``omega`` up with it (median 1.0-1.5
 keep a noise of their own, flat in ``log s`` like the shared noise and outside the noise
 population, at which its terms are conditioned on them; the rest of the night's noise is a
 new draw of the population learned from the other nights, ``log s ~ N(lambda, omega^2)``,
-as an unseen night's.
+as an unseen night's. On nights simulated with per-night noise (``experiments/
+forecast_simulation.py --noise per-night``) the nights-scaled spread priors hold 70 % and
+94 % (MMT population, 32 held-out nights) and 79 % and 96 % (AuxTel, 24).
 
 **Each night's terms**: per draw, Gaussian conditioning
 (:func:`isp_jax.selection.night_marginal.night_terms`).
