@@ -9,9 +9,10 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
   ``noise="per-night"`` gives each night its own ``s_n`` with ``log s_n ~ N(lambda,
   omega^2)``, a noise population learned from the nights, so that a new night's noise is
   predicted (lognormal). A refreshed night's noise is that prediction too: its refresh
-  stars cannot tell it (**A refreshed night's noise**, below). Shared is the default: with
-  per-night noise the held-out 95 % bands on the AuxTel runs are too wide (the
-  ``experiments/forecast_coverage.py`` table in the pointing guide, section 10).
+  stars cannot tell it (**A refreshed night's noise**, below). Shared stays the default:
+  neither meets the held-out goal on both telescopes (``experiments/forecast_coverage.py``,
+  the pointing guide's section 10: shared noise's 95 % bands hold 99 % on the MMT,
+  per-night noise's 99 % on the AuxTel runs, one of its four chains not converged).
 
 **Marginal likelihood** (:mod:`isp_jax.selection.night_marginal`): ``theta_n`` is
 integrated out analytically, ``y_n ~ N(X_n mu, X_n T X_n^T + s_n^2 I)``, in information
