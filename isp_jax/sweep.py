@@ -25,6 +25,8 @@ pytree of arrays; :func:`sweep_grid` over the Cartesian product of 1-D axes
   CPU processes; CPU collectives need ``jax_cpu_collectives_implementation="gloo"``);
 - keep one chunk in flight while the previous one is copied back (JAX's
   asynchronous dispatch overlaps the two);
+- hold glibc's heap thresholds steady (:func:`~isp_jax.runtime.heap.steady_heap`): the
+  chunks' buffers are then reused, not mapped afresh, whatever the process did before;
 - compile with :func:`~isp_jax.runtime.vector_atan.vector_atan_jit`: on the CPU the
   float64 ``atan`` of η (eq. 34) runs as a vectorised loop (the same values to 1 ulp),
   with :data:`~isp_jax.runtime.compile_options.GRID_CPU_OPTIONS`.
@@ -55,6 +57,7 @@ from isp_jax.models.setups import load_setup
 from isp_jax.rotation import paper_decomposition, twist_angle
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.runtime.compile_options import GRID_CPU_OPTIONS
+from isp_jax.runtime.heap import steady_heap
 from isp_jax.runtime.vector_atan import vector_atan_jit
 from isp_jax.units import ARCSEC_PER_RAD
 
@@ -174,7 +177,9 @@ def _run_rows(fn, axes, *, chunk_size: int, mesh: Mesh | None):
 def _pipelined(dispatch, n: int, step: int):
     """``dispatch(start)`` for ``start = 0, step, ...`` into one host result of ``n`` rows;
     each chunk is dispatched before the previous one is copied back (JAX's asynchronous
-    dispatch overlaps the two)."""
+    dispatch overlaps the two). The C heap is held steady first (:func:`steady_heap`), so
+    each chunk's buffers reuse the previous chunk's memory in every process."""
+    steady_heap()
     result, pending = None, None
     starts = range(0, n, step)
     if len(starts) > 1:
