@@ -129,6 +129,17 @@ def best_of(fn, repeats: int) -> float:
     return float(np.median([timed(fn)[1] for _ in range(repeats)]))
 
 
+def cpu_of(fn, repeats: int) -> float:
+    """The median CPU time (all of the process's threads) of ``repeats`` calls: on a shared
+    machine less noisy than the wall time, which also counts the other processes' turns."""
+    seconds = []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        fn()
+        seconds.append(time.process_time() - c0)
+    return float(np.median(seconds))
+
+
 def row(isp_s: float, peer_s: float, agree: float, **details) -> dict:
     return {
         "isp_jax_s": float(isp_s),
@@ -376,6 +387,7 @@ def isp_surfaces(eta_n: int, readout_n: int) -> dict:
     _, eta_cold = timed(pose_surface, "eta", omega, alpha)
     eta_deg = pose_surface("eta", omega, alpha)
     eta_s = best_of(lambda: pose_surface("eta", omega, alpha), 3)  # as the numpy side
+    eta_cpu_s = cpu_of(lambda: pose_surface("eta", omega, alpha), 3)
     omega_r, alpha_r = surface_axes(readout_n)
     _, ro_cold = timed(pose_surface, "readout_az", omega_r, alpha_r)
     ro_deg = pose_surface("readout_az", omega_r, alpha_r)
@@ -385,7 +397,8 @@ def isp_surfaces(eta_n: int, readout_n: int) -> dict:
     ref_ro = np.rad2deg(peers.readout_az_surface(np.deg2rad(omega_r), np.deg2rad(alpha_r)))
     return {
         "devices": jax.device_count(),
-        "eta_s": eta_s, "eta_first_s": eta_cold, "eta_direct_jit_s": direct_s,
+        "eta_s": eta_s, "eta_cpu_s": eta_cpu_s, "eta_first_s": eta_cold,
+        "eta_direct_jit_s": direct_s,
         "readout_s": ro_s, "readout_first_s": ro_cold,
         "eta_agree_arcsec": float(np.max(np.abs(eta_deg - ref_eta)) * 3600.0),
         "readout_agree_arcsec": float(np.max(np.abs(ro_deg - ref_ro)) * 3600.0),
@@ -410,6 +423,7 @@ def numpy_surfaces(eta_n: int, readout_n: int, repeats: int) -> dict:
     omega_r, alpha_r = (np.deg2rad(a) for a in surface_axes(readout_n))
     return {
         "eta_s": best_of(lambda: np.rad2deg(peers.eta_surface(omega, alpha)), repeats),
+        "eta_cpu_s": cpu_of(lambda: np.rad2deg(peers.eta_surface(omega, alpha)), repeats),
         "readout_s": best_of(lambda: peers.readout_az_surface(omega_r, alpha_r), repeats),
     }
 
@@ -425,6 +439,8 @@ def surface_rows(isp: dict, ref: dict, eta_n: int, readout_n: int, suffix: str) 
             devices=isp["devices"],
             points=points,
             first_call_s=isp["eta_first_s"],
+            isp_jax_cpu_s=isp["eta_cpu_s"],
+            peer_cpu_s=ref["eta_cpu_s"],
             isp_jax_points_per_s=points / isp["eta_s"],
             peer_points_per_s=points / ref["eta_s"],
             direct_jit_s=isp["eta_direct_jit_s"],
