@@ -159,24 +159,43 @@ class DesignModel:
         return np.asarray(_excess(self)(jnp.asarray(first), jnp.asarray(second))) <= 0.0
 
     def numpy_rows(self, first, second) -> np.ndarray:
-        """:meth:`rows` as numpy (jitted once per model and shape)."""
-        first = jnp.asarray(np.atleast_1d(first), dtype=jnp.float64)
-        second = jnp.asarray(np.atleast_1d(second), dtype=jnp.float64)
-        return np.asarray(_rows(self)(first, second))
+        """:meth:`rows` as numpy (jitted once per model and :func:`pose_bucket` of poses)."""
+        first, second, n = _padded_poses(first, second)
+        return np.asarray(_rows(self)(first, second))[:n]
 
     def numpy_rows_at(self, thetas, first, second) -> np.ndarray:
         """:meth:`rows_at` of every truth of ``thetas`` (``(S, n_free)``): ``(S, n, c, p)``
         as numpy, vmapped over batches of :data:`THETA_BATCH` truths (one compile per
-        number of poses)."""
-        first = jnp.asarray(np.atleast_1d(first), dtype=jnp.float64)
-        second = jnp.asarray(np.atleast_1d(second), dtype=jnp.float64)
+        :func:`pose_bucket` of poses)."""
+        first, second, n = _padded_poses(first, second)
         thetas = np.asarray(thetas, dtype=np.float64).reshape(-1, len(self.names))
         out = []
         for start in range(0, len(thetas), THETA_BATCH):
             batch = thetas[start : start + THETA_BATCH]
             padded = np.concatenate([batch, np.repeat(batch[-1:], THETA_BATCH - len(batch), 0)])
-            out.append(np.asarray(_rows_at(self)(jnp.asarray(padded), first, second))[: len(batch)])
+            rows = np.asarray(_rows_at(self)(jnp.asarray(padded), first, second))
+            out.append(rows[: len(batch), :n])
         return np.concatenate(out)
+
+
+def pose_bucket(n: int) -> int:
+    """The number of poses the numpy rows are computed for: ``n`` rounded up to a power of
+    two, at least 16, so that designs, baselines and candidate sets of other sizes reuse
+    one compiled program (each pose's rows are its own: the padding changes none)."""
+    return max(16, 1 << (int(n) - 1).bit_length())
+
+
+def _padded_poses(first, second):
+    """``first, second`` (rad) broadcast and padded to :func:`pose_bucket` poses by
+    repeating the last one; the padded arrays and the number of real poses."""
+    first, second = np.broadcast_arrays(
+        np.atleast_1d(np.asarray(first, dtype=np.float64)),
+        np.atleast_1d(np.asarray(second, dtype=np.float64)),
+    )
+    n = first.shape[0]
+    if n:  # (no poses: nothing to repeat)
+        first, second = (np.pad(x, (0, pose_bucket(n) - n), mode="edge") for x in (first, second))
+    return jnp.asarray(first), jnp.asarray(second), n
 
 
 @bounded_cache(64)
