@@ -11,7 +11,8 @@ the solution and the covariance rule of :mod:`isp_jax.information.covariance`
 (its traced entry: the formula and constants of :func:`isp_jax.fitting.fit`,
 ``s²(JᵀJ)⁻¹`` scaled by the residual variance ``s² = χ²/dof``). The
 last chunk is padded by repeating its last grid, so every call reuses one
-compiled program. A vmapped optimistix loop runs until the slowest member of
+compiled program (a batch of fewer than :data:`SMALL_BATCH` grids is padded to that
+many). A vmapped optimistix loop runs until the slowest member of
 its chunk stops, which is why chunks are kept to about a thousand.
 
 Per grid: ``value``, ``stderr``, ``converged``, ``iterations``, ``cost``,
@@ -69,6 +70,8 @@ DEFAULT_CHUNK = 1000
 DEFAULT_FIXED_STEPS = 6
 #: grids per compiled call of the fallback re-solve (one compiled size for any count)
 FALLBACK_CHUNK = 64
+#: grids per compiled call of a batch smaller than this (one compiled size for them all)
+SMALL_BATCH = 8
 _BATCHED = BoundedDict(64)
 
 
@@ -343,7 +346,9 @@ def _gathered(local: BatchFitResult, n: int) -> BatchFitResult:
 def _fit_local(problem, treedef, leaves, axes, starts, n, solver, rtol, atol, max_steps,
                chunk_size, fallback) -> BatchFitResult:  # fmt: skip
     """:func:`fit_batch` of the grids ``leaves`` on this process's device."""
-    size = min(int(chunk_size), n)
+    # a batch of fewer than SMALL_BATCH grids is padded to that many (its solves cost
+    # little), so that small batches of any size reuse one compiled program
+    size = min(int(chunk_size), max(n, SMALL_BATCH))
     in_axes = treedef.unflatten(axes)
     n_res = np.shape(problem.mask)[0]
     call = _batched(problem, in_axes, solver, float(rtol), float(atol), int(max_steps))
