@@ -83,8 +83,11 @@ def test_covariance_matches_scipy_least_squares_finite_difference_jacobian(rng):
     np.testing.assert_allclose(s2 * ours.covariance, scipy_cov, rtol=1e-6)
     result = fit(problem)
     np.testing.assert_allclose(result.covariance, scipy_cov, rtol=1e-6)
-    jac = np.asarray(jax.jacfwd(problem.whitened)(jnp.asarray(ref.x)))
-    traced = traced_uncertainty(jnp.asarray(jac), traced_residual_variance(s2 * dof, dof))
+    # the traced entries jitted, as the batch runs them (op by op: 44 programs compiled)
+    jac = np.asarray(jax.jit(jax.jacfwd(problem.whitened))(jnp.asarray(ref.x)))
+    traced = jax.jit(lambda j, chi2: traced_uncertainty(j, traced_residual_variance(chi2, dof)))(
+        jnp.asarray(jac), s2 * dof
+    )
     np.testing.assert_allclose(traced["stderr"], np.sqrt(np.diag(scipy_cov)), rtol=1e-6)
     assert residual_variance(s2 * dof, dof) == pytest.approx(s2)
     assert residual_variance(1.0, 0) is None and np.isnan(traced_residual_variance(1.0, 0))

@@ -60,19 +60,27 @@ def test_rotating_angle_is_angle_between_v_and_its_image(rng):
     np.testing.assert_allclose(swing_angle(q, v), angle, atol=1e-7)
 
 
+@jax.jit
+def _swing_twist_parts(q, v):
+    """What the recomposition test checks, in one program per shape (the quaternion
+    methods op by op compiled a dozen programs per shape)."""
+    swing, twist = rotation.swing_twist(q, v)
+    return (swing * twist).wxyz, twist.vector, twist.rotate(v), swing.vector, twist.norm()
+
+
 @pytest.mark.parametrize("shape", [(), (1,), (5,), (3, 1, 2)])
 def test_swing_twist_recompose_q_with_twist_about_v_and_swing_perpendicular(shape, rng):
     q = _random_unit(rng, shape, 4)
     v = _random_unit(rng, shape, 3)
-    swing, twist = swing_twist(q, v)
+    recomposed, twist_vector, v_twisted, swing_vector, twist_norm = _swing_twist_parts(q, v)
     q_pos = np.where(q[..., :1] < 0, -q, q)
-    np.testing.assert_allclose((swing * twist).wxyz, q_pos, atol=1e-13)
+    np.testing.assert_allclose(recomposed, q_pos, atol=1e-13)
     # twist axis is v: its vector part is parallel to v and it leaves v fixed
-    np.testing.assert_allclose(np.cross(twist.vector, v), 0.0, atol=1e-13)
-    np.testing.assert_allclose(twist.rotate(v), v, atol=1e-13)
+    np.testing.assert_allclose(np.cross(twist_vector, v), 0.0, atol=1e-13)
+    np.testing.assert_allclose(v_twisted, v, atol=1e-13)
     # swing axis perpendicular to v
-    np.testing.assert_allclose(np.sum(swing.vector * v, axis=-1), 0.0, atol=1e-13)
-    np.testing.assert_allclose(twist.norm(), 1.0, atol=1e-13)
+    np.testing.assert_allclose(np.sum(swing_vector * v, axis=-1), 0.0, atol=1e-13)
+    np.testing.assert_allclose(twist_norm, 1.0, atol=1e-13)
 
 
 def test_twist_angle_closed_form_and_paper_spin_gap(rng):

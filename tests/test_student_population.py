@@ -6,6 +6,7 @@ own spreads, and an unseen night's terms are Student-t."""
 import json
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -21,6 +22,10 @@ from isp_jax.selection import night_marginal as L
 from isp_jax.selection.selection import design
 
 DATA = Path(__file__).parent / "data"
+# compiled once per shape, as the sampler runs them (op by op one test compiled 42 programs);
+# the shapes of test_hierarchical's collapsed-marginal test: the same programs
+collapsed_log_marginal = jax.jit(L.collapsed_log_marginal)
+mean_posterior = jax.jit(L.mean_posterior)
 TERMS = ("IA", "IE", "CA", "AN", "AW")
 MU = np.array([-280.0, -230.0, 20.0, 40.0, 65.0])
 TAU = np.array([30.0, 25.0, 4.0, 2.0, 3.0])
@@ -46,14 +51,14 @@ def test_per_night_spreads_equal_the_stacked_dense_gaussian():
     tau = np.exp(rng.normal(size=(3, 3)))
     s = np.exp(rng.normal(size=3) * 0.3)
     stats = L.night_statistics(*L.pad_nights(nights))
-    got = float(L.collapsed_log_marginal(jnp.asarray(tau), jnp.asarray(s), stats))
+    got = float(collapsed_log_marginal(jnp.asarray(tau), jnp.asarray(s), stats))
     x = np.concatenate([xn for xn, _ in nights])
     y = np.concatenate([yn for _, yn in nights])
     blocks = block_diag(*[xn @ np.diag(tn**2) @ xn.T + sn**2 * np.eye(yn.size)
                           for (xn, yn), tn, sn in zip(nights, tau, s, strict=True)])  # fmt: skip
     dense = multivariate_normal.logpdf(y, np.zeros(y.size), L.MU_SCALE**2 * x @ x.T + blocks)
     assert got == pytest.approx(dense, rel=1e-7)
-    mean, cov = (np.asarray(a) for a in L.mean_posterior(jnp.asarray(tau), jnp.asarray(s), stats))
+    mean, cov = (np.asarray(a) for a in mean_posterior(jnp.asarray(tau), jnp.asarray(s), stats))
     inv = np.linalg.inv(blocks)
     want_cov = np.linalg.inv(x.T @ inv @ x + np.eye(3) / L.MU_SCALE**2)
     np.testing.assert_allclose(cov, want_cov, rtol=1e-8)
