@@ -18,7 +18,7 @@ stays within ``MAX_READOUT_DEG`` (the reader's limit, :mod:`isp_jax.data`):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import jax
 import jax.numpy as jnp
@@ -161,7 +161,7 @@ class DesignModel:
     def numpy_rows(self, first, second) -> np.ndarray:
         """:meth:`rows` as numpy (jitted once per model and :func:`pose_bucket` of poses)."""
         first, second, n = _padded_poses(first, second)
-        return np.asarray(_rows(self)(first, second))[:n]
+        return np.asarray(_rows(self)(first, second, self.noise_arcsec))[:n]
 
     def numpy_rows_at(self, thetas, first, second) -> np.ndarray:
         """:meth:`rows_at` of every truth of ``thetas`` (``(S, n_free)``): ``(S, n, c, p)``
@@ -173,7 +173,7 @@ class DesignModel:
         for start in range(0, len(thetas), THETA_BATCH):
             batch = thetas[start : start + THETA_BATCH]
             padded = np.concatenate([batch, np.repeat(batch[-1:], THETA_BATCH - len(batch), 0)])
-            rows = np.asarray(_rows_at(self)(jnp.asarray(padded), first, second))
+            rows = np.asarray(_rows_at(self)(jnp.asarray(padded), first, second, self.noise_arcsec))
             out.append(rows[: len(batch), :n])
         return np.concatenate(out)
 
@@ -203,14 +203,19 @@ def _jac(residual_fn):
     return traced_jacobian(residual_fn)
 
 
+# The readout σ is an argument of the numpy rows' programs, not a constant in them: designs
+# of any noise share one program (the same numbers).
 @bounded_cache(64)
 def _rows(dm: DesignModel):
-    return jax.jit(dm.rows)
+    return jax.jit(lambda first, second, noise: replace(dm, noise_arcsec=noise).rows(first, second))
 
 
 @bounded_cache(64)
 def _rows_at(dm: DesignModel):
-    return jax.jit(jax.vmap(dm.rows_at, in_axes=(0, None, None)))
+    def rows_at(theta, first, second, noise):
+        return replace(dm, noise_arcsec=noise).rows_at(theta, first, second)
+
+    return jax.jit(jax.vmap(rows_at, in_axes=(0, None, None, None)))
 
 
 @bounded_cache(64)
