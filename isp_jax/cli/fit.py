@@ -130,11 +130,13 @@ def _add_model_options(parser) -> None:
         "Gaussian prior (they move only as far as the new stars justify); --refit-prior model",
     )  # fmt: skip
     parser.add_argument(
-        "--refit-prior", choices=("auto", "model", "none"), default=None,
+        "--refit-prior", choices=("auto", "model", "drift", "none"), default=None,
         help="with --from: 'model' fits every term of the model with its covariance as a "
-        "Gaussian prior (shrinkage toward the carried model), 'none' holds the terms not "
-        "refitted at the model's values; default 'auto': 'model' when the model carries a "
-        "covariance, else 'none'",
+        "Gaussian prior (shrinkage toward the carried model); 'drift' scales that covariance "
+        "by k, how far the terms drifted since the model's night, with k and the stars' noise "
+        "estimated on this run's stars by marginal likelihood (fit.json refresh.prior_scale); "
+        "'none' holds the terms not refitted at the model's values; default 'auto': 'model' "
+        "when the model carries a covariance, else 'none'",
     )  # fmt: skip
     parser.add_argument(
         "--refit-harmonics", choices=("scale", "hold"), default=None,
@@ -257,9 +259,4 @@ def run(args) -> int:
     if source is None:
         say(args, f"no input file given: fitting the embedded SIMULATED example grid "
                   f"{example_grid_path()}")  # fmt: skip
-    # measured import-time cost: isp_jax.report loads the fit report (--help stays light)
-    from isp_jax.report.figure_worker import start_worker
-
-    if workflows.fit.draws_matplotlib(source, args.format):
-        start_worker()  # a grid's figures: matplotlib imported in a second process meanwhile
     return finish(args, workflows.fit.run(source, **calibrate_options(args)))

@@ -5,22 +5,25 @@ colours: numpy and the standard library only.
   :func:`nice_ticks`: the 1-2-5 ticks inside a range, :func:`tick_label` (the decimals
   the step needs, matplotlib's minus sign);
 - :data:`DIVERGING` (red-blue, as matplotlib's ``RdBu_r``), :data:`SEQUENTIAL` (as
-  ``magma_r``), :func:`colour` (quantised to :data:`LEVELS` levels, as matplotlib's
-  look-up tables) and :func:`png` (an image of a pixel per heat-map cell);
+  ``magma_r``), :data:`VIRIDIS` (lines of an ordered family), :func:`colour` (quantised
+  to :data:`LEVELS` levels, as matplotlib's look-up tables) and :func:`png` (an image of
+  a pixel per heat-map cell);
 - the palette: matplotlib's default colours (``BLUE``, ``ORANGE``, ...).
 """
 
 from __future__ import annotations
 
-import functools
 import math
 import struct
 import zlib
 
 import numpy as np
 
-__all__ = ["data_range", "nice_ticks", "tick_label", "DIVERGING", "SEQUENTIAL", "LEVELS",
-           "colour", "rgb_levels", "png", "BLUE", "ORANGE", "GREEN", "CYAN", "GREY"]  # fmt: skip
+from isp_jax.runtime.caches import bounded_cache
+
+__all__ = ["data_range", "nice_ticks", "tick_label", "DIVERGING", "SEQUENTIAL", "VIRIDIS",
+           "LEVELS", "colour", "rgb_levels", "png", "BLUE", "ORANGE", "GREEN", "CYAN",
+           "GREY"]  # fmt: skip
 
 #: matplotlib's default cycle and greys, so the figures read as before
 BLUE, ORANGE, GREEN, CYAN, GREY = "#1f77b4", "#ff7f0e", "#2ca02c", "#17becf", "#999999"
@@ -31,6 +34,9 @@ DIVERGING = ("#053061", "#2166ac", "#4393c3", "#92c5de", "#d1e5f0", "#f7f7f7", "
 #: matplotlib's magma at nine points, reversed (``magma_r``): 0 pale yellow, 1 black
 SEQUENTIAL = ("#fcfdbf", "#fec287", "#fb8861", "#e65164", "#b63679", "#832681", "#51127c",
               "#1d1147", "#000004")  # fmt: skip
+#: matplotlib's viridis at nine points: 0 dark purple, 1 yellow (one line per value)
+VIRIDIS = ("#440154", "#472d7b", "#3b528b", "#2c728e", "#21918c", "#28ae80", "#5ec962",
+           "#addc30", "#fde725")  # fmt: skip
 
 #: colour levels of a map (matplotlib's look-up tables have 256)
 LEVELS = 256
@@ -40,7 +46,7 @@ def _rgb(hex_colour: str) -> np.ndarray:
     return np.array([int(hex_colour[k : k + 2], 16) for k in (1, 3, 5)], float)
 
 
-@functools.cache
+@bounded_cache(16)
 def _table_rgb(cmap: tuple[str, ...]) -> np.ndarray:
     """The :data:`LEVELS` colours of ``cmap`` (RGB bytes), linear between its stops."""
     stops = np.array([_rgb(c) for c in cmap])
@@ -49,7 +55,7 @@ def _table_rgb(cmap: tuple[str, ...]) -> np.ndarray:
     return np.round(rgb).astype(np.uint8)
 
 
-@functools.cache
+@bounded_cache(16)
 def _table(cmap: tuple[str, ...]) -> tuple[str, ...]:
     return tuple("#{:02x}{:02x}{:02x}".format(*c) for c in _table_rgb(cmap).tolist())
 

@@ -16,11 +16,10 @@ from isp_jax.data import example_grid_path, load_input
 from isp_jax.errors import InputError
 from isp_jax.fitting.single import fit
 from isp_jax.io.source import is_source
-from isp_jax.kinds import default_kind, get_kind, kinds_for
+from isp_jax.kinds import default_kind, fits, get_kind, kinds_for
 from isp_jax.models.setups import SETUPS
 from isp_jax.selection.auto import annotate, method_word, plan
 from isp_jax.selection.auto import reject as reject_stars
-from isp_jax.selection.persistence import harmonic_persistence
 from isp_jax.workflows._options import arg
 
 __all__ = [
@@ -119,7 +118,7 @@ def input_kind(source) -> str:
 def model_of(model, kind: str, terms) -> str:
     """The model to fit: given, else the default of the input's kind; InputError if unfit."""
     chosen = model or default_kind(kind).name
-    if chosen not in kinds_for(kind):
+    if not fits(chosen, kind):
         what = "a TPOINT run (RUN.dat), not a grid CSV" if kind == "grid" else "a grid CSV"
         raise InputError(f"{arg('model')} {chosen} needs {what}; for this input use one of "
                          f"{', '.join(kinds_for(kind))}")  # fmt: skip
@@ -193,18 +192,21 @@ def problem_options(kind, model, setup, free, fixed, sigma_arcsec, terms) -> dic
 
 
 #: ``refit_prior`` (``--refit-prior``): the refresh's shrinkage toward the carried model
-REFIT_PRIORS = ("auto", "model", "none")
+REFIT_PRIORS = ("auto", "model", "drift", "none")
 
 
-def refit_prior_of(refit_prior, prior_from_model) -> bool | None:
-    """True (the prior refresh), False (held) or None (auto: the prior when the model has a
-    covariance); InputError for an unknown choice or a contradiction."""
+def refit_prior_of(refit_prior, prior_from_model) -> bool | str | None:
+    """True (the prior refresh), ``"drift"`` (its prior scaled by the night's drift,
+    :mod:`isp_jax.pointing.prior_scale`), False (held) or None (auto: the prior when the model has
+    a covariance); InputError for an unknown choice or a contradiction."""
     choice = "auto" if refit_prior is None else str(refit_prior)
     if choice not in REFIT_PRIORS:
         raise InputError(f"{arg('refit_prior')} must be one of {', '.join(REFIT_PRIORS)}, "
                          f"not {choice!r}")  # fmt: skip
     if prior_from_model and choice == "none":
         raise InputError(f"{arg('prior_from_model')} and {arg('refit_prior')} none contradict")
+    if choice == "drift":
+        return "drift"
     if prior_from_model or choice == "model":
         return True
     return None if choice == "auto" else False
@@ -235,6 +237,7 @@ def refresh_of(source, kind, model, from_model, refit, prior, terms, free, fixed
     # a refresh's modules (and what they import) are loaded by a refresh only
     from isp_jax.apply import load_model
     from isp_jax.pointing.refresh import refresh_from_model
+    from isp_jax.selection.persistence import harmonic_persistence
 
     if isinstance(from_model, str | os.PathLike):
         from_model = load_model(from_model, latitude_deg=source.site.get("latitude_deg"))
