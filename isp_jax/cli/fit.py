@@ -196,7 +196,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     _add_fit_options(parser)
     parser.add_argument(
         "--out", required=True, metavar="DIR",
-        help="output folder for fit.json, report.md, report.html and the figures (PNG)",
+        help="output folder for fit.json, report.md, report.html and the figures (SVG)",
     )  # fmt: skip
     parser.set_defaults(func=run)
     return parser
