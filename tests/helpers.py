@@ -189,3 +189,34 @@ def run_with_offsets(base, y):
     raw_az[used] = base.obs_az[used] - y[:n] * ARCSEC / np.cos(base.obs_el[used])
     raw_el[used] = base.obs_el[used] - y[n:] * ARCSEC
     return dataclasses.replace(base, raw_az=raw_az, raw_el=raw_el)
+
+
+def assert_collapsed_marginal_is_the_dense_gaussian(nights, tau, s, collapsed_log_marginal,
+                                                    mean_posterior) -> None:  # fmt: skip
+    """The nights' marginal with ``mu ~ N(0, M^2 I)`` integrated out
+    (``collapsed_log_marginal``) equals scipy's dense Gaussian of the stacked nights,
+    covariance ``M^2 X X^T + blockdiag(X_n T_n X_n^T + s_n^2 I)``, and ``mean_posterior``
+    is the textbook posterior of the stacked linear model. ``tau``: one spread per term,
+    or one row of spreads per night."""
+    import pytest
+    from scipy.linalg import block_diag
+    from scipy.stats import multivariate_normal
+
+    from isp_jax.selection import night_marginal as L
+
+    tau = np.asarray(tau, float)
+    per_night = tau if tau.ndim == 2 else np.broadcast_to(tau, (len(nights), tau.size))
+    stats = L.night_statistics(*L.pad_nights(nights))
+    got = float(collapsed_log_marginal(jnp.asarray(tau), jnp.asarray(s), stats))
+    x = np.concatenate([xn for xn, _ in nights])
+    y = np.concatenate([yn for _, yn in nights])
+    pairs = zip(nights, per_night, s, strict=True)
+    blocks = block_diag(*[xn @ np.diag(tn**2) @ xn.T + sn**2 * np.eye(yn.size)
+                          for (xn, yn), tn, sn in pairs])  # fmt: skip
+    dense = multivariate_normal.logpdf(y, np.zeros(y.size), L.MU_SCALE**2 * x @ x.T + blocks)
+    assert got == pytest.approx(dense, rel=1e-7)
+    mean, cov = (np.asarray(a) for a in mean_posterior(jnp.asarray(tau), jnp.asarray(s), stats))
+    inv = np.linalg.inv(blocks)
+    want_cov = np.linalg.inv(x.T @ inv @ x + np.eye(x.shape[1]) / L.MU_SCALE**2)
+    np.testing.assert_allclose(cov, want_cov, rtol=1e-8)
+    np.testing.assert_allclose(mean, want_cov @ x.T @ inv @ y, rtol=1e-7, atol=1e-9)

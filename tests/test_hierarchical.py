@@ -8,8 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import run_with_offsets
-from scipy.linalg import block_diag
+from helpers import assert_collapsed_marginal_is_the_dense_gaussian, run_with_offsets
 from scipy.optimize import minimize
 from scipy.stats import multivariate_normal
 
@@ -70,20 +69,8 @@ def test_mean_integrated_out_equals_the_stacked_dense_gaussian(seed):
     rng = np.random.default_rng(10 + seed)
     nights = _random_nights(rng, sizes=(6, 5, 8))
     tau, s = np.exp(rng.normal(size=3)), np.exp(rng.normal(size=3) * 0.3)
-    stats = L.night_statistics(*L.pad_nights(nights))
-    got = float(collapsed_log_marginal(jnp.asarray(tau), jnp.asarray(s), stats))
-    x = np.concatenate([xn for xn, _ in nights])
-    y = np.concatenate([yn for _, yn in nights])
-    blocks = block_diag(*[xn @ np.diag(tau**2) @ xn.T + sn**2 * np.eye(yn.size)
-                          for (xn, yn), sn in zip(nights, s, strict=True)])  # fmt: skip
-    dense = multivariate_normal.logpdf(y, np.zeros(y.size), L.MU_SCALE**2 * x @ x.T + blocks)
-    assert got == pytest.approx(dense, rel=1e-7)
-    # and mu's conditional is the textbook posterior of the stacked linear model
-    mean, cov = (np.asarray(a) for a in mean_posterior(jnp.asarray(tau), jnp.asarray(s), stats))
-    inv = np.linalg.inv(blocks)
-    want_cov = np.linalg.inv(x.T @ inv @ x + np.eye(3) / L.MU_SCALE**2)
-    np.testing.assert_allclose(cov, want_cov, rtol=1e-8)
-    np.testing.assert_allclose(mean, want_cov @ x.T @ inv @ y, rtol=1e-7, atol=1e-9)
+    assert_collapsed_marginal_is_the_dense_gaussian(nights, tau, s, collapsed_log_marginal,
+                                                    mean_posterior)  # fmt: skip
 
 
 def test_night_terms_are_the_gaussian_posterior_of_one_night():

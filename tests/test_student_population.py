@@ -10,9 +10,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import run_with_offsets
+from helpers import assert_collapsed_marginal_is_the_dense_gaussian, run_with_offsets
 from scipy.linalg import block_diag
-from scipy.stats import gamma, multivariate_normal
+from scipy.stats import gamma
 from scipy.stats import t as student_t
 
 from isp_jax.data import load_input
@@ -50,19 +50,8 @@ def test_per_night_spreads_equal_the_stacked_dense_gaussian():
     nights = _random_nights(rng)
     tau = np.exp(rng.normal(size=(3, 3)))
     s = np.exp(rng.normal(size=3) * 0.3)
-    stats = L.night_statistics(*L.pad_nights(nights))
-    got = float(collapsed_log_marginal(jnp.asarray(tau), jnp.asarray(s), stats))
-    x = np.concatenate([xn for xn, _ in nights])
-    y = np.concatenate([yn for _, yn in nights])
-    blocks = block_diag(*[xn @ np.diag(tn**2) @ xn.T + sn**2 * np.eye(yn.size)
-                          for (xn, yn), tn, sn in zip(nights, tau, s, strict=True)])  # fmt: skip
-    dense = multivariate_normal.logpdf(y, np.zeros(y.size), L.MU_SCALE**2 * x @ x.T + blocks)
-    assert got == pytest.approx(dense, rel=1e-7)
-    mean, cov = (np.asarray(a) for a in mean_posterior(jnp.asarray(tau), jnp.asarray(s), stats))
-    inv = np.linalg.inv(blocks)
-    want_cov = np.linalg.inv(x.T @ inv @ x + np.eye(3) / L.MU_SCALE**2)
-    np.testing.assert_allclose(cov, want_cov, rtol=1e-8)
-    np.testing.assert_allclose(mean, want_cov @ x.T @ inv @ y, rtol=1e-7, atol=1e-9)
+    assert_collapsed_marginal_is_the_dense_gaussian(nights, tau, s, collapsed_log_marginal,
+                                                    mean_posterior)  # fmt: skip
 
 
 def test_student_density_is_the_scaled_nights_plus_the_gamma_prior():
