@@ -142,7 +142,9 @@ def _add_model_options(parser) -> None:
         "--refit-harmonics", choices=("scale", "hold"), default=None,
         help="with --from a sky model (--terms auto/smooth): 'scale' (default) refits the "
         "carried harmonics' persistence, one scale rho beside the --refit terms (prior "
-        "N(1, 1): rho stays 1 where the stars cannot tell), and carries them scaled by it; "
+        "N(0.22, 0.10^2), the persistence the repository's nights showed, where the model "
+        "records its standard terms without the harmonics; else N(1, 1)), and carries "
+        "what the sky model adds scaled by it; "
         "'hold' keeps them at the model's values",
     )  # fmt: skip
 
