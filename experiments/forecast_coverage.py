@@ -48,7 +48,9 @@ REFRESH = 5
 GOAL = {"inside_68": (0.60, 0.76), "inside_95": (0.90, 0.98)}
 #: the summary rows the table shows, in order
 MODELS = ("chosen single night", "pooled", "hierarchical")
-NOISE_MODELS = ("shared", "per-night")
+#: the noise models run: each one, and "auto" (chosen per held-out night on its training
+#: nights by their evidence, :func:`isp_jax.selection.hierarchical.choose_noise`)
+NOISE_MODELS = ("shared", "per-night", "auto")
 CALIBRATION_REPS = 1000
 
 
@@ -150,8 +152,8 @@ def _default(result: dict) -> dict:
     return result["noise_models"][result["default_noise"]]
 
 
-def _other(result: dict) -> str:
-    return next(n for n in result["noise_models"] if n != result["default_noise"])
+def _others(result: dict) -> list[str]:
+    return [n for n in result["noise_models"] if n != result["default_noise"]]
 
 
 def _row(result: dict, telescope: str, model: str, noise: str | None = None) -> dict:
@@ -186,12 +188,12 @@ def markdown_table(result: dict) -> str:
     (each ± its between-night standard error, :func:`between_night_se`)."""
     lines = ["| nights | model | RMS (arcsec) | inside 68 % | inside 95 % | chains converged |",
              "|---|---|---:|---:|---:|---|"]  # fmt: skip
-    default, other = result["default_noise"], _other(result)
+    default = result["default_noise"]
     for telescope, got in _default(result).items():
         n = len(got["nights"])
         shown = [(m, None, m) for m in MODELS[:-1]] + [
-            ("hierarchical", default, f"hierarchical ({default} noise)"),
-            ("hierarchical", other, f"hierarchical ({other} noise)")]  # fmt: skip
+            ("hierarchical", noise, f"hierarchical ({noise} noise)")
+            for noise in (default, *_others(result))]  # fmt: skip
         for model, noise, label in shown:
             m = _row(result, telescope, model, noise)
             conv = f"{n - len(m['excluded'])} of {n}" if model == "hierarchical" else ""
@@ -233,6 +235,22 @@ def readme_block(result: dict) -> str:
             "section 10; `experiments/forecast_coverage.py`).")  # fmt: skip
 
 
+def choice_sentence(result: dict) -> str:
+    """What ``noise="auto"`` chose for each held-out night (on its training nights)."""
+    if "auto" not in result["noise_models"]:
+        return ""
+    parts = []
+    for telescope, got in result["noise_models"]["auto"].items():
+        picks = [f"{r['held_out']} {r['noise_model']} ({r['noise_log_bayes_factor']:+.1f})"
+                 for r in got["rows"] if r["model"] == "hierarchical"]  # fmt: skip
+        parts.append(f"{telescope}: " + ", ".join(picks))
+    return (
+        'With `noise="auto"` each held-out night\'s noise model is the one of larger '
+        "evidence on its training nights alone (held out: the model chosen, and the log "
+        "Bayes factor of per-night against shared noise): " + "; ".join(parts) + "."
+    )
+
+
 def spread_sentence(result: dict) -> str:
     """How often exactly calibrated bands meet the goal on these nights."""
     parts = []
@@ -258,7 +276,8 @@ def guide_block(result: dict) -> str:
             "and the calibrated spread below is the better measure). The goal (68 % bands "
             "holding 60-76 %, 95 % bands "
             "90-98 % of the held-out residuals), hierarchical model: " + goal_sentence(result)
-            + ".\n\n" + spread_sentence(result))  # fmt: skip
+            + ".\n\n" + "".join(f"{c}\n\n" for c in [choice_sentence(result)] if c)
+            + spread_sentence(result))  # fmt: skip
 
 
 def rewrite(text: str, block: str) -> str:
@@ -281,7 +300,7 @@ def main(argv=None) -> int:
     parser.add_argument("--docs-only", action="store_true",
                         help="regenerate the docs from the committed JSON")  # fmt: skip
     parser.add_argument("--noise", choices=NOISE_MODELS, default=None,
-                        help="one noise model only (default both)")  # fmt: skip
+                        help="one noise model only (default all)")  # fmt: skip
     parser.add_argument("--spread-prior", choices=("fixed", "nights"), default=None,
                         help="the hierarchical spreads' prior (default the package's); "
                         "with --json, for comparison")  # fmt: skip

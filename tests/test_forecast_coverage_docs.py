@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -72,3 +73,19 @@ def test_the_validate_help_states_the_librarys_defaults():
     assert validate.DEFAULT_NOISE == hierarchical.DEFAULT_NOISE
     assert validate.HIERARCHICAL_STEPS == nights.HIERARCHICAL_STEPS
     assert validate.HIERARCHICAL_MAX_STEPS == nights.HIERARCHICAL_MAX_STEPS
+
+
+def test_auto_noise_rows_are_the_chosen_models_rows():
+    """Each held-out night's ``auto`` row is the row of the noise model it chose, and the
+    choice is said (the model and its log Bayes factor's sign agree)."""
+    gen = _script()
+    result = json.loads(gen.RESULT.read_text(encoding="utf-8"))
+    auto = result["noise_models"]["auto"]
+    for telescope, got in auto.items():
+        for row in (r for r in got["rows"] if r["model"] == "hierarchical"):
+            assert (row["noise_log_bayes_factor"] > 0) == (row["noise_model"] == "per-night")
+            chosen = result["noise_models"][row["noise_model"]][telescope]["rows"]
+            same = next(r for r in chosen if r["model"] == "hierarchical"
+                        and r["held_out"] == row["held_out"])  # fmt: skip
+            for key in ("rms_arcsec", "inside_68", "inside_95", "converged"):
+                assert row[key] == pytest.approx(same[key], rel=1e-9), (telescope, key)

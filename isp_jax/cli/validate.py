@@ -63,11 +63,12 @@ def add_parser(subparsers):
         help="skip the hierarchical model (sampled once per held-out night: the slow row)",
     )  # fmt: skip
     parser.add_argument(
-        "--noise", choices=("per-night", "shared"), default=None,
+        "--noise", choices=("per-night", "shared", "auto"), default=None,
         help="the hierarchical model's noise: each night its own, drawn from a population "
              "learned from the nights, the held-out night's a draw of it (per-night: its "
-             "refresh stars cannot tell it), or one for all nights (shared); default "
-             f"{DEFAULT_NOISE}",
+             "refresh stars cannot tell it), one for all nights (shared), or per held-out "
+             "night the one of the two of larger evidence on its training nights alone "
+             f"(auto; the row's noise_model says which); default {DEFAULT_NOISE}",
     )  # fmt: skip
     parser.add_argument(
         "--max-steps", type=int, default=None, metavar="N",

@@ -14,6 +14,16 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
   the pointing guide's section 10: shared noise's 95 % bands hold 99 % on the MMT,
   per-night noise's 99 % on the AuxTel runs, one of its four chains not converged).
 
+**Choosing the noise model** (``noise="auto"``, :func:`choose_noise`): the one of the two
+of larger evidence on the nights (equal prior odds), each model's evidence by importance
+sampling from the Student-t on its mode's Laplace approximation
+(:mod:`isp_jax.selection.night_evidence`, with the prior constants that differ between
+the models; the flat measure on ``log s`` and on ``lambda`` is the same). Per-night noise
+nests the shared one (``omega`` may go to zero under its proper half-normal prior), so its
+evidence pays for the freedom: on three simulated nights of equal noise it was chosen on
+1 of 30 sets (log Bayes factor median -7.5), on nights a factor sqrt 2 apart on 30 of 30.
+A refreshed night is never seen by the choice: it is made on the nights before it.
+
 **Marginal likelihood** (:mod:`isp_jax.selection.night_marginal`): ``theta_n`` is
 integrated out analytically, ``y_n ~ N(X_n mu, X_n T X_n^T + s_n^2 I)``, in information
 form, for all nights at once (padded to the largest star count with a mask).
@@ -138,6 +148,7 @@ from isp_jax.io.tpoint_file import PointingRun
 from isp_jax.models.tpoint.terms import parse_terms
 from isp_jax.pointing.refresh import DEFAULT_REFIT
 from isp_jax.runtime.caches import bounded_cache
+from isp_jax.selection.night_evidence import importance_log_evidence
 from isp_jax.selection.night_marginal import (
     MU_SCALE,
     collapsed_log_marginal,
@@ -151,10 +162,13 @@ from isp_jax.selection.selection import design
 
 __all__ = ["HierarchicalPosterior", "sample_nights", "predict_night", "predict_unseen",
            "refreshed_night", "score_refreshed",
-           "posterior_json", "NOISE_MODELS", "INDEX_SPREAD_SCALE",
-           "PHYSICAL_SPREAD_SCALE"]  # fmt: skip
+           "posterior_json", "NOISE_MODELS", "NOISE_CHOICES", "choose_noise",
+           "INDEX_SPREAD_SCALE", "PHYSICAL_SPREAD_SCALE"]  # fmt: skip
 
 NOISE_MODELS = ("per-night", "shared")
+#: what ``noise`` may be: a model, or ``"auto"``, the one of larger evidence on the nights
+#: (:func:`choose_noise`)
+NOISE_CHOICES = (*NOISE_MODELS, "auto")
 INDEX_SPREAD_SCALE = 60.0  # arcsec: half-Cauchy scale of the index terms' spreads
 PHYSICAL_SPREAD_SCALE = 10.0  # arcsec: half-Cauchy scale of the other terms' spreads
 OMEGA_SCALE = 1.0  # half-normal scale of the nights' log-noise spread
@@ -302,6 +316,64 @@ def _mode_programs(layout: _Layout):
         return -log_prob(x, data)
 
     return jax.jit(jax.value_and_grad(neg))
+
+
+def _log_normaliser(layout: _Layout, scales: np.ndarray) -> float:
+    """The constants :func:`_log_prior` leaves out, which differ between models: the
+    half-Cauchy's ``2 / (pi c)``, per-night noise's ``(2 pi)^-(m-1)/2 m^-1/2`` (``lambda``
+    integrated out) and the half-normal's ``sqrt(2 / pi) / scale``, the Student-t scales'
+    Gamma normaliser. The flat measure on ``log s`` (shared) and ``lambda`` (per-night) is
+    the same in both noise models and is left as it is."""
+    from scipy.special import gammaln
+
+    c = float(np.sum(np.log(2.0 / (np.pi * np.asarray(scales)))))
+    if layout.noise == "per-night":
+        m = layout.population_nights
+        c += (-0.5 * (m - 1) * np.log(2.0 * np.pi) - 0.5 * np.log(m)
+              + 0.5 * np.log(2.0 / np.pi) - np.log(OMEGA_SCALE))  # fmt: skip
+    if layout.population == "student":
+        a = 0.5 * layout.df
+        c += layout.n_nights * float(a * np.log(a) - gammaln(a))
+    return c
+
+
+@bounded_cache(8)
+def _density_batch(layout: _Layout):
+    """:func:`_log_density` over a batch of parameter vectors, compiled once per layout."""
+    return jax.jit(jax.vmap(_log_density(layout), in_axes=(0, None)))
+
+
+def noise_evidence(designs, layout: _Layout, scales: np.ndarray, seed: int = 0) -> dict:
+    """The evidence of ``layout``'s model of the nights ``designs`` (``[(X_n, y_n)]``):
+    importance sampling from the Student-t on the mode's Laplace approximation
+    (:func:`isp_jax.selection.night_evidence.importance_log_evidence`)."""
+    stats = {k: np.asarray(v) for k, v in night_statistics(*pad_nights(designs)).items()}
+    data = _data(layout, stats, scales)
+    centre, cov = _mode(data, layout, designs, scales)
+    batch, const = _density_batch(layout), _log_normaliser(layout, scales)
+    return importance_log_evidence(
+        lambda x: np.asarray(batch(jnp.asarray(x), data)) + const, centre,
+        PROPOSAL_SCALE * np.linalg.cholesky(cov), PROPOSAL_DF, seed=seed)  # fmt: skip
+
+
+def choose_noise(designs, terms, scales, population: str = DEFAULT_POPULATION,
+                 student_df: float = STUDENT_DF, seed: int = 0) -> dict:  # fmt: skip
+    """``noise="auto"``: the noise model of larger evidence on the nights ``designs``
+    (equal prior odds; per-night noise nests the shared one, its spread ``omega`` able to
+    go to zero under a proper prior, so its evidence pays for the extra freedom). Returns
+    ``{"noise", "log_bayes_factor"`` (per-night against shared), ``"evidence"`` (each
+    model's :func:`noise_evidence`), ``"nights"}``; with fewer than two nights, shared
+    (no spread of the noise can be learned from one)."""
+    if len(designs) < 2:
+        return {"noise": "shared", "log_bayes_factor": None, "evidence": None,
+                "nights": len(designs)}  # fmt: skip
+    got = {noise: noise_evidence(designs, _Layout(tuple(terms), len(designs), noise,
+                                                  population, float(student_df)),
+                                 scales, seed)
+           for noise in NOISE_MODELS}  # fmt: skip
+    log_bf = got["per-night"]["log_evidence"] - got["shared"]["log_evidence"]
+    return {"noise": "per-night" if log_bf > 0 else "shared", "log_bayes_factor": log_bf,
+            "evidence": got, "nights": len(designs)}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -634,8 +706,8 @@ def sample_nights(
     rest (module docstring). ``refreshed``: the last run is a new night's refresh stars
     alone (:func:`predict_night`); with per-night noise their noise is their own, not a
     member of the noise population (module docstring)."""
-    if noise not in NOISE_MODELS:
-        raise InputError(f"noise: {noise!r} is not one of {list(NOISE_MODELS)}")
+    if noise not in NOISE_CHOICES:
+        raise InputError(f"noise: {noise!r} is not one of {list(NOISE_CHOICES)}")
     if steps < 4:
         raise InputError(f"steps must be at least 4, got {steps}")
     max_steps = MAX_STEPS_FACTOR * steps if max_steps is None else int(max_steps)
@@ -653,6 +725,11 @@ def sample_nights(
     scales = np.array([INDEX_SPREAD_SCALE if t in wide else PHYSICAL_SPREAD_SCALE for t in terms])
     if spread_prior == "nights":
         scales = nights_spread_scales(designs, scales)
+    choice = None
+    if noise == "auto":  # chosen on the nights before the refreshed one (never its stars)
+        choice = choose_noise(designs[:-1] if refreshed else designs, terms, scales,
+                              population, student_df, seed)  # fmt: skip
+        noise = choice["noise"]
     layout = _Layout(terms, len(runs), noise, population, float(student_df), bool(refreshed))
     stats = {k: np.asarray(v) for k, v in night_statistics(*pad_nights(designs)).items()}
     data = _data(layout, stats, scales)
@@ -690,7 +767,7 @@ def sample_nights(
         start_offsets=offsets, population=population, student_df=float(student_df),
         meta={"walkers": walkers, "steps": lengths[-1], "wall_s": chain.wall_s,
               "max_steps": max_steps, "spread_prior": spread_prior,
-              "refreshed": bool(refreshed)},
+              "refreshed": bool(refreshed), "noise_choice": choice},
     )  # fmt: skip
 
 
@@ -839,6 +916,8 @@ def posterior_json(post: HierarchicalPosterior, sources: Sequence[str]) -> dict:
         "new_night_arcsec": _summary(post.new_night_noise()),
         "population": post.noise_population(),
     }
+    if post.meta.get("noise_choice") is not None:  # noise="auto": what chose the model
+        noise["choice"] = post.meta["noise_choice"]
     if post.noise == "per-night":
         noise |= {"log_mean_lambda": _summary(part["lam"]) | {"unit": "log arcsec"},
                   "log_spread_omega": _summary(part["omega"]) | {"unit": "log arcsec"}}  # fmt: skip

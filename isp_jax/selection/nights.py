@@ -311,10 +311,15 @@ def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed, noise, ma
                               noise=noise or DEFAULT_NOISE, max_steps=max_steps,
                               **prior)  # fmt: skip
     keep = ("rms_arcsec", "inside_68", "inside_95", "n_stars", "noise_arcsec")
-    return {"held_out": label, "model": "hierarchical", **{k: got[k] for k in keep},
-            "noise_from": "the nights' noise population" if post.noise == "per-night"
-            else "shared by the nights", "converged": bool(post.diagnostics.converged),
-            "steps": int(post.meta["steps"])}  # fmt: skip
+    row = {"held_out": label, "model": "hierarchical", **{k: got[k] for k in keep},
+           "noise_from": "the nights' noise population" if post.noise == "per-night"
+           else "shared by the nights", "noise_model": post.noise,
+           "converged": bool(post.diagnostics.converged),
+           "steps": int(post.meta["steps"])}  # fmt: skip
+    choice = post.meta.get("noise_choice")
+    if choice is not None:  # noise="auto": chosen on the training nights (their evidence)
+        row["noise_log_bayes_factor"] = choice["log_bayes_factor"]
+    return row
 
 
 #: the summary's figures, averaged over held-out nights
