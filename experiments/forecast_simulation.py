@@ -26,6 +26,17 @@ with the Student-t population (``experiments/results/forecast_simulation_student
     python experiments/forecast_simulation.py [--telescope MMT] [--spread-prior fixed]
                                               [--sets 8] [--population student]
                                               [--noise per-night] [--json OUT]
+
+``--choice`` checks ``noise="auto"``'s rule instead
+(:func:`isp_jax.selection.hierarchical.choose_noise`, no chain): on sets of nights
+simulated from each telescope's committed populations, shared noise
+(``forecast_simulation.json``) and per-night noise (``forecast_simulation_per_night.json``),
+each night held out in turn and the noise chosen on the other nights (with their
+start-of-night offsets, as :func:`isp_jax.selection.hierarchical.predict_night` sees
+them); how often per-night noise is chosen (``experiments/results/
+forecast_noise_choice.json``).
+
+    python experiments/forecast_simulation.py --choice [--sets 6]
 """
 
 from __future__ import annotations
@@ -42,6 +53,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
 RESULT = ROOT / "experiments" / "results" / "forecast_simulation.json"
+CHOICE = ROOT / "experiments" / "results" / "forecast_noise_choice.json"
+#: the committed populations simulated by --choice, per noise kind
+POPULATIONS = {"shared": RESULT,
+               "per-night": RESULT.with_name("forecast_simulation_per_night.json")}  # fmt: skip
 TELESCOPES = {"MMT": "mmt_raw_*.dat", "AuxTel": "auxtel_*.dat"}
 REFRESH = 5
 
@@ -138,6 +153,51 @@ def merge(path: Path, spread_prior: str, telescope: str, got: dict) -> dict:
     return result
 
 
+def committed_population(noise: str, telescope: str) -> dict:
+    """``telescope``'s population of the committed simulation with ``noise`` (any spread
+    prior's: :func:`population` learns it with the fixed one)."""
+    result = json.loads(POPULATIONS[noise].read_text(encoding="utf-8"))
+    return next(got[telescope]["population"] for got in result["spread_priors"].values()
+                if telescope in got)  # fmt: skip
+
+
+def choice_rates(sets: int, telescopes=tuple(TELESCOPES)) -> dict:
+    """``--choice`` (module docstring): per telescope and simulated noise, the held-out
+    nights' choices and how often per-night noise was chosen."""
+    from isp_jax.data import load_input
+    from isp_jax.selection.hierarchical import (
+        INDEX_SPREAD_SCALE,
+        PHYSICAL_SPREAD_SCALE,
+        _nights,
+        choose_noise,
+    )
+
+    out = {"refresh_stars": REFRESH, "sets": sets, "telescopes": {}}
+    for name in telescopes:
+        runs = [load_input(p, None, setup="altaz") for p in sorted(DATA.glob(TELESCOPES[name]))]
+        got = {}
+        for noise in POPULATIONS:
+            pop = committed_population(noise, name)
+            rng = np.random.default_rng(3)
+            log_bf = []
+            for _ in range(sets):
+                nights = simulate_set(runs, pop, rng)
+                for j in range(len(nights)):
+                    others = [r for i, r in enumerate(nights) if i != j]
+                    _, terms, wide, designs, _ = _nights(others, None, None, REFRESH)
+                    scales = np.array([INDEX_SPREAD_SCALE if t in wide else
+                                       PHYSICAL_SPREAD_SCALE for t in terms])  # fmt: skip
+                    log_bf.append(choose_noise(designs, terms, scales, seed=j)["log_bayes_factor"])
+            picks = int(np.sum(np.asarray(log_bf) > 0))
+            got[noise] = {"choices": len(log_bf), "per_night_chosen": picks,
+                          "rate_per_night": picks / len(log_bf),
+                          "log_bayes_factor": log_bf}  # fmt: skip
+            print(f"{name}, simulated {noise} noise: per-night chosen {picks} of {len(log_bf)}",
+                  file=sys.stderr, flush=True)  # fmt: skip
+        out["telescopes"][name] = got
+    return out
+
+
 def main(argv=None) -> int:
     from isp_jax.data import load_input
 
@@ -149,8 +209,15 @@ def main(argv=None) -> int:
     parser.add_argument("--population", default="normal", choices=("normal", "student"),
                         help="the night-to-night population simulated and fitted")  # fmt: skip
     parser.add_argument("--student-df", type=float, default=4.0)
-    parser.add_argument("--json", type=Path, default=RESULT)
+    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--choice", action="store_true",
+                        help="check noise=auto's choice instead (module docstring)")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.choice:
+        got = choice_rates(args.sets, args.telescope or tuple(TELESCOPES))
+        (args.json or CHOICE).write_text(json.dumps(got, indent=1) + "\n", encoding="utf-8")
+        return 0
+    args.json = args.json or RESULT
     model = {"population": args.population}
     if args.population == "student":
         model["student_df"] = args.student_df

@@ -14,6 +14,7 @@ from scipy.special import k0
 from scipy.stats import halfnorm, norm
 
 from isp_jax.data import load_input
+from isp_jax.errors import InputError
 from isp_jax.selection import hierarchical as H
 from isp_jax.selection.night_marginal import MU_SCALE
 from isp_jax.selection.selection import design
@@ -165,3 +166,12 @@ def test_the_committed_auto_choice_is_made_on_the_training_nights_alone():
     se = np.hypot(*(got["evidence"][n]["se"] for n in H.NOISE_MODELS))
     assert got["noise"] == row["noise_model"] == "shared"
     assert abs(got["log_bayes_factor"] - row["noise_log_bayes_factor"]) < 4 * se + 0.05
+
+
+def test_one_night_is_shared_and_an_unknown_noise_is_refused():
+    designs = _two_small_nights()[:1]
+    got = H.choose_noise(designs, ("IA",), np.array([60.0]))
+    assert got == {"noise": "shared", "log_bayes_factor": None, "evidence": None, "nights": 1}
+    base = load_input(DATA / "auxtel_20220406.dat", None, setup="altaz")
+    with pytest.raises(InputError, match="auto"):
+        H.sample_nights([base, base], noise="bogus")

@@ -9,10 +9,11 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
   ``noise="per-night"`` gives each night its own ``s_n`` with ``log s_n ~ N(lambda,
   omega^2)``, a noise population learned from the nights, so that a new night's noise is
   predicted (lognormal). A refreshed night's noise is that prediction too: its refresh
-  stars cannot tell it (**A refreshed night's noise**, below). Shared stays the default:
-  neither meets the held-out goal on both telescopes (``experiments/forecast_coverage.py``,
-  the pointing guide's section 10: shared noise's 95 % bands hold 99 % on the MMT,
-  per-night noise's 99 % on the AuxTel runs, one of its four chains not converged).
+  stars cannot tell it (**A refreshed night's noise**, below); ``noise="auto"`` the one of
+  the two of larger evidence (below). Shared stays the default: none of the three meets
+  the held-out goal on both telescopes (``experiments/forecast_coverage.py``, the pointing
+  guide's section 10: shared noise's 95 % bands hold 99 % on the MMT, per-night noise's
+  and auto's 99 % on the AuxTel runs).
 
 **Choosing the noise model** (``noise="auto"``, :func:`choose_noise`): the one of the two
 of larger evidence on the nights (equal prior odds), each model's evidence by importance
@@ -20,9 +21,12 @@ sampling from the Student-t on its mode's Laplace approximation
 (:mod:`isp_jax.selection.night_evidence`, with the prior constants that differ between
 the models; the flat measure on ``log s`` and on ``lambda`` is the same). Per-night noise
 nests the shared one (``omega`` may go to zero under its proper half-normal prior), so its
-evidence pays for the freedom: on three simulated nights of equal noise it was chosen on
-1 of 30 sets (log Bayes factor median -7.5), on nights a factor sqrt 2 apart on 30 of 30.
-A refreshed night is never seen by the choice: it is made on the nights before it.
+evidence pays for the freedom: on nights simulated from the telescopes' populations, each
+held out in turn and the noise chosen on the other three (``experiments/
+forecast_simulation.py --choice``), per-night noise was chosen on 0 of 20 folds of nights
+sharing one noise (MMT and AuxTel), and on 20 of 20 (AuxTel) and 15 of 20 (MMT, noise
+within a factor 1.3 between nights) of nights with their own. A refreshed night is never
+seen by the choice: it is made on the nights before it.
 
 **Marginal likelihood** (:mod:`isp_jax.selection.night_marginal`): ``theta_n`` is
 integrated out analytically, ``y_n ~ N(X_n mu, X_n T X_n^T + s_n^2 I)``, in information
