@@ -32,6 +32,14 @@ both ways), and scaled by the drift ``k`` the second night's stars measure
 harmonics' persistence by group (:func:`group_persistence`), the ``.mod``'s terms refitted
 on the second night, and refreshes on a few of its stars (:func:`few_star_refresh`).
 
+The refreshes side by side (:func:`integrated_table`): ``--refit-prior model`` (the carried
+covariance as it is, ``fit --from``'s default until the integrated refresh replaced it; what
+"default" means in the older tables), ``integrated`` (the covariance scaled by ``k``, ``k``
+and ``s`` averaged over their posterior, now the default) and ``drift`` (maximum likelihood),
+on full second nights and 6- and 12-star refreshes, with paired comparisons of ``auto``
+against the standard terms and the ``.mod``; and :func:`integrated_simulation`'s pairs
+without and with drift (``--integrated``, ``sky_model_integrated.json``).
+
 Writes ``experiments/results/sky_model_carry_table.json`` and ``.md``; ``--simulate``
 the simulated pairs of :func:`simulate` (``sky_model_carry_simulation.json``), ``--drift``
 those of the drift refresh (``fit --from --refit-prior drift``, :func:`drift_simulation`,
@@ -39,7 +47,7 @@ those of the drift refresh (``fit --from --refit-prior drift``, :func:`drift_sim
 
 Usage::
 
-    python experiments/sky_model_carry_table.py [--simulate | --drift | --markdown]
+    python experiments/sky_model_carry_table.py [--simulate | --drift | --integrated | --markdown]
 """
 
 from __future__ import annotations
@@ -49,7 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
-from isp_jax.pointing.prior_scale import drift_likelihood
+from isp_jax.pointing.prior_scale import drift_likelihood, drift_posterior
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -386,6 +394,176 @@ def few_star_refresh(carried: dict, night, sizes=(6, 12), draws: int = 40, seed:
     return out
 
 
+#: the refreshes compared by :func:`integrated_table`: ``fit --from --refit-prior`` choices
+REFRESHES = ("model", "integrated", "drift")
+
+
+def _scaled(how, matrix, target, mean, cov, keep, sigma):
+    """The prior covariance and the stars' noise of the refresh ``how`` on the stars of
+    ``keep``: the model's (``model``), ``k C`` and ``s`` by their posterior (``integrated``,
+    :func:`drift_posterior` with the model's noise) or maximum likelihood (``drift``)."""
+    if how == "model":
+        return cov, sigma
+    if how == "integrated":
+        found = drift_posterior(matrix, target, mean, cov, keep, noise=sigma)
+    else:
+        found = drift_likelihood(matrix, target, mean, cov, keep)
+    return found["k"] * cov, found["s"]
+
+
+def _term_list_errors(model, night, folds, refreshes=REFRESHES) -> dict:
+    """A term list (``(terms, covariance, sigma)``) refreshed on each fold's stars by each of
+    ``refreshes``, scored on the fold's other stars: ``{refresh: [each fold's sum of squared
+    errors]}``."""
+    terms, covariance, sigma = model
+    matrix, target, _, mean, cov = _prior_system(terms, covariance, night)
+    out = {}
+    for how in refreshes:
+        errors = []
+        for keep in folds:
+            c, s = _scaled(how, matrix, target, mean, cov, keep, sigma)
+            precision = np.linalg.inv(c)
+            errors.append(_fold(matrix, target, keep, mean, (precision + precision.T) / 2, s))
+        out[how] = errors
+    return out
+
+
+def _sky_model_errors(model: dict, night, folds) -> dict:
+    """A sky model refreshed as ``fit --from`` does on each fold's stars with each of
+    :data:`REFRESHES` (:func:`isp_jax.pointing.refresh.refresh_problem`): ``k`` and ``s``
+    with the harmonics at the model's values, ``rho`` under ``k C``, ``k`` and ``s`` again
+    with the harmonics scaled; ``{refresh: [each fold's sum of squared errors]}``."""
+    from isp_jax.selection import persistence
+
+    matrix, target, cov, _, prior_mean, sigma = _default_system(model, night)
+    unshifted = target + matrix[:, 2:-1] @ prior_mean
+    columns, field = matrix[:, :-1], matrix[:, -1]
+    out = {}
+    for how in REFRESHES:
+        errors = []
+        for keep in folds:
+            c, s = _scaled(how, columns, unshifted, prior_mean, cov, keep, sigma)
+            rho = persistence.persistence_fit(
+                matrix,
+                target,
+                2,
+                covariance=c,
+                sigma_arcsec=s,
+                mean=persistence.PRIOR_MEAN,
+                width=persistence.PRIOR_WIDTH,
+                mask=keep,
+            )["rho"]
+            moved = unshifted - (rho - 1) * field
+            if how != "model":
+                c, s = _scaled(how, columns, moved, prior_mean, cov, keep, sigma)
+            precision = np.linalg.inv(c)
+            errors.append(_fold(columns, moved, keep, prior_mean, (precision + precision.T) / 2,
+                                s))  # fmt: skip
+        out[how] = errors
+    return out
+
+
+def paired(errors, against, folds) -> dict:
+    """``errors`` against ``against`` (each fold's sum of squared errors, the same folds):
+    the RMS ratio, and the paired difference of the mean squared error per star over its
+    standard error across folds (``z``; beyond noise where ``|z| > 2``)."""
+    a, b = np.asarray(errors), np.asarray(against)
+    stars = np.array([np.sum(~keep) // 2 for keep in folds], dtype=float)
+    d = (a - b) / stars
+    se = float(np.std(d, ddof=1) / np.sqrt(d.size))
+    return {"ratio": _rms(a, folds) / _rms(b, folds),
+            "z": float(np.mean(d) / se) if se > 0 else 0.0}  # fmt: skip
+
+
+def integrated_table(sizes=(6, 12), draws: int = 40, seed: int = 33) -> list[dict]:
+    """The refreshes of :data:`REFRESHES` side by side on every pair: the standard terms,
+    ``auto`` (a sky model where it found harmonics, else the standard terms), ``fdr`` and
+    TPOINT's ``.mod`` carried from the first night, refreshed on the whole second night
+    (exact leave-one-star-out: ``k`` and ``s`` re-estimated in every fold) and on ``sizes``
+    of its stars (``draws`` random sets, the same as :func:`few_star_refresh`'s) predicting
+    the others; on-sky RMS, arcsec."""
+    import sky_model_table as table
+
+    from isp_jax.apply import load_model
+    from isp_jax.runtime.blas_threads import single_blas_thread
+
+    rows = []
+    with single_blas_thread():
+        for first, second in table.NEXT_NIGHT:
+            night = table._run(second)
+            n = night.obs_az.size - int(np.sum(night.masked))
+            cases = {"full": list(_folds(n))}
+            for size in sizes:
+                cases[str(size)] = list(
+                    _subsets(n, size, draws, np.random.default_rng(seed + size))
+                )
+            carried = {}
+            for method in ("standard", "auto", "fdr"):
+                model = table._carried(first, method)
+                if method == "auto" and any(map(_harmonic, model["terms"])):
+                    carried[method] = model
+                elif method == "auto":
+                    carried[method] = carried["standard"]
+                else:
+                    carried[method] = (model["terms"], model["covariance"], model["sigma"])
+            mod = table.DATA / f"{first}_fauto.mod"
+            if mod.is_file():
+                tpoint = load_model(mod)
+                carried["tpoint_fauto_mod"] = (
+                    {**dict(zip(tpoint.names, tpoint.values, strict=True)), **dict(tpoint.fixed)},
+                    (tuple(tpoint.names), np.asarray(tpoint.covariance)),
+                    float(tpoint.noise["sigma_arcsec"]))  # fmt: skip
+            row = {"from": first, "to": second}
+            for case, folds in cases.items():
+                errors = {label: (_sky_model_errors(m, night, folds) if isinstance(m, dict)
+                                  else _term_list_errors(m, night, folds))
+                          for label, m in carried.items()}  # fmt: skip
+                row[case] = {label: {how: _rms(e, folds) for how, e in v.items()}
+                             for label, v in errors.items()}  # fmt: skip
+                auto = errors["auto"]["integrated"]
+                row[case]["paired"] = {  # the integrated auto against the others
+                    "auto_against_standard": paired(auto, errors["standard"]["integrated"], folds),
+                    "auto_against_model_refresh": paired(auto, errors["auto"]["model"], folds),
+                } | ({"auto_against_mod": paired(auto, errors["tpoint_fauto_mod"]["integrated"],
+                                                 folds)}
+                     if "tpoint_fauto_mod" in errors else {})  # fmt: skip
+            print(row, flush=True)
+            rows.append(row)
+    return rows
+
+
+def integrated_markdown(rows: list[dict]) -> list[str]:
+    """The refreshes of :func:`integrated_table`, and auto's against the others."""
+    labels = ("standard", "auto", "fdr", "tpoint_fauto_mod")
+    lines = ["The refreshes side by side (`fit --from --refit-prior model | integrated |"
+             " drift`; `integrated`: k and s averaged over their posterior,"
+             " `isp_jax.pointing.prior_scale.drift_posterior`; `drift`: maximum likelihood):"
+             " each model carried from the first night and refreshed on the whole second night"
+             " (exact LOO, k and s re-estimated in every fold) or on 6 or 12 of its stars (the"
+             " same 40 random sets as above) predicting the others; on-sky RMS, arcsec,"
+             " model / integrated / drift; and the integrated auto's RMS over the integrated"
+             " standard terms', the integrated `.mod`'s and the model refresh of auto (paired z:"
+             " the mean difference of squared errors per star over its standard error across"
+             " the folds; beyond noise where |z| > 2):", "",
+             "| from -> to | stars | " + " | ".join(labels)
+             + " | integrated auto against standard / .mod / auto's model refresh |",
+             "|---|---:|" + "---:|" * (len(labels) + 1)]  # fmt: skip
+    for r in rows:
+        for case in [c for c in r if c not in ("from", "to")]:
+            p = r[case]["paired"]
+            cells = []
+            for label in labels:
+                v = r[case].get(label)
+                cells.append("-" if v is None else " / ".join(f"{v[h]:.2f}" for h in REFRESHES))
+            against = " / ".join("-" if key not in p else
+                                 f"{p[key]['ratio']:.3f} ({p[key]['z']:+.1f})"
+                                 for key in ("auto_against_standard", "auto_against_mod",
+                                             "auto_against_model_refresh"))  # fmt: skip
+            lines.append(f"| {r['from']} -> {r['to']} | {case} | " + " | ".join(cells)
+                         + f" | {against} |")  # fmt: skip
+    return [*lines, ""]
+
+
 def mod_diagnosis(first: str, night) -> dict:
     """Why TPOINT's ``.mod`` of ``first`` carries as it does: refreshed as ``fit --from
     FILE.mod`` does (its sigmas a diagonal covariance); its term list refitted by least
@@ -616,6 +794,85 @@ def drift_simulation(pairs: int = 40, seed: int = 29, sizes=(6, 12), draws: int 
     return rows
 
 
+def integrated_simulation(
+    pairs: int = 40, seed: int = 31, sizes=(6, 12), draws: int = 10
+) -> list[dict]:
+    """:func:`drift_simulation`'s pairs (the same nights' law, another seed) for the
+    integrated refresh (``--refit-prior integrated``): its RMS over the model refresh's
+    (``--refit-prior model``) on the full night (exact LOO) and on ``sizes`` stars predicting
+    the others, with the terms not drifting (the cost of not knowing there is no drift) and
+    drifting by 2" each; and its ``k``."""
+    import sky_model_table as table
+
+    from isp_jax.runtime.blas_threads import single_blas_thread
+
+    rng = np.random.default_rng(seed)
+    standard = {"IA": 30.0, "IE": -20.0, "CA": 8.0, "AN": 5.0, "AW": -4.0, "NPAE": 3.0,
+                "TF": 2.0, "TX": 1.0}  # fmt: skip
+    rows = []
+    with single_blas_thread():
+        for drift in (0.0, 2.0):
+            found = {"k": [], "full": []} | {str(n): [] for n in sizes}
+            for _ in range(pairs):
+                first = _simulated_night(rng, 40, standard, 1.0)
+                model = table._carried("simulated", "standard", run=first, order=2)
+                carried = (model["terms"], model["covariance"], model["sigma"])
+                moved = {n: v + rng.normal(0, 10.0 if n in ("IA", "IE") else drift)
+                         for n, v in standard.items()}  # fmt: skip
+                night = _simulated_night(rng, 40, moved, 1.0)
+                matrix, target, _, mean, c = _prior_system(model["terms"], model["covariance"],
+                                                           night)  # fmt: skip
+                found["k"].append(drift_posterior(matrix, target, mean, c,
+                                                  noise=model["sigma"])["k"])  # fmt: skip
+                cases = {"full": list(_folds(40))} | {
+                    str(n): list(_subsets(40, n, draws, rng)) for n in sizes
+                }
+                for case, folds in cases.items():
+                    v = _term_list_errors(carried, night, folds, ("model", "integrated"))
+                    found[case].append(_rms(v["integrated"], folds) / _rms(v["model"], folds))
+            row = {
+                "drift_arcsec": drift,
+                "pairs": pairs,
+                "k_median": float(np.median(found["k"])),
+                "k_quartiles": [float(q) for q in np.percentile(found["k"], [25, 75])],
+            }
+            for case in ("full", *map(str, sizes)):
+                x = np.asarray(found[case])
+                row[case] = {"mean": float(x.mean()), "max": float(x.max()),
+                             "worse": int(np.sum(x > 1.0))}  # fmt: skip
+            print(row, flush=True)
+            rows.append(row)
+    return rows
+
+
+def integrated_simulation_markdown(rows: list[dict]) -> list[str]:
+    """The simulated pairs of :func:`integrated_simulation`."""
+    lines = ["Simulated pairs for the integrated refresh (`sky_model_carry_table.py"
+             f" --integrated`; {rows[0]['pairs']} pairs each, 40 stars a night, noise 1\", the"
+             " standard terms fitted on the first night and carried with their covariance):"
+             " the integrated refresh's RMS over the model refresh's (`--refit-prior model`),"
+             " mean / max / pairs worse, on the full night (exact LOO) and refreshed on 6 and"
+             " 12 stars predicting the others (10 random sets a pair); its k on the full night"
+             " (median, quartiles):", "",
+             "| the other terms drift by | k: median (quartiles) | full night | 6 stars |"
+             " 12 stars |", "|---:|---:|---:|---:|---:|"]  # fmt: skip
+
+    def ratio(v):
+        return f"{v['mean']:.3f} / {v['max']:.3f} / {v['worse']}"
+
+    for r in rows:
+        lo, hi = r["k_quartiles"]
+        lines.append(f"| {r['drift_arcsec']:g}\" | {r['k_median']:.2f} ({lo:.2f} to {hi:.2f}) |"
+                     f" {ratio(r['full'])} | {ratio(r['6'])} | {ratio(r['12'])} |")  # fmt: skip
+    return [
+        *lines,
+        "",
+        "In the tables below `default` is the model refresh (`--refit-prior"
+        " model`), `fit --from`'s default until the integrated refresh replaced it.",
+        "",
+    ]
+
+
 def drift_markdown(rows: list[dict]) -> list[str]:
     """The simulated pairs of :func:`drift_simulation`."""
     lines = ["", "Simulated pairs for the drift refresh (`--refit-prior drift`; "
@@ -823,6 +1080,9 @@ def main() -> None:
                         " (sky_model_carry_simulation.json)")  # fmt: skip
     parser.add_argument("--drift", action="store_true", help="the drift refresh's simulated"
                         " pairs only (sky_model_drift_simulation.json)")  # fmt: skip
+    parser.add_argument("--integrated", action="store_true", help="the refreshes side by side"
+                        " and the integrated refresh's simulated pairs only"
+                        " (sky_model_integrated.json)")  # fmt: skip
     parser.add_argument("--markdown", action="store_true", help="the .md again from the saved"
                         " sky_model_carry_table.json")  # fmt: skip
     args = parser.parse_args()
@@ -836,12 +1096,28 @@ def main() -> None:
         (RESULTS / "sky_model_drift_simulation.json").write_text(json.dumps(rows, indent=1) + "\n")
         print("\n".join(drift_markdown(rows)))
         return
-    if args.markdown:
+    if args.integrated:
+        found = {"pairs": integrated_table(), "simulated": integrated_simulation()}
+        (RESULTS / "sky_model_integrated.json").write_text(json.dumps(found, indent=1) + "\n")
+    if args.markdown or args.integrated:
         table = json.loads((RESULTS / "sky_model_carry_table.json").read_text())
     else:
         table = carry_table()
         (RESULTS / "sky_model_carry_table.json").write_text(json.dumps(table, indent=1) + "\n")
     text = markdown(table)
+    integrated = RESULTS / "sky_model_integrated.json"
+    if integrated.is_file():  # the refreshes side by side (--integrated): first, the default's
+        found = json.loads(integrated.read_text())
+        text = (
+            "\n".join(
+                [
+                    *integrated_markdown(found["pairs"]),
+                    *integrated_simulation_markdown(found["simulated"]),
+                ]
+            )
+            + "\n"
+            + text
+        )
     simulated = RESULTS / "sky_model_drift_simulation.json"
     if simulated.is_file():  # the drift refresh's simulated pairs (--drift)
         text += "\n".join(drift_markdown(json.loads(simulated.read_text())))

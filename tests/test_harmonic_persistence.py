@@ -288,3 +288,36 @@ def test_rhos_standard_error_is_the_nights_when_the_night_scatters_more_than_the
         assert 2.4 < found["sigma_arcsec"] < 3.6  # the night's scatter, not the model's 1"
     p = 0.683
     assert abs(covered / draws - p) < 4 * np.sqrt(p * (1 - p) / draws), covered
+
+
+@pytest.mark.parametrize("prior", [False, "integrated"])
+def test_a_refreshed_sky_model_records_its_terms_without_the_harmonics_for_the_next_carry(prior):
+    # the refreshed model.json's statistics: its terms less rho times the carried shift (the
+    # part of them that came with the harmonics), so a second carry scales between the same
+    # two models and keeps rho's informative prior
+    from isp_jax.apply.model import CalibrationModel
+    from isp_jax.pointing.refresh import WITHOUT_HARMONICS, refresh_from_model
+
+    rng = np.random.default_rng(21)
+    model = STANDARD | HARMONICS
+    without = {"CA": 5.0, "AN": 6.5, "AW": -4.0, "NPAE": 1.0}
+    run = night(rng, 30, STANDARD | {n: 0.4 * v for n, v in HARMONICS.items()})
+    names = ["CA", "AN", "AW", "NPAE"]
+    extra = {} if not prior else {"covariance": np.diag([4.0, 2.0, 3.0, 1.0]),
+                                  "covariance_names": names}  # fmt: skip
+    problem = refresh_problem(run, model, "IA,IE", persist=harmonic_persistence,
+                              without_harmonics=without, prior=prior, **extra)  # fmt: skip
+    result = fit(problem)
+    rho = problem.info.refresh["carried_harmonics"]["persistence"]["rho"]
+    values = dict(zip(result.names, np.asarray(result.value), strict=True)) | problem.fixed
+    saved = CalibrationModel.from_fit(result)
+    recorded = saved.statistics[WITHOUT_HARMONICS]
+    assert sorted(recorded) == sorted(without)
+    for name, value in without.items():
+        want = values[name] - rho * (model[name] - value)
+        np.testing.assert_allclose(recorded[name], want, rtol=1e-9, atol=1e-9)
+    # carried again: the harmonics' scale gets the persistence prior, not N(1, 1)
+    again = refresh_from_model(night(rng, 30, STANDARD), saved, "IA,IE", prior=False,
+                               persist=harmonic_persistence)  # fmt: skip
+    scaled = again.info.refresh["carried_harmonics"]["persistence"]
+    assert (scaled["prior_mean"], scaled["prior_width"]) == (PRIOR_MEAN, PRIOR_WIDTH)

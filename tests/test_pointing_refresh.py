@@ -242,9 +242,14 @@ def test_shrinkage_is_the_default_when_the_model_has_a_covariance(carried, tmp_p
     held = refresh_from_model(some, bare.__class__(**{**bare.__dict__, "covariance": None}),
                               "IA,IE", prior=None)  # fmt: skip
     assert held.info.refresh["prior"] is False
-    # the prior refresh weighs its stars by the model's noise
-    problem = refresh_from_model(some, model, "IA,IE", prior=None)
+    # the default prior refresh scales the carried covariance by the night's drift (its
+    # posterior); the model refresh weighs its stars by the model's noise
+    default = refresh_from_model(some, model, "IA,IE", prior=None).info.refresh
+    assert default["prior_scale"]["method"] == "integrated"
+    assert default["star_sigma_arcsec"] == default["prior_scale"]["s"]
+    problem = refresh_from_model(some, model, "IA,IE", prior=True)
     assert problem.info.refresh["star_sigma_arcsec"] == model.noise["sigma_arcsec"]
+    assert problem.info.refresh["prior_scale"]["method"] == "model"
     # every term refitted: nothing for a prior to constrain, the plain refit (it crashed)
     every = refresh_from_model(some, model, ",".join(model.names), prior=True)
     assert every.info.refresh["prior"] is False and every.names == model.names

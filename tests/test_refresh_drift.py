@@ -110,7 +110,8 @@ def test_k_is_bounded_and_says_so():
 def test_the_drift_refresh_of_a_mod_file_end_to_end(tmp_path):
     # TPOINT's .mod of 2020-02-19 (sigmas: a diagonal covariance) on the next night: fit.json
     # records k, its interval and s, the stars are weighted by s, and the scatter check
-    # counts k and s among the estimated (2n - 4 degrees of freedom); the report says k
+    # counts k and s among the estimated beside the terms the stars determined (2n - 2 -
+    # effective terms degrees of freedom); the report says k
     out = tmp_path / "drift"
     assert main(["fit", str(DATA / "auxtel_20200314.dat"), "--from",
                  str(DATA / "auxtel_20200219_manual.mod"), "--refit-prior", "drift", "--out",
@@ -121,7 +122,9 @@ def test_the_drift_refresh_of_a_mod_file_end_to_end(tmp_path):
     lo, hi = scale["k_interval"]
     assert K_BOUNDS[0] < lo < scale["k"] < hi < K_BOUNDS[1] and not scale["at_bound"]
     assert refresh["star_sigma_arcsec"] == scale["s"]
-    assert f"on {2 * result['n_stars'] - 4} dof" in " ".join(refresh["notes"])
+    effective = refresh["effective_terms"]
+    assert 2 < effective < 2 + len(refresh["constrained"])
+    assert f"on {2 * result['n_stars'] - 2 - effective:.3g} dof" in " ".join(refresh["notes"])
     assert f"k = {scale['k']:.3g}" in (out / "report.md").read_text()
 
 

@@ -13,7 +13,7 @@ TABLE = ROOT / "experiments" / "results" / "sky_model_table.json"
 GUIDE = ROOT / "docs" / "guides" / "pointing-tpoint.md"
 METHODS = ("standard", "stepwise", "fdr", "smooth", "auto")
 EXTRA_TABLES = [ROOT / "experiments" / "results" / f"sky_model_{name}.json"
-                for name in ("weight_rule", "carry_table")]  # fmt: skip
+                for name in ("weight_rule", "carry_table", "integrated")]  # fmt: skip
 
 
 def _numbers(obj):
@@ -264,3 +264,18 @@ def test_the_carry_table_records_fdr_and_why_the_mod_carries():
             np.testing.assert_allclose(row["tpoint_fauto_mod"]["default_loo_rms_arcsec"],
                                        prior["tpoint_fauto_mod"], rtol=1e-9)  # fmt: skip
         assert set(row["few_stars"]) == {"6", "12"}
+
+
+def test_the_integrated_refresh_carries_auto_no_worse_on_full_nights():
+    # the default refresh (k and s averaged over their posterior): on every pair's full
+    # second night auto carried is no worse than the standard terms refreshed the same way
+    # (paired z below 2), nor than its own model refresh beyond 1 %; and the simulated pairs
+    # without drift cost it under 2 % on average on full nights and few stars
+    found = json.loads(EXTRA_TABLES[2].read_text())
+    assert len(found["pairs"]) == 6
+    for row in found["pairs"]:
+        paired = row["full"]["paired"]
+        assert paired["auto_against_standard"]["z"] < 2, row["from"]
+        assert paired["auto_against_model_refresh"]["ratio"] < 1.01, row["from"]
+    still = next(r for r in found["simulated"] if r["drift_arcsec"] == 0)
+    assert max(still[case]["mean"] for case in ("full", "6", "12")) < 1.02

@@ -192,6 +192,11 @@ class Calibration:
         without = ((problem.info.sky_model or {}).get("smooth") or {}).get(key)
         if without:
             statistics[key] = dict(without)
+        shift = (problem.info.refresh or {}).get("harmonic_shift_arcsec")
+        if shift:  # a refreshed sky model: its terms less what came with the harmonics
+            values = dict(zip(problem.names, map(float, np.asarray(result.value)), strict=True))
+            values |= {n: float(v) for n, v in dict(problem.fixed).items()}
+            statistics[key] = {n: values[n] - d for n, d in shift.items() if n in values}
         prov = {"source": str(problem.info.source), "from": "fit"} | dict(provenance or {})
         return cls.from_problem(
             problem, result.value, covariance=result.covariance,

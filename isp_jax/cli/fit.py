@@ -130,13 +130,15 @@ def _add_model_options(parser) -> None:
         "Gaussian prior (they move only as far as the new stars justify); --refit-prior model",
     )  # fmt: skip
     parser.add_argument(
-        "--refit-prior", choices=("auto", "model", "drift", "none"), default=None,
+        "--refit-prior", choices=("auto", "model", "integrated", "drift", "none"), default=None,
         help="with --from: 'model' fits every term of the model with its covariance as a "
-        "Gaussian prior (shrinkage toward the carried model); 'drift' scales that covariance "
-        "by k, how far the terms drifted since the model's night, with k and the stars' noise "
-        "estimated on this run's stars by marginal likelihood (fit.json refresh.prior_scale); "
-        "'none' holds the terms not refitted at the model's values; default 'auto': 'model' "
-        "when the model carries a covariance, else 'none'",
+        "Gaussian prior (shrinkage toward the carried model); 'integrated' scales that "
+        "covariance by k, how far the terms drifted since the model's night, with k and the "
+        "stars' noise averaged over their posterior on this run's stars (proper priors: a few "
+        "stars do not overfit k); 'drift' takes k and the noise at their maximum marginal "
+        "likelihood (fit.json refresh.prior_scale says which and the values); 'none' holds "
+        "the terms not refitted at the model's values; default 'auto': 'integrated' when the "
+        "model carries a covariance, else 'none'",
     )  # fmt: skip
     parser.add_argument(
         "--refit-harmonics", choices=("scale", "hold"), default=None,

@@ -470,12 +470,31 @@ def plausibility(result, *, require_arcsec: float | None = None) -> Verdict:
 REFRESH_ALPHA, SMALL_DOF = 0.01, 5
 
 
+def refresh_effective_terms(problem) -> float:
+    """The number of terms a refresh's stars determined: the trace of the star rows' hat
+    matrix of its (linear) problem, the prior rows' precision beside them. Each refitted
+    term counts 1, a term under the carried prior the share of it the stars moved."""
+    from isp_jax.fitting.linear import solve_linear
+
+    n = problem.n_params
+    base = np.asarray(problem.whitened(np.zeros(n)))
+    jac = np.stack([base - np.asarray(problem.whitened(np.eye(n)[j])) for j in range(n)], axis=1)
+    prior = np.asarray(problem.channels) == "prior"
+    precision = jac[prior].T @ jac[prior]
+    used = np.asarray(problem.mask)[~prior] > 0
+    fit = solve_linear(jac[~prior], base[~prior], mask=used,
+                       prior_precision=(precision + precision.T) / 2)  # fmt: skip
+    return float(fit.effective_terms)
+
+
 def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     """A refresh (``fit --from MODEL``): its stars' scatter against the carried model's
-    noise ``s`` (``problem.info.refresh``). With ``n`` star residuals and ``k`` refitted
-    terms (a carried sky model's harmonic scale ``rho`` counted when the night's stars
-    determined it, and the drift refresh's prior scale and noise, both estimated on the
-    stars), ``dof = n - k`` and ``chi2 = RSS / s^2``: against ``chi2(dof)`` when
+    noise ``s`` (``problem.info.refresh``). With ``n`` star residuals and ``k`` the terms the
+    stars determined (the refitted ones; under a prior refresh the trace of the star rows'
+    hat matrix, :func:`refresh_effective_terms`, which counts each constrained term by the share the
+    stars moved it; a carried sky model's harmonic scale ``rho`` when the night's stars
+    determined it; the drift refresh's prior scale and noise, both estimated on the stars),
+    ``dof = n - k`` and ``chi2 = RSS / s^2``: against ``chi2(dof)`` when
     the noise was given, ``F(dof, nu)`` of ``chi2 / dof`` when it was estimated with ``nu``
     degrees of freedom, at :data:`REFRESH_ALPHA` (one-sided; the held terms' own uncertainty
     is left out, which errs toward not trusted). Returns (reasons, notes): the failed check, and the
@@ -489,19 +508,28 @@ def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     problem = result.problem
     stars = (np.asarray(problem.channels) != "prior") & (np.asarray(problem.mask) > 0)
     refit = list(info.get("refit", ()))
+    terms = len(refit)
+    if info.get("constrained"):  # the stars moved the constrained terms by a share of each
+        terms = refresh_effective_terms(problem)
+        refit.append(f"the {len(info['constrained'])} constrained terms' share")
+    extra = []
     # a carried sky model's harmonics rescaled on the night (rho) used a degree of the stars
     if ((info.get("carried_harmonics") or {}).get("persistence") or {}).get("rho_data") is not None:
-        refit.append("the harmonics' scale rho")
-    if info.get("prior_scale"):  # the drift refresh estimated its prior's scale and s on them
-        refit += ["the prior scale k", "the stars' noise s"]
-    n, k = int(stars.sum()), len(refit)
+        extra.append("the harmonics' scale rho")
+    if (info.get("prior_scale") or {}).get("method") in ("maximum likelihood", "integrated"):
+        extra += ["the prior scale k", "the stars' noise s"]  # estimated on the stars
+    refit += extra
+    n = int(stars.sum())
+    k = terms + len(extra)
     dof = n - k
+    if float(dof).is_integer():
+        dof = int(dof)
     noise = info.get("model_noise")
     if not result.converged:
         return [], tuple(notes)
     if dof <= 0:
         names = ", ".join(refit)
-        return [f"exactly determined: the {k} refitted terms ({names}) from the {n} residuals "
+        return [f"exactly determined: the {k:.3g} refitted terms ({names}) from the {n} residuals "
                 f"of {n // 2} star(s), 0 degrees of freedom: the stars are fitted exactly and "
                 "nothing is left to check the refresh against the model's noise; observe more "
                 "stars"], tuple(notes)  # fmt: skip
@@ -514,15 +542,15 @@ def refresh_check(result) -> tuple[list[str], tuple[str, ...]]:
     chi2 = float(np.sum(r**2)) / s**2
     nu = noise.get("dof")
     if noise.get("statistic") != "given" and nu:
-        p, law = float(stats.f.sf(chi2 / dof, dof, nu)), f"F({dof}, {nu})"
+        p, law = float(stats.f.sf(chi2 / dof, dof, nu)), f"F({dof:.3g}, {nu})"
     else:
-        p, law = float(stats.chi2.sf(chi2, dof)), f"chi2({dof})"
+        p, law = float(stats.chi2.sf(chi2, dof)), f"chi2({dof:.3g})"
     scatter = float(np.sqrt(np.sum(r**2) / dof))
     numbers = (f"refresh scatter {scatter:.3g} arcsec per coordinate on {n // 2} stars against "
-               f"the model's noise {s:.3g} arcsec: chi2 {chi2:.3g} on {dof} dof, {law}, "
+               f"the model's noise {s:.3g} arcsec: chi2 {chi2:.3g} on {dof:.3g} dof, {law}, "
                f"p = {p:.2g}")  # fmt: skip
     if dof < SMALL_DOF:
-        notes.append(f"only {dof} degree(s) of freedom after the {k} refitted terms: the "
+        notes.append(f"only {dof:.3g} degree(s) of freedom after the {k:.3g} refitted terms: the "
                      "scatter check has little power; observe more stars")  # fmt: skip
     if p < REFRESH_ALPHA:
         return [f"the refreshed model does not fit its stars at the model's noise: {numbers} "

@@ -18,14 +18,16 @@ file read with :func:`isp_jax.apply.load_model`):
 
 With the carried model's noise known (``model.json``'s ``noise``, a ``.mod`` file's ``T``
 record) the stars are weighted by it instead (the noise the prior was learned with).
-- **drift** (``prior="drift"``): the prior refresh with ``C`` scaled to ``k C`` and the
-  stars weighted by ``s``, both estimated on the night's stars by maximum marginal
-  likelihood (:mod:`isp_jax.pointing.prior_scale`): ``C`` is the carried night's in-sample
-  uncertainty, and the terms drift between nights by more. The refresh block's
-  ``prior_scale`` records ``k``, its interval and ``s``. With a sky model's harmonics
+- **integrated** (``prior="integrated"``, :data:`AUTO_PRIOR`): the prior refresh with ``C``
+  scaled to ``k C`` and the stars weighted by ``s``, both averaged over their posterior on
+  the night's stars (proper priors, :func:`isp_jax.pointing.prior_scale.drift_posterior`):
+  ``C`` is the carried night's in-sample uncertainty, and the terms drift between nights
+  by more; **drift** (``prior="drift"``): the same with ``k`` and ``s`` at their maximum
+  marginal likelihood, which overfits a few stars. The refresh block's ``prior_scale``
+  records the ``method``, ``k``, its interval and ``s``. With a sky model's harmonics
   ``k`` and ``s`` are estimated with them at the model's values, their scale ``rho``
   fitted under ``k C``, and ``k`` and ``s`` estimated once more with them scaled. The
-command line's default is the prior refresh when the model carries a covariance
+command line's default is the integrated refresh when the model carries a covariance
 (``--refit-prior none`` holds instead). The verdict checks the refresh scatter against the
 model's noise (:func:`isp_jax.fitting.verdict.refresh_check`); :func:`sky_coverage` says
 where the stars lie and warns when they cover little of the sky.
@@ -65,11 +67,15 @@ __all__ = [
     "sky_coverage",
     "carried_harmonics",
     "model_terms",
+    "AUTO_PRIOR",
     "DEFAULT_REFIT",
     "COVERAGE_WARN",
     "WITHOUT_HARMONICS",
 ]
 
+#: the prior refresh ``prior=None`` (``--refit-prior auto``) makes when the model carries a
+#: covariance: the carried covariance scaled by the drift, averaged over its posterior
+AUTO_PRIOR = "integrated"
 #: the terms refreshed each night by default, by mount
 DEFAULT_REFIT = {"altaz": ("IA", "IE"), "equat": ("IH", "ID")}
 #: the key of ``model.json``'s ``statistics`` holding a sky model's standard terms fitted
@@ -172,11 +178,13 @@ def _with_prior(problem, names, mean, covariance) -> object:
     )  # fmt: skip
 
 
-def _drift(run, refit, constrained, held, mean, cov) -> dict:
+def _drift(run, refit, constrained, held, mean, cov, how="drift", noise=None) -> dict:
     """The prior scale ``k`` and the stars' noise ``s`` of the drift refresh on ``run``'s
-    stars (:func:`isp_jax.pointing.prior_scale.drift_likelihood`; the refitted terms flat,
-    the ``held`` terms at their values), and what the search covered."""
-    from isp_jax.pointing.prior_scale import drift_likelihood
+    stars (the refitted terms flat, the ``held`` terms at their values): by maximum marginal
+    likelihood (``how="drift"``, :func:`isp_jax.pointing.prior_scale.drift_likelihood`) or
+    averaged over their posterior (``"integrated"``, :func:`~isp_jax.pointing.prior_scale.
+    drift_posterior`, ``noise`` the model's), and what the search covered."""
+    from isp_jax.pointing import prior_scale
 
     problem = tpoint_problem(run, [*refit, *constrained], fixed=held or None)
     n = problem.n_params
@@ -184,9 +192,14 @@ def _drift(run, refit, constrained, held, mean, cov) -> dict:
     matrix = np.stack([base - np.asarray(problem.residuals(np.eye(n)[j])) for j in range(n)],
                       axis=1)  # fmt: skip
     used = np.asarray(problem.data["mask"]) > 0
-    found = drift_likelihood(matrix, base, mean, cov, keep=used, n_free=len(refit))
-    return {"k": found["k"], "k_interval": found["k_interval"], "level": found["level"],
-            "k_bounds": found["k_bounds"], "at_bound": found["at_bound"], "s": found["s"],
+    if how == "integrated":
+        found = prior_scale.drift_posterior(matrix, base, mean, cov, keep=used,
+                                            n_free=len(refit), noise=noise)  # fmt: skip
+        return {"method": "integrated", **found}
+    found = prior_scale.drift_likelihood(matrix, base, mean, cov, keep=used, n_free=len(refit))
+    return {"method": "maximum likelihood", "k": found["k"], "k_interval": found["k_interval"],
+            "level": found["level"], "k_bounds": found["k_bounds"],
+            "at_bound": found["at_bound"], "s": found["s"],
             "log_likelihood": found["log_likelihood"]}  # fmt: skip
 
 
@@ -224,6 +237,18 @@ def _persisted(persist, run, terms, refit, without, **prior) -> tuple[dict, dict
             for n, v in terms.items()}, found  # fmt: skip
 
 
+def _shift(terms, without, found) -> dict | None:
+    """What of the refreshed standard terms came with the harmonics: ``rho`` times their
+    shift from the values without them (``rho`` 1 when not refitted). The refreshed
+    ``model.json`` records its terms less this as its ``statistics`` ``WITHOUT_HARMONICS``
+    (:class:`isp_jax.apply.Calibration`), so a second carry scales between the same two
+    models; None when the model does not say its terms without the harmonics."""
+    if not without:
+        return None
+    rho = 1.0 if found is None else float(found["rho"])
+    return {n: rho * (terms[n] - v) for n, v in without.items() if n in terms}
+
+
 def refresh_problem(
     run: PointingRun,
     model_terms: Mapping[str, float],
@@ -242,7 +267,8 @@ def refresh_problem(
     ``refit``: the terms fitted freely (default IA, IE; IH, ID for an equatorial run).
     ``prior``: also fit the terms of ``covariance_names`` (the model's free terms) with
     the model's ``covariance`` (arcsec^2, in that order) as a Gaussian prior (module
-    docstring); ``"drift"``: with that covariance scaled by the night's own ``k``; the
+    docstring); ``"integrated"`` or ``"drift"``: with that covariance scaled by the night's
+    own ``k`` (posterior or maximum likelihood); the
     other terms stay held. ``noise``: the carried model's noise block
     (:mod:`isp_jax.apply.noise`): the prior fit weighs the stars by it, the verdict checks
     the refresh scatter against it (:func:`isp_jax.fitting.verdict.refresh_check`) and the
@@ -266,12 +292,14 @@ def refresh_problem(
                if k.strip().upper() not in refit}  # fmt: skip
     if not prior:
         now, found = _persisted(persist, run, terms, refit, without)
+        refresh["harmonic_shift_arcsec"] = _shift(terms, without, found)
         held = {n: now[n] for n in held}
         refresh["carried_harmonics"] = carried_harmonics(held, mount, found)
         problem = tpoint_problem(run, refit, fixed=held or None, sigma_arcsec=sigma_arcsec)
         return problem.with_info(refresh=refresh, term_order=tuple(order))
     if covariance is None or covariance_names is None:
-        raise InputError("a prior refresh (the command line's --refit-prior model or drift): "
+        raise InputError("a prior refresh (the command line's --refit-prior model, integrated "
+                         "or drift): "
                          "the model has no covariance (sigmas) to use")  # fmt: skip
     cov_names = [n.upper() for n in covariance_names]
     cov = np.asarray(covariance, dtype=np.float64)
@@ -284,18 +312,26 @@ def refresh_problem(
     at_model = {**held, **{n: terms[n] for n in constrained}}
     cov = cov[np.ix_(keep, keep)]
     drift, carried = None, cov
-    if prior == "drift":  # k C and s from the night's stars (isp_jax.pointing.prior_scale)
-        drift = _drift(run, refit, constrained, held, [terms[n] for n in constrained], carried)
+    model_noise = None if noise is None else float(noise["sigma_arcsec"])
+    scaled = prior in ("drift", "integrated")
+    if scaled:  # k C and s from the night's stars (isp_jax.pointing.prior_scale)
+        drift = _drift(run, refit, constrained, held, [terms[n] for n in constrained], carried,
+                       prior, model_noise)  # fmt: skip
         cov, scale = drift["k"] * carried, drift["s"]
     elif noise is not None:  # the model's noise: what the stars scatter by, if it holds
         scale = float(noise["sigma_arcsec"])
+        drift = {"method": "model", "k": 1.0, "s": scale, "s_from": "the model's noise"}
     else:
         scale = _scatter(tpoint_problem(run, refit, fixed=at_model or None))
+        drift = {"method": "model", "k": 1.0, "s": scale,
+                 "s_from": "the held refresh's scatter"}  # fmt: skip
     now, found = _persisted(persist, run, terms, refit, without, constrained=constrained,
                             covariance=cov, sigma_arcsec=scale)  # fmt: skip
+    refresh["harmonic_shift_arcsec"] = _shift(terms, without, found)
     held = {n: now[n] for n in held}
-    if drift is not None and found is not None:  # k and s again, the harmonics now scaled
-        drift = _drift(run, refit, constrained, held, [now[n] for n in constrained], carried)
+    if scaled and found is not None:  # k and s again, the harmonics now scaled
+        drift = _drift(run, refit, constrained, held, [now[n] for n in constrained], carried,
+                       prior, model_noise)  # fmt: skip
         cov, scale = drift["k"] * carried, drift["s"]
     refresh["carried_harmonics"] = carried_harmonics(held, mount, found)
     free = [*refit, *constrained]
@@ -326,9 +362,10 @@ def refresh_from_model(
     """:func:`refresh_problem` of a saved TPOINT-term model (``isp_jax.load_model`` of a
     ``model.json`` or ``.mod`` file: ``kind``, ``mount``, ``names``, ``values``, ``fixed``,
     ``covariance``, ``noise``, ``statistics``); ``fixed`` holds further terms at given values
-    (arcsec), over the model's. ``prior=None``: shrink toward the model (the prior refresh)
-    exactly when it carries a covariance, else hold (``isp-jax fit --from``'s default);
-    ``"drift"``: the prior scaled by the night's drift (module docstring).
+    (arcsec), over the model's. ``prior=None``: shrink toward the model (the
+    :data:`AUTO_PRIOR` refresh) exactly when it carries a covariance, else hold (``isp-jax
+    fit --from``'s default); ``True``, ``"integrated"``, ``"drift"``: as
+    :func:`refresh_problem`'s.
     ``persist``: as :func:`refresh_problem`'s, with the model's standard terms without its
     harmonics where it records them (module docstring; the terms of ``fixed`` stay put).
     """
@@ -354,7 +391,7 @@ def refresh_from_model(
         keep = [k for k, n in enumerate(model.names) if n.upper() not in over]
         cov = np.asarray(model.covariance)[np.ix_(keep, keep)]
     if prior is None:  # the default: shrink toward the model when it has a covariance
-        prior = cov is not None and len(cov_names) > 0
+        prior = AUTO_PRIOR if cov is not None and len(cov_names) > 0 else False
     without = (getattr(model, "statistics", None) or {}).get(WITHOUT_HARMONICS)
     without = {n: v for n, v in (without or {}).items() if n.upper() not in over}
     return refresh_problem(run, {**terms, **over}, refit, covariance=cov,

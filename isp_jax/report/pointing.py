@@ -215,8 +215,15 @@ def refresh_markdown(block: dict) -> list[str]:
     how = ("the model's other terms fitted with its covariance as a Gaussian prior (shrunk "
            "toward the carried model)" if block["prior"] else
            "the model's other terms held at its values")  # fmt: skip
-    scale = block.get("prior_scale")
-    if scale:  # the drift refresh: the prior's covariance scaled by the night's own k
+    scale = block.get("prior_scale") or {}
+    if scale.get("method") == "integrated":  # k and s averaged over their posterior
+        lo, hi = scale["k_interval"]
+        how = (f"the model's other terms fitted with its covariance times k = {scale['k']:.3g}"
+               f" as a Gaussian prior, k the terms' drift since the model's night ({lo:.3g} to"
+               f" {hi:.3g}, {100 * scale['level']:.0f} % posterior), the stars weighted by"
+               f" s = {scale['s']:.3g} arcsec; k and s their posterior means (in log) on this"
+               " night's stars")  # fmt: skip
+    elif scale.get("method") == "maximum likelihood":  # the prior scaled by the ML k
         lo, hi = scale["k_interval"]
         how = (f"the model's other terms fitted with its covariance times k = {scale['k']:.3g}"
                f" as a Gaussian prior, k the terms' drift since the model's night ({lo:.3g} to"

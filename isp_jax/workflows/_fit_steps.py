@@ -192,21 +192,22 @@ def problem_options(kind, model, setup, free, fixed, sigma_arcsec, terms) -> dic
 
 
 #: ``refit_prior`` (``--refit-prior``): the refresh's shrinkage toward the carried model
-REFIT_PRIORS = ("auto", "model", "drift", "none")
+REFIT_PRIORS = ("auto", "model", "integrated", "drift", "none")
 
 
 def refit_prior_of(refit_prior, prior_from_model) -> bool | str | None:
-    """True (the prior refresh), ``"drift"`` (its prior scaled by the night's drift,
-    :mod:`isp_jax.pointing.prior_scale`), False (held) or None (auto: the prior when the model has
-    a covariance); InputError for an unknown choice or a contradiction."""
+    """True (the prior refresh), ``"integrated"`` or ``"drift"`` (its prior scaled by the
+    night's drift, averaged over its posterior or at its maximum likelihood,
+    :mod:`isp_jax.pointing.prior_scale`), False (held) or None (auto: the integrated prior
+    when the model has a covariance); InputError for an unknown choice or a contradiction."""
     choice = "auto" if refit_prior is None else str(refit_prior)
     if choice not in REFIT_PRIORS:
         raise InputError(f"{arg('refit_prior')} must be one of {', '.join(REFIT_PRIORS)}, "
                          f"not {choice!r}")  # fmt: skip
     if prior_from_model and choice == "none":
         raise InputError(f"{arg('prior_from_model')} and {arg('refit_prior')} none contradict")
-    if choice == "drift":
-        return "drift"
+    if choice in ("drift", "integrated"):
+        return choice
     if prior_from_model or choice == "model":
         return True
     return None if choice == "auto" else False

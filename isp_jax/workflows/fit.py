@@ -256,9 +256,11 @@ def run(
             is held at the model's value, or fitted with the model's covariance as a
             Gaussian prior (:func:`isp_jax.pointing.refresh.refresh_from_model`), the
             default when the model carries a covariance; ``refit_prior``: ``"model"`` (the
-            prior; ``prior_from_model=True`` says the same), ``"drift"`` (the prior scaled
-            by the night's drift, :mod:`isp_jax.pointing.prior_scale`), ``"none"`` (hold), or None
-            (``"auto"``: the default); ``fixed`` holds further terms. ``refit_harmonics``:
+            prior; ``prior_from_model=True`` says the same), ``"integrated"`` or ``"drift"``
+            (the prior scaled by the night's drift, averaged over its posterior or at its
+            maximum likelihood, :mod:`isp_jax.pointing.prior_scale`), ``"none"`` (hold), or
+            None (``"auto"``: ``"integrated"`` when the model carries a covariance);
+            ``fixed`` holds further terms. ``refit_harmonics``:
             a carried sky model's harmonics, ``"scale"`` (default: their scale ``rho``
             refitted with the refreshed terms, :mod:`isp_jax.selection.persistence`) or
             ``"hold"`` (at the model's values).

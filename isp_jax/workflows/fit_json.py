@@ -22,7 +22,7 @@ from isp_jax.apply.envelope import EnvelopeMap, around, envelope_map
 from isp_jax.apply.model import CalibrationModel
 from isp_jax.apply.residuals import residual_table
 from isp_jax.data import example_truth_path
-from isp_jax.fitting.verdict import refresh_check
+from isp_jax.fitting.verdict import refresh_check, refresh_effective_terms
 from isp_jax.information.covariance import mapped_stderr
 from isp_jax.io.katpoint import TERMS as KATPOINT_TERMS
 from isp_jax.io.modfile import tpoint_sigmas
@@ -311,7 +311,9 @@ def refresh_block(result) -> dict | None:
     reasons, notes = refresh_check(result)
     keys = ("refit", "held", "prior", "constrained", "star_sigma_arcsec", "prior_scale",
             "model_noise", "coverage", "carried_harmonics")  # fmt: skip
-    return {k: info.get(k) for k in keys} | {"reasons": reasons, "notes": list(notes)}
+    effective = refresh_effective_terms(result.problem)
+    return {k: info.get(k) for k in keys} | {"effective_terms": effective, "reasons": reasons,
+                                             "notes": list(notes)}  # fmt: skip
 
 
 # ---------------------------------------------------------------- the input
