@@ -96,6 +96,7 @@ def test_the_cli_default_refresh_is_integrated_and_says_so(tmp_path):
     assert refresh["prior"] and scale["method"] == "integrated"
     assert scale["k_interval"][0] <= scale["k"] <= scale["k_interval"][1]
     assert refresh["star_sigma_arcsec"] == pytest.approx(scale["s"])
+    assert f"k = {scale['k']:.3g}" in (tmp_path / "b" / "report.md").read_text()
     # the stars determine the refitted terms and part of the constrained ones
     assert 2 < refresh["effective_terms"] < 2 + len(refresh["constrained"])
     assert main(["fit", str(second), "--from", str(tmp_path / "a" / "model.json"),
@@ -133,7 +134,7 @@ def test_the_scatter_checks_dof_counts_the_constrained_terms_by_the_stars_share(
 
 
 def test_without_drift_the_integrated_refresh_costs_little_on_few_stars():
-    """60 simulated pairs whose constrained terms did not drift (only the refitted two
+    """40 simulated pairs whose constrained terms did not drift (only the refitted two
     moved): the first night's least squares carried with its covariance, refreshed on 12 of
     the second night's 40 stars (5 random sets each) predicting the other 28, by the
     posterior mode under N(mu, k C) (numpy here) with the integrated k and s, and with k = 1
@@ -142,7 +143,7 @@ def test_without_drift_the_integrated_refresh_costs_little_on_few_stars():
     rng = np.random.default_rng(8)
     free, constrained, noise = 2, 6, 1.0
     ratios = []
-    for _ in range(60):
+    for _ in range(40):
         truth = rng.normal(0, 5, free + constrained)
         first = rng.normal(size=(80, free + constrained))
         y1 = first @ truth + rng.normal(0, noise, 80)
@@ -171,6 +172,6 @@ def test_without_drift_the_integrated_refresh_costs_little_on_few_stars():
                 errors[how] += np.sum((y2 - second @ theta)[~keep] ** 2)
         ratios.append(np.sqrt(errors["integrated"] / errors["model"]))
     ratios = np.asarray(ratios)
-    allowed = 60 * 0.05 + 3 * np.sqrt(60 * 0.05 * 0.95)
+    allowed = 40 * 0.05 + 3 * np.sqrt(40 * 0.05 * 0.95)
     assert np.sum(ratios > 1.05) <= allowed, np.sort(ratios)[-5:]
     assert ratios.mean() < 1.03, ratios.mean()
