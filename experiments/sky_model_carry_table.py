@@ -475,6 +475,79 @@ def paired(errors, against, folds) -> dict:
             "z": float(np.mean(d) / se) if se > 0 else 0.0}  # fmt: skip
 
 
+def _mixture_fold(matrix, target, keep, mean, cov, sigma, share=1e-4) -> float:
+    """The scale mixture's squared error on the stars left out of ``keep``: the predictive
+    mean averaged over the posterior of ``k`` and ``s`` (:func:`drift_posterior`'s grid,
+    the points holding all but ``share`` of its mass), not the refresh's plug-in."""
+    found = drift_posterior(matrix, target, mean, cov, keep, noise=sigma, grid=True)["grid"]
+    w = found["weights"]
+    order = np.argsort(w, axis=None)[::-1]
+    kept = order[: int(np.searchsorted(np.cumsum(w.flat[order]), 1 - share)) + 1]
+    shifted = target - matrix[:, 2:] @ np.asarray(mean, dtype=float)
+    a, b = matrix[keep], shifted[keep]
+    inverse = np.linalg.inv(cov)
+    inverse = (inverse + inverse.T) / 2
+    prediction = np.zeros(target.size)
+    for flat in kept:
+        i, j = np.unravel_index(flat, w.shape)
+        k, s = found["k"][i], found["s"][j]
+        normal = a.T @ a / s**2
+        normal[2:, 2:] += inverse / k
+        theta = np.linalg.solve(normal, a.T @ b / s**2)
+        prediction += w.flat[flat] * (matrix @ theta)
+    prediction /= w.flat[kept].sum()
+    return float(np.sum((shifted - prediction)[~keep] ** 2))
+
+
+def mixture_table(sizes=(6, 12), draws: int = 40, seed: int = 33) -> list[dict]:
+    """The plug-in integrated refresh against the scale mixture's predictive mean
+    (:func:`_mixture_fold`) and the model refresh, for the term lists carried
+    (the standard terms, ``fdr``, the ``.mod``), on the folds of :func:`integrated_table`."""
+    import sky_model_table as table
+
+    from isp_jax.apply import load_model
+    from isp_jax.runtime.blas_threads import single_blas_thread
+
+    rows = []
+    with single_blas_thread():
+        for first, second in table.NEXT_NIGHT:
+            night = table._run(second)
+            n = night.obs_az.size - int(np.sum(night.masked))
+            cases = {"full": list(_folds(n))}
+            for size in sizes:
+                cases[str(size)] = list(
+                    _subsets(n, size, draws, np.random.default_rng(seed + size))
+                )
+            carried = {}
+            for method in ("standard", "fdr"):
+                model = table._carried(first, method)
+                carried[method] = (model["terms"], model["covariance"], model["sigma"])
+            mod = table.DATA / f"{first}_fauto.mod"
+            if mod.is_file():
+                tpoint = load_model(mod)
+                carried["tpoint_fauto_mod"] = (
+                    {**dict(zip(tpoint.names, tpoint.values, strict=True)), **dict(tpoint.fixed)},
+                    (tuple(tpoint.names), np.asarray(tpoint.covariance)),
+                    float(tpoint.noise["sigma_arcsec"]))  # fmt: skip
+            row = {"from": first, "to": second}
+            for case, folds in cases.items():
+                row[case] = {}
+                for label, (terms, covariance, sigma) in carried.items():
+                    v = {
+                        how: _rms(e, folds)
+                        for how, e in _term_list_errors(
+                            (terms, covariance, sigma), night, folds, ("model", "integrated")
+                        ).items()
+                    }
+                    matrix, target, _, mean, cov = _prior_system(terms, covariance, night)
+                    v["mixture"] = _rms([_mixture_fold(matrix, target, keep, mean, cov, sigma)
+                                         for keep in folds], folds)  # fmt: skip
+                    row[case][label] = v
+            print(row, flush=True)
+            rows.append(row)
+    return rows
+
+
 def integrated_table(sizes=(6, 12), draws: int = 40, seed: int = 33) -> list[dict]:
     """The refreshes of :data:`REFRESHES` side by side on every pair: the standard terms,
     ``auto`` (a sky model where it found harmonics, else the standard terms), ``fdr`` and
@@ -845,6 +918,26 @@ def integrated_simulation(
     return rows
 
 
+def mixture_markdown(rows: list[dict] | None) -> list[str]:
+    """The plug-in against the scale mixture (:func:`mixture_table`)."""
+    if not rows:
+        return []
+    labels = ("standard", "fdr", "tpoint_fauto_mod")
+    lines = ["The integrated refresh uses k and s at their posterior means in log (one Gaussian"
+             " prior); the scale mixture averages the predictive mean over their posterior"
+             " instead (`mixture_table`): model / integrated (plug-in) / mixture, on-sky RMS,"
+             " arcsec, the same folds:", "",
+             "| from -> to | stars | " + " | ".join(labels) + " |",
+             "|---|---:|" + "---:|" * len(labels)]  # fmt: skip
+    for r in rows:
+        for case in [c for c in r if c not in ("from", "to")]:
+            cells = ["-" if r[case].get(m) is None else " / ".join(
+                f"{r[case][m][h]:.2f}" for h in ("model", "integrated", "mixture"))
+                for m in labels]  # fmt: skip
+            lines.append(f"| {r['from']} -> {r['to']} | {case} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def integrated_simulation_markdown(rows: list[dict]) -> list[str]:
     """The simulated pairs of :func:`integrated_simulation`."""
     lines = ["Simulated pairs for the integrated refresh (`sky_model_carry_table.py"
@@ -1097,7 +1190,8 @@ def main() -> None:
         print("\n".join(drift_markdown(rows)))
         return
     if args.integrated:
-        found = {"pairs": integrated_table(), "simulated": integrated_simulation()}
+        found = {"pairs": integrated_table(), "simulated": integrated_simulation(),
+                 "mixture": mixture_table()}  # fmt: skip
         (RESULTS / "sky_model_integrated.json").write_text(json.dumps(found, indent=1) + "\n")
     if args.markdown or args.integrated:
         table = json.loads((RESULTS / "sky_model_carry_table.json").read_text())
@@ -1112,6 +1206,7 @@ def main() -> None:
             "\n".join(
                 [
                     *integrated_markdown(found["pairs"]),
+                    *mixture_markdown(found.get("mixture")),
                     *integrated_simulation_markdown(found["simulated"]),
                 ]
             )

@@ -159,9 +159,11 @@ def test_the_drift_refresh_end_to_end(tmp_path):
     assert scale["k_interval"][0] < scale["k"] < scale["k_interval"][1]
     assert refresh["star_sigma_arcsec"] == scale["s"]
     # the night's own scatter (not the 2021 model's noise), k and s counted as estimated
+    # beside the effective terms
     assert 0.5 < scale["s"] / (result["sky_rms_arcsec"] / np.sqrt(2)) < 1.5
-    n = 2 * result["n_stars"]
-    assert f"on {n - 4} dof" in " ".join(refresh["reasons"])
+    n, effective = 2 * result["n_stars"], refresh["effective_terms"]
+    assert 2 < effective < 2 + len(refresh["constrained"])  # k >> 1: nearly every term free
+    assert f"on {n - effective - 2:.3g} dof" in " ".join(refresh["reasons"])
     assert "at the model's noise" in " ".join(result["verdict"]["reasons"])
     assert f"k = {scale['k']:.3g}" in (out / "report.md").read_text()
 
@@ -171,7 +173,8 @@ def test_the_drift_refresh_of_a_sky_model_estimates_k_and_s_with_its_harmonics_s
     # auto's sky model of 2020-03-14 carried to 2022-04-06, where its harmonics are nearly
     # gone (rho ~ 0.05): k and s estimated again with them scaled, so the stars' weight s
     # is the refreshed fit's own scatter (chi2/dof ~ 1), and the scatter check counts rho,
-    # k and s among the estimated (2n - 5 degrees of freedom)
+    # k and s among the estimated beside the terms the stars determined (2n - 3 - effective
+    # terms degrees of freedom)
     fitted = tmp_path / "auto"
     assert main(["fit", str(DATA / "auxtel_20200314.dat"), "--terms", "auto", "--out",
                  str(fitted)]) == 0  # fmt: skip
@@ -182,4 +185,5 @@ def test_the_drift_refresh_of_a_sky_model_estimates_k_and_s_with_its_harmonics_s
     refresh = result["refresh"]
     assert refresh["carried_harmonics"]["persistence"]["rho"] < 0.3
     assert 0.8 < result["residual_variance"] < 1.25
-    assert f"on {2 * result['n_stars'] - 5} dof" in " ".join(refresh["notes"])
+    dof = 2 * result["n_stars"] - refresh["effective_terms"] - 3
+    assert f"on {dof:.3g} dof" in " ".join(refresh["notes"])

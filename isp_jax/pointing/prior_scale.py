@@ -175,12 +175,14 @@ def _central(x, weights, level):
     return [float(np.interp((1 - level) / 2, cdf, x)), float(np.interp((1 + level) / 2, cdf, x))]
 
 
-def drift_posterior(matrix, target, mean, cov, keep=None, n_free=2, noise=None) -> dict:
+def drift_posterior(matrix, target, mean, cov, keep=None, n_free=2, noise=None, grid=False) -> dict:
     """``k`` and ``s`` of the integrated refresh (module docstring): their posterior means in
     log and 68 % central intervals, ``{"k", "k_interval", "s", "s_interval", "level",
     "log_evidence", "prior"}``; arguments as :func:`drift_likelihood`'s, ``noise`` the
     carried model's noise (arcsec; None: not recorded). ``log_evidence`` is the log
-    density of the projected residuals with ``d`` and ``s`` integrated over their priors."""
+    density of the projected residuals with ``d`` and ``s`` integrated over their priors;
+    ``grid``: also the quadrature's ``"grid"`` (``k`` and ``s`` of its rows and columns and
+    the posterior ``weights``, summing to 1), to average over it."""
     # proper priors: any number of residuals will do (none: the posterior is the prior)
     proj, rest, sv2, dim = _system(matrix, target, mean, cov, keep, n_free, least=0)
     total = max(float(proj @ proj + rest) / dim, 1e-30) if dim else 1.0
@@ -220,9 +222,12 @@ def drift_posterior(matrix, target, mean, cov, keep=None, n_free=2, noise=None) 
     total_mass = float(mass.sum())
     w_d, w_u = mass.sum(axis=1) / total_mass, mass.sum(axis=0) / total_mass
     log_k = np.log(k)
-    return {"k": float(np.exp(w_d @ log_k)), "k_interval": [float(np.exp(x)) for x in
-                                                            _central(log_k, w_d, LEVEL)],
-            "s": float(np.exp(0.5 * (w_u @ u))),
-            "s_interval": [float(np.exp(0.5 * x)) for x in _central(u, w_u, LEVEL)],
-            "level": LEVEL, "log_evidence": top + float(np.log(total_mass * step)),
-            "prior": prior}  # fmt: skip
+    out = {"k": float(np.exp(w_d @ log_k)), "k_interval": [float(np.exp(x)) for x in
+                                                           _central(log_k, w_d, LEVEL)],
+           "s": float(np.exp(0.5 * (w_u @ u))),
+           "s_interval": [float(np.exp(0.5 * x)) for x in _central(u, w_u, LEVEL)],
+           "level": LEVEL, "log_evidence": top + float(np.log(total_mass * step)),
+           "prior": prior}  # fmt: skip
+    if grid:
+        out["grid"] = {"k": k, "s": np.exp(0.5 * u), "weights": mass / total_mass}
+    return out
