@@ -110,7 +110,8 @@ def test_k_is_bounded_and_says_so():
 def test_the_drift_refresh_of_a_mod_file_end_to_end(tmp_path):
     # TPOINT's .mod of 2020-02-19 (sigmas: a diagonal covariance) on the next night: fit.json
     # records k, its interval and s, the stars are weighted by s, and the scatter check
-    # counts k and s among the estimated (2n - 4 degrees of freedom); the report says k
+    # counts k and s among the estimated beside the terms the stars determined (2n - 2 -
+    # effective terms degrees of freedom); the report says k
     out = tmp_path / "drift"
     assert main(["fit", str(DATA / "auxtel_20200314.dat"), "--from",
                  str(DATA / "auxtel_20200219_manual.mod"), "--refit-prior", "drift", "--out",
@@ -121,7 +122,9 @@ def test_the_drift_refresh_of_a_mod_file_end_to_end(tmp_path):
     lo, hi = scale["k_interval"]
     assert K_BOUNDS[0] < lo < scale["k"] < hi < K_BOUNDS[1] and not scale["at_bound"]
     assert refresh["star_sigma_arcsec"] == scale["s"]
-    assert f"on {2 * result['n_stars'] - 4} dof" in " ".join(refresh["notes"])
+    effective = refresh["effective_terms"]
+    assert 2 < effective < 2 + len(refresh["constrained"])
+    assert f"on {2 * result['n_stars'] - 2 - effective:.3g} dof" in " ".join(refresh["notes"])
     assert f"k = {scale['k']:.3g}" in (out / "report.md").read_text()
 
 
@@ -156,9 +159,11 @@ def test_the_drift_refresh_end_to_end(tmp_path):
     assert scale["k_interval"][0] < scale["k"] < scale["k_interval"][1]
     assert refresh["star_sigma_arcsec"] == scale["s"]
     # the night's own scatter (not the 2021 model's noise), k and s counted as estimated
+    # beside the effective terms
     assert 0.5 < scale["s"] / (result["sky_rms_arcsec"] / np.sqrt(2)) < 1.5
-    n = 2 * result["n_stars"]
-    assert f"on {n - 4} dof" in " ".join(refresh["reasons"])
+    n, effective = 2 * result["n_stars"], refresh["effective_terms"]
+    assert 2 < effective < 2 + len(refresh["constrained"])  # k >> 1: nearly every term free
+    assert f"on {n - effective - 2:.3g} dof" in " ".join(refresh["reasons"])
     assert "at the model's noise" in " ".join(result["verdict"]["reasons"])
     assert f"k = {scale['k']:.3g}" in (out / "report.md").read_text()
 
@@ -168,7 +173,8 @@ def test_the_drift_refresh_of_a_sky_model_estimates_k_and_s_with_its_harmonics_s
     # auto's sky model of 2020-03-14 carried to 2022-04-06, where its harmonics are nearly
     # gone (rho ~ 0.05): k and s estimated again with them scaled, so the stars' weight s
     # is the refreshed fit's own scatter (chi2/dof ~ 1), and the scatter check counts rho,
-    # k and s among the estimated (2n - 5 degrees of freedom)
+    # k and s among the estimated beside the terms the stars determined (2n - 3 - effective
+    # terms degrees of freedom)
     fitted = tmp_path / "auto"
     assert main(["fit", str(DATA / "auxtel_20200314.dat"), "--terms", "auto", "--out",
                  str(fitted)]) == 0  # fmt: skip
@@ -179,4 +185,5 @@ def test_the_drift_refresh_of_a_sky_model_estimates_k_and_s_with_its_harmonics_s
     refresh = result["refresh"]
     assert refresh["carried_harmonics"]["persistence"]["rho"] < 0.3
     assert 0.8 < result["residual_variance"] < 1.25
-    assert f"on {2 * result['n_stars'] - 5} dof" in " ".join(refresh["notes"])
+    dof = 2 * result["n_stars"] - refresh["effective_terms"] - 3
+    assert f"on {dof:.3g} dof" in " ".join(refresh["notes"])
