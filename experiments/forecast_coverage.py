@@ -232,7 +232,21 @@ def readme_block(result: dict) -> str:
             " (± the between-night standard error). Against the goal (68 % bands holding "
             "60-76 %, 95 % bands 90-98 %): "
             + goal_sentence(result) + " ([pointing guide](docs/guides/pointing-tpoint.md), "
-            "section 10; `experiments/forecast_coverage.py`).")  # fmt: skip
+            "section 10; `experiments/forecast_coverage.py`)."
+            + others_sentence(result))  # fmt: skip
+
+
+def others_sentence(result: dict) -> str:
+    """The other noise models' hierarchical 68/95 % figures and chains, per telescope."""
+    parts = []
+    for noise in _others(result):
+        bits = []
+        for telescope, got in result["noise_models"][noise].items():
+            m, n = _row(result, telescope, "hierarchical", noise), len(got["nights"])
+            bits.append(f"{telescope} {_pct(m['inside_68'])}/{_pct(m['inside_95'])} "
+                        f"({n - len(m['excluded'])} of {n} chains converged)")  # fmt: skip
+        parts.append(f"`--noise {noise}` " + ", ".join(bits))
+    return " Other noise models: " + "; ".join(parts) + "." if parts else ""
 
 
 def choice_sentence(result: dict) -> str:
