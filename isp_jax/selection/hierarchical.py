@@ -161,6 +161,12 @@ from isp_jax.selection.night_marginal import (
     night_terms,
     pad_nights,
 )
+from isp_jax.selection.night_noise_link import (
+    link_draws,
+    link_posterior,
+    rest_log_noise,
+    start_scatter,
+)
 from isp_jax.selection.night_sampler import run_chain
 from isp_jax.selection.selection import design
 
@@ -735,6 +741,8 @@ def sample_nights(
                               population, student_df, seed)  # fmt: skip
         noise = choice["noise"]
     layout = _Layout(terms, len(runs), noise, population, float(student_df), bool(refreshed))
+    own_noise = layout.population_nights < layout.n_nights  # a refreshed night, per-night
+    link = _noise_link(designs, len(terms) - len(offsets)) if own_noise else None
     stats = {k: np.asarray(v) for k, v in night_statistics(*pad_nights(designs)).items()}
     data = _data(layout, stats, scales)
     centre, cov = _mode(data, layout, designs, scales)
@@ -771,8 +779,22 @@ def sample_nights(
         start_offsets=offsets, population=population, student_df=float(student_df),
         meta={"walkers": walkers, "steps": lengths[-1], "wall_s": chain.wall_s,
               "max_steps": max_steps, "spread_prior": spread_prior,
-              "refreshed": bool(refreshed), "noise_choice": choice},
+              "refreshed": bool(refreshed), "noise_choice": choice, "noise_link": link},
     )  # fmt: skip
+
+
+def _noise_link(designs, p: int) -> dict:
+    """The refreshed night's (the last) refresh stars and the link of their noise to the
+    night's (:mod:`isp_jax.selection.night_noise_link`), learned from the other nights'
+    first K stars (K the refreshed night's stars) against their later stars, on the TPOINT
+    terms' ``p`` columns (without the start-of-night offsets)."""
+    x_new, y_new = designs[-1]
+    first = x_new.shape[0] // 2
+    training = [start_scatter(x[:, :p], y, first) for x, y in designs[:-1]]
+    new = start_scatter(x_new[:, :p], y_new, first)
+    posterior = link_posterior(training)
+    return {"refresh_ms": new["ms_first"], "refresh_nu": new["nu_first"],
+            "training": training, "posterior": posterior}  # fmt: skip
 
 
 # ---------------------------------------------------------------- an unseen night
@@ -835,7 +857,13 @@ def refreshed_night(post: HierarchicalPosterior) -> dict:
     night's first stars cannot tell its noise)."""
     part = post.parts()
     own = part["s"][:, -1]
-    rest = post.new_night_noise() if post.layout.population_nights < len(post.n_stars) else own
+    rest = own
+    link = post.meta.get("noise_link")
+    if link is not None:  # per-night: the population's draw given the refresh stars' scatter
+        m, t = link_draws(link["posterior"], own.size, post.seed + 7)
+        u = 0.5 * np.log(link["refresh_ms"]) if link["refresh_nu"] >= 1 else np.nan
+        rest = np.exp(rest_log_noise(part["lam"], part["omega"], m, t, u, link["refresh_nu"],
+                                     post.seed + 8))  # fmt: skip
     stats = {k: np.asarray(v[-1]) for k, v in post.stats.items()}
     return {"mu": part["mu"], "tau": post.night_spreads()[:, -1], "s_refresh": own, "s": rest,
             "gram": stats["gram"], "xty": stats["xty"]}  # fmt: skip
