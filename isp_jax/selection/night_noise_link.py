@@ -39,7 +39,7 @@ T_PRIOR_SCALE = 1.0  # scale of t's half-Cauchy prior (log arcsec)
 M_GRID = np.linspace(-5.0, 5.0, 101)
 LOG_T_GRID = np.linspace(np.log(0.02), np.log(10.0), 61)
 #: the grid over the log-chi (and log-F) variable the densities are integrated over
-_ETA = np.arange(-12.0, 4.0, 0.005)
+_ETA = np.arange(-10.0, 4.0, 0.01)
 
 
 def start_scatter(x: np.ndarray, y: np.ndarray, first: int) -> dict:
@@ -79,11 +79,13 @@ def log_ratio_density(eta: np.ndarray, nu1: float, nu2: float) -> np.ndarray:
 
 def _log_convolved(v: np.ndarray, m: np.ndarray, t: np.ndarray, log_eta: np.ndarray):
     """``log integral N(v - eta; m, t^2) p(eta) d eta`` for each ``v`` and grid ``m, t``
-    (broadcast), ``log_eta`` the log density of ``eta`` on :data:`_ETA`."""
-    step = _ETA[1] - _ETA[0]
+    (broadcast), ``log_eta`` the log density of ``eta`` on :data:`_ETA` (``-inf`` where
+    the integral underflows)."""
+    shift = np.max(log_eta)
     z = (v[..., None] - _ETA - m[..., None]) / t[..., None]
-    log_n = -0.5 * z**2 - np.log(t[..., None]) - 0.5 * np.log(2.0 * np.pi)
-    return logsumexp(log_n + log_eta, axis=-1) + np.log(step)
+    total = np.exp(-0.5 * z**2) @ np.exp(log_eta - shift)
+    with np.errstate(divide="ignore"):
+        return np.log(total * (_ETA[1] - _ETA[0]) / (t * np.sqrt(2.0 * np.pi))) + shift
 
 
 def link_posterior(nights: list[dict]) -> dict:
@@ -126,12 +128,14 @@ def rest_log_noise(lam, omega, m, t, u: float, nu: int, seed: int) -> np.ndarray
     var_s = omega**2 + t**2
     if not nu >= 1 or not np.isfinite(u):  # nothing to learn: the population's draw
         return lam + omega * rng.standard_normal(lam.shape)
-    log_w = log_chi_density(_ETA, nu) - 0.5 * (u - _ETA - (lam + m)[:, None]) ** 2 / var_s[:, None]
-    w = np.exp(log_w - log_w.max(axis=1, keepdims=True))
-    cdf = np.cumsum(w, axis=1)
-    cdf /= cdf[:, -1:]
-    k = np.minimum((cdf < rng.uniform(size=(lam.size, 1))).sum(axis=1), _ETA.size - 1)
-    total = u - _ETA[k]
+    log_chi, pick = log_chi_density(_ETA, nu), rng.uniform(size=lam.shape)
+    k = np.empty(lam.shape, int)
+    for lo in range(0, lam.size, 500):  # in blocks: draws x grid
+        rows = slice(lo, lo + 500)
+        log_w = log_chi - 0.5 * (u - _ETA - (lam + m)[rows, None]) ** 2 / var_s[rows, None]
+        cdf = np.cumsum(np.exp(log_w - log_w.max(axis=1, keepdims=True)), axis=1)
+        k[rows] = (cdf < pick[rows, None] * cdf[:, -1:]).sum(axis=1)
+    total = u - _ETA[np.minimum(k, _ETA.size - 1)]
     gain = omega**2 / var_s
     mean = lam + gain * (total - lam - m)
     return mean + np.sqrt(gain * t**2) * rng.standard_normal(lam.shape)
