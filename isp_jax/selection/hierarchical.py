@@ -857,9 +857,10 @@ def refreshed_night(post: HierarchicalPosterior) -> dict:
     night's first stars cannot tell its noise)."""
     part = post.parts()
     own = part["s"][:, -1]
-    rest = own
-    link = post.meta.get("noise_link")
-    if link is not None:  # per-night: the population's draw given the refresh stars' scatter
+    rest, link = own, post.meta.get("noise_link")
+    if post.layout.population_nights < len(post.n_stars):  # per-night: the population's draw
+        rest = post.new_night_noise()
+    if link is not None:  # ... given the refresh stars' scatter (the link learned with it)
         m, t = link_draws(link["posterior"], own.size, post.seed + 7)
         u = 0.5 * np.log(link["refresh_ms"]) if link["refresh_nu"] >= 1 else np.nan
         rest = np.exp(rest_log_noise(part["lam"], part["omega"], m, t, u, link["refresh_nu"],
