@@ -54,6 +54,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
 RESULT = ROOT / "experiments" / "results" / "forecast_simulation.json"
 CHOICE = ROOT / "experiments" / "results" / "forecast_noise_choice.json"
+START_NOISE = ROOT / "experiments" / "results" / "forecast_simulation_start_noise.json"
 #: the committed populations simulated by --choice, per noise kind
 POPULATIONS = {"shared": RESULT,
                "per-night": RESULT.with_name("forecast_simulation_per_night.json")}  # fmt: skip
@@ -113,7 +114,13 @@ def simulate_set(runs, pop: dict, rng) -> list:
         noise = pop["noise"]
         if noise is None:  # per-night noise: log s ~ N(lambda, omega^2)
             noise = np.exp(pop["log_noise_mean"] + pop["log_noise_sd"] * rng.normal())
-        y = x @ theta + noise * rng.normal(size=x.shape[0])
+        e = noise * rng.normal(size=x.shape[0])
+        if pop.get("start_noise"):  # the first stars' noise exp(delta) times the night's
+            m, t = pop["start_noise"]
+            n = x.shape[0] // 2
+            first = np.r_[np.arange(REFRESH), n + np.arange(REFRESH)]
+            e[first] *= np.exp(m + t * rng.normal())
+        y = x @ theta + e
         out.append(simulated_run(run, y))
     return out
 
@@ -121,16 +128,21 @@ def simulate_set(runs, pop: dict, rng) -> list:
 def held_out(nights, seed: int = 0, **options) -> list[dict]:
     """Each night of ``nights`` held out in turn (refreshed on its first stars): coverage,
     RMS and whether the chain converged."""
-    from isp_jax.selection.hierarchical import predict_night
+    from isp_jax.selection.hierarchical import predict_night, score_refreshed
     from isp_jax.selection.nights import HIERARCHICAL_MAX_STEPS, HIERARCHICAL_STEPS, _split
 
     options = {"steps": HIERARCHICAL_STEPS, "max_steps": HIERARCHICAL_MAX_STEPS} | options
     rows = []
     for j, night in enumerate(nights):
         others = [r for i, r in enumerate(nights) if i != j]
-        post, got = predict_night(others, *_split(night, REFRESH), seed=seed, **options)
-        rows.append({k: got[k] for k in ("inside_68", "inside_95", "rms_arcsec")}
-                    | {"converged": bool(post.diagnostics.converged)})  # fmt: skip
+        head, tail = _split(night, REFRESH)
+        post, got = predict_night(others, head, tail, seed=seed, **options)
+        row = {k: got[k] for k in ("inside_68", "inside_95", "rms_arcsec")}
+        if post.meta.get("noise_link") is not None:  # the same chain scored without the link
+            bare = score_refreshed(dataclasses.replace(post, meta=post.meta | {
+                "noise_link": None}), tail)  # fmt: skip
+            row["without_link"] = {k: bare[k] for k in ("inside_68", "inside_95")}
+        rows.append(row | {"converged": bool(post.diagnostics.converged)})
     return rows
 
 
@@ -140,6 +152,10 @@ def coverage(rows: list[dict]) -> dict:
     for key in ("inside_68", "inside_95"):
         v = np.array([r[key] for r in rows])
         out[key] = {"mean": float(v.mean()), "se": float(v.std(ddof=1) / np.sqrt(v.size))}
+        if all("without_link" in r for r in rows):  # paired: the same chains, no link
+            d = v - np.array([r["without_link"][key] for r in rows])
+            out[f"{key}_without_link"] = float(np.mean(v - d))
+            out[f"{key}_link_gain_se"] = float(d.std(ddof=1) / np.sqrt(d.size))
     return out
 
 
@@ -210,6 +226,10 @@ def main(argv=None) -> int:
                         help="the night-to-night population simulated and fitted")  # fmt: skip
     parser.add_argument("--student-df", type=float, default=4.0)
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--start-noise", type=float, nargs=2, metavar=("M", "T"),
+                        help="per-night noise: simulate the committed per-night population "
+                        "with the first stars' noise exp(delta) times the night's, delta ~ "
+                        "N(M, T^2) (the refresh stars' noise link's check)")  # fmt: skip
     parser.add_argument("--choice", action="store_true",
                         help="check noise=auto's choice instead (module docstring)")  # fmt: skip
     args = parser.parse_args(argv)
@@ -217,7 +237,9 @@ def main(argv=None) -> int:
         got = choice_rates(args.sets, args.telescope or tuple(TELESCOPES))
         (args.json or CHOICE).write_text(json.dumps(got, indent=1) + "\n", encoding="utf-8")
         return 0
-    args.json = args.json or RESULT
+    if args.start_noise and args.noise != "per-night":
+        parser.error("--start-noise simulates per-night noise: give --noise per-night")
+    args.json = args.json or (START_NOISE if args.start_noise else RESULT)
     model = {"population": args.population}
     if args.population == "student":
         model["student_df"] = args.student_df
@@ -226,7 +248,11 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             runs = [load_input(p, None, setup="altaz")
                     for p in sorted(DATA.glob(TELESCOPES[name]))]  # fmt: skip
-            pop = population(runs, noise=args.noise, **model)
+            if args.start_noise:  # the committed population, the first stars' noise apart
+                pop = committed_population("per-night", name) | {
+                    "start_noise": list(args.start_noise)}  # fmt: skip
+            else:
+                pop = population(runs, noise=args.noise, **model)
             rng = np.random.default_rng(1)  # the same nights for every prior: paired
             rows = []
             for k in range(args.sets):
