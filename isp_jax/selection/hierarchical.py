@@ -8,8 +8,9 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
 - noise ``e_n ~ N(0, s_n^2 I)``: ``noise="shared"`` (default) one ``s`` for all nights;
   ``noise="per-night"`` gives each night its own ``s_n`` with ``log s_n ~ N(lambda,
   omega^2)``, a noise population learned from the nights, so that a new night's noise is
-  predicted (lognormal). A refreshed night's noise is that prediction too: its refresh
-  stars cannot tell it (**A refreshed night's noise**, below); ``noise="auto"`` the one of
+  predicted (lognormal). A refreshed night's noise is that prediction updated by its
+  refresh stars' scatter through a link learned from the nights (**A refreshed night's
+  noise**, below); ``noise="auto"`` the one of
   the two of larger evidence (below). Shared stays the default: none of the three meets
   the held-out goal on both telescopes (``experiments/forecast_coverage.py``, the pointing
   guide's section 10: shared noise's 95 % bands hold 99 % on the MMT, per-night noise's
@@ -111,9 +112,12 @@ population, those stars pulled the refreshed MMT nights' noise to 0.02-0.1" (the
 nights' 0.6-1") and the population's spread ``omega`` up with it (median 1.0-1.5, a factor
 3-4.5 between nights). So with ``refreshed`` (:func:`predict_night`) the last night's stars
 keep a noise of their own, flat in ``log s`` like the shared noise and outside the noise
-population, at which its terms are conditioned on them; the rest of the night's noise is a
-new draw of the population learned from the other nights, ``log s ~ N(lambda, omega^2)``,
-as an unseen night's. On nights simulated with per-night noise (``experiments/
+population, at which its terms are conditioned on them. The rest of the night's noise is
+the population's ``log s ~ N(lambda, omega^2)`` conditioned on those stars' scatter through
+a **link** learned from the other nights (:mod:`isp_jax.selection.night_noise_link`: their
+first K stars' own-fit scatter against their later stars', ``log s_refresh = log s +
+delta``, ``delta ~ N(m, t^2)``, ``m ~ N(0, 1)``, ``t ~ half-Cauchy(0, 1)``), so that with
+few nights, or first stars that say little, it stays the population's draw. On nights simulated with per-night noise (``experiments/
 forecast_simulation.py --noise per-night``) the nights-scaled spread priors hold 70 % and
 94 % (MMT population, 32 held-out nights) and 79 % and 96 % (AuxTel, 24).
 
@@ -127,7 +131,7 @@ over draws of ``N(x^T mu, x^T T x + s^2)``. **Refreshed** on its first K stars
 (:func:`predict_night`): those stars are one more night of the model, sampled with the
 others, so that all the new night's terms are conditioned on them (with shrinkage to the
 population) and its noise ``s`` is the shared one or, per-night, the noise population's
-draw (above); the other stars are predicted by the mixture of ``N(x^T m, x^T V x +
+draw given the refresh stars' scatter (above); the other stars are predicted by the mixture of ``N(x^T m, x^T V x +
 s^2)``. (Weighting the draws of the other nights by the K stars' likelihood instead is the
 same posterior in principle, but its effective sample size was 3 of 2,000 draws on the MMT
 nights; predicting from the other nights' posterior alone, the refresh stars conditioning
@@ -853,8 +857,10 @@ def refreshed_night(post: HierarchicalPosterior) -> dict:
     chain's last night) with: ``mu``, the night's spreads ``tau (n_draws, p)``, the noise
     ``s_refresh`` its terms are conditioned with on its refresh stars, and ``s`` the noise
     of its other stars. Shared noise: both the shared one. Per-night noise: ``s_refresh``
-    the refresh stars' own, ``s`` a draw of the noise population (module docstring: a
-    night's first stars cannot tell its noise)."""
+    the refresh stars' own, ``s`` a draw of the noise population given the refresh stars'
+    scatter through the link learned with the posterior (``meta["noise_link"]``,
+    :mod:`isp_jax.selection.night_noise_link`; a posterior without it: the population's
+    draw)."""
     part = post.parts()
     own = part["s"][:, -1]
     rest, link = own, post.meta.get("noise_link")
@@ -886,7 +892,7 @@ def predict_night(
     stars as from any night's; ``tail``'s residuals are predicted by the mixture over
     draws of ``N(x^T m, x^T V x + s^2)`` (:func:`score_refreshed`: ``m``, ``V`` the new
     night's conditional terms, ``s`` its noise: the shared one, or per-night a draw of the
-    noise population). With ``start_offsets`` (default), every night's first K stars (K
+    noise population given the refresh stars' scatter). With ``start_offsets`` (default), every night's first K stars (K
     those of ``head``) carry the start-of-night offsets of the index terms (module
     docstring), so that how far a night's first stars mislead about the rest of it is
     learned from the other nights. Returns the posterior and :func:`predict_unseen`'s
