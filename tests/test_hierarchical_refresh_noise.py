@@ -1,10 +1,10 @@
 """A refreshed night's noise in the per-night-noise hierarchical model
 (``isp_jax.selection.hierarchical``, module docstring): the refresh stars' own noise
-conditions the night's terms on them and stays outside the noise population, and without
-the noise link (``tests/test_hierarchical_noise_link.py``) the rest of the night is
-predicted with a draw of that population, whatever the refresh stars' scatter. Against numpy Gaussian conditioning, scipy's
-quadrature and the lognormal's distribution; end to end on simulated nights whose first
-stars are repeated reads of two places (the MMT's 2025-03-26)."""
+conditions the night's terms on them and stays outside the noise population, and without the
+noise link (``tests/test_hierarchical_noise_link.py``) the rest of the night is predicted
+with a draw of that population, whatever the refresh stars' scatter. Against numpy Gaussian
+conditioning, scipy's quadrature and the lognormal's distribution; end to end on simulated
+nights whose first stars are repeated reads of two places (the MMT's 2025-03-26)."""
 
 from pathlib import Path
 
@@ -92,8 +92,9 @@ def test_the_rest_of_the_nights_noise_is_the_populations_whatever_the_refresh_st
     simulated,
 ):
     """A posterior without the noise link, refresh stars fitted to 0.02" or scattered by 5":
-    the rest of the night's noise draws are the same, and they are the lognormal ``log s ~ N(lambda, omega^2)`` of the draws
-    (Kolmogorov-Smirnov of ``(log s - lambda) / omega`` against N(0, 1), 2,000 draws)."""
+    the rest of the night's noise draws are the same, and they are the lognormal ``log s ~
+    N(lambda, omega^2)`` of the draws (Kolmogorov-Smirnov of ``(log s - lambda) / omega``
+    against N(0, 1), 2,000 draws)."""
     nights, head, _ = simulated
     exact, loose = (_refreshed_posterior(nights, head, np.log(v), n_draws=2000)
                     for v in (0.02, 5.0))  # fmt: skip

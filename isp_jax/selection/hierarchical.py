@@ -10,11 +10,11 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
   omega^2)``, a noise population learned from the nights, so that a new night's noise is
   predicted (lognormal). A refreshed night's noise is that prediction updated by its
   refresh stars' scatter through a link learned from the nights (**A refreshed night's
-  noise**, below); ``noise="auto"`` the one of
-  the two of larger evidence (below). Shared stays the default: none of the three meets
-  the held-out goal on both telescopes (``experiments/forecast_coverage.py``, the pointing
-  guide's section 10: shared noise's 95 % bands hold 99 % on the MMT, per-night noise's
-  and auto's 99 % on the AuxTel runs).
+  noise**, below); ``noise="auto"`` the one of the two of larger evidence (below). Held
+  out on the real nights (``experiments/forecast_coverage.py``, the pointing guide's
+  section 10) auto meets the goal on both telescopes, every chain converged (MMT 65 % and
+  95 %, AuxTel 75 % and 97 %); shared noise's MMT 95 % bands hold 99 %, and per-night
+  noise's AuxTel chain with 2022-04-06 held out does not converge.
 
 **Choosing the noise model** (``noise="auto"``, :func:`choose_noise`): the one of the two
 of larger evidence on the nights (equal prior odds), each model's evidence by importance
@@ -117,7 +117,13 @@ the population's ``log s ~ N(lambda, omega^2)`` conditioned on those stars' scat
 a **link** learned from the other nights (:mod:`isp_jax.selection.night_noise_link`: their
 first K stars' own-fit scatter against their later stars', ``log s_refresh = log s +
 delta``, ``delta ~ N(m, t^2)``, ``m ~ N(0, 1)``, ``t ~ half-Cauchy(0, 1)``), so that with
-few nights, or first stars that say little, it stays the population's draw. On nights simulated with per-night noise (``experiments/
+few nights, or first stars that say little, it stays the population's draw. Learned
+from all four nights of each telescope, ``m`` is -0.67 (MMT, posterior sd 0.70, ``t``
+1.8: the first stars' scatter 0.03-1.6 times the rest's) and -0.08 (AuxTel, sd 0.47,
+``t`` 0.8); held out, the link moved the three 2020 AuxTel nights' predicted noise from
+7-8" (the population's draw) to 11-18" (their refresh stars scatter by 12-20") and the
+AuxTel 95 % bands from 99 % to 96 %, the MMT's from 96 % to 95 % (per-night noise, the
+same chains). On nights simulated with per-night noise (``experiments/
 forecast_simulation.py --noise per-night``) the nights-scaled spread priors hold 70 % and
 94 % (MMT population, 32 held-out nights) and 79 % and 96 % (AuxTel, 24).
 
@@ -131,13 +137,13 @@ over draws of ``N(x^T mu, x^T T x + s^2)``. **Refreshed** on its first K stars
 (:func:`predict_night`): those stars are one more night of the model, sampled with the
 others, so that all the new night's terms are conditioned on them (with shrinkage to the
 population) and its noise ``s`` is the shared one or, per-night, the noise population's
-draw given the refresh stars' scatter (above); the other stars are predicted by the mixture of ``N(x^T m, x^T V x +
-s^2)``. (Weighting the draws of the other nights by the K stars' likelihood instead is the
-same posterior in principle, but its effective sample size was 3 of 2,000 draws on the MMT
-nights; predicting from the other nights' posterior alone, the refresh stars conditioning
-only the new night's terms, pointed worse: MMT 6.74" against 3.82", per-night noise.) A
-residual lies in the central 68 % (95 %) band when its mixture CDF value is within 0.34
-(0.475) of one half.
+draw given the refresh stars' scatter (above); the other stars are predicted by the mixture
+of ``N(x^T m, x^T V x + s^2)``. (Weighting the draws of the other nights by the K stars'
+likelihood instead is the same posterior in principle, but its effective sample size was 3
+of 2,000 draws on the MMT nights; predicting from the other nights' posterior alone, the
+refresh stars conditioning only the new night's terms, pointed worse: MMT 6.74" against
+3.82", per-night noise.) A residual lies in the central 68 % (95 %) band when its mixture
+CDF value is within 0.34 (0.475) of one half.
 """
 
 from __future__ import annotations
@@ -892,11 +898,11 @@ def predict_night(
     stars as from any night's; ``tail``'s residuals are predicted by the mixture over
     draws of ``N(x^T m, x^T V x + s^2)`` (:func:`score_refreshed`: ``m``, ``V`` the new
     night's conditional terms, ``s`` its noise: the shared one, or per-night a draw of the
-    noise population given the refresh stars' scatter). With ``start_offsets`` (default), every night's first K stars (K
-    those of ``head``) carry the start-of-night offsets of the index terms (module
-    docstring), so that how far a night's first stars mislead about the rest of it is
-    learned from the other nights. Returns the posterior and :func:`predict_unseen`'s
-    dictionary with the new night's median ``noise_arcsec``."""
+    noise population given the refresh stars' scatter). With ``start_offsets`` (default),
+    every night's first K stars (K those of ``head``) carry the start-of-night offsets of
+    the index terms (module docstring), so that how far a night's first stars mislead about
+    the rest of it is learned from the other nights. Returns the posterior and
+    :func:`predict_unseen`'s dictionary with the new night's median ``noise_arcsec``."""
     first = int(np.sum(~np.asarray(head.masked, bool))) if start_offsets else 0
     post = sample_nights([*others, head], start_stars=first, refreshed=True, **options)
     return post, score_refreshed(post, tail)
