@@ -312,7 +312,8 @@ def _hierarchical_row(runs, j, refresh, terms, per_night, label, seed, noise, ma
                               **prior)  # fmt: skip
     keep = ("rms_arcsec", "inside_68", "inside_95", "n_stars", "noise_arcsec")
     row = {"held_out": label, "model": "hierarchical", **{k: got[k] for k in keep},
-           "noise_from": "the nights' noise population" if post.noise == "per-night"
+           "noise_from": "the nights' noise population given the refresh stars"
+           if post.noise == "per-night"
            else "shared by the nights", "noise_model": post.noise,
            "converged": bool(post.diagnostics.converged),
            "steps": int(post.meta["steps"])}  # fmt: skip
