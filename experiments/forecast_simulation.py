@@ -27,6 +27,13 @@ with the Student-t population (``experiments/results/forecast_simulation_student
                                               [--sets 8] [--population student]
                                               [--noise per-night] [--json OUT]
 
+``--start-noise M T`` (with ``--noise per-night``) simulates the committed per-night
+population with each night's first 5 stars' noise ``exp(delta)`` times the night's,
+``delta ~ N(M, T^2)``: the check of the refresh stars' noise link
+(:mod:`isp_jax.selection.night_noise_link`); every row also scores the same chain without
+the link (``*_without_link``, paired; ``experiments/results/
+forecast_simulation_start_noise.json``).
+
 ``--choice`` checks ``noise="auto"``'s rule instead
 (:func:`isp_jax.selection.hierarchical.choose_noise`, no chain): on sets of nights
 simulated from each telescope's committed populations, shared noise

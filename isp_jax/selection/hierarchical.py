@@ -124,8 +124,13 @@ from all four nights of each telescope, ``m`` is -0.67 (MMT, posterior sd 0.70, 
 7-8" (the population's draw) to 11-18" (their refresh stars scatter by 12-20") and the
 AuxTel 95 % bands from 99 % to 96 %, the MMT's from 96 % to 95 % (per-night noise, the
 same chains). On nights simulated with per-night noise (``experiments/
-forecast_simulation.py --noise per-night``) the nights-scaled spread priors hold 70 % and
-94 % (MMT population, 32 held-out nights) and 79 % and 96 % (AuxTel, 24).
+forecast_simulation.py --noise per-night``, before the link) the nights-scaled spread
+priors hold 70 % and 94 % (MMT population, 32 held-out nights) and 79 % and 96 % (AuxTel,
+24). Simulated with the first stars' noise ``exp(delta)`` times their night's, ``delta ~
+N(-0.7, 0.7^2)`` (``--start-noise -0.7 0.7``, 12 held-out nights a row), the link changes
+the bands little: the fixed scales hold MMT 66 % and 99.7 % (67 % and 99.8 % without it,
+the same chains), AuxTel 73 % and 97 % (72 % and 97 %), the nights-scaled MMT 54 % and
+90 % (55 % and 91 %).
 
 **Each night's terms**: per draw, Gaussian conditioning
 (:func:`isp_jax.selection.night_marginal.night_terms`).
