@@ -137,7 +137,8 @@ def _batched(problem: Problem, in_axes, solver, rtol, atol, max_steps):
     def finish(out, data, weights):
         out.pop("nominal", None)  # the single fit's verdict input: not kept per grid
         jac = out.pop("jac") if "jac" in out else jac_fn(out["theta"], data, weights)
-        return out | _uncertainty(jac, out["raw"], data, weights, problem.n_params)
+        raw = out.pop("raw")  # for the cost: the residuals themselves are not kept per grid
+        return out | _uncertainty(jac, raw, data, weights, problem.n_params)
 
     if solver == CHORD:
         run = gauss_newton_chord(problem.residual_fn, rtol, atol)

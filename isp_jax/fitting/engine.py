@@ -40,6 +40,7 @@ from isp_jax.fitting.outcome import (  # noqa: F401 (re-exported: the solvers' s
     succeeded,
 )
 from isp_jax.fitting.registry import SOLVERS, Solver
+from isp_jax.information.covariance import RANK_RTOL
 from isp_jax.information.jacobian import traced_jacobian, weighted_whitened
 from isp_jax.runtime.kept import kept_program
 
@@ -186,6 +187,37 @@ def chord_inverse(residual_fn):
     return lambda theta0, data, weights: jnp.linalg.pinv(jac_fn(theta0, data, weights))
 
 
+def _value_and_jacobian(residual_fn):
+    """``(theta, data, weights) -> (r, J)``: the weighted whitened residuals and their
+    Jacobian from one forward-mode pass (the residuals are its primal, not computed again)."""
+    fn = weighted_whitened(residual_fn)
+
+    def both(theta, data, weights):
+        jac, white = jax.jacfwd(lambda t: (fn(t, (data, weights)),) * 2, has_aux=True)(theta)
+        return white, jac
+
+    return both
+
+
+def _normal_inverse(jac):
+    """``(J⁺, diag (JᵀJ)⁺)`` by the column-scaled normal equations: an eigendecomposition of
+    the ``n_free x n_free`` matrix ``J_sᵀJ_s`` (``J_s = J N⁻¹``, ``N`` the column norms)
+    instead of an SVD of ``J``, which costs several times more per grid. Directions of
+    relative singular value below :data:`~isp_jax.information.covariance.RANK_RTOL` (the
+    rank rule's cut, eigenvalues below its square) are dropped, so a grid whose free set is
+    not identifiable takes the minimum-norm step there instead of a NaN one. Squaring the
+    condition number costs ``cond²·ε`` relative in the step (``2e-4`` at the rank rule's
+    limit, ``3e-12`` on the example), which a Gauss-Newton step tolerates; the covariance
+    is the rule's own SVD (:func:`isp_jax.information.covariance.traced_uncertainty`)."""
+    norms = jnp.linalg.norm(jac, axis=0)
+    safe = jnp.where(norms > 0, norms, 1.0)
+    scaled = jac / safe
+    lam, vec = jnp.linalg.eigh(scaled.T @ scaled)
+    keep = lam > RANK_RTOL**2 * lam[-1]
+    inv = (vec * jnp.where(keep, 1.0 / jnp.where(keep, lam, 1.0), 0.0)) @ vec.T
+    return (inv @ scaled.T) / safe[:, None], jnp.diag(inv) / safe**2
+
+
 def gauss_newton_chord(residual_fn, rtol: float, atol: float, chord_steps: int = CHORD_STEPS):
     """``(theta0, data, weights, pinv) -> dict`` for batches: a verified Gauss-Newton solve
     that reuses one Jacobian (the chord method; Kelley, *Solving Nonlinear Equations with
@@ -197,12 +229,14 @@ def gauss_newton_chord(residual_fn, rtol: float, atol: float, chord_steps: int =
        (:func:`chord_inverse`; a batch shares one, from its first grid): one residual
        and a matrix-vector product per step. Their fixed point solves ``J₀ᵀ r = 0``, near
        but not at the optimum ``Jᵀ r = 0``;
-    2. :data:`CHORD_REFRESH` Gauss-Newton steps, each with the grid's own Jacobian ``J``
-       at its point (quadratic convergence from there; on the example's poses: 0.02, then
-       1e-4, then 3e-7 standard errors from the optimum), all but the last by the normal
-       equations ``JᵀJ δ = -Jᵀr`` (a small solve instead of an SVD),
-       the last by the pseudo-inverse ``J⁺``;
-    3. a verifying step ``δ = -J⁺ r`` at the new point with the last ``J``, kept when it
+    2. :data:`CHORD_REFRESH` Gauss-Newton steps ``θ <- θ - J⁺ r`` in a loop, each with the
+       grid's own Jacobian ``J`` at its point and its residuals from the same pass
+       (:func:`_value_and_jacobian`), ``J⁺`` by the scaled normal equations
+       (:func:`_normal_inverse`). Gauss-Newton converges linearly here (the residuals are
+       not zero): on the benchmark's 1,000 grids (truths ~ N(0, 300"), 5" noise) the
+       largest distance to the optimum fell from 0.1 standard errors after the chord to
+       1e-3, 1e-5 and 2e-7;
+    3. a verifying step ``δ = -J⁺ r`` at the new point with the last ``J⁺``, kept when it
        does not raise the cost (as the single fit's polish).
 
     Successful when every ``|δ_i|`` is below :data:`CHORD_TOLERANCE` standard errors
@@ -215,30 +249,35 @@ def gauss_newton_chord(residual_fn, rtol: float, atol: float, chord_steps: int =
     """
     results = _optx().RESULTS
     fn = weighted_whitened(residual_fn)
-    jac_fn = traced_jacobian(residual_fn)
+    both = _value_and_jacobian(residual_fn)
 
     def run(theta0, data, weights, pinv):
-        args = (data, weights)
-
         def chord(theta, _):
-            return theta - pinv @ fn(theta, args), None
+            return theta - pinv @ fn(theta, (data, weights)), None
+
+        def refresh(_, carry):
+            theta = carry[0]
+            white, jac = both(theta, data, weights)
+            jac_pinv, diag = _normal_inverse(jac)
+            return theta - jac_pinv @ white, jac, jac_pinv, diag
 
         theta, _ = jax.lax.scan(chord, theta0, length=chord_steps)
-        for _ in range(CHORD_REFRESH - 1):  # normal equations: 8 x 8, no SVD
-            jac = jac_fn(theta, data, weights)
-            theta = theta - jnp.linalg.solve(jac.T @ jac, jac.T @ fn(theta, args))
-        jac = jac_fn(theta, data, weights)  # the last by the pseudo-inverse, kept for δ, sd
-        jac_pinv = jnp.linalg.pinv(jac)
-        theta = theta - jac_pinv @ fn(theta, args)
-        white = fn(theta, args)
+        n_res, n_free = data["mask"].shape[-1], theta.shape[0]
+        zeros = (jnp.zeros((n_res, n_free)), jnp.zeros((n_free, n_res)), jnp.zeros(n_free))
+        theta, jac, jac_pinv, diag = jax.lax.fori_loop(0, CHORD_REFRESH, refresh, (theta, *zeros))
+        # the residuals as raw values (the result keeps them), whitened as weighted_whitened does
+        raw = _raw(residual_fn, theta, data)
+        white = jnp.sqrt(weights) * raw / data["sigma"]
         delta = -(jac_pinv @ white)
         cost = jnp.sum(white**2)
         moved = theta + delta
-        better = jnp.sum(fn(moved, args) ** 2) <= cost * (1.0 + 1e-10) + 1e-30
-        theta = jnp.where(better & jnp.all(jnp.isfinite(delta)), moved, theta)
-        dof = jnp.sum((data["mask"] > 0) & (weights > 0)) - theta.shape[0]
+        moved_raw = _raw(residual_fn, moved, data)
+        moved_cost = jnp.sum((jnp.sqrt(weights) * moved_raw / data["sigma"]) ** 2)
+        keep = (moved_cost <= cost * (1.0 + 1e-10) + 1e-30) & jnp.all(jnp.isfinite(delta))
+        theta, raw = jnp.where(keep, moved, theta), jnp.where(keep, moved_raw, raw)
+        dof = jnp.sum((data["mask"] > 0) & (weights > 0)) - n_free
         s2 = jnp.where(dof > 0, cost / jnp.maximum(dof, 1), 1.0)
-        sd = jnp.sqrt(s2 * jnp.sum(jac_pinv**2, axis=1))  # diag (JᵀJ)⁺ = row norms² of J⁺
+        sd = jnp.sqrt(s2 * diag)
         bound = atol + rtol * jnp.maximum(1.0, jnp.max(jnp.abs(theta)))
         small = jnp.all((jnp.abs(delta) <= CHORD_TOLERANCE * sd) | (jnp.abs(delta) <= bound))
         ok = small & jnp.isfinite(cost) & jnp.all(jnp.isfinite(theta))
@@ -246,7 +285,7 @@ def gauss_newton_chord(residual_fn, rtol: float, atol: float, chord_steps: int =
             "theta": theta,
             "result": results.where(ok, results.successful, results.nonlinear_max_steps_reached),
             "steps": jnp.asarray(chord_steps + CHORD_REFRESH + 1),
-            "raw": _raw(residual_fn, theta, data),
+            "raw": raw,
             "jac": jac,
         }
 
