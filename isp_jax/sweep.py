@@ -79,10 +79,13 @@ DEFAULT_CHUNK = 65_536
 #: threshold (32 MiB), so one chunk's buffers are reused by the next instead of mapped
 #: afresh (at 4,194,304 points the page faults of fresh buffers cost more than the work)
 LARGE_CHUNK = 1_048_576
-#: the chunk of η: 262,144 points, 2 MiB per buffer. Its program keeps two intermediate
-#: buffers beside its output; at :data:`LARGE_CHUNK` and at half of it the allocator
-#: returns their memory between chunks and maps it afresh for the next (page faults)
-ETA_CHUNK = 262_144
+#: the chunk of η: :data:`LARGE_CHUNK` points, as the readouts. Its program keeps two 8 MiB
+#: intermediate buffers beside its output, which the steady heap (:func:`steady_heap`)
+#: reuses from chunk to chunk (576 page faults per 4096 x 4096 surface, the result's own, as
+#: at 262,144 points; at 2,097,152 the faults come back, 8,000-40,000), and a quarter of the
+#: chunks is a quarter of the host's waits for them (context switches per 4096 x 4096 surface:
+#: 240 at 262,144 points, 65 here), time in which the process runs nothing
+ETA_CHUNK = LARGE_CHUNK
 DEG_PER_RAD = 180.0 / math.pi
 
 
