@@ -72,15 +72,17 @@ def _half(log_prob, s, c, log_p, draws):
 
 @bounded_cache(16)  # one program per density, shared by the moves of a mixture
 def _step_program(log_prob: Callable) -> Callable:
-    """The step on ``[coords | log p]`` ordered half 0 then half 1, with each half's draws
-    (:func:`_half`); returns ``[coords | log p | flag]`` in that order (flag: 1 when
-    accepted, plus 2 when the proposal's density was NaN)."""
+    """The step on ``[coords | log p | draws]`` ordered half 0 then half 1, each walker's row
+    with its half's draws for it (:func:`_half`: ``a, b, γ, log u``); returns ``[coords |
+    log p | flag]`` in that order (flag: 1 when accepted, plus 2 when the proposal's density
+    was NaN). One array in, one out: a call's host-to-device copies are per argument."""
 
-    def step(walkers, draws0, draws1):
-        n0 = draws0.shape[1]
-        coords, log_p = walkers[:, :-1], walkers[:, -1]
-        s0, lp0, acc0 = _half(log_prob, coords[:n0], coords[n0:], log_p[:n0], draws0)
-        s1, lp1, acc1 = _half(log_prob, coords[n0:], s0, log_p[n0:], draws1)
+    def step(packed):
+        n_walkers, ndim = packed.shape[0], packed.shape[1] - 5
+        n0 = n_walkers - n_walkers // 2  # emcee's split: np.arange(n) % 2, shuffled
+        coords, log_p, draws = packed[:, :ndim], packed[:, ndim], packed[:, ndim + 1 :].T
+        s0, lp0, acc0 = _half(log_prob, coords[:n0], coords[n0:], log_p[:n0], draws[:, :n0])
+        s1, lp1, acc1 = _half(log_prob, coords[n0:], s0, log_p[n0:], draws[:, n0:])
         log_p, accepted = jnp.concatenate([lp0, lp1]), jnp.concatenate([acc0, acc1])
         return jnp.concatenate([jnp.concatenate([s0, s1]), log_p[:, None], accepted[:, None]], 1)
 
@@ -97,15 +99,14 @@ class FusedDEMove(emcee.moves.DEMove):
         super().__init__(sigma=sigma, gamma0=gamma0)
         self._step = _step_program(log_prob)
 
-    def _draws(self, ns: int, nc: int, random) -> np.ndarray:
-        """One half's draws in emcee's order (pair choice, γ, the ns uniforms): ``(4, ns)``."""
+    def _draws(self, out: np.ndarray, nc: int, random) -> None:
+        """One half's draws in emcee's order (pair choice, γ, the uniforms) into the rows
+        ``out`` (``(ns, 4)``: ``a, b, γ, log u`` per walker of the half)."""
+        ns = out.shape[0]
         pairs = _nondiagonal_pairs(nc)
-        pairs = pairs[random.randint(0, pairs.shape[0], size=ns)]  # = random.choice(len, ns)
-        out = np.empty((4, ns))
-        out[:2] = pairs.T
-        out[2] = self.g0 * (1 + self.sigma * random.randn(ns))
-        out[3] = np.log(random.rand(ns))  # the same stream as emcee's ns scalar draws
-        return out
+        out[:, :2] = pairs[random.randint(0, pairs.shape[0], size=ns)]  # = random.choice(len, ns)
+        out[:, 2] = self.g0 * (1 + self.sigma * random.randn(ns))
+        out[:, 3] = np.log(random.rand(ns))  # the same stream as emcee's ns scalar draws
 
     def propose(self, model, state):
         nwalkers, ndim = state.coords.shape
@@ -120,11 +121,11 @@ class FusedDEMove(emcee.moves.DEMove):
             model.random.shuffle(inds)
         order = np.argsort(inds, kind="stable")  # half 0, then half 1, each ascending
         n0 = nwalkers - int(inds.sum())
-        draws0 = self._draws(n0, nwalkers - n0, model.random)
-        draws1 = self._draws(nwalkers - n0, n0, model.random)
-        walkers = np.empty((nwalkers, ndim + 1))
-        walkers[:, :-1], walkers[:, -1] = state.coords[order], state.log_prob[order]
-        out = np.asarray(self._step(walkers, draws0, draws1))[np.argsort(order)]
+        packed = np.empty((nwalkers, ndim + 5))
+        packed[:, :ndim], packed[:, ndim] = state.coords[order], state.log_prob[order]
+        self._draws(packed[:n0, ndim + 1 :], nwalkers - n0, model.random)
+        self._draws(packed[n0:, ndim + 1 :], n0, model.random)
+        out = np.asarray(self._step(packed))[np.argsort(order)]
         flag = out[:, ndim + 1]
         if np.any(flag > 1.5):
             raise ValueError("Probability function returned NaN")

@@ -223,7 +223,8 @@ def gauss_newton_chord(residual_fn, rtol: float, atol: float, chord_steps: int =
     that reuses one Jacobian (the chord method; Kelley, *Solving Nonlinear Equations with
     Newton's Method*, SIAM 2003, §5.4) and refreshes it once.
 
-    Fixed-length steps (no while loop, so no vmapped member waits for another):
+    Fixed-length steps (no loop that runs until convergence, so no vmapped member waits for
+    another):
 
     1. ``chord_steps`` steps ``θ <- θ - J₀⁺ r(θ)`` with a given pseudo-inverse ``J₀⁺``
        (:func:`chord_inverse`; a batch shares one, from its first grid): one residual
