@@ -115,6 +115,22 @@ def test_grids_the_chord_cannot_verify_are_refitted_by_optimistix(kinematic_batc
     assert np.max(np.abs(again.value - result.value) / result.stderr) < 2e-6
 
 
+def test_chord_verifies_only_grids_it_has_brought_to_the_optimum(kinematic_batch):
+    """100" noise: Gauss-Newton contracts slowly, and a last step with the previous
+    Jacobian looks small short of the optimum (seen: 28 of 35 grids passed up to 4e-4
+    sigma away). Every grid the chord verifies is within 1e-6 sigma of its single fit;
+    the others are refitted by LM and agree too."""
+    problem, stack, _ = kinematic_batch
+    rng = np.random.default_rng(12)
+    noisy = stack | {c: stack[c] + rng.normal(0.0, 100.0 * ARCSEC, stack[c].shape)
+                     for c in ("readout_az", "readout_el")}  # fmt: skip
+    result = fit_batch(problem, noisy)
+    assert result.refitted.any() and result.converged.all()
+    for i in range(len(result)):
+        one = fit(problem.with_data(noisy | {c: noisy[c][i] for c in ("readout_az", "readout_el")}))
+        assert np.max(np.abs(result.value[i] - one.value) / one.stderr) < 1e-6
+
+
 def test_padded_last_chunk_and_fixed_gauss_newton(batch):
     problem, stack, result = batch
     n = CHUNK + 10  # the second chunk is padded to CHUNK by repeating its last grid

@@ -221,7 +221,7 @@ def _normal_inverse(jac):
 def gauss_newton_chord(residual_fn, rtol: float, atol: float, chord_steps: int = CHORD_STEPS):
     """``(theta0, data, weights, pinv) -> dict`` for batches: a verified Gauss-Newton solve
     that reuses one Jacobian (the chord method; Kelley, *Solving Nonlinear Equations with
-    Newton's Method*, SIAM 2003, §5.4) and refreshes it once.
+    Newton's Method*, SIAM 2003, §5.4), then Gauss-Newton steps with fresh Jacobians.
 
     Fixed-length steps (no loop that runs until convergence, so no vmapped member waits for
     another):
@@ -240,11 +240,20 @@ def gauss_newton_chord(residual_fn, rtol: float, atol: float, chord_steps: int =
     3. a verifying step ``δ = -J⁺ r`` at the new point with the last ``J⁺``, kept when it
        does not raise the cost (as the single fit's polish).
 
-    Successful when every ``|δ_i|`` is below :data:`CHORD_TOLERANCE` standard errors
+    The last ``J`` was taken one step back, so ``δ`` measures the distance to the fixed
+    point of that ``J``, not to the optimum: their gap is what more Gauss-Newton steps
+    would still remove, about ``ρ/(1-ρ)`` times the last step ``s`` (``ρ`` the contraction
+    per step, estimated as the ratio of the last two steps in standard errors). On the
+    benchmark's 1,000 grids ``ρ`` was 0.012 at most, and ``|δ| + ρ/(1-ρ)|s|`` estimated the
+    distance to the optimum at 1.6e-7 standard errors at most (the true largest: 1.6e-7;
+    median ratio to it 1.01), where ``|δ|`` alone said 2.5e-11; on 35 grids with 100"
+    noise (``ρ`` larger) ``|δ|`` alone passed 28 grids up to 4e-4 standard errors away, the
+    estimate one at 1.4e-6, twice the estimated gap none. Successful when the contraction
+    ``ρ < 1/2`` (or the last step was below the rounding bound below, then counted whole)
+    and every ``|δ_i| + 2ρ/(1-ρ)|s_i|`` is below :data:`CHORD_TOLERANCE` standard errors
     (``sqrt(s² diag (JᵀJ)⁺)``, ``s² = χ²/dof``) or below ``atol + rtol·max(1, max|θ|)``,
-    and everything is finite: near the optimum the Gauss-Newton step is the distance to
-    it, so a success lies within that many standard errors of the single fit's optimum.
-    Otherwise ``optx.RESULTS.nonlinear_max_steps_reached``, and
+    and everything is finite: a success lies within that many standard errors of the
+    single fit's optimum. Otherwise ``optx.RESULTS.nonlinear_max_steps_reached``, and
     :func:`isp_jax.fitting.fit_batch` re-solves the grid with optimistix. The dict adds
     ``jac`` (``J``, for the covariance); ``steps`` counts the Gauss-Newton-type steps.
     """
@@ -257,15 +266,17 @@ def gauss_newton_chord(residual_fn, rtol: float, atol: float, chord_steps: int =
             return theta - pinv @ fn(theta, (data, weights)), None
 
         def refresh(_, carry):
-            theta = carry[0]
+            theta, last = carry[0], carry[-1]
             white, jac = both(theta, data, weights)
             jac_pinv, diag = _normal_inverse(jac)
-            return theta - jac_pinv @ white, jac, jac_pinv, diag
+            step = -(jac_pinv @ white)
+            return theta + step, jac, jac_pinv, diag, last, step
 
         theta, _ = jax.lax.scan(chord, theta0, length=chord_steps)
         n_res, n_free = data["mask"].shape[-1], theta.shape[0]
-        zeros = (jnp.zeros((n_res, n_free)), jnp.zeros((n_free, n_res)), jnp.zeros(n_free))
-        theta, jac, jac_pinv, diag = jax.lax.fori_loop(0, CHORD_REFRESH, refresh, (theta, *zeros))
+        zeros = (jnp.zeros((n_res, n_free)), jnp.zeros((n_free, n_res)), *[jnp.zeros(n_free)] * 3)
+        carry = jax.lax.fori_loop(0, CHORD_REFRESH, refresh, (theta, *zeros))
+        theta, jac, jac_pinv, diag, before, last = carry
         # the residuals as raw values (the result keeps them), whitened as weighted_whitened does
         raw = _raw(residual_fn, theta, data)
         white = jnp.sqrt(weights) * raw / data["sigma"]
@@ -279,8 +290,15 @@ def gauss_newton_chord(residual_fn, rtol: float, atol: float, chord_steps: int =
         dof = jnp.sum((data["mask"] > 0) & (weights > 0)) - n_free
         s2 = jnp.where(dof > 0, cost / jnp.maximum(dof, 1), 1.0)
         sd = jnp.sqrt(s2 * diag)
+        # the contraction per step from the last two steps, in standard errors (0/0: none left)
+        size_last, size_before = jnp.max(jnp.abs(last) / sd), jnp.max(jnp.abs(before) / sd)
+        rate = jnp.where(size_before > 0, size_last / jnp.where(size_before > 0, size_before, 1.0),
+                         jnp.where(size_last > 0, jnp.inf, 0.0))  # fmt: skip
         bound = atol + rtol * jnp.maximum(1.0, jnp.max(jnp.abs(theta)))
-        small = jnp.all((jnp.abs(delta) <= CHORD_TOLERANCE * sd) | (jnp.abs(delta) <= bound))
+        settled = jnp.max(jnp.abs(last)) <= bound  # the last step was rounding: no rate to read
+        gap = jnp.where(settled, 1.0, 2.0 * rate / (1.0 - jnp.minimum(rate, 0.5))) * jnp.abs(last)
+        left = jnp.abs(delta) + gap
+        small = jnp.all((left <= CHORD_TOLERANCE * sd) | (left <= bound)) & (settled | (rate < 0.5))
         ok = small & jnp.isfinite(cost) & jnp.all(jnp.isfinite(theta))
         return {
             "theta": theta,
