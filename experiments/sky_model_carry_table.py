@@ -274,6 +274,82 @@ def persistence_prior(rows: list[dict], models: dict) -> dict:
     return out
 
 
+def integrated_rho(model: dict, night, keep=None) -> dict:
+    """The stars-alone ``rho`` ± SE of ``model`` refreshed on ``night`` (the stars of
+    ``keep``) as the integrated refresh fits it: the constrained terms under ``k C`` and
+    the stars weighted by ``s``, both the posterior's (:func:`drift_posterior`) with the
+    harmonics at the model's values; ``rho``'s own prior left out. What the persistence
+    prior under the integrated refresh is estimated from (:func:`integrated_prior`)."""
+    from isp_jax.selection import persistence
+
+    matrix, target, cov, _, prior_mean, sigma = _default_system(model, night)
+    keep = np.ones(target.size, bool) if keep is None else keep
+    unshifted = target + matrix[:, 2:-1] @ prior_mean
+    c, s = _scaled("integrated", matrix[:, :-1], unshifted, prior_mean, cov, keep, sigma)
+    found = persistence.persistence_fit(matrix, target, 2, covariance=c, sigma_arcsec=s,
+                                        mask=keep)  # fmt: skip
+    return {"rho_night": found["rho_data"], "rho_night_se": found["rho_data_se"],
+            "k": float(c[0, 0] / cov[0, 0]), "s": s}  # fmt: skip
+
+
+def integrated_prior(sizes=(6, 12), draws: int = 40, seed: int = 33) -> dict:
+    """The persistence prior re-estimated under the integrated refresh as
+    :func:`persistence_prior` estimated it under the model refresh: a random-effects mean
+    of ``auto``'s stars-alone ``rho`` (:func:`integrated_rho`) over the pairs where it
+    carries harmonics, and each pair scored (the integrated refresh, full second night and
+    ``sizes`` of its stars, the folds of :func:`integrated_table`) with the prior of the
+    other pairs only (leave-one-pair-out), beside the code's prior and the standard terms."""
+    import sky_model_table as table
+
+    from isp_jax.runtime.blas_threads import single_blas_thread
+    from isp_jax.selection import persistence
+
+    code = (persistence.PRIOR_MEAN, persistence.PRIOR_WIDTH)
+    pairs = []
+    with single_blas_thread():
+        for first, second in table.NEXT_NIGHT:
+            model = table._carried(first, "auto")
+            if not any(map(_harmonic, model["terms"])):
+                continue
+            night = table._run(second)
+            standard = table._carried(first, "standard")
+            pairs.append({"from": first, "to": second, "model": model, "night": night,
+                          "standard": (standard["terms"], standard["covariance"],
+                                       standard["sigma"]),
+                          **integrated_rho(model, night)})  # fmt: skip
+        rho = [p["rho_night"] for p in pairs]
+        se = [p["rho_night_se"] for p in pairs]
+        out = random_effects(rho, se) | {"code_prior": list(code), "rows": []}
+        for i, p in enumerate(pairs):
+            others = [k for k in range(len(pairs)) if k != i]
+            lopo = random_effects([rho[k] for k in others], [se[k] for k in others])
+            n = p["night"].obs_az.size - int(np.sum(p["night"].masked))
+            cases = {"full": list(_folds(n))}
+            for size in sizes:
+                cases[str(size)] = list(
+                    _subsets(n, size, draws, np.random.default_rng(seed + size))
+                )
+            row = {"from": p["from"], "to": p["to"], "rho_night": p["rho_night"],
+                   "rho_night_se": p["rho_night_se"], "k": p["k"], "s_arcsec": p["s"],
+                   "lopo_prior": [lopo["mean"], lopo["width"]]}  # fmt: skip
+            for case, folds in cases.items():
+                errors = {
+                    label: _sky_model_errors(p["model"], p["night"], folds, ("integrated",),
+                                             prior)["integrated"]
+                    for label, prior in (("code", code), ("all_pairs", (out["mean"], out["width"])),
+                                         ("lopo", (lopo["mean"], lopo["width"])))
+                }  # fmt: skip
+                errors["standard"] = _term_list_errors(p["standard"], p["night"], folds,
+                                                       ("integrated",))["integrated"]  # fmt: skip
+                row[case] = {label: _rms(e, folds) for label, e in errors.items()} | {
+                    "lopo_against_standard": paired(errors["lopo"], errors["standard"], folds),
+                    "lopo_against_code": paired(errors["lopo"], errors["code"], folds),
+                }
+            print(row, flush=True)
+            out["rows"].append(row)
+    return out
+
+
 def _prior_system(terms: dict, covariance, night):
     """The prior refresh's system of ``terms`` on ``night`` (``_prior_refreshed_loo``'s):
     the matrix (IA, IE, then the constrained terms of ``covariance``), the target less the
@@ -428,18 +504,20 @@ def _term_list_errors(model, night, folds, refreshes=REFRESHES) -> dict:
     return out
 
 
-def _sky_model_errors(model: dict, night, folds) -> dict:
+def _sky_model_errors(model: dict, night, folds, refreshes=REFRESHES, prior=None) -> dict:
     """A sky model refreshed as ``fit --from`` does on each fold's stars with each of
-    :data:`REFRESHES` (:func:`isp_jax.pointing.refresh.refresh_problem`): ``k`` and ``s``
-    with the harmonics at the model's values, ``rho`` under ``k C``, ``k`` and ``s`` again
-    with the harmonics scaled; ``{refresh: [each fold's sum of squared errors]}``."""
+    ``refreshes`` (:func:`isp_jax.pointing.refresh.refresh_problem`): ``k`` and ``s``
+    with the harmonics at the model's values, ``rho`` under ``k C`` (its prior ``prior``,
+    ``(mean, width)``; default the code's), ``k`` and ``s`` again with the harmonics
+    scaled; ``{refresh: [each fold's sum of squared errors]}``."""
     from isp_jax.selection import persistence
 
+    rho_mean, rho_width = prior or (persistence.PRIOR_MEAN, persistence.PRIOR_WIDTH)
     matrix, target, cov, _, prior_mean, sigma = _default_system(model, night)
     unshifted = target + matrix[:, 2:-1] @ prior_mean
     columns, field = matrix[:, :-1], matrix[:, -1]
     out = {}
-    for how in REFRESHES:
+    for how in refreshes:
         errors = []
         for keep in folds:
             c, s = _scaled(how, columns, unshifted, prior_mean, cov, keep, sigma)
@@ -449,8 +527,8 @@ def _sky_model_errors(model: dict, night, folds) -> dict:
                 2,
                 covariance=c,
                 sigma_arcsec=s,
-                mean=persistence.PRIOR_MEAN,
-                width=persistence.PRIOR_WIDTH,
+                mean=rho_mean,
+                width=rho_width,
                 mask=keep,
             )["rho"]
             moved = unshifted - (rho - 1) * field
@@ -487,15 +565,14 @@ def _mixture_fold(matrix, target, keep, mean, cov, sigma, share=1e-4) -> float:
     a, b = matrix[keep], shifted[keep]
     inverse = np.linalg.inv(cov)
     inverse = (inverse + inverse.T) / 2
-    prediction = np.zeros(target.size)
-    for flat in kept:
-        i, j = np.unravel_index(flat, w.shape)
-        k, s = found["k"][i], found["s"][j]
-        normal = a.T @ a / s**2
-        normal[2:, 2:] += inverse / k
-        theta = np.linalg.solve(normal, a.T @ b / s**2)
-        prediction += w.flat[flat] * (matrix @ theta)
-    prediction /= w.flat[kept].sum()
+    i, j = np.unravel_index(kept, w.shape)
+    k, s2 = found["k"][i], found["s"][j] ** 2
+    prior = np.zeros((matrix.shape[1],) * 2)
+    prior[2:, 2:] = inverse
+    normal = (a.T @ a)[None] / s2[:, None, None] + prior[None] / k[:, None, None]
+    theta = np.linalg.solve(normal, (a.T @ b)[None, :, None] / s2[:, None, None])[..., 0]
+    weights = w.flat[kept] / w.flat[kept].sum()
+    prediction = matrix @ (weights @ theta)  # the predictive mean: linear in theta
     return float(np.sum((shifted - prediction)[~keep] ** 2))
 
 
@@ -543,6 +620,66 @@ def mixture_table(sizes=(6, 12), draws: int = 40, seed: int = 33) -> list[dict]:
                     v["mixture"] = _rms([_mixture_fold(matrix, target, keep, mean, cov, sigma)
                                          for keep in folds], folds)  # fmt: skip
                     row[case][label] = v
+            print(row, flush=True)
+            rows.append(row)
+    return rows
+
+
+def scale_diagnosis(sizes=(6, 12), draws: int = 40, seed: int = 33) -> list[dict]:
+    """Where the integrated refresh's plug-in ``k`` and ``s`` cost on a few stars: the
+    standard terms carried on every pair, ``k``'s posterior on the full second night (its
+    mean in log and 68 % interval) and on ``sizes`` of its stars (the folds of
+    :func:`integrated_table`: median and quartiles of the folds' ``k``), and those folds'
+    on-sky RMS (arcsec) with the model's ``k = 1`` and noise (``model``), the posterior's
+    ``k`` and ``s`` (``integrated``), ``k = 1`` with the posterior's ``s`` and the posterior's
+    ``k`` with the model's noise: which of the two the few-star loss comes from."""
+    import sky_model_table as table
+
+    from isp_jax.runtime.blas_threads import single_blas_thread
+
+    rows = []
+    with single_blas_thread():
+        for first, second in table.NEXT_NIGHT:
+            night = table._run(second)
+            model = table._carried(first, "standard")
+            sigma = model["sigma"]
+            matrix, target, _, mean, cov = _prior_system(model["terms"], model["covariance"],
+                                                         night)  # fmt: skip
+            n = target.size // 2
+            full = drift_posterior(matrix, target, mean, cov, noise=sigma)
+            row = {
+                "from": first,
+                "to": second,
+                "stars": n,
+                "model_sigma_arcsec": sigma,
+                "full": {"k": full["k"], "k_interval": full["k_interval"], "s": full["s"]},
+            }
+            for size in sizes:
+                folds = list(_subsets(n, size, draws, np.random.default_rng(seed + size)))
+                errors = {"model": [], "integrated": [], "k1_s_posterior": [],
+                          "k_posterior_s_model": []}  # fmt: skip
+                ks = []
+                for keep in folds:
+                    found = drift_posterior(matrix, target, mean, cov, keep, noise=sigma)
+                    ks.append(found["k"])
+                    for label, (k, s) in (
+                        ("model", (1.0, sigma)),
+                        ("integrated", (found["k"], found["s"])),
+                        ("k1_s_posterior", (1.0, found["s"])),
+                        ("k_posterior_s_model", (found["k"], sigma)),
+                    ):
+                        precision = np.linalg.inv(k * cov)
+                        errors[label].append(
+                            _fold(matrix, target, keep, mean, (precision + precision.T) / 2, s)
+                        )
+                row[str(size)] = {
+                    "k_median": float(np.median(ks)),
+                    "k_quartiles": [float(q) for q in np.percentile(ks, [25, 75])],
+                    **{label: _rms(e, folds) for label, e in errors.items()},
+                    "integrated_against_model": paired(
+                        errors["integrated"], errors["model"], folds
+                    ),
+                }
             print(row, flush=True)
             rows.append(row)
     return rows
@@ -874,7 +1011,8 @@ def integrated_simulation(
     integrated refresh (``--refit-prior integrated``): its RMS over the model refresh's
     (``--refit-prior model``) on the full night (exact LOO) and on ``sizes`` stars predicting
     the others, with the terms not drifting (the cost of not knowing there is no drift) and
-    drifting by 2" each; and its ``k``."""
+    drifting by 2" each; its ``k``; and the scale mixture's RMS (:func:`_mixture_fold`) over
+    the integrated refresh's on the same folds (``mixture_full``, ``mixture_6``, ...)."""
     import sky_model_table as table
 
     from isp_jax.runtime.blas_threads import single_blas_thread
@@ -885,7 +1023,8 @@ def integrated_simulation(
     rows = []
     with single_blas_thread():
         for drift in (0.0, 2.0):
-            found = {"k": [], "full": []} | {str(n): [] for n in sizes}
+            cases_ = ("full", *map(str, sizes))
+            found = {"k": []} | {c: [] for c in cases_} | {f"mixture_{c}": [] for c in cases_}
             for _ in range(pairs):
                 first = _simulated_night(rng, 40, standard, 1.0)
                 model = table._carried("simulated", "standard", run=first, order=2)
@@ -903,13 +1042,17 @@ def integrated_simulation(
                 for case, folds in cases.items():
                     v = _term_list_errors(carried, night, folds, ("model", "integrated"))
                     found[case].append(_rms(v["integrated"], folds) / _rms(v["model"], folds))
+                    mixture = [_mixture_fold(matrix, target, keep, mean, c, model["sigma"])
+                               for keep in folds]  # fmt: skip
+                    found[f"mixture_{case}"].append(_rms(mixture, folds)
+                                                    / _rms(v["integrated"], folds))  # fmt: skip
             row = {
                 "drift_arcsec": drift,
                 "pairs": pairs,
                 "k_median": float(np.median(found["k"])),
                 "k_quartiles": [float(q) for q in np.percentile(found["k"], [25, 75])],
             }
-            for case in ("full", *map(str, sizes)):
+            for case in (*cases_, *(f"mixture_{c}" for c in cases_)):
                 x = np.asarray(found[case])
                 row[case] = {"mean": float(x.mean()), "max": float(x.max()),
                              "worse": int(np.sum(x > 1.0))}  # fmt: skip
@@ -938,6 +1081,67 @@ def mixture_markdown(rows: list[dict] | None) -> list[str]:
     return [*lines, ""]
 
 
+def integrated_prior_markdown(found: dict | None) -> list[str]:
+    """The persistence prior re-estimated under the integrated refresh
+    (:func:`integrated_prior`) and its leave-one-pair-out check."""
+    if not found:
+        return []
+    code = found["code_prior"]
+    lines = ["rho's persistence prior re-estimated under the integrated refresh"
+             " (`integrated_prior`: auto's stars-alone rho with the constrained terms under k C"
+             " and the stars weighted by s, DerSimonian-Laird over the pairs where auto carries"
+             f" harmonics): mean {found['mean']:.3f}, predictive SD {found['width']:.3f}"
+             f" (tau2 {found['tau2']:.4f}, Q = {found['q']:.2f} on {found['dof']} degrees of"
+             f" freedom), against the code's N({code[0]:.2f}, {code[1]:.2f}^2) estimated under"
+             " the model refresh. auto refreshed by the integrated refresh with the code's"
+             " prior / the re-estimated one (all pairs) / the one of the other pairs only"
+             " (leave-one-pair-out, the honest check), beside the integrated standard terms;"
+             " on-sky RMS, arcsec, the folds of the table above; and the LOPO prior's RMS over"
+             " the standard terms' and the code prior's (paired z):", "",
+             "| from -> to | rho alone (k) | LOPO prior | stars | code / all pairs / LOPO |"
+             " standard | LOPO against standard / code |",
+             "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in found["rows"]:
+        for case in [c for c in r if c in ("full", "6", "12")]:
+            v = r[case]
+            against = " / ".join(f"{v[key]['ratio']:.3f} ({v[key]['z']:+.1f})"
+                                 for key in ("lopo_against_standard",
+                                             "lopo_against_code"))  # fmt: skip
+            lines.append(f"| {r['from']} -> {r['to']} | {r['rho_night']:.3f} ± "
+                         f"{r['rho_night_se']:.3f} ({r['k']:.0f}) | {r['lopo_prior'][0]:.2f} ± "
+                         f"{r['lopo_prior'][1]:.2f} | {case} | {v['code']:.3f} / "
+                         f"{v['all_pairs']:.3f} / {v['lopo']:.3f} | {v['standard']:.3f} |"
+                         f" {against} |")  # fmt: skip
+    return [*lines, ""]
+
+
+def scale_diagnosis_markdown(rows: list[dict] | None) -> list[str]:
+    """The few-star refreshes of :func:`scale_diagnosis`."""
+    if not rows:
+        return []
+    lines = ["Where the plug-in costs on a few stars (`scale_diagnosis`, the standard terms"
+             " carried): k's posterior on the full second night (mean in log, 68 % interval)"
+             " and on the 6- and 12-star sets (median, quartiles), and those sets' on-sky RMS,"
+             " arcsec, with k = 1 and the model's noise (the model refresh) / the posterior's"
+             " k and s (integrated) / k = 1 and the posterior's s / the posterior's k and the"
+             " model's noise; integrated over model (paired z):", "",
+             "| from -> to | full night: k (interval) | stars | k: median (quartiles) |"
+             " model / integrated / k = 1 / model's noise | integrated over model |",
+             "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in rows:
+        lo, hi = r["full"]["k_interval"]
+        for size in [c for c in r if c.isdigit()]:
+            v, q = r[size], r[size]["k_quartiles"]
+            p = v["integrated_against_model"]
+            lines.append(f"| {r['from']} -> {r['to']} | {r['full']['k']:.1f} ({lo:.1f} to"
+                         f" {hi:.1f}) | {size} | {v['k_median']:.1f} ({q[0]:.1f} to {q[1]:.1f})"
+                         " | " + " / ".join(f"{v[h]:.2f}" for h in
+                                            ("model", "integrated", "k1_s_posterior",
+                                             "k_posterior_s_model"))
+                         + f" | {p['ratio']:.3f} ({p['z']:+.1f}) |")  # fmt: skip
+    return [*lines, ""]
+
+
 def integrated_simulation_markdown(rows: list[dict]) -> list[str]:
     """The simulated pairs of :func:`integrated_simulation`."""
     lines = ["Simulated pairs for the integrated refresh (`sky_model_carry_table.py"
@@ -946,17 +1150,21 @@ def integrated_simulation_markdown(rows: list[dict]) -> list[str]:
              " the integrated refresh's RMS over the model refresh's (`--refit-prior model`),"
              " mean / max / pairs worse, on the full night (exact LOO) and refreshed on 6 and"
              " 12 stars predicting the others (10 random sets a pair); its k on the full night"
-             " (median, quartiles):", "",
+             " (median, quartiles); and the scale mixture's RMS over the integrated refresh's"
+             " (plug-in), the same folds (`mixture`):", "",
              "| the other terms drift by | k: median (quartiles) | full night | 6 stars |"
-             " 12 stars |", "|---:|---:|---:|---:|---:|"]  # fmt: skip
+             " 12 stars | mixture: full night | 6 stars | 12 stars |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
 
     def ratio(v):
-        return f"{v['mean']:.3f} / {v['max']:.3f} / {v['worse']}"
+        return "-" if v is None else f"{v['mean']:.3f} / {v['max']:.3f} / {v['worse']}"
 
     for r in rows:
         lo, hi = r["k_quartiles"]
+        mixture = " | ".join(ratio(r.get(f"mixture_{c}")) for c in ("full", "6", "12"))
         lines.append(f"| {r['drift_arcsec']:g}\" | {r['k_median']:.2f} ({lo:.2f} to {hi:.2f}) |"
-                     f" {ratio(r['full'])} | {ratio(r['6'])} | {ratio(r['12'])} |")  # fmt: skip
+                     f" {ratio(r['full'])} | {ratio(r['6'])} | {ratio(r['12'])} |"
+                     f" {mixture} |")  # fmt: skip
     return [
         *lines,
         "",
@@ -1191,7 +1399,8 @@ def main() -> None:
         return
     if args.integrated:
         found = {"pairs": integrated_table(), "simulated": integrated_simulation(),
-                 "mixture": mixture_table()}  # fmt: skip
+                 "mixture": mixture_table(), "persistence_prior": integrated_prior(),
+                 "scale_diagnosis": scale_diagnosis()}  # fmt: skip
         (RESULTS / "sky_model_integrated.json").write_text(json.dumps(found, indent=1) + "\n")
     if args.markdown or args.integrated:
         table = json.loads((RESULTS / "sky_model_carry_table.json").read_text())
@@ -1207,6 +1416,8 @@ def main() -> None:
                 [
                     *integrated_markdown(found["pairs"]),
                     *mixture_markdown(found.get("mixture")),
+                    *integrated_prior_markdown(found.get("persistence_prior")),
+                    *scale_diagnosis_markdown(found.get("scale_diagnosis")),
                     *integrated_simulation_markdown(found["simulated"]),
                 ]
             )

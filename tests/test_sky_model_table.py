@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 TABLE = ROOT / "experiments" / "results" / "sky_model_table.json"
@@ -279,3 +280,85 @@ def test_the_integrated_refresh_carries_auto_no_worse_on_full_nights():
         assert paired["auto_against_model_refresh"]["ratio"] < 1.01, row["from"]
     still = next(r for r in found["simulated"] if r["drift_arcsec"] == 0)
     assert max(still[case]["mean"] for case in ("full", "6", "12")) < 1.02
+
+
+def test_the_scale_mixtures_prediction_is_numpys_average_of_ridge_fits(monkeypatch):
+    # the scale mixture (the experiment's, beside the refresh's plug-in): the predictive mean
+    # averaged over drift_posterior's grid of k and s; numpy's MAP at every grid point (to
+    # 1e-15 of its peak: the experiment drops the last 1e-4 of the mass) on 6 stars of a pair
+    script = _carry_script(monkeypatch)
+    table = _table_script()
+    model = table._carried("auxtel_20200125", "standard")
+    night = table._run("auxtel_20200219")
+    matrix, target, _, mean, cov = script._prior_system(model["terms"], model["covariance"], night)
+    n = target.size // 2
+    keep = next(script._subsets(n, 6, 1, np.random.default_rng(5)))
+    got = script._mixture_fold(matrix, target, keep, mean, cov, model["sigma"])
+    grid = script.drift_posterior(matrix, target, mean, cov, keep, noise=model["sigma"],
+                                  grid=True)["grid"]  # fmt: skip
+    y = target - matrix[:, 2:] @ mean
+    a, b = matrix[keep], y[keep]
+    precision = np.zeros((matrix.shape[1],) * 2)
+    precision[2:, 2:] = np.linalg.inv(cov)
+    k, s = np.meshgrid(grid["k"], grid["s"], indexing="ij")
+    w = grid["weights"].reshape(-1)
+    some = w > 1e-15 * w.max()  # the rest adds nothing at this tolerance
+    k, s, w = k.reshape(-1)[some, None, None], s.reshape(-1)[some, None, None], w[some]
+    lhs = (a.T @ a)[None] / s**2 + precision[None] / k
+    rhs = (a.T @ b)[None, :, None] / s**2
+    theta = np.linalg.solve(lhs, rhs)[..., 0]
+    prediction = matrix @ (w @ theta / w.sum())
+    np.testing.assert_allclose(got, np.sum((y - prediction)[~keep] ** 2), rtol=1e-3)
+
+
+def test_rhos_prior_re_estimated_under_the_integrated_refresh_is_the_tables_and_not_adopted():
+    # the persistence prior re-estimated under the integrated refresh (sky_model_integrated
+    # .json): numpy's DerSimonian-Laird of the pairs' stars-alone rho, the leave-one-pair-out
+    # priors likewise; it is not the code's prior because it did not close auto's 12-star gap
+    # to the standard terms on 2022-04-06 honestly (its LOPO prior worse than the code's there)
+    from isp_jax.selection import persistence
+
+    found = json.loads(EXTRA_TABLES[2].read_text())["persistence_prior"]
+    rho = np.array([r["rho_night"] for r in found["rows"]])
+    se = np.array([r["rho_night_se"] for r in found["rows"]])
+
+    def dersimonian_laird(x, s):
+        w = s**-2
+        q = np.sum(w * (x - np.sum(w * x) / w.sum()) ** 2)
+        tau2 = max(0.0, (q - (x.size - 1)) / (w.sum() - np.sum(w**2) / w.sum()))
+        w = 1 / (s**2 + tau2)
+        return np.sum(w * x) / w.sum(), np.sqrt(1 / w.sum() + tau2), q
+
+    np.testing.assert_allclose([found["mean"], found["width"], found["q"]],
+                               dersimonian_laird(rho, se), rtol=1e-9)  # fmt: skip
+    for i, row in enumerate(found["rows"]):
+        others = np.arange(rho.size) != i
+        expected = dersimonian_laird(rho[others], se[others])[:2]
+        np.testing.assert_allclose(row["lopo_prior"], expected, rtol=1e-9)
+    assert found["code_prior"] == [persistence.PRIOR_MEAN, persistence.PRIOR_WIDTH]
+    gap = next(r for r in found["rows"] if r["to"] == "auxtel_20220406")["12"]
+    assert gap["lopo"] > gap["code"] > gap["standard"]
+
+
+@pytest.mark.slow
+def test_the_integrated_stars_alone_rho_is_numpys_ridge_fit(monkeypatch):
+    # auto carried 2020-03-14 -> 2022-04-06: rho with the constrained terms under k C (k and s
+    # the posterior's, the harmonics at the model's values) and no prior of its own is numpy's
+    # least squares of the stars over s with the prior's whitened rows appended
+    script = _carry_script(monkeypatch)
+    table = _table_script()
+    model = table._carried("auxtel_20200314", "auto")
+    night = table._run("auxtel_20220406")
+    found = script.integrated_rho(model, night)
+    matrix, target, cov, _, mean, sigma = script._default_system(model, night)
+    unshifted = target + matrix[:, 2:-1] @ mean
+    posterior = script.drift_posterior(matrix[:, :-1], unshifted, mean, cov, noise=sigma)
+    np.testing.assert_allclose([found["k"], found["s"]], [posterior["k"], posterior["s"]],
+                               rtol=1e-12)  # fmt: skip
+    whiten = np.linalg.inv(np.linalg.cholesky(posterior["k"] * np.asarray(cov)))
+    prior = np.zeros((whiten.shape[0], matrix.shape[1]))
+    prior[:, 2:-1] = whiten
+    a = np.vstack([matrix / posterior["s"], prior])
+    y = np.concatenate([target / posterior["s"], np.zeros(whiten.shape[0])])
+    coef = np.linalg.lstsq(a, y, rcond=None)[0]
+    np.testing.assert_allclose(found["rho_night"], 1 + coef[-1], rtol=1e-8, atol=1e-10)

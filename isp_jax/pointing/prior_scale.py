@@ -35,6 +35,12 @@ factor (the determinant of ``s^2 I + k B B^T``) keeps ``k`` where the prior and 
 agree; with many it follows the likelihood. The refresh then uses ``k`` and ``s`` at their
 posterior means in log (the Bayes estimates of scales), one Gaussian prior ``N(mu, k C)``
 as the other refreshes: a plug-in of the averaged model, not the scale mixture itself.
+The mixture (the predictive mean averaged over the posterior of ``k`` and ``s``) was
+weighed against it (``experiments/sky_model_carry_table.py --integrated``) and is not
+better without a cost: on the real pairs it gains up to 7 % on a few stars, but on
+simulated pairs without drift it is worse on 6 stars for 33 of 40 pairs (0.4 % on
+average), and a refresh whose estimate is no single Gaussian posterior's mode would not
+be the one fit (with its rejection and refit) every refresh is.
 """
 
 from __future__ import annotations

@@ -32,7 +32,13 @@ consecutive nights showed, a random-effects (DerSimonian-Laird) mean of the star
 MMT pairs; no heterogeneity between them: Q = 2.8 on 4 degrees of freedom) and its
 predictive standard deviation. Left out of the pair it scores (leave-one-pair-out, in that
 table) it carries the sky model at least as well as the standard terms on four pairs of
-five, 0.1 % worse on the fifth, where a prior at 1 lost three (by up to 4 %). Harmonics of
+five, 0.1 % worse on the fifth, where a prior at 1 lost three (by up to 4 %). Re-estimated
+the same way under the integrated refresh (rho fitted under ``k C``,
+``experiments/results/sky_model_integrated.json``'s ``"persistence_prior"``) it is
+N(0.18, 0.15²), the pairs now heterogeneous (Q = 7.1 on 4): the 2022-04-06 pair's rho,
+0.04 ± 0.02, against 0.18 to 0.50 on the others. Left out of the pair it scores it is
+worse than this prior where it matters (auto on 6 and 12 stars of 2022-04-06, 9 % and 6 %)
+and within 0.8 % elsewhere, so this prior stays. Harmonics of
 a model that does not record its standard terms without them (a TPOINT ``.mod``, whose
 harmonics a selection chose unshrunk; an older ``model.json``) get the neutral prior
 ``N(1, 1)`` (:data:`NEUTRAL_PRIOR`: the size of the question, kept or gone): the estimate
