@@ -280,6 +280,9 @@ def test_the_integrated_refresh_carries_auto_no_worse_on_full_nights():
         assert paired["auto_against_model_refresh"]["ratio"] < 1.01, row["from"]
     still = next(r for r in found["simulated"] if r["drift_arcsec"] == 0)
     assert max(still[case]["mean"] for case in ("full", "6", "12")) < 1.02
+    # the scale mixture in its place (why the refresh keeps the plug-in, prior_scale's
+    # docstring): worse on 6 stars for most of the pairs without drift
+    assert still["mixture_6"]["mean"] > 1 and still["mixture_6"]["worse"] > still["pairs"] / 2
 
 
 def test_the_scale_mixtures_prediction_is_numpys_average_of_ridge_fits(monkeypatch):
