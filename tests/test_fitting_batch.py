@@ -117,7 +117,7 @@ def test_grids_the_chord_cannot_verify_are_refitted_by_optimistix(kinematic_batc
 
 def test_chord_verifies_only_grids_it_has_brought_to_the_optimum(kinematic_batch):
     """100" noise: Gauss-Newton contracts slowly, and a last step with the previous
-    Jacobian looks small short of the optimum (seen: 28 of 35 grids passed up to 4e-4
+    Jacobian looks small short of the optimum (before: 26 of these 35 grids passed, up to 3e-4
     sigma away). Every grid the chord verifies is within 1e-6 sigma of its single fit;
     the others are refitted by LM and agree too."""
     problem, stack, _ = kinematic_batch
