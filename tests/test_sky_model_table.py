@@ -14,7 +14,7 @@ TABLE = ROOT / "experiments" / "results" / "sky_model_table.json"
 GUIDE = ROOT / "docs" / "guides" / "pointing-tpoint.md"
 METHODS = ("standard", "stepwise", "fdr", "smooth", "auto")
 EXTRA_TABLES = [ROOT / "experiments" / "results" / f"sky_model_{name}.json"
-                for name in ("weight_rule", "carry_table", "integrated")]  # fmt: skip
+                for name in ("weight_rule", "carry_table", "integrated", "nights")]  # fmt: skip
 
 
 def _numbers(obj):
