@@ -130,7 +130,7 @@ priors hold 70 % and 94 % (MMT population, 32 held-out nights) and 79 % and 96 %
 N(-0.7, 0.7^2)`` (``--start-noise -0.7 0.7``, 12 held-out nights a row), the link changes
 the bands little: the fixed scales hold MMT 66 % and 99.7 % (67 % and 99.8 % without it,
 the same chains), AuxTel 73 % and 97 % (72 % and 97 %), the nights-scaled MMT 54 % and
-90 % (55 % and 91 %).
+90 % (55 % and 91 %), AuxTel 73 % and 96 % (72 % and 97 %).
 
 **Each night's terms**: per draw, Gaussian conditioning
 (:func:`isp_jax.selection.night_marginal.night_terms`).
