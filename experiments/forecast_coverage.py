@@ -82,7 +82,8 @@ def run_noise(noise: str, spread_prior: str | None = None, **population) -> dict
 def calibrated_spread(paths, reps: int = CALIBRATION_REPS, seed: int = 0) -> dict:
     """How far a mean over these held-out nights scatters when the bands are exactly
     calibrated: nights simulated on the real nights' sky positions from a known population
-    (the posterior medians of the hierarchical model of all the nights), each refreshed on
+    (the posterior medians of the hierarchical model of all the nights, shared noise,
+    whatever the package's default), each refreshed on
     its first 5 stars with that population (the exact Gaussian posterior of its terms) and
     scored like :func:`isp_jax.selection.nights.validate_nights` scores; ``reps`` sets of
     nights. Returns the population and the chance that a mean lands inside the goal."""
@@ -94,7 +95,7 @@ def calibrated_spread(paths, reps: int = CALIBRATION_REPS, seed: int = 0) -> dic
     from isp_jax.selection.selection import design
 
     runs = [load_input(p, None, setup="altaz") for p in paths]
-    post = sample_nights(runs, seed=seed, steps=8000)
+    post = sample_nights(runs, seed=seed, steps=8000, noise="shared")
     part = post.parts()
     mu, tau = np.median(part["mu"], 0), np.median(part["tau"], 0)
     noise = np.median(part["s"], 0)

@@ -131,10 +131,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     nights = parser.add_argument_group("several nights (isp-jax sample A.dat B.dat ...)")
     nights.add_argument(
         "--noise", choices=("per-night", "shared", "auto"), default=None,
-        help="one noise for all nights (shared, the default) or each night's its own, drawn "
-        "from a population learned from the nights (per-night), or the one of the two of "
-        "larger evidence on the nights (auto; posterior.json's noise.choice says which and "
-        "the log Bayes factor)",
+        help="one noise for all nights (shared) or each night's its own, drawn from a "
+        "population learned from the nights (per-night), or the one of the two of larger "
+        "evidence on the nights (auto, the default; posterior.json's noise.choice says which "
+        "and the log Bayes factor)",
     )  # fmt: skip
     nights.add_argument(
         "--max-steps", type=int, default=None, metavar="N",

@@ -15,7 +15,7 @@ __all__ = ["add_parser", "run"]
 
 #: the hierarchical model's default noise (:data:`isp_jax.selection.hierarchical.DEFAULT_NOISE`,
 #: not imported here so that ``--help`` stays light)
-DEFAULT_NOISE = "shared"
+DEFAULT_NOISE = "auto"
 #: a hierarchical chain's first length and its bound (:data:`isp_jax.selection.nights.
 #: HIERARCHICAL_STEPS`, ``HIERARCHICAL_MAX_STEPS``; copied for the same reason, tested equal)
 HIERARCHICAL_STEPS, HIERARCHICAL_MAX_STEPS = 2000, 32000
@@ -65,8 +65,8 @@ def add_parser(subparsers):
     parser.add_argument(
         "--noise", choices=("per-night", "shared", "auto"), default=None,
         help="the hierarchical model's noise: each night its own, drawn from a population "
-             "learned from the nights, the held-out night's a draw of it (per-night: its "
-             "refresh stars cannot tell it), one for all nights (shared), or per held-out "
+             "learned from the nights, the held-out night's a draw of it given its refresh "
+             "stars' scatter (per-night), one for all nights (shared), or per held-out "
              "night the one of the two of larger evidence on its training nights alone "
              f"(auto; the row's noise_model says which); default {DEFAULT_NOISE}",
     )  # fmt: skip

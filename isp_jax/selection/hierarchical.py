@@ -5,13 +5,13 @@ TPOINT's terms are linear (:func:`isp_jax.selection.selection.design`: ``y_n = X
 
 - night n's terms ``theta_n = mu + delta_n``, ``delta_n ~ N(0, T)``, ``T = diag(tau^2)``
   (a spread ``tau_j`` per term, learned from the nights);
-- noise ``e_n ~ N(0, s_n^2 I)``: ``noise="shared"`` (default) one ``s`` for all nights;
+- noise ``e_n ~ N(0, s_n^2 I)``: ``noise="shared"`` one ``s`` for all nights;
   ``noise="per-night"`` gives each night its own ``s_n`` with ``log s_n ~ N(lambda,
   omega^2)``, a noise population learned from the nights, so that a new night's noise is
   predicted (lognormal). A refreshed night's noise is that prediction updated by its
   refresh stars' scatter through a link learned from the nights (**A refreshed night's
-  noise**, below); ``noise="auto"`` the one of the two of larger evidence (below). Held
-  out on the real nights (``experiments/forecast_coverage.py``, the pointing guide's
+  noise**, below); ``noise="auto"`` (the default) the one of the two of larger evidence
+  (below). Held out on the real nights (``experiments/forecast_coverage.py``, the pointing guide's
   section 10) auto meets the goal on both telescopes, every chain converged (MMT 65 % and
   95 %, AuxTel 75 % and 97 %); shared noise's MMT 95 % bands hold 99 %, and per-night
   noise's AuxTel chain with 2022-04-06 held out does not converge.
@@ -203,7 +203,7 @@ HALF_68, HALF_95 = 0.34, 0.475
 DRAWS = 2000  # posterior draws kept for the predictions
 #: the default bound of a lengthened chain, in multiples of the steps asked for
 MAX_STEPS_FACTOR = 4
-DEFAULT_NOISE = "shared"
+DEFAULT_NOISE = "auto"
 #: the independence moves' Student-t proposal: the Laplace approximation at the mode, its
 #: scale widened by this factor, with these degrees of freedom (heavier tails than the
 #: posterior's, as an independence sampler needs)

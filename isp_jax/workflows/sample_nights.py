@@ -156,8 +156,8 @@ def run(
     Args:
         sources: two or more TPOINT runs or MMT logs, one night each.
         terms: the TPOINT terms (default the mount's standard terms).
-        noise: ``"shared"`` (one noise for all nights, the default), ``"per-night"`` or
-            ``"auto"`` (the one of larger evidence on the nights).
+        noise: ``"shared"`` (one noise for all nights), ``"per-night"`` or ``"auto"`` (the
+            default: the one of larger evidence on the nights).
         walkers, steps (default 6000), burn, seed, progress: the emcee chain.
         max_steps: the chain is lengthened from ``steps`` until its diagnostics pass, up
             to this (default 4 x ``steps``).

@@ -119,8 +119,8 @@ def run(
         terms: the model's TPOINT terms (default the mount's standard terms).
         per_night: the terms fitted per night and refreshed.
         hierarchical: also the hierarchical model (sampled once per held-out night).
-        noise: the hierarchical model's noise, ``"shared"`` (default), ``"per-night"`` or
-            ``"auto"`` (per held-out night, the one of larger evidence on its training nights).
+        noise: the hierarchical model's noise, ``"shared"``, ``"per-night"`` or ``"auto"``
+            (default; per held-out night, the one of larger evidence on its training nights).
         max_steps: the bound on each hierarchical chain (at least its first length).
         format: the input format (by content when None).
 
