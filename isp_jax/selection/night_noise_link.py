@@ -77,15 +77,23 @@ def log_ratio_density(eta: np.ndarray, nu1: float, nu2: float) -> np.ndarray:
             + gammaln(a + b) + np.log(2.0))  # fmt: skip
 
 
-def _log_convolved(v: np.ndarray, m: np.ndarray, t: np.ndarray, log_eta: np.ndarray):
-    """``log integral N(v - eta; m, t^2) p(eta) d eta`` for each ``v`` and grid ``m, t``
-    (broadcast), ``log_eta`` the log density of ``eta`` on :data:`_ETA` (``-inf`` where
-    the integral underflows)."""
+def _log_convolved(v: float, t: np.ndarray, log_eta: np.ndarray) -> np.ndarray:
+    """``log integral N(v - eta; m, t^2) p(eta) d eta`` on the grid :data:`M_GRID` x ``t``,
+    ``log_eta`` the log density of ``eta`` on :data:`_ETA` (``-inf`` where the integral
+    underflows). ``m``'s step is a whole number ``r`` of ``eta``'s, so ``v - m_i - eta_j``
+    depends on ``r i + j`` only: the Gaussian is evaluated once per ``t`` on those values and
+    each ``m`` reads its window of them."""
+    h = _ETA[1] - _ETA[0]
+    r = int(round((M_GRID[1] - M_GRID[0]) / h))
+    if not np.isclose(r * h, M_GRID[1] - M_GRID[0]):
+        raise ValueError("M_GRID's step must be a whole number of _ETA's steps")
     shift = np.max(log_eta)
-    z = (v[..., None] - _ETA - m[..., None]) / t[..., None]
-    total = np.exp(-0.5 * z**2) @ np.exp(log_eta - shift)
+    offsets = (v - M_GRID[0] - _ETA[0]) - h * np.arange(r * (M_GRID.size - 1) + _ETA.size)
+    kernel = np.exp(-0.5 * (offsets[None, :] / t[:, None]) ** 2)  # (t, r i + j)
+    p = np.exp(log_eta - shift)
+    total = np.stack([kernel[:, r * i : r * i + _ETA.size] @ p for i in range(M_GRID.size)])
     with np.errstate(divide="ignore"):
-        return np.log(total * (_ETA[1] - _ETA[0]) / (t * np.sqrt(2.0 * np.pi))) + shift
+        return np.log(total * h / (t * np.sqrt(2.0 * np.pi))) + shift
 
 
 def link_posterior(nights: list[dict]) -> dict:
@@ -104,7 +112,7 @@ def link_posterior(nights: list[dict]) -> dict:
             continue
         v = 0.5 * np.log(night["ms_first"] / night["ms_rest"])
         log_eta = log_ratio_density(_ETA, night["nu_first"], night["nu_rest"])
-        lp = lp + _log_convolved(np.full(m.shape, v), m, t, log_eta)
+        lp = lp + _log_convolved(v, t[0], log_eta)
         used += 1
     return {"m": M_GRID, "log_t": LOG_T_GRID, "log_post": lp - logsumexp(lp), "nights": used}
 
