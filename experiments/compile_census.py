@@ -88,12 +88,14 @@ def pytest_runtest_logstart(nodeid, location):
 """
 
 
-def census(compiles: Path, tests: Path) -> tuple[dict, dict, dict]:
-    """Per test and per file: [programs compiled, their CPU seconds]; and the totals."""
+def census(compiles: Path, tests: Path, log: Path | None = None) -> tuple[dict, dict, dict]:
+    """Per test and per file: [programs compiled, their CPU seconds]; and the totals. With
+    ``log``, every compile is also written there (JSON lines: program, CPU s, test)."""
     starts = [json.loads(line) for line in tests.read_text().splitlines()]
     times = [s["t"] for s in starts]
     per_test = collections.defaultdict(lambda: [0, 0.0])
     totals = collections.Counter()
+    rows = []
     for line in compiles.read_text().splitlines() if compiles.exists() else []:
         c = json.loads(line)
         kind = {False: "compiled", True: "cache hits", None: "uncached"}[c["hit"]]
@@ -101,9 +103,12 @@ def census(compiles: Path, tests: Path) -> tuple[dict, dict, dict]:
         totals[kind + " cpu s"] += c["cpu"]
         if c["hit"] is False:
             i = bisect.bisect_right(times, c["t"]) - 1
-            entry = per_test[starts[i]["test"] if i >= 0 else "(collection)"]
-            entry[0] += 1
-            entry[1] += c["cpu"]
+            test = starts[i]["test"] if i >= 0 else "(collection)"
+            per_test[test][0] += 1
+            per_test[test][1] += c["cpu"]
+            rows.append({"name": c["name"], "cpu": round(c["cpu"], 4), "test": test})
+    if log is not None:
+        log.write_text("".join(json.dumps(r) + "\n" for r in rows))
     per_file = collections.defaultdict(lambda: [0, 0.0])
     for test, (n, cpu) in per_test.items():
         per_file[test.split("::")[0]][0] += n
@@ -114,6 +119,7 @@ def census(compiles: Path, tests: Path) -> tuple[dict, dict, dict]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--top", type=int, default=15, help="rows per table")
+    parser.add_argument("--log", type=Path, help="write every compile (program, CPU s, test) here")
     args, pytest_args = parser.parse_known_args()
     with tempfile.TemporaryDirectory(prefix="compile-census-") as tmp:
         tmp = Path(tmp)
@@ -130,7 +136,7 @@ def main() -> int:
         command = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:randomly",
                    "-p", "census_plugin", *pytest_args]  # fmt: skip
         code = subprocess.call(command, cwd=ROOT, env=env)
-        per_test, per_file, totals = census(compiles, tests)
+        per_test, per_file, totals = census(compiles, tests, args.log)
     if not totals:
         print("no compile was logged: jax._src.compiler has changed; update HOOK")
         return 1

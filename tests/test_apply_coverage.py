@@ -25,22 +25,21 @@ NOISE = 2.0
 def _coverage(n_grids: int, spec: str, seed: int):
     poses = parse_grid_spec(spec)
     grid = simulate_grid(truth_arcsec=TRUTH, poses=poses)
-    problem = build_problem(grid, free=tuple(TRUTH))
+    # the default free set, and only the readouts stacked, in chunks of 35 grids: on the
+    # paper's poses the batch program of test_fitting_batch's kinematic_batch, which the
+    # suite then compiles once
+    problem = build_problem(grid)
     rng = np.random.default_rng(seed)
-    data = {k: v for k, v in problem.data.items()}
-    stack = {k: np.broadcast_to(np.asarray(v), (n_grids, *np.shape(v))).copy()
-             if not isinstance(v, dict) else v for k, v in data.items()}  # fmt: skip
-    stack["commands"] = {k: np.broadcast_to(v, (n_grids, v.size)).copy()
-                         for k, v in data["commands"].items()}  # fmt: skip
+    stack = dict(problem.data)
     for ch in ("az", "el"):
-        clean = np.asarray(data[f"readout_{ch}"])
+        clean = np.asarray(problem.data[f"readout_{ch}"])
         stack[f"readout_{ch}"] = clean + NOISE * ARCSEC * rng.standard_normal((n_grids, clean.size))
-    batch = fit_batch(problem, stack)
+    batch = fit_batch(problem, stack, chunk_size=35)
     assert np.all(batch.converged)
     # held-out poses: between and beyond the measured ones
     held_out = problem.setup.pose_commands(np.deg2rad([-17.5, -2.5, 12.5, 25.0, 7.5]),
                                            np.deg2rad([-12.5, 2.5, -7.5, 15.0, -25.0]))  # fmt: skip
-    truth = CalibrationModel.from_problem(problem, [TRUTH[n] for n in problem.names])
+    truth = CalibrationModel.from_problem(problem, [TRUTH.get(n, 0.0) for n in problem.names])
     true_error = truth.predict(held_out)
     hits = {"68": [], "95": []}
     for i in range(n_grids):
@@ -59,7 +58,7 @@ def _coverage(n_grids: int, spec: str, seed: int):
 
 
 def test_bands_cover_the_truth_at_held_out_poses():
-    cover = _coverage(120, "-20:20:10,-20:10:10", seed=1)
+    cover = _coverage(120, "paper", seed=1)
     # 120 grids: the binomial sd of a rate is 0.043 (68 %) and 0.02 (95 %) per grid;
     # the poses of one grid are correlated, so allow about 2.5 of those
     assert abs(cover["68"] - 0.6827) < 0.10, cover

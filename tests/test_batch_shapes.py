@@ -4,7 +4,6 @@ The chain broadcasts commands and errors over any batch shape; the batched fit s
 stack of grids. Both must give, member by member, what the unbatched call gives.
 """
 
-import jax
 import numpy as np
 import pytest
 from helpers import BATCH_SHAPES, KINEMATIC_TRUTH, simulated_grid
@@ -33,13 +32,16 @@ def test_readout_broadcasts_over_batch_shapes(rng, shape, setup):
         np.testing.assert_allclose(np.ravel(el)[i], one[1], rtol=0, atol=1e-15)
 
 
-@pytest.mark.parametrize("n_grids", [1, 3])
-def test_batched_fit_equals_single_fits_member_by_member(n_grids):
-    grids = [simulated_grid(noise_arcsec=1.0, seed=s) for s in range(n_grids)]
+def test_batched_fit_equals_single_fits_member_by_member():
+    # 35 grids of the same poses, only the readouts stacked: the shape of
+    # test_fitting_batch's kinematic_batch, so the suite compiles this batch program once
+    # (a batch of fewer than 8 grids is padded to 8 and would compile another)
+    grids = [simulated_grid(noise_arcsec=1.0, seed=s) for s in range(35)]
     problems = [ij.build_problem(g, free=tuple(KINEMATIC_TRUTH)) for g in grids]
-    stack = jax.tree.map(lambda *leaves: np.stack(leaves), *(p.data for p in problems))
+    channels = ("readout_az", "readout_el")
+    stack = dict(problems[0].data) | {c: np.stack([p.data[c] for p in problems]) for c in channels}
     batch = ij.fit_batch(problems[0], stack)
-    assert np.shape(batch.value) == (n_grids, len(KINEMATIC_TRUTH))
+    assert np.shape(batch.value) == (len(grids), len(KINEMATIC_TRUTH))
     for i, p in enumerate(problems):
         single = ij.fit(p)
         np.testing.assert_allclose(batch.value[i], single.value, atol=1e-6 * single.stderr.min())

@@ -28,7 +28,9 @@ def _load_experiment():
 @pytest.fixture(scope="module")
 def campaigns():
     mc = _load_experiment()
-    return mc, mc.run_campaigns(N_CAMPAIGNS, seed=7, solver="gauss_newton_fixed", chunk_size=300)
+    # the default batch solver in chunks of 35 grids: the program of test_fitting_batch's
+    # kinematic_batch (the same problem and stack), which the suite then compiles once
+    return mc, mc.run_campaigns(N_CAMPAIGNS, seed=7, solver="chord", chunk_size=35)
 
 
 def _pooled_coverage(z: np.ndarray, k: float) -> float:
