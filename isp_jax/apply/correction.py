@@ -52,6 +52,7 @@ from isp_jax.apply.calibration import Calibration
 from isp_jax.apply.forward import readout_fn
 from isp_jax.errors import InputError
 from isp_jax.information.covariance import propagate
+from isp_jax.runtime.buckets import bucket, pad_rows
 from isp_jax.runtime.caches import bounded_cache
 from isp_jax.runtime.compile_options import small_program_jit
 from isp_jax.units import ARCSEC, wrap_angle
@@ -202,9 +203,13 @@ def correct(model: Calibration, target_az, target_el, given=None) -> Correction:
     valid &= np.all([np.isfinite(v) for v in flat.values()], axis=0) if flat else True
     safe_az, safe_el = np.where(valid, t_az, 0.0), np.where(valid, t_el, 0.0)
     start = _start(model, flat, safe_az, safe_el)
-    y, converged, miss, sens = (np.asarray(a) for a in _solver(model)(
-        jnp.asarray(model.values), {k: jnp.asarray(v) for k, v in flat.items()},
-        jnp.asarray(start), jnp.stack([jnp.asarray(safe_az), jnp.asarray(safe_el)], axis=-1),
+    # each target is solved on its own: padded to a bucket, any number of targets up to it
+    # reuses one compiled solve (the padding is dropped)
+    n, size = t_az.size, bucket(t_az.size)
+    y, converged, miss, sens = (np.asarray(a)[:n] for a in _solver(model)(
+        jnp.asarray(model.values), {k: jnp.asarray(pad_rows(v, size)) for k, v in flat.items()},
+        jnp.asarray(pad_rows(start, size)),
+        jnp.asarray(pad_rows(np.stack([safe_az, safe_el], axis=-1), size)),
     ))  # fmt: skip
     solution = start + y * ARCSEC
     reached = converged & np.all(np.abs(miss) <= TOLERANCE_ARCSEC, axis=-1) & valid
