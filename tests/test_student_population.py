@@ -67,7 +67,7 @@ def test_student_density_is_the_scaled_nights_plus_the_gamma_prior():
     scales = np.array([60.0, 10.0, 10.0])
     stats = {k: np.asarray(v) for k, v in L.night_statistics(*L.pad_nights(nights)).items()}
     data = H._data(layout, stats, scales)
-    density = H._log_density(layout)
+    density = jax.jit(H._log_density(layout))  # one program, not one per operation
 
     def want(x):
         tau, s, w = np.exp(x[:3]), np.exp(x[3]), np.exp(x[4:])

@@ -26,6 +26,7 @@ import numpy as np
 
 from isp_jax.design.criteria import Criterion
 from isp_jax.runtime.caches import bounded_cache
+from isp_jax.runtime.compile_options import small_program_jit
 
 __all__ = ["refine", "REFINE_STEPS"]
 
@@ -96,7 +97,9 @@ def _program(dm, criterion: Criterion, steps: int, min_spacing: float):
         (u, _, _, best_u, best), _ = jax.lax.scan(step, start, jnp.arange(steps))
         return _angles(best_u, lo, hi)
 
-    return jax.jit(jax.vmap(run, in_axes=(0, None, None, None, None, None)))
+    # a small program (a few poses, R restarts): XLA's small-program options compile it in
+    # about half the CPU time and run it faster, the same numbers to rounding
+    return small_program_jit(jax.vmap(run, in_axes=(0, None, None, None, None, None)))
 
 
 def refine(
