@@ -34,8 +34,14 @@ def test_fit_and_fit_batch_stay_functions_after_their_modules_are_imported():
 
 def test_import_isp_jax_stays_lazy():
     """``import isp_jax`` loads neither optimistix nor the fitting package; ``fit`` loads the
-    fitting package, and optimistix comes with the first traced solve (the compile caches
-    off, so that the solve is traced, not loaded)."""
+    fitting package, and optimistix comes with the first traced solve (the kept programs
+    off, so that the solve is traced, not loaded; JAX's compile cache is the suite's)."""
+    from isp_jax.runtime.persistent import cache_folder
+
+    folder = cache_folder()  # the suite's (tests/conftest.py), None when it is off
+    cache = (
+        "" if folder is None else f"isp_jax.enable_compile_cache({str(folder)!r}, programs=False)\n"
+    )
     code = (
         "import sys, isp_jax\n"
         "assert 'optimistix' not in sys.modules\n"
@@ -47,6 +53,7 @@ def test_import_isp_jax_stays_lazy():
         "assert 'optimistix' not in sys.modules\n"
         "isp_jax.fit\n"
         "assert 'isp_jax.fitting' in sys.modules and 'optimistix' not in sys.modules\n"
+        f"{cache}"
         "from isp_jax.build import build_problem\n"
         "from isp_jax.data import example_grid_path, read_grid\n"
         "assert isp_jax.fit(build_problem(read_grid(example_grid_path()))).converged\n"
