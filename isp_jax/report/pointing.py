@@ -216,22 +216,20 @@ def refresh_markdown(block: dict) -> list[str]:
            "toward the carried model)" if block["prior"] else
            "the model's other terms held at its values")  # fmt: skip
     scale = block.get("prior_scale") or {}
-    if scale.get("method") == "integrated":  # k and s averaged over their posterior
+    if scale.get("method") in ("integrated", "maximum likelihood"):  # the prior scaled by k
         lo, hi = scale["k_interval"]
+        if scale["method"] == "integrated":  # k and s averaged over their posterior
+            interval = f"{100 * scale['level']:.0f} % posterior"
+            found = "their posterior means (in log) on this night's stars"
+        else:
+            interval = (f"{100 * scale['level']:.0f} % profile likelihood; searched"
+                        f" {scale['k_bounds'][0]:g} to {scale['k_bounds'][1]:g}"
+                        + (", at its bound" if scale["at_bound"] else ""))  # fmt: skip
+            found = "by marginal likelihood on this night's stars"
         how = (f"the model's other terms fitted with its covariance times k = {scale['k']:.3g}"
                f" as a Gaussian prior, k the terms' drift since the model's night ({lo:.3g} to"
-               f" {hi:.3g}, {100 * scale['level']:.0f} % posterior), the stars weighted by"
-               f" s = {scale['s']:.3g} arcsec; k and s their posterior means (in log) on this"
-               " night's stars")  # fmt: skip
-    elif scale.get("method") == "maximum likelihood":  # the prior scaled by the ML k
-        lo, hi = scale["k_interval"]
-        how = (f"the model's other terms fitted with its covariance times k = {scale['k']:.3g}"
-               f" as a Gaussian prior, k the terms' drift since the model's night ({lo:.3g} to"
-               f" {hi:.3g}, {100 * scale['level']:.0f} % profile likelihood; searched"
-               f" {scale['k_bounds'][0]:g} to {scale['k_bounds'][1]:g}"
-               + (", at its bound" if scale["at_bound"] else "")
-               + f"), the stars weighted by s = {scale['s']:.3g} arcsec; k and s by marginal"
-               " likelihood on this night's stars")  # fmt: skip
+               f" {hi:.3g}, {interval}), the stars weighted by s = {scale['s']:.3g} arcsec;"
+               f" k and s {found}")  # fmt: skip
     lines = ["## Refresh of a carried model", "",
              f"Refitted: {', '.join(block['refit'])}; {how}.", ""]  # fmt: skip
     carried = block.get("carried_harmonics")
