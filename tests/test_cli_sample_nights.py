@@ -19,7 +19,9 @@ MMT = sorted(DATA.glob("mmt_raw_*.dat"))
 @pytest.mark.slow
 def test_sample_of_three_mmt_nights_writes_posterior_and_unseen_night_model(tmp_path):
     out = tmp_path / "hier"
-    assert main(["sample", *map(str, MMT[:3]), "--steps", "8000", "--out", str(out)]) == 0
+    # the shared-noise model (one noise for every night: its contract below)
+    args = ["sample", *map(str, MMT[:3]), "--steps", "8000", "--noise", "shared"]
+    assert main([*args, "--out", str(out)]) == 0
     result = json.loads((out / "posterior.json").read_text())
     assert result["kind"] == "tpoint_hierarchical" and result["verdict"]["trusted"]
     assert {"population", "noise", "nights", "unseen_night", "diagnostics"} <= set(result)
