@@ -20,6 +20,19 @@ from isp_jax.report.plot_nights import plot_night_terms
 __all__ = ["nights_markdown", "write_nights_report", "pooled_markdown", "write_pooled_report"]
 
 
+def _noise_choice(choice: dict | None) -> str:
+    """What chose the noise model under ``noise="auto"`` (posterior.json's
+    ``noise.choice``), as a clause of the report's sentence; empty when it was given."""
+    if choice is None:
+        return ""
+    if choice["log_bayes_factor"] is None:
+        return (f", chosen by `--noise auto` (from {choice['nights']} night: no spread of the "
+                "noise to learn, so shared)")  # fmt: skip
+    return (f", chosen by `--noise auto` from the evidence of the {choice['nights']} nights "
+            f"(log Bayes factor {choice['log_bayes_factor']:+.1f} for per-night noise over "
+            "shared; equal prior odds)")  # fmt: skip
+
+
 def nights_markdown(result: dict, model_names: tuple[str, str]) -> str:
     """The Markdown report of a hierarchical model (``posterior.json``'s ``result``);
     ``model_names``: the files of the unseen night's model."""
@@ -32,7 +45,8 @@ def nights_markdown(result: dict, model_names: tuple[str, str]) -> str:
                                for n in result["nights"]) + ".", "",
         "Each night's terms are the population mean plus a deviation with spread tau "
         f"(priors: mu {result['priors']['mu']}, tau {result['priors']['tau']}, noise "
-        f"{result['priors']['noise']}); noise model: {result['noise']['model']}.", "",
+        f"{result['priors']['noise']}); noise model: {result['noise']['model']}"
+        f"{_noise_choice(result['noise'].get('choice'))}.", "",
         "| term | population mean | 95 % interval | spread tau | unseen night | sd |",
         "|---|---:|---|---:|---:|---:|",
     ]  # fmt: skip
