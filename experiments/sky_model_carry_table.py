@@ -324,11 +324,7 @@ def integrated_prior(sizes=(6, 12), draws: int = 40, seed: int = 33) -> dict:
             others = [k for k in range(len(pairs)) if k != i]
             lopo = random_effects([rho[k] for k in others], [se[k] for k in others])
             n = p["night"].obs_az.size - int(np.sum(p["night"].masked))
-            cases = {"full": list(_folds(n))}
-            for size in sizes:
-                cases[str(size)] = list(
-                    _subsets(n, size, draws, np.random.default_rng(seed + size))
-                )
+            cases = _cases(n, sizes, draws, seed)
             row = {"from": p["from"], "to": p["to"], "rho_night": p["rho_night"],
                    "rho_night_se": p["rho_night_se"], "k": p["k"], "s_arcsec": p["s"],
                    "lopo_prior": [lopo["mean"], lopo["width"]]}  # fmt: skip
@@ -417,6 +413,15 @@ def _subsets(n: int, size: int, draws: int, rng):
         stars = rng.choice(n, size, replace=False)
         keep[np.concatenate([stars, n + stars])] = True
         yield keep
+
+
+def _cases(n: int, sizes, draws: int, seed: int) -> dict:
+    """The folds a refresh is scored on: ``"full"`` (leave one star out of ``n``) and, per
+    size, ``draws`` random sets of that many stars (seeded by ``seed + size``)."""
+    cases = {"full": list(_folds(n))}
+    for size in sizes:
+        cases[str(size)] = list(_subsets(n, size, draws, np.random.default_rng(seed + size)))
+    return cases
 
 
 def few_star_refresh(carried: dict, night, sizes=(6, 12), draws: int = 40, seed: int = 33):
@@ -590,11 +595,7 @@ def mixture_table(sizes=(6, 12), draws: int = 40, seed: int = 33) -> list[dict]:
         for first, second in table.NEXT_NIGHT:
             night = table._run(second)
             n = night.obs_az.size - int(np.sum(night.masked))
-            cases = {"full": list(_folds(n))}
-            for size in sizes:
-                cases[str(size)] = list(
-                    _subsets(n, size, draws, np.random.default_rng(seed + size))
-                )
+            cases = _cases(n, sizes, draws, seed)
             carried = {}
             for method in ("standard", "fdr"):
                 model = table._carried(first, method)
@@ -702,11 +703,7 @@ def integrated_table(sizes=(6, 12), draws: int = 40, seed: int = 33) -> list[dic
         for first, second in table.NEXT_NIGHT:
             night = table._run(second)
             n = night.obs_az.size - int(np.sum(night.masked))
-            cases = {"full": list(_folds(n))}
-            for size in sizes:
-                cases[str(size)] = list(
-                    _subsets(n, size, draws, np.random.default_rng(seed + size))
-                )
+            cases = _cases(n, sizes, draws, seed)
             carried = {}
             for method in ("standard", "auto", "fdr"):
                 model = table._carried(first, method)
