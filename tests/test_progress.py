@@ -81,3 +81,14 @@ def _sweep(tmp_path, *, terminal: bool) -> str:
 def test_a_sweep_shows_progress_on_a_terminal_only(tmp_path):
     assert "chunk" in _sweep(tmp_path, terminal=True)
     assert "chunk" not in _sweep(tmp_path, terminal=False)
+
+
+def test_a_quiet_command_run_in_process_leaves_the_bars_as_they_were(tmp_path):
+    # isp_jax.cli.main(["...", "--quiet"]) turns bars off for its own run only: a later
+    # bar in the same process (a notebook, the next test) still draws on a terminal
+    from isp_jax.cli import main
+
+    assert _progress.ENABLED == [True]
+    missing = tmp_path / "missing.csv"
+    assert main(["fit", str(missing), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert _progress.ENABLED == [True]

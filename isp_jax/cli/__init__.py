@@ -93,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = _build_parser(argv)
     args = parser.parse_args(argv)
+    shown = PROGRESS[0]  # restored below: main() called in a process leaves it as it was
     PROGRESS[0] = not args.quiet  # bars on stderr, on a terminal only (isp_jax._progress)
     token = current_command.set(args.command)
     inputs = current_inputs.set(input_paths(args))
@@ -124,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         said = str(exc) or "no partial result written"
         return _fail(args, "interrupted", said, EXIT_INTERRUPTED)
     finally:
+        PROGRESS[0] = shown
         results_written.reset(written)
         current_output_file.reset(output)
         current_inputs.reset(inputs)
